@@ -1,0 +1,1 @@
+"""flight_sim: JSBSim multirotors exposed as MAVLink vehicles over UDP. Never imports uavctl."""

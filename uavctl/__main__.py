@@ -1,0 +1,5 @@
+import sys
+
+from uavctl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,48 @@
+"""The `uavctl` command line: parses arguments and dispatches to the module that does the work.
+
+Each subcommand lives in `uavctl/commands/<name>.py` and exposes two functions:
+`configure(parser: argparse.ArgumentParser) -> None` and `main(args: argparse.Namespace) -> int`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, one-line help). Command modules keep their heavy imports (torch, jsbsim)
+# inside main(), so building the parser stays fast.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "eval": ("uavctl.commands.eval", "compare planners on a scenario (no flight simulation)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="uavctl",
+        description="Move a fleet of UAV base stations so that ground users get the best sum rate.",
+    )
+    from uavctl import __version__
+
+    parser.add_argument("--version", action="version", version=f"uavctl {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in COMMANDS.items():
+        sub = subparsers.add_parser(name, help=help_text, description=help_text)
+        sub.set_defaults(_module=module_name)
+        importlib.import_module(module_name).configure(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.main(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
