@@ -1,0 +1,465 @@
+"""The onboard autopilot: a pure cascaded multirotor controller and the flight phases around it.
+
+Nothing here knows JSBSim or MAVLink. ``PositionController.compute(dt, state, target)`` turns a
+state and a target into four normalised motor commands through the cascade
+
+    position -> velocity -> acceleration/attitude -> body rates -> motor mixing
+
+with limits on horizontal and vertical speed and on tilt, and integrators that stop growing while
+their output saturates. ``Autopilot`` adds the phases a vehicle goes through (disarmed, armed idle,
+take-off, tracking/hold, land with disarm on touchdown, return to launch).
+
+Frames: positions and velocities are NED in the vehicle's home frame (metres, m/s); attitude is
+roll/pitch/yaw in radians; body rates are p/q/r in rad/s. Motor order is the F450's engine order:
+front-right, aft-left, front-left, aft-right.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+GRAVITY_MPS2 = 9.80665
+MOTOR_COUNT = 4
+# Mixer signs (roll, pitch, yaw) per motor: FR, AL, FL, AR; positive roll is right wing down,
+# positive pitch nose up, positive yaw clockwise seen from above (matching the F450's own mixer).
+MIX_ROLL = (-1.0, 1.0, 1.0, -1.0)
+MIX_PITCH = (1.0, -1.0, 1.0, -1.0)
+MIX_YAW = (1.0, 1.0, -1.0, -1.0)
+BRAKE_FRACTION = 0.6
+INTEGRATE_BELOW_MPS = 1.0
+
+
+@dataclass(slots=True)
+class VehicleState:
+    """What the autopilot measures. NED metres and m/s in the home frame, radians, rad/s."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    down_m: float = 0.0
+    v_north_mps: float = 0.0
+    v_east_mps: float = 0.0
+    v_down_mps: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    roll_rate_rps: float = 0.0
+    pitch_rate_rps: float = 0.0
+    yaw_rate_rps: float = 0.0
+    on_ground: bool = True
+
+
+@dataclass(slots=True)
+class Target:
+    """A setpoint. A ``None`` position axis is flown by velocity instead (the velocity fields are
+    then the command, otherwise a feed-forward); ``yaw_rad=None`` keeps the yaw it has."""
+
+    north_m: float | None = None
+    east_m: float | None = None
+    down_m: float | None = None
+    v_north_mps: float = 0.0
+    v_east_mps: float = 0.0
+    v_down_mps: float = 0.0
+    yaw_rad: float | None = None
+    yaw_rate_rps: float | None = None
+
+
+@dataclass(slots=True)
+class Gains:
+    """Limits and gains. Also the parameter set a ground station reads and writes."""
+
+    max_speed_h_mps: float = 10.0
+    max_speed_up_mps: float = 3.0
+    max_speed_down_mps: float = 2.0
+    max_tilt_deg: float = 35.0
+    max_accel_h_mps2: float = 5.0
+    pos_p_h: float = 1.0
+    pos_p_v: float = 1.2
+    vel_p_h: float = 2.2
+    vel_i_h: float = 0.4
+    vel_p_v: float = 4.0
+    vel_i_v: float = 2.0
+    att_p: float = 7.0
+    yaw_p: float = 2.5
+    max_yaw_rate_rps: float = 1.5
+    rate_p_rp: float = 0.022
+    rate_i_rp: float = 0.02
+    rate_d_rp: float = 0.0006
+    rate_p_yaw: float = 0.12
+    rate_i_yaw: float = 0.05
+    hover_throttle: float = 0.414
+    idle_throttle: float = 0.08
+    land_speed_mps: float = 0.7
+    takeoff_speed_mps: float = 1.5
+
+
+def _clamp(value: float, low: float, high: float) -> float:
+    return low if value < low else high if value > high else value
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(slots=True)
+class _Integrators:
+    v_north: float = 0.0
+    v_east: float = 0.0
+    v_down: float = 0.0
+    roll_rate: float = 0.0
+    pitch_rate: float = 0.0
+    yaw_rate: float = 0.0
+    roll_rate_err_prev: float = 0.0
+    pitch_rate_err_prev: float = 0.0
+
+
+class PositionController:
+    """Cascaded position controller; ``compute`` returns four motor commands in [0, 1]."""
+
+    def __init__(self, gains: Gains | None = None) -> None:
+        self.gains = gains if gains is not None else Gains()
+        self._i = _Integrators()
+
+    def reset(self) -> None:
+        """Forget integrator state (on arming, on touchdown)."""
+        self._i = _Integrators()
+
+    def compute(
+        self, dt: float, state: VehicleState, target: Target
+    ) -> tuple[float, float, float, float]:
+        g = self.gains
+        integ = self._i
+        # Position -> velocity command (P, limited; vertical limits differ up and down).
+        if target.north_m is not None and target.east_m is not None:
+            err_n = target.north_m - state.north_m
+            err_e = target.east_m - state.east_m
+            dist_m = math.hypot(err_n, err_e)
+            # P near the target; further out no faster than braking at BRAKE_FRACTION of the
+            # acceleration limit allows, so long hops arrive without overshoot.
+            speed = min(
+                g.pos_p_h * dist_m, math.sqrt(2.0 * BRAKE_FRACTION * g.max_accel_h_mps2 * dist_m)
+            )
+            scale = speed / dist_m if dist_m > 1e-9 else 0.0
+            vn_cmd = err_n * scale + target.v_north_mps
+            ve_cmd = err_e * scale + target.v_east_mps
+        else:
+            vn_cmd = target.v_north_mps
+            ve_cmd = target.v_east_mps
+        speed_h = math.hypot(vn_cmd, ve_cmd)
+        if speed_h > g.max_speed_h_mps:
+            scale = g.max_speed_h_mps / speed_h
+            vn_cmd *= scale
+            ve_cmd *= scale
+        if target.down_m is not None:
+            vd_cmd = g.pos_p_v * (target.down_m - state.down_m) + target.v_down_mps
+        else:
+            vd_cmd = target.v_down_mps
+        vd_cmd = _clamp(vd_cmd, -g.max_speed_up_mps, g.max_speed_down_mps)
+
+        # Velocity -> acceleration (PI, the integrators absorb wind and hover-throttle error).
+        en = vn_cmd - state.v_north_mps
+        ee = ve_cmd - state.v_east_mps
+        ed = vd_cmd - state.v_down_mps
+        an = g.vel_p_h * en + integ.v_north
+        ae = g.vel_p_h * ee + integ.v_east
+        ad = g.vel_p_v * ed + integ.v_down
+        acc_h = math.hypot(an, ae)
+        max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(math.radians(g.max_tilt_deg)))
+        saturated_h = acc_h > max_acc_h
+        if saturated_h:
+            scale = max_acc_h / acc_h
+            an *= scale
+            ae *= scale
+        elif abs(en) < INTEGRATE_BELOW_MPS and abs(ee) < INTEGRATE_BELOW_MPS:
+            # Integrate only near the commanded velocity: during a hop's acceleration the
+            # integrator would otherwise wind up and overshoot the arrival.
+            integ.v_north = _clamp(integ.v_north + g.vel_i_h * en * dt, -3.0, 3.0)
+            integ.v_east = _clamp(integ.v_east + g.vel_i_h * ee * dt, -3.0, 3.0)
+        # Upward specific force needed; never ask for less than a little positive thrust.
+        lift_mps2 = GRAVITY_MPS2 - ad
+        if 0.2 * GRAVITY_MPS2 < lift_mps2 < 2.0 * GRAVITY_MPS2:
+            integ.v_down = _clamp(integ.v_down + g.vel_i_v * ed * dt, -5.0, 5.0)
+        lift_mps2 = _clamp(lift_mps2, 0.2 * GRAVITY_MPS2, 2.0 * GRAVITY_MPS2)
+
+        # Acceleration -> attitude, in the heading frame.
+        cos_y = math.cos(state.yaw_rad)
+        sin_y = math.sin(state.yaw_rad)
+        a_fwd = an * cos_y + ae * sin_y
+        a_right = -an * sin_y + ae * cos_y
+        max_tilt_rad = math.radians(g.max_tilt_deg)
+        pitch_cmd = _clamp(-math.atan2(a_fwd, lift_mps2), -max_tilt_rad, max_tilt_rad)
+        roll_cmd = _clamp(
+            math.atan2(a_right * math.cos(pitch_cmd), lift_mps2), -max_tilt_rad, max_tilt_rad
+        )
+        if target.yaw_rate_rps is not None:
+            yaw_rate_cmd = target.yaw_rate_rps
+        elif target.yaw_rad is not None:
+            yaw_rate_cmd = g.yaw_p * wrap_pi(target.yaw_rad - state.yaw_rad)
+        else:
+            yaw_rate_cmd = 0.0
+        yaw_rate_cmd = _clamp(yaw_rate_cmd, -g.max_yaw_rate_rps, g.max_yaw_rate_rps)
+
+        # Attitude -> body rates.
+        p_cmd = g.att_p * (roll_cmd - state.roll_rad)
+        q_cmd = g.att_p * (pitch_cmd - state.pitch_rad)
+        r_cmd = yaw_rate_cmd
+
+        # Rates -> torque commands (PID on roll/pitch, PI on yaw).
+        ep = p_cmd - state.roll_rate_rps
+        eq = q_cmd - state.pitch_rate_rps
+        er = r_cmd - state.yaw_rate_rps
+        inv_dt = 1.0 / dt if dt > 0.0 else 0.0
+        roll_u = (
+            g.rate_p_rp * ep
+            + integ.roll_rate
+            + g.rate_d_rp * (ep - integ.roll_rate_err_prev) * inv_dt
+        )
+        pitch_u = (
+            g.rate_p_rp * eq
+            + integ.pitch_rate
+            + g.rate_d_rp * (eq - integ.pitch_rate_err_prev) * inv_dt
+        )
+        yaw_u = g.rate_p_yaw * er + integ.yaw_rate
+        integ.roll_rate_err_prev = ep
+        integ.pitch_rate_err_prev = eq
+        integ.roll_rate = _clamp(integ.roll_rate + g.rate_i_rp * ep * dt, -0.05, 0.05)
+        integ.pitch_rate = _clamp(integ.pitch_rate + g.rate_i_rp * eq * dt, -0.05, 0.05)
+        integ.yaw_rate = _clamp(integ.yaw_rate + g.rate_i_yaw * er * dt, -0.05, 0.05)
+        roll_u = _clamp(roll_u, -0.2, 0.2)
+        pitch_u = _clamp(pitch_u, -0.2, 0.2)
+        yaw_u = _clamp(yaw_u, -0.1, 0.1)
+
+        # Thrust: motor thrust grows about with throttle squared, so invert that about hover.
+        tilt_cos = max(math.cos(state.roll_rad) * math.cos(state.pitch_rad), 0.5)
+        collective = g.hover_throttle * math.sqrt(lift_mps2 / (GRAVITY_MPS2 * tilt_cos))
+        # Keep room for the torque commands inside [0, 1] (attitude before altitude).
+        headroom = abs(roll_u) + abs(pitch_u) + abs(yaw_u)
+        collective = _clamp(collective, headroom, 1.0 - headroom)
+        return (
+            _clamp(collective - roll_u + pitch_u + yaw_u, 0.0, 1.0),
+            _clamp(collective + roll_u - pitch_u + yaw_u, 0.0, 1.0),
+            _clamp(collective + roll_u + pitch_u - yaw_u, 0.0, 1.0),
+            _clamp(collective - roll_u - pitch_u - yaw_u, 0.0, 1.0),
+        )
+
+
+class Phase(enum.Enum):
+    """Flight phases of the autopilot (the MAVLink layer maps modes onto these)."""
+
+    DISARMED = "disarmed"
+    IDLE = "idle"  # armed on the ground, motors at idle
+    TAKEOFF = "takeoff"
+    TRACK = "track"  # following a target: hold, guided/offboard, reposition
+    LAND = "land"
+    RTL = "rtl"
+
+
+# Touchdown: on the ground this long while descending slowly means landed.
+LANDED_CONFIRM_S = 0.5
+TAKEOFF_DONE_TOLERANCE_M = 0.5
+LAND_SLOW_HEIGHT_M = 5.0
+
+
+@dataclass(slots=True)
+class Events:
+    """One-shot events since the last ``Autopilot.pop_events()``."""
+
+    takeoff_complete: bool = False
+    landed: bool = False
+    rtl_landing: bool = False
+
+
+@dataclass
+class Autopilot:
+    """Flight phases around ``PositionController``. Pure: feed it states, it returns motors."""
+
+    gains: Gains = field(default_factory=Gains)
+    rtl_altitude_m: float = 30.0
+
+    def __post_init__(self) -> None:
+        self.controller = PositionController(self.gains)
+        self.phase = Phase.DISARMED
+        self.target = Target()
+        self._takeoff_down_m = 0.0
+        self._landed_timer_s = 0.0
+        self._rtl_stage = 0
+        self._events = Events()
+        self._last_state = VehicleState()
+
+    # --- commands -------------------------------------------------------------------------
+    @property
+    def armed(self) -> bool:
+        return self.phase is not Phase.DISARMED
+
+    def reset(self) -> None:
+        """Back to disarmed with fresh controller state."""
+        self.controller.reset()
+        self.phase = Phase.DISARMED
+        self.target = Target()
+        self._events = Events()
+
+    def arm(self) -> bool:
+        """Arm; only allowed while disarmed on the ground."""
+        if self.phase is not Phase.DISARMED or not self._last_state.on_ground:
+            return False
+        self.controller.reset()
+        self.phase = Phase.IDLE
+        return True
+
+    def disarm(self, force: bool = False) -> bool:
+        """Disarm; refused in the air unless forced."""
+        if self.phase is Phase.DISARMED:
+            return True
+        if not self._last_state.on_ground and not force:
+            return False
+        self.phase = Phase.DISARMED
+        self.controller.reset()
+        return True
+
+    def start_airborne(self) -> None:
+        """Armed, holding the current position (for starts in the air)."""
+        self.phase = Phase.IDLE
+        self.hold()
+
+    def takeoff(self, height_m: float) -> bool:
+        """Climb to ``height_m`` above home over the current horizontal position."""
+        if self.phase is Phase.DISARMED:
+            return False
+        s = self._last_state
+        self._takeoff_down_m = -abs(height_m)
+        self.target = Target(
+            north_m=s.north_m, east_m=s.east_m, down_m=self._takeoff_down_m, yaw_rad=s.yaw_rad
+        )
+        self.phase = Phase.TAKEOFF
+        return True
+
+    def hold(self) -> bool:
+        """Stop and hold the current position (on the ground: stay idle)."""
+        if self.phase is Phase.DISARMED:
+            return False
+        s = self._last_state
+        if self.phase is Phase.IDLE and s.on_ground:
+            return True
+        self.target = Target(north_m=s.north_m, east_m=s.east_m, down_m=s.down_m, yaw_rad=s.yaw_rad)
+        self.phase = Phase.TRACK
+        return True
+
+    def track(self, target: Target) -> bool:
+        """Follow ``target`` (guided/offboard); from the ground this takes off towards it."""
+        if self.phase is Phase.DISARMED:
+            return False
+        self.target = target
+        self.phase = Phase.TRACK
+        return True
+
+    def land(self) -> bool:
+        """Descend over the current horizontal position; disarms on touchdown."""
+        if self.phase is Phase.DISARMED:
+            return False
+        s = self._last_state
+        self.target = Target(
+            north_m=s.north_m,
+            east_m=s.east_m,
+            v_down_mps=self.gains.land_speed_mps,
+            yaw_rad=s.yaw_rad,
+        )
+        self.phase = Phase.LAND
+        self._landed_timer_s = 0.0
+        return True
+
+    def return_to_launch(self) -> bool:
+        """Climb to ``rtl_altitude_m`` (or stay higher), fly home, land."""
+        if self.phase is Phase.DISARMED:
+            return False
+        s = self._last_state
+        if s.on_ground:
+            return self.disarm()
+        self._rtl_stage = 0
+        self.target = Target(
+            north_m=s.north_m,
+            east_m=s.east_m,
+            down_m=min(s.down_m, -self.rtl_altitude_m),
+            yaw_rad=s.yaw_rad,
+        )
+        self.phase = Phase.RTL
+        return True
+
+    def pop_events(self) -> Events:
+        events = self._events
+        self._events = Events()
+        return events
+
+    # --- the loop -------------------------------------------------------------------------
+    def update(self, dt: float, state: VehicleState) -> tuple[float, float, float, float]:
+        """One control step: phase logic, then the controller. Returns motor commands."""
+        self._last_state = state
+        phase = self.phase
+        if phase is Phase.DISARMED:
+            return (0.0, 0.0, 0.0, 0.0)
+        if phase is Phase.IDLE:
+            idle = self.gains.idle_throttle
+            return (idle, idle, idle, idle)
+        if phase is Phase.TAKEOFF:
+            if abs(state.down_m - self._takeoff_down_m) < TAKEOFF_DONE_TOLERANCE_M:
+                self.phase = Phase.TRACK
+                self._events.takeoff_complete = True
+            target = self.target
+            # Climb no faster than the take-off speed.
+            target_limited = Target(
+                north_m=target.north_m,
+                east_m=target.east_m,
+                down_m=max(
+                    target.down_m if target.down_m is not None else 0.0,
+                    state.down_m - self.gains.takeoff_speed_mps,
+                ),
+                yaw_rad=target.yaw_rad,
+            )
+            return self.controller.compute(dt, state, target_limited)
+        if phase is Phase.RTL:
+            self._step_rtl(state)
+            if self.phase is Phase.LAND:
+                return self._step_land(dt, state)
+            return self.controller.compute(dt, state, self.target)
+        if phase is Phase.LAND:
+            return self._step_land(dt, state)
+        return self.controller.compute(dt, state, self.target)
+
+    def _step_rtl(self, state: VehicleState) -> None:
+        target = self.target
+        if (
+            self._rtl_stage == 0
+            and target.down_m is not None
+            and (abs(state.down_m - target.down_m) < 1.0)
+        ):
+            self._rtl_stage = 1
+            self.target = Target(
+                north_m=0.0, east_m=0.0, down_m=target.down_m, yaw_rad=target.yaw_rad
+            )
+        elif (
+            self._rtl_stage == 1
+            and math.hypot(state.north_m, state.east_m) < 1.0
+            and (math.hypot(state.v_north_mps, state.v_east_mps) < 0.5)
+        ):
+            self._events.rtl_landing = True
+            self.land()
+            self.target.north_m = 0.0
+            self.target.east_m = 0.0
+
+    def _step_land(self, dt: float, state: VehicleState) -> tuple[float, float, float, float]:
+        # Fast down to LAND_SLOW_HEIGHT_M, then the gentle landing speed.
+        g = self.gains
+        self.target.v_down_mps = (
+            g.max_speed_down_mps if -state.down_m > LAND_SLOW_HEIGHT_M else g.land_speed_mps
+        )
+        if state.on_ground and abs(state.v_down_mps) < 0.3:
+            self._landed_timer_s += dt
+        else:
+            self._landed_timer_s = 0.0
+        if self._landed_timer_s >= LANDED_CONFIRM_S:
+            self.phase = Phase.DISARMED
+            self.controller.reset()
+            self._events.landed = True
+            return (0.0, 0.0, 0.0, 0.0)
+        return self.controller.compute(dt, state, self.target)
