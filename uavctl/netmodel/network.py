@@ -1,0 +1,291 @@
+"""SINR, association, rates and sum rate of a UAV-assisted network (the paper's Section II).
+
+Shapes: U UEs, M UAVs, G ground base stations (GBSs), K candidate UAV configurations.
+Positions are metres in the scenario's x (east) / y (north) frame. UAV positions are either
+(…, M, 2) at the network's common altitude or (…, M, 3) with their own heights (reported
+positions from flown vehicles). Base-station index order everywhere: UAVs 0..M−1, then GBSs
+M..M+G−1.
+
+Association (the paper's constraints C1–C3, with PL_max): each UE is served by exactly one BS,
+the nearest in horizontal distance among all GBSs and those UAVs whose mean A2G path loss to the
+UE is ≤ PL_max. GBSs are always eligible. Ties go to the GBS, then to the lower UAV index.
+PL_max thus bounds a UAV's cell: beyond its coverage radius a UAV only interferes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uavctl.netmodel.channel import (
+    A2G_ENVIRONMENTS,
+    GROUND_PATH_LOSS_PRESETS,
+    A2GEnvironment,
+    GroundPathLoss,
+    a2g_path_loss_db,
+    ground_path_loss_db,
+)
+
+Spectrum = Literal["shared", "split"]
+FloatArray = NDArray[np.float64]
+
+
+def dbm_to_mw(power_dbm: ArrayLike) -> FloatArray:
+    return np.power(10.0, np.asarray(power_dbm, dtype=np.float64) / 10.0)
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    """Everything about the radio link that is not a position."""
+
+    a2g: A2GEnvironment = A2G_ENVIRONMENTS["paper"]
+    ground: GroundPathLoss = GROUND_PATH_LOSS_PRESETS["paper"]
+    carrier_hz: float = 2e9
+    pl_max_db: float = 103.0
+    uav_tx_dbm: float = 37.0
+    gbs_tx_dbm: float = 40.0
+    noise_dbm_per_hz: float = -174.0
+    bandwidth_hz: float = 1e6
+    spectrum: Spectrum = "shared"
+
+    @property
+    def noise_mw(self) -> float:
+        """σ² = N0 + 10·log10(B), in mW."""
+        return float(dbm_to_mw(self.noise_dbm_per_hz + 10.0 * np.log10(self.bandwidth_hz)))
+
+
+@dataclass(frozen=True)
+class Network:
+    """The fixed part of a network: radio settings, GBS positions and the UAVs' common altitude."""
+
+    radio: RadioConfig
+    gbs_xy_m: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    uav_height_m: float = 200.0
+
+    @property
+    def n_gbs(self) -> int:
+        return int(np.asarray(self.gbs_xy_m).shape[0])
+
+
+@dataclass(frozen=True)
+class NetworkSnapshot:
+    """Result of evaluating one UAV configuration against one UE snapshot."""
+
+    serving_bs: NDArray[np.int64]  # (U,) index into UAVs then GBSs
+    sinr_db: FloatArray  # (U,)
+    rate_bps: FloatArray  # (U,)
+    sum_rate_bps: float
+
+    def ues_per_bs(self, n_bs: int) -> NDArray[np.int64]:
+        return np.bincount(self.serving_bs, minlength=n_bs)
+
+
+def _split_uav_positions(uav_pos_m: FloatArray, default_height_m: float) -> tuple[FloatArray, ...]:
+    uav_pos_m = np.asarray(uav_pos_m, dtype=np.float64)
+    if uav_pos_m.shape[-1] == 3:
+        return uav_pos_m[..., :2], uav_pos_m[..., 2]
+    if uav_pos_m.shape[-1] != 2:
+        raise ValueError(
+            f"UAV positions must end in 2 (x, y) or 3 (x, y, z), got {uav_pos_m.shape}"
+        )
+    return uav_pos_m, np.full(uav_pos_m.shape[:-1], default_height_m)
+
+
+def _horizontal_distance_m(ue_xy_m: FloatArray, bs_xy_m: FloatArray) -> FloatArray:
+    """(…, B, 2) base stations and (U, 2) UEs → (…, U, B) horizontal distances."""
+    diff = ue_xy_m[:, None, :] - bs_xy_m[..., None, :, :]
+    return np.sqrt(np.sum(diff * diff, axis=-1))
+
+
+def ground_link_tables(network: Network, ue_xy_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(U, G) horizontal distance to each GBS and mean received power from it (mW)."""
+    gbs_xy = np.asarray(network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
+    dist_m = _horizontal_distance_m(ue_xy_m, gbs_xy)
+    rx_mw = dbm_to_mw(network.radio.gbs_tx_dbm - ground_path_loss_db(dist_m, network.radio.ground))
+    return dist_m, rx_mw
+
+
+def uav_link_tables(
+    network: Network, ue_xy_m: FloatArray, uav_pos_m: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
+    uav_xy, uav_h = _split_uav_positions(uav_pos_m, network.uav_height_m)
+    dist_m = _horizontal_distance_m(ue_xy_m, uav_xy)
+    radio = network.radio
+    pl_db = a2g_path_loss_db(uav_h[..., None, :], dist_m, radio.a2g, radio.carrier_hz)
+    return dist_m, dbm_to_mw(radio.uav_tx_dbm - pl_db), pl_db <= radio.pl_max_db
+
+
+def _rates_from_tables(
+    radio: RadioConfig,
+    uav_dist_m: FloatArray,
+    uav_rx_mw: FloatArray,
+    uav_eligible: NDArray[np.bool_],
+    gbs_dist_m: FloatArray,
+    gbs_rx_mw: FloatArray,
+) -> tuple[NDArray[np.int64], FloatArray]:
+    """Association and SINR (linear) from per-link tables shaped (…, U, M) and (…, U, G)."""
+    n_uav = uav_dist_m.shape[-1]
+    eff_dist = np.where(uav_eligible, uav_dist_m, np.inf)
+    gbs_dist_m = np.broadcast_to(gbs_dist_m, eff_dist.shape[:-1] + gbs_dist_m.shape[-1:])
+    gbs_rx_mw = np.broadcast_to(gbs_rx_mw, eff_dist.shape[:-1] + gbs_rx_mw.shape[-1:])
+    # GBSs first in the concatenation so that argmin's first-index rule breaks ties to the GBS
+    all_dist = np.concatenate([gbs_dist_m, eff_dist], axis=-1)
+    all_rx = np.concatenate([gbs_rx_mw, uav_rx_mw], axis=-1)
+    n_gbs = gbs_dist_m.shape[-1]
+    pick = np.argmin(all_dist, axis=-1)
+    serving_rx = np.take_along_axis(all_rx, pick[..., None], axis=-1)[..., 0]
+    if radio.spectrum == "shared":
+        interference = all_rx.sum(axis=-1) - serving_rx
+    else:
+        uav_total = uav_rx_mw.sum(axis=-1)
+        gbs_total = gbs_rx_mw.sum(axis=-1)
+        interference = np.where(pick >= n_gbs, uav_total, gbs_total) - serving_rx
+    interference = np.maximum(interference, 0.0)  # round-off when one BS carries all power
+    sinr = serving_rx / (radio.noise_mw + interference)
+    serving = np.where(pick >= n_gbs, pick - n_gbs, pick + n_uav)
+    return serving.astype(np.int64), sinr
+
+
+def evaluate(
+    network: Network,
+    ue_xy_m: ArrayLike,
+    uav_pos_m: ArrayLike,
+    fading: FloatArray | None = None,
+) -> NetworkSnapshot:
+    """Association, SINR and rates for one configuration.
+
+    `fading`: (U, M+G) power gains h (UAVs then GBSs) or None for the mean channel (h = 1).
+    """
+    ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
+    uav_pos = np.asarray(uav_pos_m, dtype=np.float64)
+    n_uav = uav_pos.shape[0]
+    uav_dist, uav_rx, uav_ok = uav_link_tables(network, ue_xy, uav_pos)
+    gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
+    if fading is not None:
+        uav_rx = uav_rx * fading[:, :n_uav]
+        gbs_rx = gbs_rx * fading[:, n_uav:]
+    serving, sinr = _rates_from_tables(network.radio, uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx)
+    rate = network.radio.bandwidth_hz * np.log2(1.0 + sinr)
+    return NetworkSnapshot(serving, 10.0 * np.log10(sinr), rate, float(rate.sum()))
+
+
+def sum_rate(
+    network: Network, ue_xy_m: ArrayLike, uav_pos_m: ArrayLike, fading: FloatArray | None = None
+) -> float:
+    """Sum rate in bit/s of one configuration."""
+    return evaluate(network, ue_xy_m, uav_pos_m, fading).sum_rate_bps
+
+
+def sum_rate_batch(
+    network: Network,
+    ue_xy_m: ArrayLike,
+    uav_pos_batch_m: ArrayLike,
+    fading: FloatArray | None = None,
+    chunk_size: int = 256,
+) -> FloatArray:
+    """Sum rates of K arbitrary configurations (K, M, 2|3) against one UE snapshot → (K,).
+
+    Exact (computes every path loss). For many configurations drawn from a fixed set of candidate
+    positions, `CandidateScorer` is far faster.
+    """
+    ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
+    batch = np.asarray(uav_pos_batch_m, dtype=np.float64)
+    n_uav = batch.shape[1]
+    gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
+    if fading is not None:
+        gbs_rx = gbs_rx * fading[:, n_uav:]
+    out = np.empty(batch.shape[0])
+    for start in range(0, batch.shape[0], chunk_size):
+        part = batch[start : start + chunk_size]
+        uav_dist, uav_rx, uav_ok = uav_link_tables(network, ue_xy, part)
+        if fading is not None:
+            uav_rx = uav_rx * fading[:, :n_uav]
+        _, sinr = _rates_from_tables(network.radio, uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx)
+        out[start : start + len(part)] = network.radio.bandwidth_hz * np.log2(1.0 + sinr).sum(-1)
+    return out
+
+
+class CandidateScorer:
+    """Scores many UAV configurations drawn from P fixed candidate positions on the mean channel.
+
+    The per-(candidate, UE) path losses are computed once; scoring a configuration is then gathers,
+    sums and one log per UE. Configurations are (K, M) integer indices into the candidates. UAVs
+    are interchangeable here (mean channel, common altitude), so the order within a row is free.
+    """
+
+    def __init__(self, network: Network, ue_xy_m: ArrayLike, candidates_xy_m: ArrayLike) -> None:
+        self.network = network
+        ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
+        self.candidates_xy_m = np.asarray(candidates_xy_m, dtype=np.float64).reshape(-1, 2)
+        dist, rx, ok = uav_link_tables(network, ue_xy, self.candidates_xy_m)  # (U, P)
+        # (P, U) so that a gather over candidates yields rows contiguous in UEs
+        self._rx_mw = np.ascontiguousarray(rx.T)
+        self._eff_dist_m = np.ascontiguousarray(np.where(ok, dist, np.inf).T)
+        gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
+        if gbs_dist.shape[1] > 0:
+            nearest = np.argmin(gbs_dist, axis=1)
+            self._gbs_dist_m = gbs_dist[np.arange(len(ue_xy)), nearest]
+            self._gbs_serving_mw = gbs_rx[np.arange(len(ue_xy)), nearest]
+        else:
+            self._gbs_dist_m = np.full(len(ue_xy), np.inf)
+            self._gbs_serving_mw = np.zeros(len(ue_xy))
+        self._gbs_total_mw = gbs_rx.sum(axis=1)
+        self._noise_mw = network.radio.noise_mw
+
+    @property
+    def n_candidates(self) -> int:
+        return self._rx_mw.shape[0]
+
+    def score(self, configs: ArrayLike, chunk_size: int = 4096) -> FloatArray:
+        """Sum rate (bit/s) of each configuration row of candidate indices → (K,)."""
+        idx = np.asarray(configs, dtype=np.intp)
+        out = np.empty(idx.shape[0])
+        for start in range(0, idx.shape[0], chunk_size):
+            out[start : start + chunk_size] = self._score_chunk(idx[start : start + chunk_size])
+        return out
+
+    def _score_chunk(self, idx: NDArray[np.intp]) -> FloatArray:
+        n_uav = idx.shape[1]
+        rx = self._rx_mw[idx[:, 0]]
+        dist = self._eff_dist_m[idx[:, 0]]
+        best_rx = rx.copy()
+        total_uav = rx.copy()
+        for j in range(1, n_uav):
+            rx_j = self._rx_mw[idx[:, j]]
+            dist_j = self._eff_dist_m[idx[:, j]]
+            closer = dist_j < dist
+            np.copyto(best_rx, rx_j, where=closer)
+            np.minimum(dist, dist_j, out=dist)
+            total_uav += rx_j
+        uav_serves = dist < self._gbs_dist_m  # strict: ties go to the GBS
+        serving = np.where(uav_serves, best_rx, self._gbs_serving_mw)
+        if self.network.radio.spectrum == "shared":
+            interference = total_uav + self._gbs_total_mw - serving
+        else:
+            interference = np.where(uav_serves, total_uav, self._gbs_total_mw) - serving
+        np.maximum(interference, 0.0, out=interference)
+        interference += self._noise_mw
+        np.divide(serving, interference, out=serving)
+        np.log1p(serving, out=serving)
+        return serving.sum(axis=1) * (self.network.radio.bandwidth_hz / np.log(2.0))
+
+
+def fading_gains(
+    seed: int, instant: int, n_ue: int, n_bs: int, model: Literal["rayleigh", "none"] = "rayleigh"
+) -> FloatArray | None:
+    """Small-scale power gains h ~ Exp(1) per (UE, BS) at an instant, or None for `none`.
+
+    Drawn from a generator keyed by (seed, instant), so every planner evaluated at instant t sees
+    the same channel whatever it evaluated before. Rayleigh fading of the amplitude means an
+    exponentially distributed power gain (numpy's `rayleigh` would return the amplitude).
+    """
+    if model == "none":
+        return None
+    if model != "rayleigh":
+        raise ValueError(f"unknown fading model {model!r}; known: rayleigh, none")
+    rng = np.random.default_rng([seed, instant, 0xFAD])
+    return rng.exponential(1.0, size=(n_ue, n_bs))
