@@ -1,0 +1,34 @@
+"""Fixtures for the MAVLink tests: free loopback ports and fake vehicles that always get closed."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Callable, Iterator
+
+import pytest
+from fake_vehicle import FakeConfig, FakeVehicle
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def udp_port() -> int:
+    return free_udp_port()
+
+
+@pytest.fixture
+def make_fake() -> Iterator[Callable[..., FakeVehicle]]:
+    fakes: list[FakeVehicle] = []
+
+    def make(port: int, **config: object) -> FakeVehicle:
+        fake = FakeVehicle(port, FakeConfig(**config))  # type: ignore[arg-type]
+        fakes.append(fake)
+        return fake
+
+    yield make
+    for fake in fakes:
+        fake.close()

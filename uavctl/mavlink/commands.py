@@ -1,0 +1,253 @@
+"""Vehicle commands (arm, modes, take-off, land, hold) and position setpoints.
+
+Every command is a COMMAND_LONG that waits for its COMMAND_ACK (`VehicleLink.command_long`:
+timeout, retries, `CommandRefusedError` naming the MAV_RESULT). Modes are named per flavour:
+
+- PX4: HEARTBEAT.custom_mode = main << 16 | sub << 24; MAV_CMD_DO_SET_MODE takes
+  param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main mode, param3 = sub mode.
+- ArduPilot Copter: custom_mode = mode number; DO_SET_MODE param2 = mode number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from uavctl.mavlink.connection import LinkError, VehicleLink
+from uavctl.mavlink.telemetry import Flavour
+
+# --- PX4 custom modes (px4_custom_mode.h) ------------------------------------------------------
+PX4_MAIN_MODE_POSCTL = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_SUB_MODE_AUTO_TAKEOFF = 2
+PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_SUB_MODE_AUTO_RTL = 5
+PX4_SUB_MODE_AUTO_LAND = 6
+PX4_MAIN_MODE_SHIFT = 16
+PX4_SUB_MODE_SHIFT = 24
+
+# --- ArduPilot Copter modes (mode.h) ------------------------------------------------------------
+ARDUCOPTER_MODE_GUIDED = 4
+ARDUCOPTER_MODE_LOITER = 5
+ARDUCOPTER_MODE_RTL = 6
+ARDUCOPTER_MODE_LAND = 9
+ARDUCOPTER_MODE_BRAKE = 17
+
+# COMPONENT_ARM_DISARM param1 values
+ARM = 1.0
+DISARM = 0.0
+
+# --- SET_POSITION_TARGET_LOCAL_NED type masks (a set bit means "ignore this field") ------------
+_IGNORE_VELOCITY = (
+    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+)
+_IGNORE_ACCELERATION = (
+    mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+)
+POSITION_YAW_MASK = (
+    _IGNORE_VELOCITY | _IGNORE_ACCELERATION | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+"""Position + yaw; velocity, acceleration and yaw rate ignored."""
+POSITION_ONLY_MASK = POSITION_YAW_MASK | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+"""Position only; the vehicle keeps its own heading."""
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """PX4's HEARTBEAT.custom_mode for a main/sub mode pair."""
+    return (main_mode << PX4_MAIN_MODE_SHIFT) | (sub_mode << PX4_SUB_MODE_SHIFT)
+
+
+class FlightMode(StrEnum):
+    """Flavour-independent modes the controller uses."""
+
+    POSITION = "position"  # follow position setpoints: PX4 OFFBOARD, ArduPilot GUIDED
+    HOLD = "hold"  # PX4 AUTO.LOITER (HOLD), ArduPilot LOITER
+    LAND = "land"
+    RTL = "rtl"
+    TAKEOFF = "takeoff"  # PX4 only (ArduPilot takes off in GUIDED with NAV_TAKEOFF)
+    BRAKE = "brake"  # ArduPilot only
+
+
+@dataclass(frozen=True)
+class ModeSetting:
+    """How to request a mode (DO_SET_MODE params) and how the heartbeat reports it."""
+
+    name: str
+    custom_mode: int  # HEARTBEAT.custom_mode when active
+    param2: float
+    param3: float = 0.0
+
+
+def _px4(name: str, main: int, sub: int = 0) -> ModeSetting:
+    return ModeSetting(name, px4_custom_mode(main, sub), float(main), float(sub))
+
+
+def _apm(name: str, number: int) -> ModeSetting:
+    return ModeSetting(name, number, float(number))
+
+
+MODES: dict[Flavour, dict[FlightMode, ModeSetting]] = {
+    Flavour.PX4: {
+        FlightMode.POSITION: _px4("OFFBOARD", PX4_MAIN_MODE_OFFBOARD),
+        FlightMode.HOLD: _px4("HOLD", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER),
+        FlightMode.LAND: _px4("LAND", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND),
+        FlightMode.RTL: _px4("RTL", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL),
+        FlightMode.TAKEOFF: _px4("TAKEOFF", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF),
+    },
+    Flavour.ARDUPILOT: {
+        FlightMode.POSITION: _apm("GUIDED", ARDUCOPTER_MODE_GUIDED),
+        FlightMode.HOLD: _apm("LOITER", ARDUCOPTER_MODE_LOITER),
+        FlightMode.LAND: _apm("LAND", ARDUCOPTER_MODE_LAND),
+        FlightMode.RTL: _apm("RTL", ARDUCOPTER_MODE_RTL),
+        FlightMode.BRAKE: _apm("BRAKE", ARDUCOPTER_MODE_BRAKE),
+    },
+}
+
+
+def mode_name(flavour: Flavour | None, custom_mode: int) -> str:
+    """Human-readable name of a HEARTBEAT custom_mode ("OFFBOARD", "GUIDED", ... or the number)."""
+    for setting in MODES.get(flavour, {}).values() if flavour is not None else ():
+        if setting.custom_mode == custom_mode:
+            return setting.name
+    return f"custom_mode={custom_mode}"
+
+
+def vehicle_flavour(link: VehicleLink, flavour: Flavour | None = None) -> Flavour:
+    """The given flavour, else the one the vehicle's HEARTBEAT autopilot field implies."""
+    if flavour is not None:
+        return flavour
+    reported = link.state().flavour
+    if reported is None:
+        raise LinkError(
+            f"vehicle {link.name}: flavour unknown (no PX4/ArduPilot HEARTBEAT yet); pass flavour="
+        )
+    return reported
+
+
+def mode_setting(flavour: Flavour, mode: FlightMode) -> ModeSetting:
+    try:
+        return MODES[flavour][mode]
+    except KeyError:
+        raise ValueError(f"mode {mode.value!r} does not exist for {flavour.value}") from None
+
+
+def in_mode(link: VehicleLink, mode: FlightMode, flavour: Flavour | None = None) -> bool:
+    """True if the vehicle's last HEARTBEAT reports `mode`."""
+    setting = mode_setting(vehicle_flavour(link, flavour), mode)
+    return link.state().custom_mode == setting.custom_mode
+
+
+def arm(link: VehicleLink, *, timeout_s: float = 1.0, attempts: int = 3) -> None:
+    link.command_long(
+        mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (ARM,), timeout_s=timeout_s, attempts=attempts
+    )
+
+
+def disarm(link: VehicleLink, *, timeout_s: float = 1.0, attempts: int = 3) -> None:
+    link.command_long(
+        mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (DISARM,), timeout_s=timeout_s, attempts=attempts
+    )
+
+
+def set_mode(
+    link: VehicleLink,
+    mode: FlightMode,
+    *,
+    flavour: Flavour | None = None,
+    timeout_s: float = 1.0,
+    attempts: int = 3,
+    confirm_timeout_s: float | None = None,
+) -> None:
+    """MAV_CMD_DO_SET_MODE with the flavour's custom mode; waits for the ACK.
+
+    With `confirm_timeout_s`, also waits until a HEARTBEAT reports the new mode.
+    """
+    setting = mode_setting(vehicle_flavour(link, flavour), mode)
+    link.command_long(
+        mavlink2.MAV_CMD_DO_SET_MODE,
+        (float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), setting.param2, setting.param3),
+        timeout_s=timeout_s,
+        attempts=attempts,
+    )
+    if confirm_timeout_s is not None:
+        link.wait_for(
+            lambda s: s.custom_mode == setting.custom_mode,
+            confirm_timeout_s,
+            f"HEARTBEAT in mode {setting.name}",
+        )
+
+
+def takeoff(
+    link: VehicleLink, altitude_m: float, *, timeout_s: float = 1.0, attempts: int = 3
+) -> None:
+    """MAV_CMD_NAV_TAKEOFF to `altitude_m` above home (param7; ArduPilot: relative altitude)."""
+    nan = math.nan  # NaN = "use current" for yaw/lat/lon per the MAVLink spec
+    link.command_long(
+        mavlink2.MAV_CMD_NAV_TAKEOFF,
+        (0.0, 0.0, 0.0, nan, nan, nan, altitude_m),
+        timeout_s=timeout_s,
+        attempts=attempts,
+    )
+
+
+def land(link: VehicleLink, *, timeout_s: float = 1.0, attempts: int = 3) -> None:
+    """MAV_CMD_NAV_LAND at the current position."""
+    nan = math.nan
+    link.command_long(
+        mavlink2.MAV_CMD_NAV_LAND,
+        (0.0, 0.0, 0.0, nan, nan, nan, nan),
+        timeout_s=timeout_s,
+        attempts=attempts,
+    )
+
+
+def hold(
+    link: VehicleLink, *, flavour: Flavour | None = None, timeout_s: float = 1.0, attempts: int = 3
+) -> None:
+    """Switch to the flavour's hold mode (PX4 HOLD, ArduPilot LOITER)."""
+    set_mode(link, FlightMode.HOLD, flavour=flavour, timeout_s=timeout_s, attempts=attempts)
+
+
+def send_position_target_local_ned(
+    link: VehicleLink,
+    north_m: float,
+    east_m: float,
+    down_m: float,
+    yaw_deg: float | None = None,
+) -> None:
+    """One SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) to the vehicle.
+
+    `yaw_deg` (0 = north, clockwise) selects POSITION_YAW_MASK; None selects POSITION_ONLY_MASK.
+    """
+    system_id = link.system_id
+    if system_id is None:
+        raise LinkError(f"vehicle at {link.url}: system id unknown (wait_heartbeat() first)")
+    mask = POSITION_ONLY_MASK if yaw_deg is None else POSITION_YAW_MASK
+    yaw_rad = 0.0 if yaw_deg is None else math.radians(yaw_deg)
+    msg = link.mav.set_position_target_local_ned_encode(
+        link.boot_time_ms(),
+        system_id,
+        mavlink2.MAV_COMP_ID_AUTOPILOT1,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        mask,
+        north_m,
+        east_m,
+        down_m,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        yaw_rad,
+        0.0,
+    )
+    link.send(msg)
