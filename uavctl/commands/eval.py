@@ -1,0 +1,70 @@
+"""`uavctl eval`: compare planners on a scenario without flight simulation."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--planner",
+        action="append",
+        dest="planners",
+        metavar="SPEC",
+        help="planner to run, repeatable: fixed, kmeans, exhaustive, off, dqn:PATH "
+        "(default: off fixed kmeans exhaustive, plus dqn:policies/paper-dqn when shipped)",
+    )
+    parser.add_argument(
+        "--instants", type=int, default=None, help="horizon in instants (default: the scenario's T)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="walk and fading seed (default: the scenario's seeds)",
+    )
+    parser.add_argument(
+        "--out", default="runs/eval", help="output directory (default: %(default)s)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def default_planners() -> list[str]:
+    specs = ["off", "fixed", "kmeans", "exhaustive"]
+    for bundle in ("policies/paper-dqn", "policies/dqn-grid"):
+        if (Path(bundle) / "policy.json").exists():
+            specs.append(f"dqn:{bundle}")
+    return specs
+
+
+def main(args: argparse.Namespace) -> int:
+    from uavctl.evaluation import run_evaluation, write_outputs
+    from uavctl.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"uavctl eval: {exc}", file=sys.stderr)
+        return 2
+    specs = args.planners or default_planners()
+    try:
+        result = run_evaluation(
+            scenario, specs, args.instants, args.seed, progress=not args.no_progress
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"uavctl eval: {exc}", file=sys.stderr)
+        return 2
+    paths = write_outputs(result, args.out)
+    print(f"scenario {scenario.name} ({scenario.content_hash[:12]}), {result.instants} instants")
+    for trace in result.traces:
+        print(
+            f"  {trace.label:>22}: mean sum rate {trace.mean_sum_rate_bps / 1e6:9.2f} Mbit/s, "
+            f"decision median {1e3 * float(sorted(trace.decision_s)[len(trace.decision_s) // 2]):8.3f} ms"
+        )
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
