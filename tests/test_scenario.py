@@ -94,11 +94,11 @@ def test_validation_errors_name_file_field_and_value(path, value, message):
 
 
 def test_file_level_errors(tmp_path):
-    with pytest.raises(ScenarioError, match="missing.toml: no such scenario file"):
+    with pytest.raises(ScenarioError, match=r"missing\.toml: no such scenario file"):
         load_scenario(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("name = [unclosed")
-    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: not valid TOML"):
         load_scenario(bad)
 
 

@@ -43,6 +43,8 @@ def default_planners() -> list[str]:
 
 
 def main(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from uavctl.evaluation import run_evaluation, write_outputs
     from uavctl.scenario import ScenarioError, load_scenario
 
@@ -62,9 +64,10 @@ def main(args: argparse.Namespace) -> int:
     paths = write_outputs(result, args.out)
     print(f"scenario {scenario.name} ({scenario.content_hash[:12]}), {result.instants} instants")
     for trace in result.traces:
+        median_ms = 1e3 * float(np.median(trace.decision_s))
         print(
             f"  {trace.label:>22}: mean sum rate {trace.mean_sum_rate_bps / 1e6:9.2f} Mbit/s, "
-            f"decision median {1e3 * float(sorted(trace.decision_s)[len(trace.decision_s) // 2]):8.3f} ms"
+            f"decision median {median_ms:8.3f} ms"
         )
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return 0
