@@ -1,0 +1,229 @@
+"""N simulated vehicles in one process, stepped together (lockstep) at a speed factor.
+
+Each control tick (1/120 s of sim time) every vehicle reads its socket, runs its autopilot and
+physics, and sends the telemetry that is due. With ``speed`` X > 0 the loop paces itself to X sim
+seconds per wall second (falling behind is reported, never caught up in a burst); ``speed`` 0 runs
+as fast as the CPU allows. Tests drive ``step()`` / ``run_for()`` directly, in sim time.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TextIO
+
+from flight_sim.autopilot import Autopilot
+from flight_sim.mavlink_endpoint import EndpointConfig, Fence, MavlinkVehicle, Params
+from flight_sim.modes import Flavour
+from flight_sim.vehicle import CONTROL_DT_S, Geodetic, Vehicle, Wind
+
+DEFAULT_BASE_PORT = 14540
+DEFAULT_BIND_PORT = 14580
+DEFAULT_SPACING_M = 10.0
+# Sockets are read every POLL_EVERY_TICKS ticks (60 Hz sim time).
+POLL_EVERY_TICKS = 2
+MAX_LAG_S = 0.5
+
+
+@dataclass
+class SimConfig:
+    """Everything ``uavctl sim`` / ``python -m flight_sim`` can set."""
+
+    vehicles: int = 1
+    speed: float = 1.0
+    homes: list[Geodetic] = field(default_factory=lambda: [Geodetic(47.397742, 8.545594, 488.0)])
+    spacing_m: float = DEFAULT_SPACING_M
+    airborne_alt_m: float | None = None
+    wind: Wind = field(default_factory=Wind)
+    flavour: Flavour = Flavour.PX4
+    signing_key: bytes | None = None
+    target_host: str = "127.0.0.1"
+    base_port: int = DEFAULT_BASE_PORT  # 0: no default destination (reply to senders only)
+    bind_port: int = DEFAULT_BIND_PORT  # 0: ephemeral ports
+    gcs_port: int | None = None
+    fence_origin: tuple[float, float] | None = None  # lat_deg, lon_deg of the south-west corner
+    fence_size_m: tuple[float, float] | None = None  # east_m, north_m
+    alt_band_m: tuple[float, float] | None = None  # min, max above home
+    offboard_timeout_s: float = 1.0
+    gcs_timeout_s: float = 5.0
+    gcs_loss_action: int = 1
+    takeoff_alt_m: float = 2.5
+    seed: int = 1
+
+
+def vehicle_homes(config: SimConfig) -> list[Geodetic]:
+    """One home per vehicle: the given ones, or a grid around a single home.
+
+    Grid: ``ceil(sqrt(N))`` columns; vehicle k (1-based) sits ``(k-1) // cols * spacing`` m north
+    and ``(k-1) % cols * spacing`` m east of the given home, at the same altitude."""
+    n = config.vehicles
+    if len(config.homes) == n:
+        return list(config.homes)
+    if len(config.homes) != 1:
+        raise ValueError(
+            f"--home given {len(config.homes)} times for {n} vehicles: give it once or once per "
+            "vehicle"
+        )
+    from flight_sim.geodesy import LocalFrame
+
+    base = config.homes[0]
+    frame = LocalFrame(base.lat_deg, base.lon_deg, base.alt_m)
+    cols = max(1, math.ceil(math.sqrt(n)))
+    homes = []
+    for i in range(n):
+        lat_deg, lon_deg, _ = frame.geodetic_from_ned(
+            (i // cols) * config.spacing_m, (i % cols) * config.spacing_m, 0.0
+        )
+        homes.append(Geodetic(lat_deg, lon_deg, base.alt_m))
+    return homes
+
+
+def _fence_for(config: SimConfig, vehicle: Vehicle) -> Fence | None:
+    if config.fence_origin is None and config.alt_band_m is None:
+        return None
+    north_min = east_min = -math.inf
+    north_max = east_max = math.inf
+    if config.fence_origin is not None:
+        size_east_m, size_north_m = config.fence_size_m or (0.0, 0.0)
+        north_min, east_min, _ = vehicle.frame.ned_from_geodetic(
+            config.fence_origin[0], config.fence_origin[1], vehicle.home.alt_m
+        )
+        north_max, east_max = north_min + size_north_m, east_min + size_east_m
+    alt_min, alt_max = config.alt_band_m or (-math.inf, math.inf)
+    return Fence(north_min, north_max, east_min, east_max, alt_min, alt_max)
+
+
+class Runner:
+    """Owns the vehicles and their endpoints; ``close()`` releases the sockets."""
+
+    def __init__(self, config: SimConfig) -> None:
+        if config.vehicles < 1:
+            raise ValueError(f"--vehicles must be at least 1, got {config.vehicles}")
+        self.config = config
+        self.vehicles: list[MavlinkVehicle] = []
+        try:
+            for i, home in enumerate(vehicle_homes(config)):
+                self.vehicles.append(self._make_vehicle(i + 1, home))
+        except BaseException:
+            self.close()
+            raise
+        self.sim_time_s = 0.0
+        self._tick = 0
+        self._socks = [v.sock for v in self.vehicles]
+        self._by_fd = {v.fileno(): v for v in self.vehicles}
+
+    def _make_vehicle(self, system_id: int, home: Geodetic) -> MavlinkVehicle:
+        c = self.config
+        vehicle = Vehicle(
+            home, airborne_alt_m=c.airborne_alt_m, wind=c.wind, seed=c.seed + system_id - 1
+        )
+        targets: list[tuple[str, int]] = []
+        if c.base_port:
+            targets.append((c.target_host, c.base_port + system_id - 1))
+        if c.gcs_port:
+            targets.append((c.target_host, c.gcs_port))
+        endpoint = EndpointConfig(
+            system_id=system_id,
+            bind_port=c.bind_port + system_id - 1 if c.bind_port else 0,
+            targets=targets,
+            flavour=c.flavour,
+            signing_key=c.signing_key,
+            fence=_fence_for(c, vehicle),
+        )
+        params = Params(
+            takeoff_alt_m=c.takeoff_alt_m,
+            offboard_loss_timeout_s=c.offboard_timeout_s,
+            gcs_loss_timeout_s=c.gcs_timeout_s,
+            gcs_loss_action=c.gcs_loss_action,
+        )
+        return MavlinkVehicle(vehicle, endpoint, Autopilot(), params)
+
+    def close(self) -> None:
+        for v in self.vehicles:
+            v.close()
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def poll_inputs(self) -> None:
+        for v in self.vehicles:
+            v.poll_input()
+
+    def step(self) -> None:
+        """One lockstep tick of every vehicle."""
+        if self._tick % POLL_EVERY_TICKS == 0:
+            self.poll_inputs()
+        self._tick += 1
+        for v in self.vehicles:
+            v.step()
+        self.sim_time_s += CONTROL_DT_S
+
+    def run_for(self, sim_seconds: float, until: Callable[[], bool] | None = None) -> bool:
+        """Step unpaced for up to ``sim_seconds``; stop early (returning True) when ``until()``."""
+        for _ in range(round(sim_seconds / CONTROL_DT_S)):
+            self.step()
+            if until is not None and until():
+                return True
+        return until is None
+
+    def _wait(self, seconds: float) -> None:
+        """Sleep, but read any datagram that arrives meanwhile."""
+        ready, _, _ = select.select(self._socks, [], [], seconds)
+        for sock in ready:
+            self._by_fd[sock.fileno()].poll_input()
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        stop: threading.Event | None = None,
+        on_ready: Callable[[], None] | None = None,
+        status_interval_s: float = 0.0,
+        status_out: TextIO = sys.stderr,
+    ) -> None:
+        """Run paced at ``config.speed`` until ``duration_s`` sim seconds or ``stop`` is set."""
+        speed = self.config.speed
+        self.step()
+        if on_ready is not None:
+            on_ready()
+        wall0 = time.monotonic()
+        sim0 = self.sim_time_s
+        next_status = wall0 + status_interval_s
+        status_wall0, status_sim0 = wall0, sim0
+        while (stop is None or not stop.is_set()) and (
+            duration_s is None or self.sim_time_s < duration_s - 1e-9
+        ):
+            self.step()
+            now = time.monotonic()
+            if speed > 0.0:
+                ahead_s = wall0 + (self.sim_time_s - sim0) / speed - now
+                if ahead_s > 0.002:
+                    self._wait(ahead_s)
+                elif ahead_s < -MAX_LAG_S:
+                    wall0, sim0 = now, self.sim_time_s  # fell behind: re-anchor, no burst
+            if status_interval_s > 0.0 and now >= next_status:
+                rate = (self.sim_time_s - status_sim0) / max(now - status_wall0, 1e-9)
+                status_wall0, status_sim0 = now, self.sim_time_s
+                next_status = now + status_interval_s
+                self.print_status(rate, status_out)
+
+    def print_status(self, rate: float, out: TextIO) -> None:
+        for v in self.vehicles:
+            s = v.vehicle.state
+            c = v.counters
+            print(
+                f"sim {self.sim_time_s:8.1f}s x{rate:6.1f} | sys {v.system_id:3d} "
+                f"{v.mode.value:8s} {'ARMED' if v.autopilot.armed else 'disarmed':8s} "
+                f"N {s.north_m:8.1f} E {s.east_m:8.1f} alt {-s.down_m:6.1f} m "
+                f"| rx {c.messages} dropped {c.malformed + c.bad_signature + c.wrong_target}"
+                f"{' FAILED' if v.failed else ''}",
+                file=out,
+            )
+        out.flush()
