@@ -14,6 +14,7 @@ import sys
 # inside main(), so building the parser stays fast.
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("uavctl.commands.eval", "compare planners on a scenario (no flight simulation)"),
+    "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),
 }
 
 
