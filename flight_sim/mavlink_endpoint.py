@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import math
 import socket
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -886,7 +887,7 @@ class MavlinkVehicle:
             param_type = M.MAV_PARAM_TYPE_INT32
             if self.flavour is Flavour.PX4:
                 # PX4 sends integer parameters bytewise in the float field.
-                value = mavutil.mavlink.MAVLink_param_union(int(value), param_type).param_float
+                value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         else:
             param_type = M.MAV_PARAM_TYPE_REAL32
         self._send(
@@ -897,7 +898,7 @@ class MavlinkVehicle:
 
     def _decode_param_value(self, spec: _ParamSpec, value: float, param_type: int) -> float:
         if spec.is_int and self.flavour is Flavour.PX4 and param_type == M.MAV_PARAM_TYPE_INT32:
-            return float(mavutil.mavlink.MAVLink_param_union(value, param_type).param_int32)
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
         return value
 
     def _handle_param_read(self, msg: mavlink2.MAVLink_message) -> None:
