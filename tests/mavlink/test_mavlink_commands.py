@@ -64,11 +64,11 @@ def test_unacked_command_retries_then_times_out(udp_port: int, make_fake) -> Non
 
 
 def test_in_progress_then_accepted(udp_port: int, make_fake) -> None:
-    make_fake(udp_port, in_progress_first={mavlink2.MAV_CMD_COMPONENT_ARM_DISARM})
+    fake = make_fake(udp_port, in_progress_first={mavlink2.MAV_CMD_COMPONENT_ARM_DISARM})
     with _open(udp_port) as link:
-        ack = arm(link)
+        arm(link)  # IN_PROGRESS first: keeps waiting, returns on the ACCEPTED that follows
         link.wait_for(lambda s: s.armed, 3, "armed heartbeat")
-    assert ack is None  # arm() returns None; reaching here means ACCEPTED followed IN_PROGRESS
+    assert len(fake.commands_named(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)) == 1  # no re-send
 
 
 def test_px4_offboard_refused_without_setpoints(udp_port: int, make_fake) -> None:
