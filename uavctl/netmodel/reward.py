@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uavctl.netmodel.network import Network, sum_rate_batch
+
 REWARD_RISE = 1.0
 REWARD_SAME = -0.2
 REWARD_FALL = -1.0
@@ -25,3 +27,26 @@ def paper_reward(
         REWARD_RISE,
         np.where(change < -rel_tolerance, REWARD_FALL, REWARD_SAME),
     )
+
+
+def sequential_rewards(
+    network: Network,
+    ue_xy_m: ArrayLike,
+    before_xy_m: ArrayLike,
+    after_xy_m: ArrayLike,
+    fading: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-UAV paper rewards when the UAVs move one after another on one UE snapshot.
+
+    UAV j's reward compares the sum rate with UAVs 0..j−1 already at `after` and j..M−1 still at
+    `before`, against the same with UAV j moved too. Returns (rewards (M,), sum rates (M+1,)):
+    the sum rate before any move, then after each UAV's move.
+    """
+    before = np.asarray(before_xy_m, dtype=np.float64)
+    after = np.asarray(after_xy_m, dtype=np.float64)
+    n_uav = before.shape[0]
+    stages = np.repeat(before[None], n_uav + 1, axis=0)
+    for j in range(n_uav):
+        stages[j + 1 :, j] = after[j]
+    rates = sum_rate_batch(network, ue_xy_m, stages, fading)
+    return paper_reward(rates[:-1], rates[1:]), rates
