@@ -29,6 +29,9 @@ MIX_PITCH = (1.0, -1.0, 1.0, -1.0)
 MIX_YAW = (1.0, 1.0, -1.0, -1.0)
 BRAKE_FRACTION = 0.6
 INTEGRATE_BELOW_MPS = 1.0
+# Commanded upward specific force stays within [0.2 g, 2 g].
+_LIFT_MIN_MPS2 = 0.2 * GRAVITY_MPS2
+_LIFT_MAX_MPS2 = 2.0 * GRAVITY_MPS2
 
 
 @dataclass(slots=True)
@@ -129,12 +132,17 @@ class PositionController:
     def compute(
         self, dt: float, state: VehicleState, target: Target
     ) -> tuple[float, float, float, float]:
+        # Hot path (every vehicle, every tick): locals and inline clamps instead of attribute
+        # look-ups and _clamp() calls; the arithmetic is the same as the cascade described above.
         g = self.gains
         integ = self._i
+        north_t = target.north_m
+        east_t = target.east_m
+        down_t = target.down_m
         # Position -> velocity command (P, limited; vertical limits differ up and down).
-        if target.north_m is not None and target.east_m is not None:
-            err_n = target.north_m - state.north_m
-            err_e = target.east_m - state.east_m
+        if north_t is not None and east_t is not None:
+            err_n = north_t - state.north_m
+            err_e = east_t - state.east_m
             dist_m = math.hypot(err_n, err_e)
             # P near the target; further out no faster than braking at BRAKE_FRACTION of the
             # acceleration limit allows, so long hops arrive without overshoot.
@@ -148,100 +156,120 @@ class PositionController:
             vn_cmd = target.v_north_mps
             ve_cmd = target.v_east_mps
         speed_h = math.hypot(vn_cmd, ve_cmd)
-        if speed_h > g.max_speed_h_mps:
-            scale = g.max_speed_h_mps / speed_h
+        max_speed_h = g.max_speed_h_mps
+        if speed_h > max_speed_h:
+            scale = max_speed_h / speed_h
             vn_cmd *= scale
             ve_cmd *= scale
-        if target.down_m is not None:
-            vd_cmd = g.pos_p_v * (target.down_m - state.down_m) + target.v_down_mps
+        if down_t is not None:
+            vd_cmd = g.pos_p_v * (down_t - state.down_m) + target.v_down_mps
         else:
             vd_cmd = target.v_down_mps
-        vd_cmd = _clamp(vd_cmd, -g.max_speed_up_mps, g.max_speed_down_mps)
+        if vd_cmd < -g.max_speed_up_mps:
+            vd_cmd = -g.max_speed_up_mps
+        elif vd_cmd > g.max_speed_down_mps:
+            vd_cmd = g.max_speed_down_mps
 
         # Velocity -> acceleration (PI, the integrators absorb wind and hover-throttle error).
         en = vn_cmd - state.v_north_mps
         ee = ve_cmd - state.v_east_mps
         ed = vd_cmd - state.v_down_mps
-        an = g.vel_p_h * en + integ.v_north
-        ae = g.vel_p_h * ee + integ.v_east
+        vel_p_h = g.vel_p_h
+        an = vel_p_h * en + integ.v_north
+        ae = vel_p_h * ee + integ.v_east
         ad = g.vel_p_v * ed + integ.v_down
         acc_h = math.hypot(an, ae)
-        max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(math.radians(g.max_tilt_deg)))
-        saturated_h = acc_h > max_acc_h
-        if saturated_h:
+        max_tilt_rad = math.radians(g.max_tilt_deg)
+        max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(max_tilt_rad))
+        if acc_h > max_acc_h:
             scale = max_acc_h / acc_h
             an *= scale
             ae *= scale
-        elif abs(en) < INTEGRATE_BELOW_MPS and abs(ee) < INTEGRATE_BELOW_MPS:
+        elif -INTEGRATE_BELOW_MPS < en < INTEGRATE_BELOW_MPS and (
+            -INTEGRATE_BELOW_MPS < ee < INTEGRATE_BELOW_MPS
+        ):
             # Integrate only near the commanded velocity: during a hop's acceleration the
             # integrator would otherwise wind up and overshoot the arrival.
-            integ.v_north = _clamp(integ.v_north + g.vel_i_h * en * dt, -3.0, 3.0)
-            integ.v_east = _clamp(integ.v_east + g.vel_i_h * ee * dt, -3.0, 3.0)
+            k = g.vel_i_h * dt
+            integ.v_north = _clamp(integ.v_north + k * en, -3.0, 3.0)
+            integ.v_east = _clamp(integ.v_east + k * ee, -3.0, 3.0)
         # Upward specific force needed; never ask for less than a little positive thrust.
         lift_mps2 = GRAVITY_MPS2 - ad
-        if 0.2 * GRAVITY_MPS2 < lift_mps2 < 2.0 * GRAVITY_MPS2:
+        if _LIFT_MIN_MPS2 < lift_mps2 < _LIFT_MAX_MPS2:
             integ.v_down = _clamp(integ.v_down + g.vel_i_v * ed * dt, -5.0, 5.0)
-        lift_mps2 = _clamp(lift_mps2, 0.2 * GRAVITY_MPS2, 2.0 * GRAVITY_MPS2)
+        elif lift_mps2 <= _LIFT_MIN_MPS2:
+            lift_mps2 = _LIFT_MIN_MPS2
+        else:
+            lift_mps2 = _LIFT_MAX_MPS2
 
         # Acceleration -> attitude, in the heading frame.
-        cos_y = math.cos(state.yaw_rad)
-        sin_y = math.sin(state.yaw_rad)
+        yaw = state.yaw_rad
+        cos_y = math.cos(yaw)
+        sin_y = math.sin(yaw)
         a_fwd = an * cos_y + ae * sin_y
         a_right = -an * sin_y + ae * cos_y
-        max_tilt_rad = math.radians(g.max_tilt_deg)
-        pitch_cmd = _clamp(-math.atan2(a_fwd, lift_mps2), -max_tilt_rad, max_tilt_rad)
-        roll_cmd = _clamp(
-            math.atan2(a_right * math.cos(pitch_cmd), lift_mps2), -max_tilt_rad, max_tilt_rad
-        )
+        pitch_cmd = -math.atan2(a_fwd, lift_mps2)
+        if pitch_cmd < -max_tilt_rad:
+            pitch_cmd = -max_tilt_rad
+        elif pitch_cmd > max_tilt_rad:
+            pitch_cmd = max_tilt_rad
+        roll_cmd = math.atan2(a_right * math.cos(pitch_cmd), lift_mps2)
+        if roll_cmd < -max_tilt_rad:
+            roll_cmd = -max_tilt_rad
+        elif roll_cmd > max_tilt_rad:
+            roll_cmd = max_tilt_rad
         if target.yaw_rate_rps is not None:
             yaw_rate_cmd = target.yaw_rate_rps
         elif target.yaw_rad is not None:
-            yaw_rate_cmd = g.yaw_p * wrap_pi(target.yaw_rad - state.yaw_rad)
+            yaw_rate_cmd = g.yaw_p * wrap_pi(target.yaw_rad - yaw)
         else:
             yaw_rate_cmd = 0.0
-        yaw_rate_cmd = _clamp(yaw_rate_cmd, -g.max_yaw_rate_rps, g.max_yaw_rate_rps)
+        max_yaw_rate = g.max_yaw_rate_rps
+        if yaw_rate_cmd < -max_yaw_rate:
+            yaw_rate_cmd = -max_yaw_rate
+        elif yaw_rate_cmd > max_yaw_rate:
+            yaw_rate_cmd = max_yaw_rate
 
-        # Attitude -> body rates.
-        p_cmd = g.att_p * (roll_cmd - state.roll_rad)
-        q_cmd = g.att_p * (pitch_cmd - state.pitch_rad)
-        r_cmd = yaw_rate_cmd
-
-        # Rates -> torque commands (PID on roll/pitch, PI on yaw).
-        ep = p_cmd - state.roll_rate_rps
-        eq = q_cmd - state.pitch_rate_rps
-        er = r_cmd - state.yaw_rate_rps
+        # Attitude -> body rates; rates -> torque commands (PID on roll/pitch, PI on yaw).
+        roll = state.roll_rad
+        pitch = state.pitch_rad
+        att_p = g.att_p
+        ep = att_p * (roll_cmd - roll) - state.roll_rate_rps
+        eq = att_p * (pitch_cmd - pitch) - state.pitch_rate_rps
+        er = yaw_rate_cmd - state.yaw_rate_rps
         inv_dt = 1.0 / dt if dt > 0.0 else 0.0
-        roll_u = (
-            g.rate_p_rp * ep
-            + integ.roll_rate
-            + g.rate_d_rp * (ep - integ.roll_rate_err_prev) * inv_dt
-        )
-        pitch_u = (
-            g.rate_p_rp * eq
-            + integ.pitch_rate
-            + g.rate_d_rp * (eq - integ.pitch_rate_err_prev) * inv_dt
-        )
+        rate_p = g.rate_p_rp
+        rate_d = g.rate_d_rp * inv_dt
+        roll_u = rate_p * ep + integ.roll_rate + rate_d * (ep - integ.roll_rate_err_prev)
+        pitch_u = rate_p * eq + integ.pitch_rate + rate_d * (eq - integ.pitch_rate_err_prev)
         yaw_u = g.rate_p_yaw * er + integ.yaw_rate
         integ.roll_rate_err_prev = ep
         integ.pitch_rate_err_prev = eq
-        integ.roll_rate = _clamp(integ.roll_rate + g.rate_i_rp * ep * dt, -0.05, 0.05)
-        integ.pitch_rate = _clamp(integ.pitch_rate + g.rate_i_rp * eq * dt, -0.05, 0.05)
+        k_rp = g.rate_i_rp * dt
+        integ.roll_rate = _clamp(integ.roll_rate + k_rp * ep, -0.05, 0.05)
+        integ.pitch_rate = _clamp(integ.pitch_rate + k_rp * eq, -0.05, 0.05)
         integ.yaw_rate = _clamp(integ.yaw_rate + g.rate_i_yaw * er * dt, -0.05, 0.05)
-        roll_u = _clamp(roll_u, -0.2, 0.2)
-        pitch_u = _clamp(pitch_u, -0.2, 0.2)
-        yaw_u = _clamp(yaw_u, -0.1, 0.1)
+        roll_u = -0.2 if roll_u < -0.2 else 0.2 if roll_u > 0.2 else roll_u
+        pitch_u = -0.2 if pitch_u < -0.2 else 0.2 if pitch_u > 0.2 else pitch_u
+        yaw_u = -0.1 if yaw_u < -0.1 else 0.1 if yaw_u > 0.1 else yaw_u
 
         # Thrust: motor thrust grows about with throttle squared, so invert that about hover.
-        tilt_cos = max(math.cos(state.roll_rad) * math.cos(state.pitch_rad), 0.5)
+        tilt_cos = math.cos(roll) * math.cos(pitch)
+        if tilt_cos < 0.5:
+            tilt_cos = 0.5
         collective = g.hover_throttle * math.sqrt(lift_mps2 / (GRAVITY_MPS2 * tilt_cos))
         # Keep room for the torque commands inside [0, 1] (attitude before altitude).
         headroom = abs(roll_u) + abs(pitch_u) + abs(yaw_u)
         collective = _clamp(collective, headroom, 1.0 - headroom)
+        fr = collective - roll_u + pitch_u + yaw_u
+        al = collective + roll_u - pitch_u + yaw_u
+        fl = collective + roll_u + pitch_u - yaw_u
+        ar = collective - roll_u - pitch_u - yaw_u
         return (
-            _clamp(collective - roll_u + pitch_u + yaw_u, 0.0, 1.0),
-            _clamp(collective + roll_u - pitch_u + yaw_u, 0.0, 1.0),
-            _clamp(collective + roll_u + pitch_u - yaw_u, 0.0, 1.0),
-            _clamp(collective - roll_u - pitch_u - yaw_u, 0.0, 1.0),
+            0.0 if fr < 0.0 else 1.0 if fr > 1.0 else fr,
+            0.0 if al < 0.0 else 1.0 if al > 1.0 else al,
+            0.0 if fl < 0.0 else 1.0 if fl > 1.0 else fl,
+            0.0 if ar < 0.0 else 1.0 if ar > 1.0 else ar,
         )
 
 

@@ -27,6 +27,7 @@ ON_GROUND_MARGIN_M = 0.03
 # Propellers are spun up for this long with the state frozen before an airborne start.
 SPIN_UP_S = 1.0
 SPIN_UP_THROTTLE = 0.414
+M_PER_FT = props.M_PER_FT
 
 
 class VehicleFaultError(RuntimeError):
@@ -110,6 +111,7 @@ class Vehicle:
         if not fdm.run_ic():
             raise RuntimeError("JSBSim run_ic failed")
         self.set_wind(wind or Wind())
+        self._bind_nodes()
         self.sim_time_s = 0.0
         self.airborne_start = airborne_alt_m is not None and airborne_alt_m > 0.0
         if self.airborne_start:
@@ -121,6 +123,46 @@ class Vehicle:
         self.alt_m = home.alt_m
         self.height_agl_m = 0.0
         self.read_state()
+
+    def _bind_nodes(self) -> None:
+        """Look the per-tick properties up once: a cached ``FGPropertyNode`` reads and writes in
+        ~0.03 us, ``fdm[name]`` parses the path every time (~0.45 us per write)."""
+        pm = self.fdm.get_property_manager()
+
+        def node(name: str) -> jsbsim.FGPropertyNode:
+            found = pm.get_node(name, False)
+            if found is None:
+                raise RuntimeError(f"JSBSim property {name!r} not found")
+            return found
+
+        self._set_motor = tuple(
+            node(name).set_double_value
+            for name in (
+                props.MOTOR_FR_EXT_ND,
+                props.MOTOR_AL_EXT_ND,
+                props.MOTOR_FL_EXT_ND,
+                props.MOTOR_AR_EXT_ND,
+            )
+        )
+        # Bound getters in the order read_state() unpacks them.
+        self._getters = tuple(
+            node(name).get_double_value
+            for name in (
+                props.LAT_GEOD_DEG,
+                props.LON_DEG,
+                props.H_SL_FT,
+                props.H_AGL_FT,
+                props.V_NORTH_FPS,
+                props.V_EAST_FPS,
+                props.V_DOWN_FPS,
+                props.PHI_RAD,
+                props.THETA_RAD,
+                props.PSI_RAD,
+                props.P_RAD_SEC,
+                props.Q_RAD_SEC,
+                props.R_RAD_SEC,
+            )
+        )
 
     def set_wind(self, wind: Wind) -> None:
         fdm = self.fdm
@@ -153,11 +195,12 @@ class Vehicle:
     def step(self) -> VehicleState:
         """Advance one control tick and return the new state."""
         fdm = self.fdm
+        set_fr, set_al, set_fl, set_ar = self._set_motor
         fr, al, fl, ar = self._motors
-        fdm[props.MOTOR_FR_EXT_ND] = fr
-        fdm[props.MOTOR_AL_EXT_ND] = al
-        fdm[props.MOTOR_FL_EXT_ND] = fl
-        fdm[props.MOTOR_AR_EXT_ND] = ar
+        set_fr(fr)
+        set_al(al)
+        set_fl(fl)
+        set_ar(ar)
         near_ground = self.height_agl_m < GROUND_ZONE_M
         if near_ground != self._dt_near_ground:
             fdm.set_dt(CONTROL_DT_S / GROUND_SUBSTEPS if near_ground else CONTROL_DT_S)
@@ -171,27 +214,41 @@ class Vehicle:
         return self.read_state()
 
     def read_state(self) -> VehicleState:
-        fdm = self.fdm
-        lat_deg = fdm[props.LAT_GEOD_DEG]
-        lon_deg = fdm[props.LON_DEG]
-        alt_m = fdm[props.H_SL_FT] * props.M_PER_FT
-        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+        (
+            g_lat,
+            g_lon,
+            g_h_sl,
+            g_h_agl,
+            g_vn,
+            g_ve,
+            g_vd,
+            g_phi,
+            g_theta,
+            g_psi,
+            g_p,
+            g_q,
+            g_r,
+        ) = self._getters
+        lat_deg = g_lat()
+        lon_deg = g_lon()
+        alt_m = g_h_sl() * M_PER_FT
+        # One finiteness test for all three: a NaN or inf anywhere makes the sum non-finite.
+        if not math.isfinite(lat_deg + lon_deg + alt_m):
             raise VehicleFaultError("JSBSim state is no longer finite")
         self.lat_deg, self.lon_deg, self.alt_m = lat_deg, lon_deg, alt_m
-        self.height_agl_m = fdm[props.H_AGL_FT] * props.M_PER_FT - CG_HEIGHT_M
-        north_m, east_m, down_m = self.frame.ned_from_geodetic(lat_deg, lon_deg, alt_m)
+        self.height_agl_m = height_agl_m = g_h_agl() * M_PER_FT - CG_HEIGHT_M
         s = self.state
-        s.north_m, s.east_m, s.down_m = north_m, east_m, down_m
-        s.v_north_mps = fdm[props.V_NORTH_FPS] * props.M_PER_FT
-        s.v_east_mps = fdm[props.V_EAST_FPS] * props.M_PER_FT
-        s.v_down_mps = fdm[props.V_DOWN_FPS] * props.M_PER_FT
-        s.roll_rad = fdm[props.PHI_RAD]
-        s.pitch_rad = fdm[props.THETA_RAD]
-        s.yaw_rad = fdm[props.PSI_RAD]
-        s.roll_rate_rps = fdm[props.P_RAD_SEC]
-        s.pitch_rate_rps = fdm[props.Q_RAD_SEC]
-        s.yaw_rate_rps = fdm[props.R_RAD_SEC]
-        s.on_ground = self.height_agl_m < ON_GROUND_MARGIN_M
+        s.north_m, s.east_m, s.down_m = self.frame.ned_from_geodetic(lat_deg, lon_deg, alt_m)
+        s.v_north_mps = g_vn() * M_PER_FT
+        s.v_east_mps = g_ve() * M_PER_FT
+        s.v_down_mps = g_vd() * M_PER_FT
+        s.roll_rad = g_phi()
+        s.pitch_rad = g_theta()
+        s.yaw_rad = g_psi()
+        s.roll_rate_rps = g_p()
+        s.pitch_rate_rps = g_q()
+        s.yaw_rate_rps = g_r()
+        s.on_ground = height_agl_m < ON_GROUND_MARGIN_M
         if not math.isfinite(s.roll_rad + s.pitch_rad + s.v_down_mps):
             raise VehicleFaultError("JSBSim state is no longer finite")
         return s
