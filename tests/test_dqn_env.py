@@ -1,0 +1,86 @@
+"""Training environment: API checkers, agreement with the network model, reward semantics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uavctl.netmodel.network import sum_rate
+from uavctl.netmodel.reward import REWARD_SAME, paper_reward
+from uavctl.policy import ObservationSpec
+from uavctl.scenario import load_scenario
+from uavctl.train.env import BatchedMovementEnv, UAVParallelEnv, make_round_robin_env
+from uavctl.train.reference import initial_positions
+
+SMALL = "scenarios/small.toml"
+
+
+@pytest.fixture(scope="module")
+def small():
+    sc = load_scenario(SMALL)
+    return sc, initial_positions(sc)
+
+
+def test_parallel_api(small) -> None:
+    pytest.importorskip("pettingzoo")
+    from pettingzoo.test import parallel_api_test
+
+    sc, init = small
+    for encoding in ("xy", "grid"):
+        env = UAVParallelEnv(sc, init, encoding=encoding, grid_cells=4, instants=12)
+        parallel_api_test(env, num_cycles=40)
+
+
+def test_round_robin_gymnasium_api(small) -> None:
+    pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    sc, init = small
+    env = make_round_robin_env(sc, init, encoding="grid", grid_cells=4, instants=10)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=3)
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, info = env.step(env.action_space.sample())
+        steps += 1
+        done = term or trunc
+    assert steps == 10 * sc.n_uavs and "sum_rate_bps" in info
+
+
+def test_batched_env_matches_network_model(small) -> None:
+    sc, init = small
+    spec = ObservationSpec.for_scenario("grid", 1, sc, 4)
+    env = BatchedMovementEnv(sc, 3, spec, init, instants=8)
+    env.reset([11, 12, 13])
+    rng = np.random.default_rng(0)
+    net = sc.network()
+    for t in range(8):
+        ue = env.ue_traj_m[:, t].copy()
+        before = env.uav_xy_m.copy()
+        actions = rng.integers(0, 5, (3, sc.n_uavs))
+        _, rewards, rates, done = env.step(actions)
+        for e in range(3):
+            # the reported sum rate is the network model's, on the instant's snapshot
+            assert rates[e] == pytest.approx(sum_rate(net, ue[e], env.uav_xy_m[e]), rel=1e-12)
+            # agent j's reward is the change its own move caused, after agents < j moved
+            pos = before[e].copy()
+            prev = sum_rate(net, ue[e], pos)
+            for j in range(sc.n_uavs):
+                pos[j] = env.uav_xy_m[e, j]
+                cur = sum_rate(net, ue[e], pos)
+                assert rewards[e, j] == paper_reward(prev, cur)
+                prev = cur
+        assert np.all(env.uav_xy_m >= 0) and np.all(env.uav_xy_m <= sc.width_m)
+        assert done == (t == 7)
+
+
+def test_stay_scores_same_and_walks_reproduce(small) -> None:
+    sc, init = small
+    spec = ObservationSpec.for_scenario("xy", 1, sc)
+    env = BatchedMovementEnv(sc, 2, spec, init, instants=5)
+    env.reset([5, 5])
+    _, rewards, _, _ = env.step(np.full((2, sc.n_uavs), 4))
+    assert np.all(rewards == REWARD_SAME)
+    assert np.array_equal(env.ue_traj_m[0], env.ue_traj_m[1])
+    # walk seed w is exactly Scenario.ue_trajectory(walk_seed=w)
+    np.testing.assert_array_equal(env.ue_traj_m[0], sc.ue_trajectory(5, 5))

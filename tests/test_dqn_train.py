@@ -1,0 +1,197 @@
+"""Short DQN training runs on scenarios/small.toml: learning, resume, export, planner, eval."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from uavctl.planners import make_planner, planning_context  # noqa: E402
+from uavctl.policy import load_bundle  # noqa: E402
+from uavctl.scenario import load_scenario  # noqa: E402
+from uavctl.train.dqn import make_args, train  # noqa: E402
+from uavctl.train.evaluate import run_trace  # noqa: E402
+from uavctl.train.export import export_checkpoint  # noqa: E402
+from uavctl.train.reference import initial_positions  # noqa: E402
+
+SMALL = "scenarios/small.toml"
+
+
+class RandomPlanner:
+    def __init__(self, context, seed: int) -> None:
+        self.context, self.rng = context, np.random.default_rng(seed)
+
+    def reset(self, initial):
+        pass
+
+    def plan(self, ue, uav, t):
+        from uavctl.netmodel.mobility import MOVES
+
+        step = MOVES[self.rng.integers(0, 5, len(uav))] * self.context.step_m
+        return self.context.clamp_to_area(np.asarray(uav)[:, :2] + step)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("runs")
+    args = make_args(
+        "paper",
+        scenario=SMALL,
+        seed=3,
+        episodes=48,
+        n_envs=8,
+        progress=False,
+        out_dir=str(out),
+        run_name="small_paper",
+        eval_every_episodes=16,
+        checkpoint_every_episodes=16,
+        command=["uavctl", "train", "--scenario", SMALL, "--episodes", "48"],
+    )
+    result = train(args)
+    bundle = export_checkpoint(result.checkpoint, out / "bundle", write_onnx=True)
+    return {"result": result, "bundle": bundle, "out": out, "args": args}
+
+
+def test_training_beats_random_policy(trained) -> None:
+    sc = load_scenario(SMALL)
+    ctx = planning_context(sc)
+    init = initial_positions(sc)
+    seeds = [1, 2]
+    learned, rand = [], []
+    for seed in seeds:
+        traj = sc.ue_trajectory(None, seed)
+        planner = make_planner(f"dqn:{trained['bundle']}", ctx, sc)
+        learned.append(run_trace(planner, sc, traj, init, seed)["sum_rate_bps"].mean())
+        rand.append(
+            np.mean(
+                [
+                    run_trace(RandomPlanner(ctx, k), sc, traj, init, seed)["sum_rate_bps"].mean()
+                    for k in range(3)
+                ]
+            )
+        )
+    # measured sum rate (with fading), not the loss
+    assert np.mean(learned) > 1.03 * np.mean(rand), (learned, rand)
+    run_dir = trained["result"].run_dir
+    assert (run_dir / "training_curve.png").stat().st_size > 1000
+    names = {line.split(",")[3] for line in (run_dir / "scalars.csv").read_text().splitlines()[1:]}
+    assert {"charts/episode_sum_rate_bps", "losses/td_loss", "charts/epsilon"} <= names
+
+
+def test_bundle_metadata_and_planner(trained) -> None:
+    bundle = load_bundle(trained["bundle"], n_uavs=2)
+    meta = bundle.metadata
+    sc = load_scenario(SMALL)
+    assert meta["scenario"]["content_hash"] == sc.content_hash
+    assert meta["training"]["buffer_size"] == 2000 and meta["training"]["preset"] == "paper"
+    assert meta["command"][:2] == ["uavctl", "train"]
+    assert meta["step_m"] == sc.uav_step_m and len(meta["initial_uav_xy_m"]) == 2
+    assert meta["packages"]["numpy"] and (trained["bundle"] / "policy.onnx").is_file()
+    # the bundle size is tiny (KBs), fit for git
+    assert sum(p.stat().st_size for p in trained["bundle"].iterdir()) < 50_000
+    # wrong fleet size for the scenario in use
+    paper = load_scenario("scenarios/paper.toml")
+    with pytest.raises(ValueError, match="n_uavs = 2"):
+        make_planner(f"dqn:{trained['bundle']}", planning_context(paper), paper)
+
+
+def test_resume_continues_identically(trained, tmp_path: Path) -> None:
+    """16 + 16 episodes with a resume in between = 32 episodes straight, bit for bit."""
+    common = dict(
+        scenario=SMALL,
+        seed=4,
+        n_envs=8,
+        progress=False,
+        instants=20,
+        eval_every_episodes=0,
+        checkpoint_every_episodes=16,
+    )
+    straight = train(make_args("paper", episodes=32, out_dir=str(tmp_path / "a"), **common))
+    first = train(make_args("paper", episodes=16, out_dir=str(tmp_path / "b"), **common))
+    resumed = train(make_args("paper", episodes=32, resume=str(first.checkpoint), progress=False))
+    a = torch.load(straight.checkpoint, weights_only=True)
+    b = torch.load(resumed.checkpoint, weights_only=True)
+    assert b["episode"] == 32
+    for k in a["q_net"]:
+        assert torch.equal(a["q_net"][k], b["q_net"][k]), k
+
+
+def test_seed_reproducible(tmp_path: Path) -> None:
+    common = dict(
+        scenario=SMALL,
+        seed=5,
+        episodes=8,
+        n_envs=8,
+        instants=15,
+        progress=False,
+        eval_every_episodes=0,
+    )
+    r1 = train(make_args("dqn-grid", out_dir=str(tmp_path / "1"), **common))
+    r2 = train(make_args("dqn-grid", out_dir=str(tmp_path / "2"), **common))
+    a = torch.load(r1.checkpoint, weights_only=True)["q_net"]
+    b = torch.load(r2.checkpoint, weights_only=True)["q_net"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_cli_train_and_export(tmp_path: Path) -> None:
+    from uavctl.cli import main
+
+    rc = main(
+        [
+            "train",
+            "--preset",
+            "dqn-grid",
+            "--scenario",
+            SMALL,
+            "--episodes",
+            "8",
+            "--instants",
+            "10",
+            "--out-dir",
+            str(tmp_path),
+            "--run-name",
+            "r",
+            "--no-progress",
+            "--device",
+            "cpu",
+            "--hidden-sizes",
+            "16",
+            "16",
+        ]
+    )
+    assert rc == 0
+    ckpt = tmp_path / "r" / "checkpoint.pt"
+    rc = main(["export", str(ckpt), "--out", str(tmp_path / "pol"), "--format", "onnx"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "pol" / "policy.json").read_text())
+    assert doc["training"]["hidden_sizes"] == [16, 16] and doc["observation"]["encoding"] == "grid"
+    assert doc["export_command"][:2] == ["uavctl", "export"]
+
+
+def test_eval_accepts_dqn_planner(trained, tmp_path: Path) -> None:
+    pytest.importorskip("uavctl.planners.exhaustive")  # eval computes t = 0 with it
+    from uavctl.cli import main
+
+    rc = main(
+        [
+            "eval",
+            "--scenario",
+            SMALL,
+            "--planner",
+            "fixed",
+            "--planner",
+            f"dqn:{trained['bundle']}",
+            "--instants",
+            "10",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert "dqn:bundle" in summary["planners"]

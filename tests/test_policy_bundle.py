@@ -1,0 +1,190 @@
+"""Policy bundles: round trip, loader rejections, ONNX parity, runtime/training separation."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavctl.policy import (
+    BundleError,
+    NetworkSpec,
+    ObservationSpec,
+    encode_observation,
+    load_bundle,
+    save_bundle,
+)
+from uavctl.policy.bundle import mlp_forward
+
+M, W_M, H_M, T = 4, 5000.0, 5000.0, 500
+
+
+def _random_weights(spec: NetworkSpec, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    return [
+        (
+            rng.normal(0, 0.5, (spec.n_agents, n_in, n_out)).astype(np.float32),
+            rng.normal(0, 0.1, (spec.n_agents, n_out)).astype(np.float32),
+        )
+        for n_in, n_out in spec.layer_shapes()
+    ]
+
+
+def _make(tmp_path: Path, encoding: str = "grid", name: str = "b") -> tuple[Path, ObservationSpec]:
+    obs = ObservationSpec(encoding, 1, M, W_M, H_M, T, grid_cells=4)
+    net = NetworkSpec(M, obs.obs_dim, (16, 8), 5, "relu")
+    path = save_bundle(tmp_path / name, net, obs, _random_weights(net), {"step_m": 50.0})
+    return path, obs
+
+
+def _observations(obs: ObservationSpec, n: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(n):
+        uav = rng.uniform(0, W_M, (M, 2))
+        ue = rng.uniform(0, W_M, (50, 2))
+        rows.append(encode_observation(obs, uav, ue, k % T))
+    return np.stack(rows)  # (n, M, D)
+
+
+def test_round_trip_same_actions(tmp_path: Path) -> None:
+    path, obs = _make(tmp_path)
+    bundle = load_bundle(path, n_uavs=M, obs_dim=obs.obs_dim)
+    observations = _observations(obs, 200)
+    w = _random_weights(bundle.network)
+    for o in observations:
+        expected = np.argmax(mlp_forward(w, "relu", o[:, None, :])[:, 0], axis=1)
+        assert np.array_equal(bundle.act(o), expected)
+    # the torch module of the trainer computes the same Q-values from the same tensors
+    torch = pytest.importorskip("torch")
+    from uavctl.train.dqn import make_agent_mlps
+
+    net = make_agent_mlps(M, obs.obs_dim, (16, 8), 5, "relu")
+    with torch.no_grad():
+        for i, (wi, bi) in enumerate(w):
+            getattr(net, f"w{i}").copy_(torch.as_tensor(wi))
+            getattr(net, f"b{i}").copy_(torch.as_tensor(bi))
+        q = net(torch.as_tensor(observations.transpose(1, 0, 2))).numpy()  # (M, n, 5)
+    for k in range(0, len(observations), 17):
+        np.testing.assert_allclose(bundle.q_values(observations[k]), q[:, k], rtol=1e-5, atol=1e-5)
+    meta = json.loads((path / "policy.json").read_text())
+    assert [a["name"] for a in meta["actions"]] == ["left", "right", "forward", "backward", "stay"]
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temp dirs left
+
+
+def test_save_replaces_atomically(tmp_path: Path) -> None:
+    path, _ = _make(tmp_path)
+    path2, _ = _make(tmp_path)  # same name: replaced, not merged
+    assert path == path2 and load_bundle(path).n_uavs == M
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+
+
+def test_rejects_corrupt_json(tmp_path: Path) -> None:
+    path, _ = _make(tmp_path)
+    (path / "policy.json").write_text("{not json")
+    with pytest.raises(BundleError, match=r"policy\.json: corrupt JSON"):
+        load_bundle(path)
+
+
+def test_rejects_corrupt_weights(tmp_path: Path) -> None:
+    path, _ = _make(tmp_path)
+    data = bytearray((path / "weights.safetensors").read_bytes())
+    data[-3] ^= 0xFF
+    (path / "weights.safetensors").write_bytes(bytes(data))
+    with pytest.raises(BundleError, match=r"weights\.safetensors: corrupt"):
+        load_bundle(path)
+    # without the recorded hash, the safetensors parser itself refuses a truncated file
+    doc = json.loads((path / "policy.json").read_text())
+    doc["weights"].pop("sha256")
+    (path / "policy.json").write_text(json.dumps(doc))
+    (path / "weights.safetensors").write_bytes(bytes(data[:40]))
+    with pytest.raises(BundleError, match=r"weights\.safetensors: corrupt safetensors"):
+        load_bundle(path)
+
+
+def test_rejects_unknown_encoding_version(tmp_path: Path) -> None:
+    path, _ = _make(tmp_path)
+    doc = json.loads((path / "policy.json").read_text())
+    doc["observation"]["version"] = 99
+    (path / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"policy\.json: field observation.*version 99"):
+        load_bundle(path)
+    doc["observation"]["version"], doc["observation"]["encoding"] = 1, "lidar"
+    (path / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match="unknown observation encoding 'lidar'"):
+        load_bundle(path)
+
+
+def test_rejects_wrong_uav_count_and_obs_size(tmp_path: Path) -> None:
+    path, obs = _make(tmp_path)
+    with pytest.raises(BundleError, match=r"policy\.json: field n_uavs = 4.*3 UAVs"):
+        load_bundle(path, n_uavs=3)
+    with pytest.raises(BundleError, match=r"field network\.obs_dim = \d+.*7 values"):
+        load_bundle(path, n_uavs=M, obs_dim=7)
+    bundle = load_bundle(path)
+    with pytest.raises(BundleError, match=r"observations must be \(4, \d+\)"):
+        bundle.act(np.zeros((4, obs.obs_dim + 1), np.float32))
+    # a policy.json whose obs_dim disagrees with its own encoding is refused too
+    doc = json.loads((path / "policy.json").read_text())
+    doc["network"]["obs_dim"] = 3
+    (path / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"network\.obs_dim = 3 does not match"):
+        load_bundle(path)
+
+
+def test_rejects_missing_bundle(tmp_path: Path) -> None:
+    with pytest.raises(BundleError, match="no such policy bundle"):
+        load_bundle(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BundleError, match="missing"):
+        load_bundle(tmp_path / "empty")
+
+
+def test_onnx_matches_numpy_and_torch(tmp_path: Path) -> None:
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    from uavctl.policy.onnx_export import OnnxPolicy
+
+    obs = ObservationSpec("grid", 1, M, W_M, H_M, T, grid_cells=4)
+    net = NetworkSpec(M, obs.obs_dim, (32, 32), 5, "relu")
+    weights = _random_weights(net, seed=3)
+    path = save_bundle(tmp_path / "o", net, obs, weights, {"step_m": 50.0}, write_onnx=True)
+    bundle = load_bundle(path)
+    onnx_policy = OnnxPolicy(path / "policy.onnx")
+    observations = _observations(obs, 3000, seed=5)
+    agree = sum(np.array_equal(onnx_policy.act(o), bundle.act(o)) for o in observations)
+    assert agree == len(observations)  # identical greedy actions on 3000 × 4 observations
+    np.testing.assert_allclose(
+        onnx_policy.q_values(observations[0]),
+        bundle.q_values(observations[0]),
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_observation_shapes_and_range() -> None:
+    spec = ObservationSpec("grid", 1, M, W_M, H_M, T, grid_cells=8)
+    uav = np.array([[0.0, 0.0], [W_M, H_M], [2500.0, 2500.0], [1000.0, 4000.0]])
+    ue = np.random.default_rng(0).uniform(0, 2500, (500, 2))
+    o = encode_observation(spec, np.c_[uav, np.full(4, 200.0)], ue, 499)  # reported (x, y, z)
+    assert o.shape == (M, spec.obs_dim) == (4, 2 * 4 + 64 + 1)
+    np.testing.assert_allclose(o[:, :2], [[-1, -1], [1, 1], [0, 0], [-0.6, 0.6]], atol=1e-6)
+    np.testing.assert_allclose(o[1, 2:4], [-1, -1])  # UAV 1 sees UAV 0 first
+    assert o[0, -1] == pytest.approx(1.0)  # last instant: phase 1
+    assert np.all(o[:, 4 + 4 + 32 :][:, :-1] >= 0)
+    xy = ObservationSpec("xy", 1, M, W_M, H_M, T)
+    assert encode_observation(xy, uav, ue, 0).shape == (4, 2)
+
+
+def test_runtime_never_imports_training() -> None:
+    code = (
+        "import sys, uavctl.policy, uavctl.planners.dqn; "
+        "bad = [m for m in sys.modules if m.startswith('uavctl.train') or m == 'torch']; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr

@@ -1,0 +1,342 @@
+"""Policy bundles: `policies/NAME/{policy.json, weights.safetensors[, policy.onnx]}`.
+
+A bundle is everything the controller needs to act, with no training code and no pickles:
+
+- `weights.safetensors`: per-agent MLP weights `layers.{i}.weight` (A, in, out) and
+  `layers.{i}.bias` (A, out), float32. A = number of agents (one DQN per UAV).
+- `policy.json`: format + version, network constructor args, observation spec (encoding, version,
+  normalisation), action table, step length, number of UAVs, scenario name + content hash,
+  training settings, package versions, results (sum rate reached, ratios), initial UAV positions,
+  the command that produced it, and the SHA-256 of the weights file.
+
+`load_bundle(path)` validates all of it and answers `act(observations (M, obs_dim)) -> (M,)`
+greedily in numpy (≈ µs for these small nets, so no torch at run time). `save_bundle` writes into
+a temporary sibling directory and renames it into place, so a reader never sees half a bundle.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
+from uavctl.policy.observation import ObservationError, ObservationSpec
+
+BUNDLE_FORMAT = "uavctl-policy"
+BUNDLE_FORMAT_VERSION = 1
+POLICY_JSON = "policy.json"
+WEIGHTS_FILE = "weights.safetensors"
+ONNX_FILE = "policy.onnx"
+ACTIVATIONS = ("relu", "tanh")
+
+
+class BundleError(ValueError):
+    """A policy bundle is missing, corrupt, or does not fit the scenario in use."""
+
+
+def action_table() -> list[dict[str, Any]]:
+    """The five moves of the paper in action-index order, as unit (dx, dy) steps."""
+    return [
+        {"index": i, "name": name, "dx": float(MOVES[i, 0]), "dy": float(MOVES[i, 1])}
+        for i, name in enumerate(MOVE_NAMES)
+    ]
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """Constructor arguments of the per-agent MLP (also those of `uavctl.train.dqn.AgentMLPs`)."""
+
+    n_agents: int
+    obs_dim: int
+    hidden_sizes: tuple[int, ...]
+    n_actions: int = 5
+    activation: str = "relu"
+
+    def layer_shapes(self) -> list[tuple[int, int]]:
+        sizes = [self.obs_dim, *self.hidden_sizes, self.n_actions]
+        return list(itertools.pairwise(sizes))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "kind": "per-agent-mlp",
+            "n_agents": self.n_agents,
+            "obs_dim": self.obs_dim,
+            "hidden_sizes": list(self.hidden_sizes),
+            "n_actions": self.n_actions,
+            "activation": self.activation,
+        }
+
+
+def mlp_forward(
+    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
+    activation: str,
+    obs: NDArray[np.float32],
+) -> NDArray[np.float32]:
+    """Per-agent MLP in numpy: obs (A, B, in) → Q (A, B, out)."""
+    h = obs
+    last = len(weights) - 1
+    for i, (w, b) in enumerate(weights):
+        h = np.matmul(h, w) + b[:, None, :]
+        if i < last:
+            h = np.maximum(h, 0.0) if activation == "relu" else np.tanh(h)
+    return h
+
+
+@dataclass
+class PolicyBundle:
+    """A loaded bundle: `act()` for the controller, metadata for records and online learning."""
+
+    path: Path | None
+    network: NetworkSpec
+    observation: ObservationSpec
+    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_uavs(self) -> int:
+        return self.network.n_agents
+
+    @property
+    def step_m(self) -> float:
+        return float(self.metadata["step_m"])
+
+    @property
+    def moves(self) -> NDArray[np.float64]:
+        """(5, 2) unit moves (dx, dy) in action-index order."""
+        return np.array([[a["dx"], a["dy"]] for a in self.metadata["actions"]], dtype=np.float64)
+
+    @property
+    def initial_uav_xy_m(self) -> NDArray[np.float64] | None:
+        init = self.metadata.get("initial_uav_xy_m")
+        return None if init is None else np.asarray(init, dtype=np.float64)
+
+    @property
+    def training_settings(self) -> dict[str, Any]:
+        """The full training dataclass as saved (`uavctl.train.dqn.Args(**...)` rebuilds it)."""
+        return dict(self.metadata.get("training", {}))
+
+    def q_values(self, observations: ArrayLike) -> NDArray[np.float32]:
+        """(M, obs_dim) one row per UAV → (M, n_actions) Q-values of each UAV's own DQN."""
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.shape != (self.network.n_agents, self.network.obs_dim):
+            raise BundleError(
+                f"{self._where()}: observations must be ({self.network.n_agents}, "
+                f"{self.network.obs_dim}) (UAVs, obs_dim), got {obs.shape}"
+            )
+        return mlp_forward(self.weights, self.network.activation, obs[:, None, :])[:, 0, :]
+
+    def act(self, observations: ArrayLike) -> NDArray[np.int64]:
+        """Greedy action index per UAV → (M,); `moves[a] * step_m` is the displacement."""
+        return np.argmax(self.q_values(observations), axis=1).astype(np.int64)
+
+    def check_compatible(self, n_uavs: int, obs_dim: int | None = None) -> None:
+        """Refuse a scenario with another fleet size / observation size than the bundle's."""
+        if n_uavs != self.network.n_agents:
+            raise BundleError(
+                f"{self._where()}: field n_uavs = {self.network.n_agents}, but the scenario in "
+                f"use has {n_uavs} UAVs"
+            )
+        if obs_dim is not None and obs_dim != self.network.obs_dim:
+            raise BundleError(
+                f"{self._where()}: field network.obs_dim = {self.network.obs_dim}, but the "
+                f"scenario's observation has {obs_dim} values"
+            )
+
+    def _where(self) -> str:
+        return str(self.path / POLICY_JSON) if self.path else "<policy bundle>"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def save_bundle(
+    out_dir: str | Path,
+    network: NetworkSpec,
+    observation: ObservationSpec,
+    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
+    metadata: dict[str, Any],
+    write_onnx: bool = False,
+) -> Path:
+    """Write a bundle atomically (temp dir + rename) and return its path.
+
+    `metadata` supplies the free-form fields (scenario, training, results, command, …); the
+    structural fields (format, network, observation, actions, n_uavs, weights hash) are set here.
+    """
+    from safetensors.numpy import save_file
+
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        tensors: dict[str, NDArray[np.float32]] = {}
+        for i, (w, b) in enumerate(weights):
+            tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
+            tensors[f"layers.{i}.bias"] = np.ascontiguousarray(b, dtype=np.float32)
+        save_file(tensors, str(tmp / WEIGHTS_FILE))
+        doc: dict[str, Any] = {
+            "format": BUNDLE_FORMAT,
+            "format_version": BUNDLE_FORMAT_VERSION,
+            "name": out.name,
+            **metadata,
+            "network": network.to_json(),
+            "observation": observation.to_json(),
+            "actions": action_table(),
+            "n_uavs": network.n_agents,
+            "weights": {"file": WEIGHTS_FILE, "sha256": _sha256(tmp / WEIGHTS_FILE)},
+        }
+        if write_onnx:
+            from uavctl.policy.onnx_export import write_onnx as _write_onnx
+
+            _write_onnx(tmp / ONNX_FILE, network, weights)
+            doc["onnx"] = {"file": ONNX_FILE, "sha256": _sha256(tmp / ONNX_FILE)}
+        (tmp / POLICY_JSON).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        for p in tmp.iterdir():
+            os.chmod(p, 0o644)
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            # rename the old bundle aside first so that the swap is two renames, never a copy
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            old.rmdir()
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _field(doc: dict[str, Any], key: str, where: str, kind: type | tuple[type, ...]) -> Any:
+    if key not in doc:
+        raise BundleError(f"{where}: missing field {key!r}")
+    value = doc[key]
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind is int):
+        raise BundleError(f"{where}: field {key} = {value!r} has the wrong type")
+    return value
+
+
+def load_bundle(
+    path: str | Path, n_uavs: int | None = None, obs_dim: int | None = None
+) -> PolicyBundle:
+    """Load and validate a bundle; optionally check it against the scenario in use.
+
+    Raises `BundleError` naming the file and field for anything corrupt, unknown or mismatched.
+    """
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    root = Path(path)
+    pj = root / POLICY_JSON
+    where = str(pj)
+    if not root.is_dir():
+        raise BundleError(f"{root}: no such policy bundle directory")
+    try:
+        doc = json.loads(pj.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BundleError(f"{where}: missing (not a policy bundle)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BundleError(f"{where}: corrupt JSON: {exc}") from None
+    if not isinstance(doc, dict):
+        raise BundleError(f"{where}: must hold a JSON object")
+    if doc.get("format") != BUNDLE_FORMAT:
+        raise BundleError(
+            f"{where}: field format = {doc.get('format')!r}, expected {BUNDLE_FORMAT!r}"
+        )
+    fv = _field(doc, "format_version", where, int)
+    if fv != BUNDLE_FORMAT_VERSION:
+        raise BundleError(
+            f"{where}: field format_version = {fv} is not supported (this uavctl reads "
+            f"{BUNDLE_FORMAT_VERSION})"
+        )
+    net = _field(doc, "network", where, dict)
+    try:
+        network = NetworkSpec(
+            n_agents=int(net["n_agents"]),
+            obs_dim=int(net["obs_dim"]),
+            hidden_sizes=tuple(int(h) for h in net["hidden_sizes"]),
+            n_actions=int(net["n_actions"]),
+            activation=str(net["activation"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BundleError(f"{where}: field network is malformed: {exc!r}") from None
+    if network.activation not in ACTIVATIONS:
+        raise BundleError(f"{where}: field network.activation = {network.activation!r} unknown")
+    try:
+        observation = ObservationSpec.from_json(_field(doc, "observation", where, dict))
+    except ObservationError as exc:
+        raise BundleError(f"{where}: field observation: {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
+    if observation.obs_dim != network.obs_dim:
+        raise BundleError(
+            f"{where}: field network.obs_dim = {network.obs_dim} does not match the observation "
+            f"encoding's size {observation.obs_dim}"
+        )
+    if observation.n_uavs != network.n_agents or _field(doc, "n_uavs", where, int) != (
+        network.n_agents
+    ):
+        raise BundleError(
+            f"{where}: fields n_uavs / observation.n_uavs / network.n_agents disagree"
+        )
+    actions = _field(doc, "actions", where, list)
+    if len(actions) != network.n_actions:
+        raise BundleError(
+            f"{where}: field actions lists {len(actions)} moves, network has {network.n_actions}"
+        )
+    _field(doc, "step_m", where, (int, float))
+
+    wmeta = _field(doc, "weights", where, dict)
+    wfile = root / str(wmeta.get("file", WEIGHTS_FILE))
+    if not wfile.is_file():
+        raise BundleError(f"{wfile}: missing weights file")
+    digest = wmeta.get("sha256")
+    if digest is not None and _sha256(wfile) != digest:
+        raise BundleError(
+            f"{wfile}: corrupt (SHA-256 differs from policy.json field weights.sha256)"
+        )
+    try:
+        tensors = load_file(str(wfile))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise BundleError(f"{wfile}: corrupt safetensors file: {exc}") from None
+    weights = []
+    for i, (n_in, n_out) in enumerate(network.layer_shapes()):
+        try:
+            w, b = tensors[f"layers.{i}.weight"], tensors[f"layers.{i}.bias"]
+        except KeyError as exc:
+            raise BundleError(f"{wfile}: missing tensor {exc.args[0]}") from None
+        if w.shape != (network.n_agents, n_in, n_out) or b.shape != (network.n_agents, n_out):
+            raise BundleError(
+                f"{wfile}: tensor layers.{i} has shape {w.shape}/{b.shape}, policy.json field "
+                f"network expects ({network.n_agents}, {n_in}, {n_out})/"
+                f"({network.n_agents}, {n_out})"
+            )
+        weights.append((w.astype(np.float32), b.astype(np.float32)))
+    bundle = PolicyBundle(root, network, observation, weights, doc)
+    if n_uavs is not None:
+        bundle.check_compatible(n_uavs, obs_dim)
+    return bundle
+
+
+__all__ = [
+    "BUNDLE_FORMAT",
+    "BundleError",
+    "NetworkSpec",
+    "PolicyBundle",
+    "action_table",
+    "load_bundle",
+    "mlp_forward",
+    "save_bundle",
+]

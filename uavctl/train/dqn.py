@@ -1,0 +1,652 @@
+"""DQN for UAV movement (the paper's Algorithm 1), CleanRL style: read it top to bottom.
+
+One DQN per UAV (stacked into one batched module), experience replay with uniform sampling, a
+target network copied every C gradient steps, ε-greedy exploration. E episodes are stepped
+together by `BatchedMovementEnv` (arrays, not a loop over environments); after every batched
+instant each agent's DQN takes `updates_per_instant` gradient steps.
+
+    uavctl train --preset paper --seed 1 --episodes 400
+    uavctl train --resume runs/<run>/checkpoint.pt          # continue where it stopped
+
+Every setting is a field of `Args` below (its docstring is the `--help` text); a preset only
+changes defaults, any flag given on the command line wins. Outputs in `runs/<run_name>/`:
+`scalars.csv` (charts/…, losses/…), `training_curve.png` (sum rate vs episode, the paper's
+Fig. 4), `checkpoint.pt` (torch, loadable with `weights_only=True`), `args.json`.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import dataclasses
+import inspect
+import itertools
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
+    "paper": {},
+    # sees the users and the other UAVs; double DQN, Huber loss, a larger net, decaying ε
+    "dqn-grid": {
+        "encoding": "grid",
+        "grid_cells": 8,
+        "hidden_sizes": (64, 64),
+        "buffer_size": 50_000,
+        "batch_size": 128,
+        "target_update_steps": 500,
+        "learning_rate": 1e-3,
+        "epsilon_start": 0.5,
+        "epsilon_end": 0.02,
+        "epsilon_decay_episodes": 96,
+        "double_dqn": True,
+        "loss": "huber",
+        "updates_per_instant": 2,
+    },
+}
+
+
+@dataclass
+class Args:
+    preset: str = "paper"
+    """settings preset: `paper` (the paper's DQN) or `dqn-grid` (observation with users and UAVs)"""
+    scenario: str = "scenarios/paper.toml"
+    """scenario file to train on"""
+    seed: int = 1
+    """seed of the network init, exploration, replay sampling and training walks"""
+    episodes: int = 256
+    """training episodes (the paper trains 50 000; rounded up to a multiple of n_envs)"""
+    n_envs: int = 8
+    """episodes stepped together as arrays (the batched training path)"""
+    instants: int = 0
+    """instants per episode (0: the scenario's T)"""
+    encoding: str = "xy"
+    """observation encoding (`uavctl.policy.observation`): `xy` (paper) or `grid`"""
+    encoding_version: int = 1
+    """version of the observation encoding"""
+    grid_cells: int = 8
+    """G of the `grid` encoding's G×G UE-count grid"""
+    hidden_sizes: tuple[int, ...] = (10,)
+    """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
+    activation: str = "relu"
+    """hidden activation: relu or tanh"""
+    buffer_size: int = 2000
+    """replay memory N per UAV (paper: 2000)"""
+    batch_size: int = 50
+    """mini-batch B per UAV and gradient step (paper: 50)"""
+    target_update_steps: int = 200
+    """copy the online net into the target net every C gradient steps (paper: 200)"""
+    learning_rate: float = 0.01
+    """Adam learning rate α (paper: 0.01)"""
+    gamma: float = 0.9
+    """discount factor γ (paper: 0.9)"""
+    epsilon_start: float = 0.1
+    """ε at the first episode (paper: 0.1, i.e. 90 % greedy / 10 % random)"""
+    epsilon_end: float = 0.1
+    """ε after `epsilon_decay_episodes` (paper: 0.1, constant)"""
+    epsilon_decay_episodes: int = 0
+    """episodes over which ε falls linearly from start to end (0: constant ε_start)"""
+    double_dqn: bool = False
+    """double DQN target: the online net picks a', the target net values it"""
+    loss: str = "mse"
+    """TD loss: mse (paper) or huber"""
+    updates_per_instant: int = 1
+    """gradient steps per batched instant (each agent, each step one mini-batch)"""
+    learning_starts: int = 200
+    """transitions per UAV in the replay memory before learning starts"""
+    max_grad_norm: float = 10.0
+    """gradient norm clip per step (0: off)"""
+    eval_every_episodes: int = 32
+    """greedy evaluation on the scenario's evaluation walk every this many episodes (0: off)"""
+    eval_instants: int = 0
+    """instants of the periodic evaluation (0: the episode length)"""
+    checkpoint_every_episodes: int = 32
+    """write checkpoint.pt every this many episodes (and at the end)"""
+    device: str = "auto"
+    """torch device: auto (cuda if available), cpu or cuda"""
+    torch_threads: int = 1
+    """torch CPU threads (small nets: 1 is fastest and fair on shared machines)"""
+    out_dir: str = "runs"
+    """parent directory of the run directory"""
+    run_name: str = ""
+    """run directory name (empty: {scenario}__{preset}__{seed}__{time})"""
+    progress: bool = True
+    """show a progress bar"""
+    resume: str = ""
+    """checkpoint.pt to continue from (its settings are used; `episodes` may be raised)"""
+    command: list[str] = field(default_factory=list)
+    """the command line that started this run (recorded, not a setting)"""
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings (the string under each field), as CleanRL/tyro use them."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for a, b in itertools.pairwise(body):
+        is_field = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+        if is_field and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
+            docs[a.target.id] = str(b.value.value)  # type: ignore[union-attr]
+    return docs
+
+
+def make_args(preset: str = "paper", **overrides: Any) -> Args:
+    """Args with a preset's defaults and explicit overrides (the API for online learning)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    values = {**PRESETS[preset], **overrides, "preset": preset}
+    args = Args(**values)
+    args.hidden_sizes = tuple(int(h) for h in args.hidden_sizes)
+    return args
+
+
+def args_from_json(data: dict[str, Any]) -> Args:
+    names = {f.name for f in dataclasses.fields(Args)}
+    args = Args(**{k: v for k, v in data.items() if k in names})
+    args.hidden_sizes = tuple(int(h) for h in args.hidden_sizes)
+    return args
+
+
+def epsilon_at(args: Args, episode: int) -> float:
+    if args.epsilon_decay_episodes <= 0:
+        return args.epsilon_start
+    frac = min(1.0, episode / args.epsilon_decay_episodes)
+    return args.epsilon_start + frac * (args.epsilon_end - args.epsilon_start)
+
+
+# --- the Q-networks ------------------------------------------------------------------------------
+
+
+def _torch() -> Any:
+    import torch
+
+    return torch
+
+
+def make_agent_mlps(
+    n_agents: int, obs_dim: int, hidden_sizes: tuple[int, ...], n_actions: int, activation: str
+) -> Any:
+    """One MLP per agent, stacked: forward (A, B, obs_dim) → (A, B, n_actions) via batched matmul.
+
+    Parameters `w{i}` (A, in, out) and `b{i}` (A, out): exactly the bundle's tensors.
+    """
+    torch = _torch()
+    nn = torch.nn
+
+    class _AgentMLPs(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            sizes = [obs_dim, *hidden_sizes, n_actions]
+            self.activation = activation
+            self.n_layers = len(sizes) - 1
+            for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+                bound = 1.0 / np.sqrt(n_in)  # nn.Linear's default init range
+                self.register_parameter(
+                    f"w{i}",
+                    nn.Parameter(torch.empty(n_agents, n_in, n_out).uniform_(-bound, bound)),
+                )
+                self.register_parameter(
+                    f"b{i}", nn.Parameter(torch.empty(n_agents, n_out).uniform_(-bound, bound))
+                )
+
+        def forward(self, x: Any) -> Any:
+            for i in range(self.n_layers):
+                x = torch.baddbmm(getattr(self, f"b{i}")[:, None, :], x, getattr(self, f"w{i}"))
+                if i < self.n_layers - 1:
+                    x = torch.relu(x) if self.activation == "relu" else torch.tanh(x)
+            return x
+
+        def numpy_weights(self) -> list[tuple[np.ndarray, np.ndarray]]:
+            return [
+                (
+                    getattr(self, f"w{i}").detach().cpu().numpy().astype(np.float32),
+                    getattr(self, f"b{i}").detach().cpu().numpy().astype(np.float32),
+                )
+                for i in range(self.n_layers)
+            ]
+
+    return _AgentMLPs()
+
+
+# --- replay memory ----------------------------------------------------------------------------
+
+
+class ReplayMemory:
+    """Per-agent circular replay memory of (s, a, r, s') as torch tensors (A, N, …)."""
+
+    def __init__(self, n_agents: int, capacity: int, obs_dim: int, device: Any) -> None:
+        torch = _torch()
+        self.capacity = capacity
+        self.obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
+        self.next_obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
+        self.actions = torch.zeros((n_agents, capacity), dtype=torch.int64, device=device)
+        self.rewards = torch.zeros((n_agents, capacity), device=device)
+        self.pos = 0
+        self.size = 0
+
+    def add(self, obs: Any, actions: Any, rewards: Any, next_obs: Any) -> None:
+        """Add K transitions per agent: obs (A, K, D), actions (A, K), rewards (A, K)."""
+        k = obs.shape[1]
+        idx = (self.pos + np.arange(k)) % self.capacity
+        self.obs[:, idx] = obs
+        self.next_obs[:, idx] = next_obs
+        self.actions[:, idx] = actions
+        self.rewards[:, idx] = rewards
+        self.pos = int((self.pos + k) % self.capacity)
+        self.size = min(self.size + k, self.capacity)
+
+    def sample(self, batch_size: int, generator: Any) -> tuple[Any, Any, Any, Any]:
+        """Uniform sample, independently per agent → (A, B, …) tensors."""
+        torch = _torch()
+        n_agents = self.obs.shape[0]
+        idx = torch.randint(0, self.size, (n_agents, batch_size), generator=generator)
+        idx = idx.to(self.obs.device)
+        rows = torch.arange(n_agents, device=self.obs.device)[:, None]
+        return (
+            self.obs[rows, idx],
+            self.actions[rows, idx],
+            self.rewards[rows, idx],
+            self.next_obs[rows, idx],
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "obs": self.obs.cpu(),
+            "next_obs": self.next_obs.cpu(),
+            "actions": self.actions.cpu(),
+            "rewards": self.rewards.cpu(),
+            "pos": self.pos,
+            "size": self.size,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        dev = self.obs.device
+        self.obs = state["obs"].to(dev)
+        self.next_obs = state["next_obs"].to(dev)
+        self.actions = state["actions"].to(dev)
+        self.rewards = state["rewards"].to(dev)
+        self.pos, self.size = int(state["pos"]), int(state["size"])
+
+
+# --- training -----------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    checkpoint: Path
+    final_eval_sum_rate_bps: float
+    episodes: int
+    wall_s: float
+    agent_steps: int
+
+
+def resolve_device(name: str) -> Any:
+    torch = _torch()
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def greedy_eval(
+    q_net: Any, env: Any, trajectories: np.ndarray, device: Any
+) -> tuple[float, np.ndarray]:
+    """Greedy rollout on fixed UE trajectories (E, T, U, 2), mean channel → (mean bps, (T, E))."""
+    torch = _torch()
+    obs = env.set_trajectories(trajectories)
+    rates = []
+    with torch.no_grad():
+        while True:
+            q = q_net(torch.as_tensor(obs.transpose(1, 0, 2), device=device))
+            actions = q.argmax(-1).cpu().numpy().T
+            obs, _, sr, done = env.step(actions)
+            rates.append(sr)
+            if done:
+                break
+    arr = np.array(rates)
+    return float(arr.mean()), arr
+
+
+def train(args: Args) -> TrainResult:
+    torch = _torch()
+    from tqdm import tqdm
+
+    from uavctl.policy.observation import ObservationSpec
+    from uavctl.scenario import load_scenario
+    from uavctl.train.env import BatchedMovementEnv, training_walk_seed
+    from uavctl.train.reference import initial_positions
+
+    checkpoint_in: dict[str, Any] | None = None
+    if args.resume:
+        checkpoint_in = torch.load(args.resume, map_location="cpu", weights_only=True)
+        saved = args_from_json(json.loads(checkpoint_in["args_json"]))
+        saved.episodes = max(saved.episodes, args.episodes if args.episodes != 256 else 0)
+        saved.resume, saved.progress = args.resume, args.progress
+        args = saved
+
+    torch.set_num_threads(max(1, args.torch_threads))
+    device = resolve_device(args.device)
+    scenario = load_scenario(args.scenario)
+    instants = args.instants or scenario.instants
+    obs_spec = ObservationSpec.for_scenario(
+        args.encoding, args.encoding_version, scenario, args.grid_cells
+    )
+    initial = initial_positions(scenario)
+    m = scenario.n_uavs
+    n_actions = 5
+    env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants)
+
+    if args.resume:
+        run_dir = Path(args.resume).parent
+    else:
+        name = args.run_name or (
+            f"{scenario.name}__{args.preset}__{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+        )
+        run_dir = Path(args.out_dir) / name
+        run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
+
+    # seeding: everything random derives from args.seed
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng([args.seed, 0xD01])
+    gen = torch.Generator().manual_seed(args.seed + 7)
+
+    q_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
+    q_net = q_net.to(device)
+    target_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
+    target_net = target_net.to(device)
+    target_net.load_state_dict(q_net.state_dict())
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=args.learning_rate)
+    memory = ReplayMemory(m, args.buffer_size, obs_spec.obs_dim, device)
+
+    episode, global_step, update_step, agent_steps = 0, 0, 0, 0
+    wall_before = 0.0
+    if checkpoint_in is not None:
+        q_net.load_state_dict(checkpoint_in["q_net"])
+        target_net.load_state_dict(checkpoint_in["target_net"])
+        optimizer.load_state_dict(checkpoint_in["optimizer"])
+        memory.load_state_dict(checkpoint_in["replay"])
+        rng.bit_generator.state = json.loads(checkpoint_in["numpy_rng_json"])
+        gen.set_state(checkpoint_in["torch_generator"])
+        episode = int(checkpoint_in["episode"])
+        global_step = int(checkpoint_in["global_step"])
+        update_step = int(checkpoint_in["update_step"])
+        agent_steps = int(checkpoint_in["agent_steps"])
+        wall_before = float(checkpoint_in["wall_s"])
+
+    eval_instants = args.eval_instants or instants
+    eval_env = BatchedMovementEnv(scenario, 1, obs_spec, initial, eval_instants)
+    eval_traj = scenario.ue_trajectory(eval_instants)[None]
+
+    csv_path = run_dir / "scalars.csv"
+    new_csv = not csv_path.exists() or checkpoint_in is None
+    csv_file = csv_path.open("w" if new_csv else "a", newline="")
+    writer = csv.writer(csv_file)
+    if new_csv:
+        writer.writerow(["episode", "global_step", "wall_s", "name", "value"])
+    tb = _maybe_tensorboard(run_dir)
+
+    def log(name: str, value: float) -> None:
+        writer.writerow(
+            [
+                episode,
+                global_step,
+                f"{wall_before + time.perf_counter() - t0:.3f}",
+                name,
+                f"{value:.6g}",
+            ]
+        )
+        if tb is not None:
+            tb.add_scalar(name, value, episode)
+
+    def save_checkpoint() -> Path:
+        path = run_dir / "checkpoint.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        torch.save(
+            {
+                "format": "uavctl-dqn-checkpoint-1",
+                "args_json": json.dumps(asdict(args)),
+                "observation_json": json.dumps(obs_spec.to_json()),
+                "initial_uav_xy_m": torch.as_tensor(initial),
+                "scenario_name": scenario.name,
+                "scenario_hash": scenario.content_hash,
+                "step_m": scenario.uav_step_m,
+                "q_net": q_net.state_dict(),
+                "target_net": target_net.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "replay": memory.state_dict(),
+                "numpy_rng_json": json.dumps(rng.bit_generator.state),
+                "torch_generator": gen.get_state(),
+                "episode": episode,
+                "global_step": global_step,
+                "update_step": update_step,
+                "agent_steps": agent_steps,
+                "wall_s": wall_before + time.perf_counter() - t0,
+                "last_eval_sum_rate_bps": last_eval,
+            },
+            tmp,
+        )
+        tmp.replace(path)
+        return path
+
+    n_batches_total = -(-args.episodes // args.n_envs)
+    total_episodes = n_batches_total * args.n_envs
+    last_eval = float("nan")
+    t0 = time.perf_counter()
+    bar = tqdm(
+        total=total_episodes,
+        initial=episode,
+        disable=not args.progress,
+        unit="ep",
+        dynamic_ncols=True,
+    )
+    loss_sum, loss_n = 0.0, 0
+    while episode < total_episodes:
+        eps = epsilon_at(args, episode)
+        seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
+        obs = env.reset(seeds)
+        ep_rates = np.zeros(args.n_envs)
+        ep_rewards = np.zeros(args.n_envs)
+        done = False
+        while not done:
+            obs_t = torch.as_tensor(obs.transpose(1, 0, 2), device=device)  # (M, E, D)
+            with torch.no_grad():
+                greedy = q_net(obs_t).argmax(-1).cpu().numpy().T  # (E, M)
+            explore = rng.random(greedy.shape) < eps
+            actions = np.where(explore, rng.integers(0, n_actions, greedy.shape), greedy)
+            next_obs, rewards, sum_rate_bps, done = env.step(actions)
+            ep_rates += sum_rate_bps
+            ep_rewards += rewards.sum(axis=1)
+            memory.add(
+                obs_t,
+                torch.as_tensor(actions.T, device=device),
+                torch.as_tensor(rewards.T, dtype=torch.float32, device=device),
+                torch.as_tensor(next_obs.transpose(1, 0, 2), device=device),
+            )
+            obs = next_obs
+            global_step += 1
+            agent_steps += args.n_envs * m
+            if memory.size < max(args.learning_starts, args.batch_size):
+                continue
+            for _ in range(args.updates_per_instant):
+                s, a, r, s2 = memory.sample(args.batch_size, gen)
+                with torch.no_grad():
+                    q_next_target = target_net(s2)
+                    if args.double_dqn:
+                        a2 = q_net(s2).argmax(-1, keepdim=True)
+                        q_next = q_next_target.gather(-1, a2).squeeze(-1)
+                    else:
+                        q_next = q_next_target.max(-1).values
+                    # episodes end by a time limit only: always bootstrap
+                    td_target = r + args.gamma * q_next
+                q_sa = q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
+                if args.loss == "huber":
+                    per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
+                else:
+                    per = (q_sa - td_target) ** 2
+                # mean per agent, summed over agents: the agents' nets train independently
+                loss = per.mean(dim=1).sum()
+                optimizer.zero_grad()
+                loss.backward()
+                if args.max_grad_norm > 0:
+                    torch.nn.utils.clip_grad_norm_(q_net.parameters(), args.max_grad_norm)
+                optimizer.step()
+                update_step += 1
+                loss_sum += float(loss.detach()) / m
+                loss_n += 1
+                if update_step % args.target_update_steps == 0:
+                    target_net.load_state_dict(q_net.state_dict())
+        # one row per finished episode (E of them per batch)
+        for e in range(args.n_envs):
+            episode += 1
+            log("charts/episode_sum_rate_bps", ep_rates[e] / instants)
+            log("charts/episode_reward", ep_rewards[e] / m)
+        log("charts/epsilon", eps)
+        if loss_n:
+            log("losses/td_loss", loss_sum / loss_n)
+            loss_sum, loss_n = 0.0, 0
+        elapsed = wall_before + time.perf_counter() - t0
+        log("charts/agent_steps_per_s", agent_steps / max(elapsed, 1e-9))
+        if args.eval_every_episodes and (
+            episode % args.eval_every_episodes < args.n_envs or episode >= total_episodes
+        ):
+            last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
+            log("charts/eval_sum_rate_bps", last_eval)
+        bar.update(args.n_envs)
+        bar.set_postfix(
+            sum_rate_mbps=f"{ep_rates.mean() / instants / 1e6:.1f}",
+            eval_mbps=f"{last_eval / 1e6:.1f}",
+            eps=f"{eps:.2f}",
+        )
+        csv_file.flush()
+        if (
+            args.checkpoint_every_episodes
+            and episode % args.checkpoint_every_episodes < args.n_envs
+        ):
+            save_checkpoint()
+    bar.close()
+    if not args.eval_every_episodes:
+        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
+    checkpoint = save_checkpoint()
+    csv_file.close()
+    if tb is not None:
+        tb.close()
+    plot_training_curve(
+        csv_path, run_dir / "training_curve.png", f"{scenario.name} / {args.preset}"
+    )
+    wall_s = wall_before + time.perf_counter() - t0
+    return TrainResult(run_dir, checkpoint, last_eval, episode, wall_s, agent_steps)
+
+
+def _maybe_tensorboard(run_dir: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # TensorBoard is optional: CSV always
+        return None
+    return SummaryWriter(str(run_dir / "tb"))
+
+
+def read_scalars(csv_path: Path) -> dict[str, list[tuple[int, float]]]:
+    out: dict[str, list[tuple[int, float]]] = {}
+    with csv_path.open() as f:
+        for row in csv.DictReader(f):
+            out.setdefault(row["name"], []).append((int(row["episode"]), float(row["value"])))
+    return out
+
+
+def plot_training_curve(csv_path: Path, png_path: Path, title: str) -> None:
+    """Sum rate vs training episode (the paper's Fig. 4), with a moving average and evals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scalars = read_scalars(csv_path)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ep = scalars.get("charts/episode_sum_rate_bps", [])
+    if ep:
+        x = np.array([e for e, _ in ep])
+        y = np.array([v for _, v in ep]) / 1e6
+        ax.plot(x, y, lw=0.6, alpha=0.4, label="training episode (ε-greedy)")
+        k = max(1, len(y) // 20)
+        if len(y) >= k:
+            ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
+    ev = scalars.get("charts/eval_sum_rate_bps", [])
+    if ev:
+        ax.plot([e for e, _ in ev], [v / 1e6 for _, v in ev], "o-", ms=3, label="greedy, eval walk")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("mean sum rate over the episode (Mbit/s)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = png_path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(png_path)
+
+
+# --- command line ------------------------------------------------------------------------------
+
+
+def add_arguments(parser: Any) -> None:
+    """One flag per `Args` field, help from the field docstrings; defaults applied later."""
+    import argparse
+
+    docs = field_docs(Args)
+    for f in dataclasses.fields(Args):
+        if f.name == "command":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        if f.name == "preset":
+            parser.add_argument(
+                flag, choices=list(PRESETS), default=argparse.SUPPRESS, help=help_text
+            )
+        elif f.type in ("bool", bool):
+            parser.add_argument(
+                flag,
+                action=argparse.BooleanOptionalAction,
+                default=argparse.SUPPRESS,
+                help=help_text,
+            )
+        elif f.name == "hidden_sizes":
+            parser.add_argument(
+                flag, type=int, nargs="+", default=argparse.SUPPRESS, help=help_text
+            )
+        else:
+            kind = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            parser.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=help_text)
+
+
+def args_from_namespace(ns: Any, argv: list[str] | None = None) -> Args:
+    given = {f.name: getattr(ns, f.name) for f in dataclasses.fields(Args) if hasattr(ns, f.name)}
+    preset = given.pop("preset", "paper")
+    given["command"] = ["uavctl", "train", *(argv if argv is not None else sys.argv[2:])]
+    return make_args(preset, **given)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m uavctl.train.dqn", description=__doc__)
+    add_arguments(parser)
+    raw = sys.argv[1:] if argv is None else argv
+    args = args_from_namespace(parser.parse_args(raw), raw)
+    result = train(args)
+    print(
+        f"{result.episodes} episodes in {result.wall_s:.0f} s; greedy eval sum rate "
+        f"{result.final_eval_sum_rate_bps / 1e6:.2f} Mbit/s; checkpoint {result.checkpoint}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""Measured sum rates of DQN bundles beside fixed / k-means / the exhaustive reference.
+
+Same protocol as `uavctl eval` (it uses its scoring): every planner runs over the same UE walk;
+planners decide on the mean channel, sum rates use the scenario's fading; `seed` replaces both
+the walk and the fading seed, as `uavctl eval --seed` does. The reference is the exhaustive
+planner when `uavctl.planners.exhaustive` exists and `use_exhaustive` is set, otherwise
+`GridSearchReference` (same grid and objective, iterated best response); reference traces are
+cached in `runs/cache/` per (scenario hash, seed, instants).
+
+    python -m uavctl.train.evaluate --scenario scenarios/paper.toml --seeds 1 2 3 \
+        --planner dqn:policies/paper-dqn --planner dqn:policies/dqn-grid
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavctl.evaluation import score_positions
+from uavctl.planners import make_planner, planner_label, planning_context
+from uavctl.scenario import Scenario, load_scenario
+from uavctl.train.reference import CACHE_DIR, GridSearchReference, initial_positions
+
+
+def run_trace(
+    planner: Any, scenario: Scenario, trajectory: np.ndarray, initial: np.ndarray, fading_seed: int
+) -> dict[str, Any]:
+    """Sum rate per instant (with fading) and decision times of one planner."""
+    network = scenario.network()
+    planner.reset(initial)
+    uav = np.array(initial, dtype=np.float64)
+    rates = np.empty(len(trajectory))
+    decision_s = np.empty(len(trajectory))
+    for t in range(len(trajectory)):
+        start = time.perf_counter()
+        uav = np.asarray(planner.plan(trajectory[t], uav, t), dtype=np.float64)
+        decision_s[t] = time.perf_counter() - start
+        rates[t], _ = score_positions(network, trajectory[t], uav, t, fading_seed, scenario.fading)
+    return {"sum_rate_bps": rates, "decision_s": decision_s}
+
+
+def reference_trace(
+    scenario: Scenario, seed: int, instants: int, use_exhaustive: bool = False
+) -> tuple[str, np.ndarray]:
+    """(label, sum rate per instant) of the reference planner, cached on disk."""
+    label = "exhaustive" if use_exhaustive else "gridsearch"
+    cache = CACHE_DIR / f"ref_{label}_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
+    if cache.is_file():
+        return label, np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
+    context = planning_context(scenario)
+    trajectory = scenario.ue_trajectory(instants, seed)
+    initial = initial_positions(scenario)
+    planner = (
+        make_planner("exhaustive", context, scenario)
+        if use_exhaustive
+        else (GridSearchReference(context, seed))
+    )
+    trace = run_trace(planner, scenario, trajectory, initial, seed)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"sum_rate_bps": trace["sum_rate_bps"].tolist()}))
+    return label, trace["sum_rate_bps"]
+
+
+def compare(
+    scenario: Scenario,
+    specs: list[str],
+    seeds: list[int],
+    instants: int | None = None,
+    reference: bool = True,
+    use_exhaustive: bool = False,
+) -> dict[str, Any]:
+    """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means."""
+    n_t = instants or scenario.instants
+    context = planning_context(scenario)
+    initial = initial_positions(scenario)
+    out: dict[str, Any] = {
+        "scenario": scenario.name,
+        "instants": n_t,
+        "seeds": seeds,
+        "planners": {},
+    }
+    per: dict[str, list[float]] = {}
+    for seed in seeds:
+        trajectory = scenario.ue_trajectory(n_t, seed)
+        for spec in specs:
+            planner = make_planner(spec, context, scenario)
+            trace = run_trace(planner, scenario, trajectory, initial, seed)
+            per.setdefault(planner_label(spec), []).append(float(trace["sum_rate_bps"].mean()))
+            key = planner_label(spec) + "/decision_ms_median"
+            per.setdefault(key, []).append(float(np.median(trace["decision_s"]) * 1e3))
+        if reference:
+            label, ref = reference_trace(scenario, seed, n_t, use_exhaustive)
+            per.setdefault(label, []).append(float(ref.mean()))
+    ref_label = next((k for k in ("exhaustive", "gridsearch") if k in per), None)
+    for name, values in per.items():
+        if name.endswith("/decision_ms_median"):
+            continue
+        entry: dict[str, Any] = {
+            "mean_sum_rate_bps_per_seed": values,
+            "mean_sum_rate_bps": float(np.mean(values)),
+            "decision_ms_median": float(np.mean(per.get(name + "/decision_ms_median", [np.nan]))),
+        }
+        for base in (ref_label, "fixed", "kmeans"):
+            if base and base in per and base != name:
+                ratios = [a / b for a, b in zip(values, per[base], strict=True)]
+                entry[f"ratio_to_{base}_per_seed"] = ratios
+                entry[f"ratio_to_{base}"] = float(np.mean(ratios))
+        out["planners"][name] = entry
+    out["reference"] = ref_label
+    return out
+
+
+def record_results(bundle_dir: str | Path, seeds: list[int] | None, instants: int | None) -> None:
+    """Evaluate a bundle beside fixed/k-means/reference and store the numbers in policy.json."""
+    from uavctl.policy.bundle import POLICY_JSON
+
+    bundle_dir = Path(bundle_dir)
+    doc = json.loads((bundle_dir / POLICY_JSON).read_text())
+    scenario = load_scenario(doc["scenario"]["path"])
+    seeds = seeds or [scenario.seeds.walk]
+    spec = f"dqn:{bundle_dir}"
+    result = compare(scenario, [spec, "fixed", "kmeans"], seeds, instants)
+    mine = result["planners"][planner_label(spec)]
+    doc["results"] = {
+        "protocol": "uavctl.train.evaluate.compare: eval walk + fading seed = seed, "
+        "planners on the mean channel, sum rates with the scenario's fading",
+        "seeds": seeds,
+        "instants": result["instants"],
+        "reference": result["reference"],
+        **{k: v for k, v in mine.items()},
+        "baselines": {k: v for k, v in result["planners"].items() if k != planner_label(spec)},
+    }
+    tmp = bundle_dir / (POLICY_JSON + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(bundle_dir / POLICY_JSON)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenario", default="scenarios/paper.toml")
+    parser.add_argument("--planner", action="append", dest="planners", default=[])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--instants", type=int, default=None)
+    parser.add_argument("--exhaustive", action="store_true", help="reference = exhaustive planner")
+    parser.add_argument("--out", default=None, help="write the JSON result here")
+    ns = parser.parse_args(argv)
+    scenario = load_scenario(ns.scenario)
+    specs = [*ns.planners, "fixed", "kmeans"]
+    result = compare(scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive)
+    text = json.dumps(result, indent=2)
+    if ns.out:
+        Path(ns.out).write_text(text + "\n")
+    for name, e in result["planners"].items():
+        ratio = e.get(f"ratio_to_{result['reference']}", 1.0)
+        print(f"{name:>24}: {e['mean_sum_rate_bps'] / 1e6:9.2f} Mbit/s  ratio to ref {ratio:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
