@@ -14,6 +14,8 @@ import sys
 # inside main(), so building the parser stays fast.
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("uavctl.commands.eval", "compare planners on a scenario (no flight simulation)"),
+    "train": ("uavctl.commands.train", "train DQN movement policies (presets paper, dqn-grid)"),
+    "export": ("uavctl.commands.export", "turn a training checkpoint into a policy bundle"),
     "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),
 }
 
