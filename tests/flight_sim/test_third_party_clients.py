@@ -1,0 +1,197 @@
+"""Real third-party ground software flying a flight_sim vehicle over loopback UDP.
+
+The simulator runs in a background thread, paced faster than real time; the client is the real
+program (MAVProxy as a child process fed commands on stdin). Assertions read the vehicle's own
+state from the runner, so they do not depend on how the client prints things. Every wait has a
+wall-clock deadline, and the whole flight stays well under 60 s on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from flight_sim.mavlink_endpoint import MavlinkVehicle
+from flight_sim.modes import Flavour, Mode
+from flight_sim.runner import Runner, SimConfig
+
+# Sim seconds per wall second: the flight below is ~45 sim s, so ~11 s of wall time.
+SPEED = 4.0
+TAKEOFF_M = 10.0
+HOP_NORTH_M, HOP_EAST_M = 20.0, 15.0
+HOLD_TOLERANCE_M = 0.5
+WAIT_WALL_S = 20.0
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class SimThread:
+    """A Runner paced at SPEED in a background thread; ``stop()`` joins it."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.runner = Runner(config)
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(
+            target=self.runner.run,
+            kwargs={"stop": self._stop, "on_ready": self._ready.set},
+            daemon=True,
+        )
+        self._thread.start()
+        assert self._ready.wait(10.0), "simulator did not start"
+
+    @property
+    def vehicle(self) -> MavlinkVehicle:
+        return self.runner.vehicles[0]
+
+    def wait(self, what: str, cond: Callable[[], bool], wall_s: float = WAIT_WALL_S) -> None:
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            if cond():
+                return
+            time.sleep(0.02)
+        v = self.vehicle
+        s = v.vehicle.state
+        pytest.fail(
+            f"{what}: not reached in {wall_s} wall s (sim {self.runner.sim_time_s:.1f} s, "
+            f"mode {v.mode}, armed {v.autopilot.armed}, NED {s.north_m:.2f} {s.east_m:.2f} "
+            f"{s.down_m:.2f})"
+        )
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(10.0)
+        self.runner.close()
+
+
+@pytest.fixture
+def ardupilot_sim() -> Iterator[tuple[SimThread, int]]:
+    port = _free_udp_port()
+    config = SimConfig(
+        vehicles=1,
+        speed=SPEED,
+        flavour=Flavour.ARDUPILOT,
+        base_port=port,  # the vehicle streams to the client's udpin port, as SITL does
+        bind_port=0,
+        # MAVProxy heartbeats at 1 Hz wall = every SPEED sim seconds; keep the link-loss
+        # failsafe well clear of that.
+        gcs_timeout_s=60.0,
+    )
+    sim = SimThread(config)
+    try:
+        yield sim, port
+    finally:
+        sim.stop()
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("MAVProxy") is None,
+    reason="MAVProxy is not installed (pip install MAVProxy; it is in the test extra)",
+)
+def test_mavproxy_guided_takeoff_fly_hold_land(
+    ardupilot_sim: tuple[SimThread, int], tmp_path: Path
+) -> None:
+    sim, port = ardupilot_sim
+    v = sim.vehicle
+    log = open(tmp_path / "mavproxy.out", "w+b")  # noqa: SIM115 (closed in finally)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "MAVProxy.mavproxy",
+            f"--master=udpin:127.0.0.1:{port}",
+            "--default-modules=arm,mode,cmdlong",
+            "--no-state",
+            "--source-system=255",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        cwd=tmp_path,
+        env=dict(os.environ, TERM="dumb"),
+    )
+    assert proc.stdin is not None
+
+    def send(line: str) -> None:
+        proc.stdin.write((line + "\n").encode())
+        proc.stdin.flush()
+
+    def output() -> str:
+        log.flush()
+        return (tmp_path / "mavproxy.out").read_text(errors="replace")
+
+    try:
+        # Connected both ways: MAVProxy's heartbeats reach the vehicle, and it saw ours.
+        sim.wait("MAVProxy heartbeat", lambda: v._last_gcs_heartbeat_s is not None, 40.0)
+        deadline = time.monotonic() + WAIT_WALL_S
+        while "Detected vehicle" not in output() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "Detected vehicle" in output(), output()[-2000:]
+
+        # Sees position: MAVProxy's own view of GLOBAL_POSITION_INT matches the vehicle.
+        home = v.vehicle.home
+        deadline = time.monotonic() + WAIT_WALL_S
+        while time.monotonic() < deadline:
+            send("status GLOBAL_POSITION_INT")
+            time.sleep(0.5)
+            if f"lat : {int(home.lat_deg * 1e7)}"[:14] in output():
+                break
+        assert f"lat : {int(home.lat_deg * 1e7)}"[:14] in output(), output()[-2000:]
+
+        send("mode GUIDED")
+        sim.wait("mode GUIDED", lambda: v.mode is Mode.GUIDED)
+        send("arm throttle")
+        sim.wait("armed", lambda: v.autopilot.armed)
+        send(f"takeoff {TAKEOFF_M:g}")
+        sim.wait("take-off", lambda: -v.vehicle.state.down_m > TAKEOFF_M - 0.5)
+
+        lat_deg, lon_deg, _ = v.vehicle.frame.geodetic_from_ned(HOP_NORTH_M, HOP_EAST_M, 0.0)
+        # MAVProxy's default flytoframe is AboveHome: DO_REPOSITION in GLOBAL_RELATIVE_ALT_INT.
+        send(f"guided {lat_deg:.7f} {lon_deg:.7f} {TAKEOFF_M:g}")
+        goal = (HOP_NORTH_M, HOP_EAST_M, -TAKEOFF_M)
+
+        def error_m() -> float:
+            s = v.vehicle.state
+            return math.dist((s.north_m, s.east_m, s.down_m), goal)
+
+        sim.wait("arrival", lambda: error_m() < HOLD_TOLERANCE_M)
+        # Hold: sample for 3 sim seconds.
+        t_end = sim.runner.sim_time_s + 3.0
+        worst_m = 0.0
+        deadline = time.monotonic() + WAIT_WALL_S
+        while sim.runner.sim_time_s < t_end and time.monotonic() < deadline:
+            worst_m = max(worst_m, error_m())
+            time.sleep(0.01)
+        assert sim.runner.sim_time_s >= t_end
+        assert worst_m < HOLD_TOLERANCE_M
+
+        send("mode LAND")
+        sim.wait("mode LAND", lambda: v.mode is Mode.LAND)
+        sim.wait("landed and disarmed", lambda: not v.autopilot.armed, 30.0)
+        s = v.vehicle.state
+        assert s.on_ground
+        assert math.hypot(s.north_m - HOP_NORTH_M, s.east_m - HOP_EAST_M) < 1.0
+    finally:
+        with contextlib.suppress(OSError):
+            send("exit")
+        try:
+            proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5.0)
+        log.close()
