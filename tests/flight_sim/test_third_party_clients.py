@@ -195,3 +195,86 @@ def test_mavproxy_guided_takeoff_fly_hold_land(
             proc.kill()
             proc.wait(5.0)
         log.close()
+
+
+def _mavsdk_missing() -> bool:
+    return importlib.util.find_spec("mavsdk") is None
+
+
+@pytest.fixture
+def px4_sim() -> Iterator[tuple[SimThread, int]]:
+    port = _free_udp_port()
+    config = SimConfig(
+        vehicles=1,
+        speed=SPEED,
+        flavour=Flavour.PX4,
+        base_port=port,
+        bind_port=0,
+        gcs_timeout_s=60.0,  # MAVSDK heartbeats at 1 Hz wall = every SPEED sim seconds
+        takeoff_alt_m=TAKEOFF_M,
+    )
+    sim = SimThread(config)
+    try:
+        yield sim, port
+    finally:
+        sim.stop()
+
+
+@pytest.mark.skipif(_mavsdk_missing(), reason="mavsdk (4.x, native binding) is not installed")
+def test_mavsdk_offboard_takeoff_fly_hold_land(px4_sim: tuple[SimThread, int]) -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+    from mavsdk.plugins.telemetry import Telemetry
+
+    sim, port = px4_sim
+    v = sim.vehicle
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        deadline = time.monotonic() + WAIT_WALL_S
+        systems = []
+        while not systems and time.monotonic() < deadline:
+            systems = sdk.get_systems()
+            time.sleep(0.1)
+        assert systems, "MAVSDK discovered no system"
+        system = systems[0]
+        action, offboard, telemetry = Action(system), Offboard(system), Telemetry(system)
+        sim.wait("MAVSDK heartbeat", lambda: v._last_gcs_heartbeat_s is not None)
+        # Sees position.
+        pos = telemetry.position()
+        assert abs(pos.latitude_deg - v.vehicle.home.lat_deg) < 1e-5
+        assert abs(pos.longitude_deg - v.vehicle.home.lon_deg) < 1e-5
+
+        action.arm()
+        sim.wait("armed", lambda: v.autopilot.armed)
+        action.takeoff()
+        sim.wait("take-off", lambda: -v.vehicle.state.down_m > TAKEOFF_M - 0.5)
+        sim.wait("hold after take-off", lambda: v.mode is Mode.HOLD)
+
+        goal = PositionNedYaw(HOP_NORTH_M, HOP_EAST_M, -TAKEOFF_M, 0.0)
+        offboard.set_position_ned(goal)  # PX4 needs a setpoint before OFFBOARD
+        offboard.start()
+        sim.wait("offboard", lambda: v.mode is Mode.OFFBOARD)
+
+        def error_m() -> float:
+            s = v.vehicle.state
+            return math.dist((s.north_m, s.east_m, s.down_m), (HOP_NORTH_M, HOP_EAST_M, -TAKEOFF_M))
+
+        sim.wait("arrival", lambda: error_m() < HOLD_TOLERANCE_M)
+        t_end = sim.runner.sim_time_s + 3.0
+        worst_m = 0.0
+        deadline = time.monotonic() + WAIT_WALL_S
+        while sim.runner.sim_time_s < t_end and time.monotonic() < deadline:
+            worst_m = max(worst_m, error_m())
+            time.sleep(0.01)
+        assert sim.runner.sim_time_s >= t_end
+        assert worst_m < HOLD_TOLERANCE_M
+        assert v.mode is Mode.OFFBOARD
+
+        offboard.stop()
+        action.land()
+        sim.wait("landed and disarmed", lambda: not v.autopilot.armed, 30.0)
+        assert v.vehicle.state.on_ground
+    finally:
+        sdk.destroy()
