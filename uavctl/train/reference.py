@@ -148,3 +148,29 @@ class GridSearchReference:
         from uavctl.planners.simple import match_to_current
 
         return match_to_current(np.asarray(uav_xy_m, float)[:, :2], self.candidates[cfg])
+
+
+class GreedyStepPlanner:
+    """Diagnostic: each UAV in turn takes the one-step move (of the five) with the best mean-
+    channel sum rate. What a movement policy with perfect one-step foresight reaches."""
+
+    name = "greedy-step"
+
+    def __init__(self, context: Any) -> None:
+        self.context = context
+
+    def reset(self, initial_uav_xy_m: NDArray[np.float64]) -> None:
+        pass
+
+    def plan(
+        self, ue_xy_m: NDArray[np.float64], uav_xy_m: NDArray[np.float64], instant: int
+    ) -> NDArray[np.float64]:
+        from uavctl.netmodel.mobility import MOVES
+        from uavctl.netmodel.network import sum_rate_batch
+
+        pos = np.array(uav_xy_m, dtype=np.float64)[:, :2]
+        for j in range(len(pos)):
+            trial = np.repeat(pos[None], len(MOVES), axis=0)
+            trial[:, j] = self.context.clamp_to_area(pos[j] + MOVES * self.context.step_m)
+            pos = trial[int(np.argmax(sum_rate_batch(self.context.network, ue_xy_m, trial)))]
+        return pos
