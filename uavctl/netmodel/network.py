@@ -215,6 +215,10 @@ class CandidateScorer:
     The per-(candidate, UE) path losses are computed once; scoring a configuration is then gathers,
     sums and one log per UE. Configurations are (K, M) integer indices into the candidates. UAVs
     are interchangeable here (mean channel, common altitude), so the order within a row is free.
+
+    With numba installed `score` runs a compiled kernel (`uavctl.netmodel._kernels`) on a
+    noise-normalised, block-permuted copy of the tables; otherwise, or with
+    `UAVCTL_DISABLE_NUMBA=1`, the numpy path. Both give the same sum rates to ~1e-12 relative.
     """
 
     def __init__(self, network: Network, ue_xy_m: ArrayLike, candidates_xy_m: ArrayLike) -> None:
@@ -226,6 +230,7 @@ class CandidateScorer:
         self._rx_mw = np.ascontiguousarray(rx.T)
         self._eff_dist_m = np.ascontiguousarray(np.where(ok, dist, np.inf).T)
         gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
+        self._gbs_dist_all_m, self._gbs_rx_all_mw = gbs_dist, gbs_rx
         if gbs_dist.shape[1] > 0:
             nearest = np.argmin(gbs_dist, axis=1)
             self._gbs_dist_m = gbs_dist[np.arange(len(ue_xy)), nearest]
@@ -235,14 +240,63 @@ class CandidateScorer:
             self._gbs_serving_mw = np.zeros(len(ue_xy))
         self._gbs_total_mw = gbs_rx.sum(axis=1)
         self._noise_mw = network.radio.noise_mw
+        self._layouts: dict[tuple[int, bool], object] = {}
 
     @property
     def n_candidates(self) -> int:
         return self._rx_mw.shape[0]
 
+    def kernel_layout(self, n_uavs: int, distinct: bool = False):  # -> _kernels.KernelLayout
+        """Tables for the compiled kernels, for configurations of `n_uavs` (cached).
+
+        `distinct`: only for rows that never repeat a candidate (tighter bound, longer blocks).
+        """
+        from uavctl.netmodel import _kernels
+
+        key = (n_uavs, distinct)
+        if key not in self._layouts:
+            self._layouts[key] = _kernels.make_layout(
+                self._rx_mw,
+                self._eff_dist_m,
+                self._gbs_dist_all_m,
+                self._gbs_rx_all_mw,
+                self._noise_mw,
+                n_uavs,
+                split=self.network.radio.spectrum == "split",
+                distinct=distinct,
+            )
+        return self._layouts[key]
+
     def score(self, configs: ArrayLike, chunk_size: int = 4096) -> FloatArray:
         """Sum rate (bit/s) of each configuration row of candidate indices → (K,)."""
+        from uavctl.netmodel import _kernels
+
         idx = np.asarray(configs, dtype=np.intp)
+        if idx.ndim != 2:
+            raise ValueError(f"configs must be (K, M) candidate indices, got shape {idx.shape}")
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_candidates):
+            raise IndexError(f"candidate index out of range 0..{self.n_candidates - 1}")
+        if _kernels.HAVE_NUMBA:
+            return self._score_numba(idx, chunk_size)
+        return self._score_numpy(idx, chunk_size)
+
+    def _score_numba(self, idx: NDArray[np.intp], chunk_size: int = 1 << 16) -> FloatArray:
+        from uavctl.netmodel import _kernels
+
+        lay = self.kernel_layout(idx.shape[1])
+        out = np.empty(idx.shape[0])
+        # chunks bound the index copy only; the kernel itself needs O(threads · U) scratch
+        step = max(chunk_size, 1 << 16)
+        n_tasks = _kernels.default_tasks()
+        for start in range(0, idx.shape[0], step):
+            part = np.ascontiguousarray(idx[start : start + step], dtype=np.int64)
+            _kernels.score_rows(
+                lay.rx, lay.dist, lay.d0, lay.s0, lay.x1_0, lay.y1_0, lay.w0,
+                lay.block_len, lay.split, part, n_tasks, out[start : start + len(part)],
+            )  # fmt: skip
+        return out * self.network.radio.bandwidth_hz
+
+    def _score_numpy(self, idx: NDArray[np.intp], chunk_size: int = 4096) -> FloatArray:
         out = np.empty(idx.shape[0])
         for start in range(0, idx.shape[0], chunk_size):
             out[start : start + chunk_size] = self._score_chunk(idx[start : start + chunk_size])
@@ -250,8 +304,12 @@ class CandidateScorer:
 
     def _score_chunk(self, idx: NDArray[np.intp]) -> FloatArray:
         n_uav = idx.shape[1]
-        rx = self._rx_mw[idx[:, 0]]
-        dist = self._eff_dist_m[idx[:, 0]]
+        if n_uav == 0:
+            idx_rx = np.zeros((len(idx), self._rx_mw.shape[1]))
+            rx, dist = idx_rx, np.full_like(idx_rx, np.inf)
+        else:
+            rx = self._rx_mw[idx[:, 0]]
+            dist = self._eff_dist_m[idx[:, 0]]
         best_rx = rx.copy()
         total_uav = rx.copy()
         for j in range(1, n_uav):
