@@ -17,6 +17,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("uavctl.commands.train", "train DQN movement policies (presets paper, dqn-grid)"),
     "export": ("uavctl.commands.export", "turn a training checkpoint into a policy bundle"),
     "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),
+    "run": ("uavctl.commands.run", "fly a planner on MAVLink vehicles, score reported positions"),
+    "demo": ("uavctl.commands.demo", "flight_sim + controller on the paper scenario, then plots"),
 }
 
 

@@ -1,0 +1,87 @@
+"""Pure parts of the controller and the run directory, without vehicles."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import E2E_SCENARIO
+
+from uavctl.commands.demo import launch_homes
+from uavctl.controller import VehicleClock
+from uavctl.mavlink import HomePosition, ScenarioFrame, clamp_setpoint
+from uavctl.mavlink.safety import AreaBox
+from uavctl.recording import INSTANTS_CSV, RunRecorder, csv_columns, load_run, row_dict
+from uavctl.scenario import load_scenario
+
+
+def test_launch_homes_map_back_to_launch_points() -> None:
+    scenario = load_scenario("scenarios/paper.toml")
+    o = scenario.origin
+    frame = ScenarioFrame(o.latitude_deg, o.longitude_deg, o.altitude_m)
+    for (lat, lon, alt), xy in zip(
+        launch_homes("scenarios/paper.toml"), scenario.launch_xy_m, strict=True
+    ):
+        x, y, z = frame.vehicle_frame(HomePosition(lat, lon, alt)).origin_xyz_m
+        # flight_sim gets homes printed with 9 decimals (≈ 0.1 mm)
+        assert abs(x - xy[0]) < 1e-3 and abs(y - xy[1]) < 1e-3 and abs(z) < 1e-3
+
+
+def test_vehicle_clock_survives_restart_and_reference_switch() -> None:
+    clock = VehicleClock()
+    assert clock.update([1000, 1000], [True, True]) == 0
+    assert clock.update([1500, 1500], [True, True]) == 500
+    assert clock.update([20, 1600], [True, True]) == 500  # vehicle 0 restarted: no step
+    assert clock.update([120, 1700], [True, True]) == 600
+    assert clock.update([120, 1800], [False, True]) == 600  # reference switches: no step
+    assert clock.update([120, 1900], [False, True]) == 700
+
+
+def test_step_clamp_as_the_controller_uses_it() -> None:
+    area = AreaBox(0.0, 1500.0, 0.0, 1500.0)
+    sp = clamp_setpoint(
+        (2000.0, 700.0, 120.0),
+        (1400.0, 700.0, 120.0),
+        area=area,
+        height_band_m=(100.0, 150.0),
+        max_step_m=75.0,
+    )
+    assert sp.clamped_to_area and sp.step_limited
+    assert sp.xyz_m == pytest.approx((1475.0, 700.0, 120.0))
+
+
+def test_recorder_rows_readable_before_close_and_with_a_torn_line(tmp_path: Path) -> None:
+    rec = RunRecorder(tmp_path, n_uavs=2, n_bs=3)
+    rec.write_metadata({"n_uavs": 2}, E2E_SCENARIO, None)
+    cols = csv_columns(2, 3)
+    for t in range(3):
+        rec.write_instant(row_dict(cols, {"instant": t, "sum_rate_bps": 1.0 + t}), np.zeros((4, 2)))
+    # not closed: a killed process leaves exactly this on disk
+    record = load_run(tmp_path)
+    assert list(record.instants) == [0, 1, 2]
+    assert record.ue_xy_m is not None and record.ue_xy_m.shape == (3, 4, 2)
+    assert record.summary is None
+    with open(tmp_path / INSTANTS_CSV, "a") as fh:
+        fh.write("3,0.5,")  # half a row
+    assert len(load_run(tmp_path).rows) == 3
+    rec.close()
+
+
+def test_missing_vehicle_is_named(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    url = f"udpin:127.0.0.1:{port}"
+    cmd = [sys.executable, "-m", "uavctl", "run", "--scenario", str(E2E_SCENARIO)]
+    cmd += ["--vehicle", url, "--vehicle", url + "#7", "--out", str(tmp_path / "run")]
+    cmd += ["--heartbeat-timeout-s", "1", "--no-live"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert f"no HEARTBEAT from vehicle at {url}" in proc.stderr
+    assert "system id 7" in proc.stderr
+    assert load_run(tmp_path / "run").summary["interrupted"] is True

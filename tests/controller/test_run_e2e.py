@@ -1,0 +1,192 @@
+"""End to end: `uavctl run` against real JSBSim vehicles (`python -m flight_sim`) over loopback UDP.
+
+Each test starts its own simulator on free ports; instants are timed in vehicle time, so the
+modest speed factor only shortens the wall time.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import E2E_SCENARIO, RUN_TIMEOUT_S, needs_flight_sim, run_args, sim
+
+from uavctl.evaluation import score_positions
+from uavctl.netmodel import fading_gains
+from uavctl.netmodel.reward import sequential_rewards
+from uavctl.recording import (
+    EVENTS_JSONL,
+    INSTANTS_CSV,
+    RUN_JSON,
+    SCENARIO_COPY,
+    SUMMARY_JSON,
+    TLOG,
+    UE_NPY,
+    RunRecord,
+    load_run,
+    sha256_file,
+)
+from uavctl.scenario import load_scenario
+
+pytestmark = [needs_flight_sim, pytest.mark.slow]
+
+MIN_SETPOINT_RATE_HZ = 10.0
+# End-of-instant distance between reported and commanded position. A step is 50 m in 5 s at a
+# 10 m/s speed limit, so the vehicle arrives just about at the end of the instant.
+TRACKING_TOLERANCE_M = 15.0
+
+
+def check_network_model(record: RunRecord) -> None:
+    """Recorded sum rates and rewards = the network model on the recorded reported positions."""
+    scenario = load_scenario(record.path / SCENARIO_COPY)
+    network = scenario.network()
+    ue_meta = record.run["ue"]
+    regenerated = scenario.ue_trajectory(ue_meta["horizon_instants"], ue_meta["walk_seed"])
+    assert record.ue_xy_m is not None
+    n_done = len(record.rows)
+    np.testing.assert_array_equal(record.ue_xy_m, regenerated[:n_done])
+    reported, start = record.positions(), record.positions("start")
+    rates, rewards = (
+        record.column("sum_rate_bps"),
+        np.stack([record.column(f"uav{j}_reward") for j in range(record.n_uavs)], axis=1),
+    )
+    fading = record.run["fading"]
+    for i, t in enumerate(record.instants):
+        ue = regenerated[t]
+        expected, serving = score_positions(
+            network, ue, reported[i], int(t), fading["seed"], fading["model"]
+        )
+        assert rates[i] == pytest.approx(expected, rel=1e-12)
+        per_bs = np.bincount(serving, minlength=record.run["n_bs"])
+        assert [int(record.rows[i][f"bs{k}_ues"]) for k in range(len(per_bs))] == list(per_bs)
+        h = fading_gains(fading["seed"], int(t), len(ue), record.run["n_bs"], fading["model"])
+        expected_rewards, _ = sequential_rewards(network, ue, start[i], reported[i], h)
+        np.testing.assert_allclose(rewards[i], expected_rewards)
+        if i > 0:  # the next instant starts where the previous one was scored
+            np.testing.assert_allclose(start[i], reported[i - 1], atol=5.0)
+
+
+def check_tracking(record: RunRecord) -> None:
+    for j in range(record.n_uavs):
+        ok = np.array([r[f"uav{j}_link"] == "ok" for r in record.rows])
+        errors = record.column(f"uav{j}_error_m")[ok]
+        assert np.all(errors <= TRACKING_TOLERANCE_M), errors
+        rates = record.column(f"uav{j}_setpoint_rate_hz")[ok]
+        assert np.all(rates >= MIN_SETPOINT_RATE_HZ), rates
+        band = record.run["limits"]["altitude_band_m"]
+        cmd = record.positions("cmd")[:, j]
+        assert np.all((cmd[:, 2] >= band[0]) & (cmd[:, 2] <= band[1]))
+
+
+def check_complete(out: Path, instants: int) -> RunRecord:
+    for name in (RUN_JSON, SCENARIO_COPY, INSTANTS_CSV, UE_NPY, EVENTS_JSONL, TLOG, SUMMARY_JSON):
+        assert (out / name).exists(), name
+    record = load_run(out)
+    assert record.summary is not None
+    assert record.summary["completed"] is True
+    assert record.summary["instants_completed"] == instants == len(record.rows)
+    assert record.run["scenario"]["file_sha256"] == sha256_file(E2E_SCENARIO)
+    assert record.summary["scenario_content_hash"] == record.run["scenario"]["content_hash"]
+    assert record.summary["mean_sum_rate_bps"] == pytest.approx(
+        float(np.mean(record.column("sum_rate_bps")))
+    )
+    return record
+
+
+def tlog_message_types(path: Path) -> set[str]:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    types: set[str] = set()
+    while (msg := log.recv_match()) is not None:
+        types.add(msg.get_type())
+    return types
+
+
+def test_kmeans_px4_from_the_ground(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(tmp_path) as s:
+        proc = subprocess.run(
+            run_args(s.urls, out, instants=5),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = check_complete(out, 5)
+    check_network_model(record)
+    check_tracking(record)
+    launched = [e["launched"] for e in record.events if e["event"] == "take_off"]
+    assert launched == [True, True]
+    types = tlog_message_types(out / TLOG)
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"} <= types
+
+
+def test_ardupilot_airborne_vehicles(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(tmp_path, flavour="ardupilot", airborne_alt_m=120.0) as s:
+        proc = subprocess.run(
+            run_args(s.urls, out, "--flavour", "ardupilot", "--land", instants=4),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = check_complete(out, 4)
+    check_network_model(record)
+    check_tracking(record)
+    assert [e["launched"] for e in record.events if e["event"] == "take_off"] == [False, False]
+    assert [e["event"] for e in record.events].count("land") == 2
+
+
+def test_controller_killed_mid_run_leaves_a_readable_log(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(tmp_path, airborne_alt_m=120.0) as s:
+        proc = subprocess.Popen(
+            run_args(s.urls, out, instants=40),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            deadline = time.monotonic() + RUN_TIMEOUT_S
+            while time.monotonic() < deadline and proc.poll() is None:
+                csv_path = out / INSTANTS_CSV
+                if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 3:
+                    break
+                time.sleep(0.1)
+            proc.send_signal(signal.SIGKILL)
+        finally:
+            proc.wait(timeout=30)
+    record = load_run(out)
+    assert record.summary is None  # killed: nothing after the last flushed instant
+    assert len(record.rows) >= 2
+    check_network_model(record)
+    assert len(tlog_message_types(out / TLOG)) > 3
+
+
+def test_sigterm_holds_and_closes_the_log(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(tmp_path, airborne_alt_m=120.0) as s:
+        proc = subprocess.Popen(
+            run_args(s.urls, out, instants=40),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        while time.monotonic() < deadline and proc.poll() is None:
+            csv_path = out / INSTANTS_CSV
+            if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-3000:]
+    record = load_run(out)
+    assert record.summary is not None and record.summary["interrupted"] is True
+    assert record.summary["instants_completed"] == len(record.rows) >= 1
+    assert [e["event"] for e in record.events].count("hold") == 2

@@ -1,0 +1,95 @@
+"""`uavctl run`: fly a planner's decisions on MAVLink vehicles; record what they report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--planner",
+        default="kmeans",
+        metavar="SPEC",
+        help="fixed, kmeans, exhaustive, off or dqn:PATH (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--vehicle",
+        action="append",
+        dest="vehicles",
+        required=True,
+        metavar="URL",
+        help="pymavlink URL of one vehicle, repeatable, in UAV order: udpin:0.0.0.0:14540, or "
+        "URL#SYSID for several vehicles on one URL",
+    )
+    parser.add_argument(
+        "--instants", type=int, default=None, help="horizon in instants (default: the scenario's T)"
+    )
+    parser.add_argument(
+        "--flavour",
+        choices=["px4", "ardupilot"],
+        default=None,
+        help="autopilot convention (default: detected from HEARTBEAT.autopilot)",
+    )
+    parser.add_argument(
+        "--signing-key", type=Path, default=None, help="MAVLink 2 signing key file (64 hex chars)"
+    )
+    parser.add_argument(
+        "--land", action="store_true", help="land at the end (default: hold in the air)"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="run directory, e.g. runs/NAME")
+    parser.add_argument(
+        "--setpoint-rate-hz", type=float, default=20.0, help="setpoint stream rate (wall clock)"
+    )
+    parser.add_argument(
+        "--heartbeat-timeout-s", type=float, default=15.0, help="wait for first heartbeats (wall)"
+    )
+    parser.add_argument(
+        "--lost-timeout-s",
+        type=float,
+        default=3.0,
+        help="a vehicle silent this long (wall) is marked lost (default: %(default)s)",
+    )
+    parser.add_argument("--no-live", action="store_true", help="no live progress view")
+
+
+def main(args: argparse.Namespace) -> int:
+    from uavctl.controller import RunAbortedError, RunConfig, run_controller
+    from uavctl.mavlink import Flavour, HeartbeatTimeoutError, LinkError
+    from uavctl.scenario import ScenarioError
+
+    config = RunConfig(
+        scenario_path=Path(args.scenario),
+        planner_spec=args.planner,
+        vehicles=list(args.vehicles),
+        out_dir=args.out,
+        instants=args.instants,
+        flavour=None if args.flavour is None else Flavour(args.flavour),
+        signing_key=args.signing_key,
+        land_at_end=args.land,
+        setpoint_rate_hz=args.setpoint_rate_hz,
+        heartbeat_timeout_s=args.heartbeat_timeout_s,
+        lost_timeout_s=args.lost_timeout_s,
+        live=not args.no_live,
+    )
+    try:
+        result = run_controller(config)
+    except (ScenarioError, ValueError) as exc:
+        print(f"uavctl run: {exc}", file=sys.stderr)
+        return 2
+    except (HeartbeatTimeoutError, LinkError, RunAbortedError, TimeoutError) as exc:
+        print(f"uavctl run: {exc}\nrun directory (partial): {args.out}", file=sys.stderr)
+        return 1
+    s = result.summary
+    mean = s["mean_sum_rate_bps"]
+    mean_text = "n/a" if mean is None else f"{mean / 1e9:.3f} Gbit/s"
+    state = "completed" if s["completed"] else f"interrupted ({s['reason']})"
+    print(
+        f"run {state}: {s['instants_completed']}/{s['instants_requested']} instants, "
+        f"mean sum rate {mean_text}\nrun directory: {result.out_dir}"
+    )
+    return 0 if s["completed"] else 130

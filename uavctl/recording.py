@@ -1,0 +1,262 @@
+"""Run directory: what `uavctl run` writes, and a reader for it.
+
+Layout of `runs/NAME/`::
+
+    run.json         format version, scenario (path, sha256, content hash), planner + policy
+                     metadata (sha256), vehicles, seeds + horizon that regenerate the UEs, frames
+    scenario.toml    copy of the scenario file used
+    policy.json      copy of the policy bundle's metadata (DQN planners only)
+    instants.csv     one row per completed instant, flushed + fsynced instant by instant
+    ue_xy_m.npy      (T_done, U, 2) UE positions of the completed instants (rewritten atomically)
+    events.jsonl     link events (lost, returned, rejoined), take-off, stop; flushed per line
+    traffic.tlog     every MAVLink message sent and received (`mavlogdump.py` reads it)
+    summary.json     written at the end: completed or interrupted, means, setpoint rates
+    sum_rate.png, tracks.png   (`plot_run`)
+
+A killed run leaves run.json, every completed row of instants.csv, events.jsonl and the tlog
+readable; `load_run` tolerates a missing summary.json and a half-written last CSV line.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavctl.io import atomic_savefig, atomic_write_bytes, atomic_write_json
+
+RUN_FORMAT_VERSION = 1
+RUN_JSON = "run.json"
+SCENARIO_COPY = "scenario.toml"
+POLICY_COPY = "policy.json"
+INSTANTS_CSV = "instants.csv"
+UE_NPY = "ue_xy_m.npy"
+EVENTS_JSONL = "events.jsonl"
+TLOG = "traffic.tlog"
+SUMMARY_JSON = "summary.json"
+SUM_RATE_PNG = "sum_rate.png"
+TRACKS_PNG = "tracks.png"
+BPS_PER_GBPS = 1e9
+XYZ = ("x", "y", "z")
+
+
+def sha256_file(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def csv_columns(n_uavs: int, n_bs: int) -> list[str]:
+    """Column names of instants.csv for M UAVs and M + G base stations.
+
+    Per UAV j: `start_*` = reported at the start of the instant (the planner's input), `*` =
+    reported at its end (what the network model scores), `cmd_*` = the clamped setpoint,
+    `plan_*` = the planner's output before clamping. Positions are scenario x (east), y (north),
+    z (height above the origin), metres.
+    """
+    cols = ["instant", "vehicle_time_start_s", "vehicle_time_end_s", "wall_time_s", "sum_rate_bps"]
+    for j in range(n_uavs):
+        p = f"uav{j}_"
+        cols += [p + f"start_{a}_m" for a in XYZ]
+        cols += [p + f"{a}_m" for a in XYZ]
+        cols += [p + f"cmd_{a}_m" for a in XYZ]
+        cols += [p + "plan_x_m", p + "plan_y_m"]
+        cols += [p + "error_m", p + "action", p + "reward", p + "link", p + "setpoint_rate_hz"]
+    cols += [f"bs{k}_ues" for k in range(n_bs)]
+    return cols
+
+
+class RunRecorder:
+    """Writes one run directory. Every method leaves the directory readable if the process dies
+    right after it returns."""
+
+    def __init__(self, out_dir: str | Path, n_uavs: int, n_bs: int) -> None:
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.n_uavs = n_uavs
+        self.columns = csv_columns(n_uavs, n_bs)
+        self._csv_fh = open(self.out_dir / INSTANTS_CSV, "w", newline="")  # noqa: SIM115
+        self._csv = csv.DictWriter(self._csv_fh, fieldnames=self.columns)
+        self._csv.writeheader()
+        self._sync(self._csv_fh)
+        self._events_fh = open(self.out_dir / EVENTS_JSONL, "a")  # noqa: SIM115
+        self._ue_rows: list[np.ndarray] = []
+        self.rows_written = 0
+
+    @property
+    def tlog_path(self) -> Path:
+        return self.out_dir / TLOG
+
+    @staticmethod
+    def _sync(fh: Any) -> None:
+        fh.flush()
+        os.fsync(fh.fileno())
+
+    def write_metadata(
+        self, run: dict[str, Any], scenario_path: Path, policy_json: Path | None
+    ) -> None:
+        shutil.copyfile(scenario_path, self.out_dir / SCENARIO_COPY)
+        if policy_json is not None and policy_json.exists():
+            shutil.copyfile(policy_json, self.out_dir / POLICY_COPY)
+        atomic_write_json(self.out_dir / RUN_JSON, {"format_version": RUN_FORMAT_VERSION, **run})
+
+    def event(self, kind: str, **fields: Any) -> None:
+        record = {"wall_time_unix_s": round(time.time(), 3), "event": kind, **fields}
+        self._events_fh.write(json.dumps(record) + "\n")
+        self._sync(self._events_fh)
+
+    def write_instant(self, row: dict[str, Any], ue_xy_m: np.ndarray) -> None:
+        """Append one instant: its CSV row (flushed + fsynced) and its UE positions."""
+        self._csv.writerow(row)
+        self._sync(self._csv_fh)
+        self._ue_rows.append(np.asarray(ue_xy_m, dtype=np.float64))
+        buf = _npy_bytes(np.stack(self._ue_rows))
+        atomic_write_bytes(self.out_dir / UE_NPY, buf)
+        self.rows_written += 1
+
+    def finish(self, summary: dict[str, Any]) -> None:
+        atomic_write_json(
+            self.out_dir / SUMMARY_JSON, {"format_version": RUN_FORMAT_VERSION, **summary}
+        )
+        self.close()
+
+    def close(self) -> None:
+        for fh in (self._csv_fh, self._events_fh):
+            if not fh.closed:
+                fh.close()
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+@dataclass
+class RunRecord:
+    """A run directory read back: metadata, per-instant table as arrays, UEs, summary."""
+
+    path: Path
+    run: dict[str, Any]
+    rows: list[dict[str, str]]
+    ue_xy_m: np.ndarray | None  # (T_done, U, 2)
+    summary: dict[str, Any] | None
+    events: list[dict[str, Any]]
+
+    @property
+    def n_uavs(self) -> int:
+        return int(self.run["n_uavs"])
+
+    @property
+    def instants(self) -> np.ndarray:
+        return np.array([int(r["instant"]) for r in self.rows], dtype=np.int64)
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([float(r[name]) if r[name] != "" else np.nan for r in self.rows])
+
+    def positions(self, kind: str = "") -> np.ndarray:
+        """(T, M, 3) positions: kind "" = reported at instant end, "start", "cmd"."""
+        prefix = f"{kind}_" if kind else ""
+        out = np.empty((len(self.rows), self.n_uavs, 3))
+        for j in range(self.n_uavs):
+            for a, axis in enumerate(XYZ):
+                out[:, j, a] = self.column(f"uav{j}_{prefix}{axis}_m")
+        return out
+
+
+def load_run(path: str | Path) -> RunRecord:
+    """Read a run directory (complete or killed mid-run)."""
+    root = Path(path)
+    run = json.loads((root / RUN_JSON).read_text())
+    rows: list[dict[str, str]] = []
+    with open(root / INSTANTS_CSV, newline="") as fh:
+        reader = csv.DictReader(fh)
+        columns = reader.fieldnames or []
+        for row in reader:
+            if None in row.values() or len(row) != len(columns):
+                break  # a half-written last line of a killed run
+            rows.append(row)
+    ue = np.load(root / UE_NPY) if (root / UE_NPY).exists() else None
+    summary_path = root / SUMMARY_JSON
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+    events: list[dict[str, Any]] = []
+    events_path = root / EVENTS_JSONL
+    if events_path.exists():
+        for line in events_path.read_text().splitlines():
+            try:
+                events.append(json.loads(line))
+            except json.JSONDecodeError:
+                break
+    return RunRecord(root, run, rows, ue, summary, events)
+
+
+def plot_run(record: RunRecord, out_dir: str | Path | None = None) -> list[Path]:
+    """sum_rate.png (sum rate per instant) and tracks.png (reported tracks, setpoints, UEs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir) if out_dir is not None else record.path
+    written: list[Path] = []
+    label = record.run.get("planner", {}).get("label", "planner")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(record.instants, record.column("sum_rate_bps") / BPS_PER_GBPS, marker=".", label=label)
+    ax.set_xlabel("instant")
+    ax.set_ylabel("sum rate (Gbit/s), reported positions")
+    ax.set_title(f"{record.run.get('scenario', {}).get('name', '')}: flight in the loop")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    atomic_savefig(fig, out / SUM_RATE_PNG, dpi=110)
+    plt.close(fig)
+    written.append(out / SUM_RATE_PNG)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    width_m = record.run.get("scenario", {}).get("width_m")
+    height_m = record.run.get("scenario", {}).get("height_m")
+    if record.ue_xy_m is not None and len(record.ue_xy_m):
+        last = record.ue_xy_m[-1]
+        ax.scatter(last[:, 0], last[:, 1], s=3, c="0.6", label="UEs (last instant)")
+    reported = record.positions()
+    commanded = record.positions("cmd")
+    for j in range(record.n_uavs):
+        (line,) = ax.plot(reported[:, j, 0], reported[:, j, 1], marker=".", label=f"UAV {j}")
+        ax.plot(commanded[:, j, 0], commanded[:, j, 1], "x", color=line.get_color(), alpha=0.6)
+    for k, gbs in enumerate(record.run.get("gbs_xy_m", [])):
+        ax.plot(gbs[0], gbs[1], "k^", label="GBS" if k == 0 else None)
+    if width_m and height_m:
+        ax.set_xlim(0, width_m)
+        ax.set_ylim(0, height_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x = east (m)")
+    ax.set_ylabel("y = north (m)")
+    ax.set_title("reported tracks (·) and setpoints (×)")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    atomic_savefig(fig, out / TRACKS_PNG, dpi=110)
+    plt.close(fig)
+    written.append(out / TRACKS_PNG)
+    return written
+
+
+def as_csv_value(value: Any) -> Any:
+    """Floats with enough digits to recompute the network model exactly; NaN as empty."""
+    if isinstance(value, float | np.floating):
+        return "" if not np.isfinite(value) else repr(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def row_dict(columns: Sequence[str], values: dict[str, Any]) -> dict[str, Any]:
+    return {c: as_csv_value(values.get(c, "")) for c in columns}
