@@ -164,3 +164,55 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def route_analysis(bundle_dir: str | Path, seeds: list[int], instants: int | None = None) -> dict:
+    """How a bundle's UAV routes depend on the users: identical across walks? cycles?
+
+    With the paper's observation (own x, y) a UAV's next position is a function of its current
+    position only, so its route is the same for every UE walk and, on a finite lattice, ends in a
+    fixed point or a cycle. Returns per UAV the instant the route first revisits a position and
+    the cycle length, and whether the routes differ between the walks.
+    """
+    from uavctl.planners.dqn import DQNPlanner
+
+    routes = []
+    scenario = None
+    for seed in seeds:
+        planner = DQNPlanner.from_bundle(bundle_dir, _context_for(bundle_dir))
+        scenario = load_scenario(planner.bundle.metadata["scenario"]["path"])
+        n_t = instants or scenario.instants
+        traj = scenario.ue_trajectory(n_t, seed)
+        uav = planner.bundle.initial_uav_xy_m
+        path = [uav]
+        for t in range(n_t):
+            uav = planner.plan(traj[t], uav, t)
+            path.append(uav)
+        routes.append(np.array(path))
+    routes_arr = np.array(routes)  # (S, T+1, M, 2)
+    per_uav = []
+    for j in range(routes_arr.shape[2]):
+        seen: dict[tuple[float, float], int] = {}
+        first_revisit, cycle = None, None
+        for t, p in enumerate(routes_arr[0, :, j]):
+            key = (round(float(p[0]), 3), round(float(p[1]), 3))
+            if key in seen:
+                first_revisit, cycle = t, t - seen[key]
+                break
+            seen[key] = t
+        per_uav.append({"first_revisit_instant": first_revisit, "cycle_length": cycle})
+    return {
+        "routes_identical_across_walks": bool(np.all(routes_arr == routes_arr[:1])),
+        "distinct_positions_per_uav": [
+            len({tuple(p) for p in routes_arr[0, :, j].round(3)})
+            for j in range(routes_arr.shape[2])
+        ],
+        "per_uav": per_uav,
+    }
+
+
+def _context_for(bundle_dir: str | Path) -> Any:
+    from uavctl.policy import load_bundle
+
+    b = load_bundle(bundle_dir)
+    return planning_context(load_scenario(b.metadata["scenario"]["path"]))
