@@ -289,10 +289,18 @@ class Controller:
     def _setup_link(self, link: VehicleLink) -> VehicleFrame:
         for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
             link.request_message_interval(name, TELEMETRY_RATE_HZ)
+        # A fresh HOME_POSITION: after a restart the old one may still be cached for a moment.
+        homes_before = link.message_count("HOME_POSITION")
         link.request_message_interval("HOME_POSITION", HOME_REQUEST_RATE_HZ)
         link.request_message("HOME_POSITION")
         state = link.wait_for(
-            lambda s: s.home is not None and s.has_local_position, HOME_WAIT_S, "HOME_POSITION"
+            lambda s: (
+                s.home is not None
+                and s.has_local_position
+                and link.message_count("HOME_POSITION") > homes_before
+            ),
+            HOME_WAIT_S,
+            "HOME_POSITION",
         )
         assert state.home is not None
         return self.frame.vehicle_frame(state.home)

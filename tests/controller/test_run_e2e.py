@@ -190,3 +190,121 @@ def test_sigterm_holds_and_closes_the_log(tmp_path: Path) -> None:
     assert record.summary is not None and record.summary["interrupted"] is True
     assert record.summary["instants_completed"] == len(record.rows) >= 1
     assert [e["event"] for e in record.events].count("hold") == 2
+
+
+KEY_HEX = bytes(range(40, 72)).hex()
+
+
+def test_signing_on_and_an_unsigned_controller_refused(tmp_path: Path) -> None:
+    key = tmp_path / "key.hex"
+    key.write_text(KEY_HEX)
+    out = tmp_path / "signed"
+    with sim(tmp_path, airborne_alt_m=120.0, signing_key=key) as s:
+        signed = subprocess.run(
+            run_args(s.urls, out, "--signing-key", str(key), instants=3),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+        unsigned = subprocess.run(
+            run_args(s.urls, tmp_path / "unsigned", "--heartbeat-timeout-s", "5", instants=3),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+    assert signed.returncode == 0, signed.stderr[-3000:]
+    record = check_complete(out, 3)
+    assert record.run["signing"] is True
+    check_network_model(record)
+    # the vehicles' telemetry is readable without the key, but every command goes unanswered
+    assert unsigned.returncode == 1, unsigned.stderr[-3000:]
+    assert "no COMMAND_ACK" in unsigned.stderr
+    assert load_run(tmp_path / "unsigned").rows == []
+
+
+def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
+    """Two simulators (one vehicle each): the second is killed, marked lost, restarted, rejoins."""
+    from uavctl.commands.demo import (
+        flight_sim_command,
+        free_consecutive_udp_ports,
+        launch_homes,
+        running_flight_sim,
+        stop_process,
+    )
+
+    homes = launch_homes(E2E_SCENARIO)
+    base = free_consecutive_udp_ports(2)
+    cmds = [
+        flight_sim_command([homes[k]], base + k, speed=8.0, airborne_alt_m=120.0) for k in range(2)
+    ]
+    urls = [f"udpin:127.0.0.1:{base + k}" for k in range(2)]
+    out = tmp_path / "run"
+    events = out / EVENTS_JSONL
+
+    def wait_for_event(kind: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if events.exists() and f'"event": "{kind}"' in events.read_text():
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"no {kind!r} event within {timeout_s} s")
+
+    with running_flight_sim(cmds[0], tmp_path / "sim0.err"):
+        second = running_flight_sim(cmds[1], tmp_path / "sim1.err")
+        sim1 = second.__enter__()
+        proc = subprocess.Popen(
+            run_args(urls, out, "--lost-timeout-s", "1.5", instants=16),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            deadline = time.monotonic() + RUN_TIMEOUT_S
+            while time.monotonic() < deadline and proc.poll() is None:
+                if (out / INSTANTS_CSV).exists() and len(
+                    (out / INSTANTS_CSV).read_text().splitlines()
+                ) >= 3:
+                    break
+                time.sleep(0.1)
+            sim1.kill()  # the vehicle dies without a word
+            sim1.wait(timeout=10)
+            second.__exit__(None, None, None)
+            wait_for_event("lost", 30)
+            with running_flight_sim(cmds[1], tmp_path / "sim1b.err"):
+                wait_for_event("rejoined", 60)
+                _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+        finally:
+            stop_process(proc)
+    assert proc.returncode == 0, err[-3000:]
+    record = check_complete(out, 16)
+    check_network_model(record)
+    links = [r["uav1_link"] for r in record.rows]
+    assert "lost" in links
+    first_lost = links.index("lost")
+    assert "ok" in links[first_lost:], links
+    assert all(r["uav0_link"] == "ok" for r in record.rows)
+    kinds = [e["event"] for e in record.events]
+    assert {"lost", "returned", "rejoined"} <= set(kinds)
+    # while lost, the vehicle stays in the network model at its last reported position
+    lost_rows = [i for i, v in enumerate(links) if v == "lost"]
+    reported = record.positions()
+    np.testing.assert_allclose(reported[lost_rows[0], 1], reported[lost_rows[-1], 1])
+
+
+def test_demo_short(tmp_path: Path) -> None:
+    import sys
+
+    out = tmp_path / "demo"
+    proc = subprocess.run(
+        [sys.executable, "-m", "uavctl", "demo", "--instants", "3", "--out", str(out), "--no-live"],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"run directory: {out}" in proc.stdout
+    record = load_run(out)
+    assert record.summary is not None and record.summary["completed"]
+    assert len(record.rows) == 3 and record.n_uavs == 4
+    assert (out / "sum_rate.png").stat().st_size > 1000
+    assert (out / "tracks.png").stat().st_size > 1000
