@@ -211,17 +211,8 @@ class Controller:
         if stored is not None and np.asarray(stored).shape == (self.scenario.n_uavs, 2):
             self.initial_source = "policy bundle (initial_uav_xy_m)"
             return np.asarray(stored, dtype=np.float64)
-        try:
-            xy = initial_uav_positions(self.context, self.ue_xy_m[0])
-            self.initial_source = "exhaustive optimum at t = 0"
-            return xy
-        except ImportError:
-            # uavctl.planners.exhaustive not installed in this tree: k-means centres instead
-            from uavctl.planners import KMeansPlanner
-
-            self.initial_source = "k-means centres at t = 0 (exhaustive planner unavailable)"
-            launch = np.asarray(self.scenario.launch_xy_m, dtype=np.float64)
-            return KMeansPlanner(self.context).plan(self.ue_xy_m[0], launch, 0)
+        self.initial_source = "exhaustive optimum at t = 0"
+        return initial_uav_positions(self.context, self.ue_xy_m[0])
 
     def _write_metadata(self, initial_xy_m: np.ndarray) -> None:
         s = self.scenario
