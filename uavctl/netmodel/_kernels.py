@@ -252,25 +252,32 @@ if HAVE_NUMBA:
             X1 = np.empty(n_ue)
             Y1 = np.empty(n_ue)
             W = np.empty(n_ue)
-            no_rx = np.zeros(n_ue)  # a UAV that adds nothing, for rows with M = 0
+            no_rx = np.zeros(n_ue)  # for rows with M = 0: a last "UAV" that adds nothing
             no_dist = np.full(n_ue, np.inf)
             # contiguous share of the rows per task: rows cost the same
             lo = t * n_rows // n_tasks
             hi = (t + 1) * n_rows // n_tasks
             for k in range(lo, hi):
-                if n_uav == 0:
-                    out[k] = last_uav_log2(d0, s0, x1_0, y1_0, w0, no_rx, no_dist, block_len, split)
-                elif n_uav == 1:
-                    p = idx[k, 0]
-                    out[k] = last_uav_log2(d0, s0, x1_0, y1_0, w0, rx[p], dist[p], block_len, split)
-                else:
+                # the state before the last UAV: the GBS tier, plus all but the last UAV
+                if n_uav >= 2:
                     p = idx[k, 0]
                     add_uav(d0, s0, x1_0, y1_0, w0, rx[p], dist[p], D, S, X1, Y1, W)
                     for j in range(1, n_uav - 1):
                         p = idx[k, j]
                         add_uav(D, S, X1, Y1, W, rx[p], dist[p], D, S, X1, Y1, W)
-                    p = idx[k, n_uav - 1]
-                    out[k] = last_uav_log2(D, S, X1, Y1, W, rx[p], dist[p], block_len, split)
+                else:
+                    D[:] = d0
+                    S[:] = s0
+                    X1[:] = x1_0
+                    Y1[:] = y1_0
+                    W[:] = w0
+                if n_uav >= 1:
+                    last_rx = rx[idx[k, n_uav - 1]]
+                    last_dist = dist[idx[k, n_uav - 1]]
+                else:
+                    last_rx = no_rx
+                    last_dist = no_dist
+                out[k] = last_uav_log2(D, S, X1, Y1, W, last_rx, last_dist, block_len, split)
 
     @njit(cache=True, fastmath=_FAST, inline="always")
     def completion_bound_log2(S, X1, Y1, best_new, block_len):  # pragma: no cover - compiled
@@ -360,12 +367,14 @@ if HAVE_NUMBA:
             Wc = np.empty(n_ue)
             for k in range(t, n_rows, n_tasks):
                 last = -1
-                for j in range(n_pre):
+                D[:] = d0
+                S[:] = s0
+                X1[:] = x1_0
+                Y1[:] = y1_0
+                W[:] = w0
+                for j in range(n_pre):  # one call site: each inlined copy costs compile time
                     p = prefixes[k, j]
-                    if j == 0:
-                        add_uav(d0, s0, x1_0, y1_0, w0, rx[p], dist[p], D, S, X1, Y1, W)
-                    else:
-                        add_uav(D, S, X1, Y1, W, rx[p], dist[p], D, S, X1, Y1, W)
+                    add_uav(D, S, X1, Y1, W, rx[p], dist[p], D, S, X1, Y1, W)
                     last = p
                 if last + 2 >= n_cand:
                     continue
