@@ -57,3 +57,9 @@ def test_reflecting_edges_keep_ues_inside():
     g = UEGroup("g", 300, area, (Leg(1.0, "free"),))
     tr = RandomWalkMobility(area, (g,), 30.0, 200).trajectory(1, np.random.default_rng(1))
     assert tr.min() >= 0 and tr.max() <= 100
+
+
+def test_short_horizon_is_a_prefix_of_the_full_schedule():
+    s = load_scenario("scenarios/small.toml")
+    full, short = s.ue_trajectory(), s.ue_trajectory(instants=20)
+    assert np.array_equal(short, full[:20])

@@ -104,8 +104,9 @@ class Scenario:
         return Network(self.radio, self.gbs_xy_m, self.uav_altitude_m)
 
     def mobility(self, instants: int | None = None) -> RandomWalkMobility:
+        """UE mobility over the first `instants` (default T) of the scenario's schedule."""
         return RandomWalkMobility(
-            self.area, self.ue_groups, self.ue_step_m, instants or self.instants
+            self.area, self.ue_groups, self.ue_step_m, instants or self.instants, self.instants
         )
 
     def ue_trajectory(

@@ -89,12 +89,23 @@ class RandomWalkMobility:
     """All UEs of a scenario; `trajectory()` gives their positions at every instant."""
 
     def __init__(
-        self, area: Rect, groups: tuple[UEGroup, ...], step_m: float, instants: int
+        self,
+        area: Rect,
+        groups: tuple[UEGroup, ...],
+        step_m: float,
+        instants: int,
+        schedule_instants: int | None = None,
     ) -> None:
+        """`instants`: trajectory length; `schedule_instants`: the T the legs' fractions refer to.
+
+        A horizon shorter than the scenario's T is the first instants of the same schedule, not
+        a compressed one (UEs walk at their own speed).
+        """
         self.area = area
         self.groups = groups
         self.step_m = float(step_m)
         self.instants = int(instants)
+        self.schedule_instants = int(schedule_instants or instants)
         self.n_ues = sum(g.count for g in groups)
 
     def initial_positions(self, seed: int) -> FloatArray:
@@ -127,7 +138,7 @@ class RandomWalkMobility:
 
     def _active_leg(self, group: UEGroup, t: int) -> int:
         for k, leg in enumerate(group.legs):
-            if t < leg.until_fraction * self.instants:
+            if t < leg.until_fraction * self.schedule_instants:
                 return k
         return len(group.legs) - 1
 
