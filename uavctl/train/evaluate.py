@@ -45,6 +45,28 @@ def run_trace(
     return {"sum_rate_bps": rates, "decision_s": decision_s}
 
 
+def exhaustive_subsample(scenario: Scenario, seed: int, instants: int, stride: int) -> np.ndarray:
+    """Exhaustive optimum's sum rate (with fading) at instants 0, stride, 2·stride … (cached).
+
+    The exhaustive planner needs no history, so instants can be skipped; the ratio of a planner
+    is then taken over the same subsample of its own full-horizon trace.
+    """
+    cache = CACHE_DIR / f"exh_{scenario.content_hash[:16]}_s{seed}_T{instants}_k{stride}.json"
+    if cache.is_file():
+        return np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
+    context = planning_context(scenario)
+    planner = make_planner("exhaustive", context, scenario)
+    trajectory = scenario.ue_trajectory(instants, seed)
+    network = scenario.network()
+    rates = []
+    for t in range(0, instants, stride):
+        uav = planner.plan(trajectory[t], initial_positions(scenario), t)
+        rates.append(score_positions(network, trajectory[t], uav, t, seed, scenario.fading)[0])
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"sum_rate_bps": rates}))
+    return np.asarray(rates)
+
+
 def reference_trace(
     scenario: Scenario, seed: int, instants: int, use_exhaustive: bool = False
 ) -> tuple[str, np.ndarray]:
@@ -74,6 +96,7 @@ def compare(
     instants: int | None = None,
     reference: bool = True,
     use_exhaustive: bool = False,
+    exhaustive_stride: int = 0,
 ) -> dict[str, Any]:
     """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means."""
     n_t = instants or scenario.instants
@@ -92,14 +115,22 @@ def compare(
             planner = make_planner(spec, context, scenario)
             trace = run_trace(planner, scenario, trajectory, initial, seed)
             per.setdefault(planner_label(spec), []).append(float(trace["sum_rate_bps"].mean()))
+            if exhaustive_stride:
+                sub = float(trace["sum_rate_bps"][::exhaustive_stride].mean())
+                per.setdefault(planner_label(spec) + "/sub", []).append(sub)
             key = planner_label(spec) + "/decision_ms_median"
             per.setdefault(key, []).append(float(np.median(trace["decision_s"]) * 1e3))
         if reference:
             label, ref = reference_trace(scenario, seed, n_t, use_exhaustive)
             per.setdefault(label, []).append(float(ref.mean()))
+            if exhaustive_stride:
+                per.setdefault(label + "/sub", []).append(float(ref[::exhaustive_stride].mean()))
+        if exhaustive_stride:
+            exh = exhaustive_subsample(scenario, seed, n_t, exhaustive_stride)
+            per.setdefault("exhaustive_sub", []).append(float(exh.mean()))
     ref_label = next((k for k in ("exhaustive", "gridsearch") if k in per), None)
     for name, values in per.items():
-        if name.endswith("/decision_ms_median"):
+        if name.endswith(("/decision_ms_median", "/sub")) or name == "exhaustive_sub":
             continue
         entry: dict[str, Any] = {
             "mean_sum_rate_bps_per_seed": values,
@@ -111,8 +142,14 @@ def compare(
                 ratios = [a / b for a, b in zip(values, per[base], strict=True)]
                 entry[f"ratio_to_{base}_per_seed"] = ratios
                 entry[f"ratio_to_{base}"] = float(np.mean(ratios))
+        if exhaustive_stride and name + "/sub" in per:
+            ratios = [a / b for a, b in zip(per[name + "/sub"], per["exhaustive_sub"], strict=True)]
+            entry["ratio_to_exhaustive_subsample_per_seed"] = ratios
+            entry["ratio_to_exhaustive_subsample"] = float(np.mean(ratios))
         out["planners"][name] = entry
     out["reference"] = ref_label
+    if exhaustive_stride:
+        out["exhaustive_subsample"] = f"instants 0, {exhaustive_stride}, 2·{exhaustive_stride}, …"
     return out
 
 
@@ -148,17 +185,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--instants", type=int, default=None)
     parser.add_argument("--exhaustive", action="store_true", help="reference = exhaustive planner")
+    parser.add_argument(
+        "--exhaustive-stride",
+        type=int,
+        default=0,
+        help="also ratio to exhaustive every k-th instant",
+    )
     parser.add_argument("--out", default=None, help="write the JSON result here")
     ns = parser.parse_args(argv)
     scenario = load_scenario(ns.scenario)
     specs = [*ns.planners, "fixed", "kmeans"]
-    result = compare(scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive)
+    result = compare(
+        scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive, ns.exhaustive_stride
+    )
     text = json.dumps(result, indent=2)
     if ns.out:
         Path(ns.out).write_text(text + "\n")
     for name, e in result["planners"].items():
         ratio = e.get(f"ratio_to_{result['reference']}", 1.0)
-        print(f"{name:>24}: {e['mean_sum_rate_bps'] / 1e6:9.2f} Mbit/s  ratio to ref {ratio:.4f}")
+        sub = e.get("ratio_to_exhaustive_subsample", float("nan"))
+        print(
+            f"{name:>24}: {e['mean_sum_rate_bps'] / 1e6:9.2f} Mbit/s  ratio to ref {ratio:.4f}"
+            f"  to exhaustive (subsample) {sub:.4f}"
+        )
     return 0
 
 
