@@ -176,3 +176,11 @@ def test_planner_matches_positions_to_current_uavs() -> None:
     travel = np.linalg.norm(out - current, axis=1).sum()
     for perm in itertools.permutations(range(3)):
         assert travel <= np.linalg.norm(best[list(perm)] - current, axis=1).sum() + 1e-9
+
+
+def test_no_ues_scores_zero() -> None:
+    scorer = CandidateScorer(network("shared", "one-gbs"), np.zeros((0, 2)), grid(3))
+    assert scorer.score(np.array([[1, 2, 3]]))[0] == 0.0
+    for backend in ("auto", "numpy", "scorer"):
+        idx, score = best_combination(scorer, 3, backend=backend)
+        assert list(idx) == [0, 1, 2] and score == 0.0

@@ -76,6 +76,8 @@ def block_permutation(bound_log2: FloatArray) -> tuple[NDArray[np.intp], int]:
     length is halved until the budget holds (length 1 always holds for a finite bound ≤ budget).
     """
     n = len(bound_log2)
+    if n == 0:
+        return np.full(1, -1, dtype=np.intp), 1
     order = np.argsort(-bound_log2, kind="stable")
     block_len = MAX_BLOCK_LEN
     while True:
@@ -138,12 +140,11 @@ def make_layout(
     scale = np.ldexp(1.0, -k_u.astype(np.int64))
     slots, block_len = block_permutation(np.maximum(bound - k_u, k_u) + 1.0)
     pad = slots < 0
-    take = np.maximum(slots, 0)
 
     def per_ue(values: FloatArray, fill: float, scaled: bool = True) -> FloatArray:
-        out = (values * scale if scaled else values)[..., take]
-        out[..., pad] = fill
-        return np.ascontiguousarray(out)
+        out = np.full((*values.shape[:-1], len(slots)), fill)
+        out[..., ~pad] = (values * scale if scaled else values)[..., slots[~pad]]
+        return out
 
     return KernelLayout(
         rx=per_ue(rx, 0.0),
