@@ -15,7 +15,6 @@ from uavctl.netmodel.network import (
     evaluate,
     sum_rate,
     sum_rate_batch,
-    uav_link_tables,
 )
 from uavctl.planners.base import PlanningContext
 from uavctl.planners.exhaustive import (
@@ -52,12 +51,8 @@ def ues(n: int, seed: int) -> np.ndarray:
 
 
 def reference_sum_rate(net: Network, ue_xy: np.ndarray, uav_xy: np.ndarray) -> float:
-    """`evaluate`'s sum rate; a UE no BS may serve (no GBS, no UAV in range) gets rate 0."""
-    snap = evaluate(net, ue_xy, uav_xy)
-    if net.n_gbs:
-        return snap.sum_rate_bps
-    _, _, eligible = uav_link_tables(net, ue_xy, uav_xy)
-    return float(snap.rate_bps[eligible.any(axis=1)].sum())
+    """`evaluate`'s sum rate (a UE no BS may serve gets rate 0)."""
+    return evaluate(net, ue_xy, uav_xy).sum_rate_bps
 
 
 @pytest.mark.parametrize("gbs", list(GBS_CASES))

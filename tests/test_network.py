@@ -106,3 +106,16 @@ def test_paper_reward():
     assert paper_reward(100.0, 100.0) == -0.2
     assert paper_reward(100.0, 99.0) == -1.0
     assert np.array_equal(paper_reward([1.0, 1.0], [2.0, 0.5]), [1.0, -1.0])
+
+
+def test_without_gbs_a_ue_out_of_reach_is_unserved_and_permutation_invariant():
+    no_gbs = Network(RadioConfig(), np.zeros((0, 2)), 200.0)
+    ues = np.array([[100.0, 100.0], [4900.0, 4900.0]])  # the second is far from every UAV
+    uavs = np.array([[150.0, 100.0], [300.0, 300.0]])
+    snap = evaluate(no_gbs, ues, uavs)
+    assert snap.serving_bs.tolist() == [0, -1]
+    assert snap.rate_bps[1] == 0.0
+    assert snap.ues_per_bs(2).tolist() == [1, 0]
+    assert sum_rate(no_gbs, ues, uavs[::-1]) == pytest.approx(snap.sum_rate_bps)
+    scorer = CandidateScorer(no_gbs, ues, uavs)
+    assert scorer.score(np.array([[0, 1]]))[0] == pytest.approx(snap.sum_rate_bps)

@@ -80,7 +80,8 @@ class NetworkSnapshot:
     sum_rate_bps: float
 
     def ues_per_bs(self, n_bs: int) -> NDArray[np.int64]:
-        return np.bincount(self.serving_bs, minlength=n_bs)
+        """UEs served by each BS (UAVs then GBSs); unserved UEs (index −1) are not counted."""
+        return np.bincount(self.serving_bs[self.serving_bs >= 0], minlength=n_bs)
 
 
 def _split_uav_positions(uav_pos_m: FloatArray, default_height_m: float) -> tuple[FloatArray, ...]:
@@ -147,6 +148,11 @@ def _rates_from_tables(
     interference = np.maximum(interference, 0.0)  # round-off when one BS carries all power
     sinr = serving_rx / (radio.noise_mw + interference)
     serving = np.where(pick >= n_gbs, pick - n_gbs, pick + n_uav)
+    # without GBSs a UE out of every UAV's reach has no server: rate 0, serving index −1
+    unserved = ~np.isfinite(np.min(all_dist, axis=-1))
+    if np.any(unserved):
+        sinr = np.where(unserved, 0.0, sinr)
+        serving = np.where(unserved, -1, serving)
     return serving.astype(np.int64), sinr
 
 
@@ -170,7 +176,9 @@ def evaluate(
         gbs_rx = gbs_rx * fading[:, n_uav:]
     serving, sinr = _rates_from_tables(network.radio, uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx)
     rate = network.radio.bandwidth_hz * np.log2(1.0 + sinr)
-    return NetworkSnapshot(serving, 10.0 * np.log10(sinr), rate, float(rate.sum()))
+    with np.errstate(divide="ignore"):  # an unserved UE has SINR 0: −inf dB
+        sinr_db = 10.0 * np.log10(sinr)
+    return NetworkSnapshot(serving, sinr_db, rate, float(rate.sum()))
 
 
 def sum_rate(
