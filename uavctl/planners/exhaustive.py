@@ -33,7 +33,8 @@ from uavctl.netmodel import _kernels
 from uavctl.netmodel.network import CandidateScorer, Network
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 
-Backend = Literal["auto", "numba", "numpy", "scorer"]
+# "torch": the scorer enumeration on `uavctl.netmodel.torch_eval` (CUDA when present)
+Backend = Literal["auto", "numba", "numpy", "scorer", "torch"]
 IntArray = NDArray[np.intp]
 
 # a branch is skipped only if its bound is below the best known value by this relative margin,
@@ -42,6 +43,9 @@ PRUNE_MARGIN = 1e-9
 DEFAULT_PAIR_CHUNK = 2048  # numpy backend: suffix pairs scored at once
 DEFAULT_PREFIX_CHUNK = 1 << 14  # prefixes per kernel call for M ≥ 5
 DEFAULT_SCORER_CHUNK = 1 << 16  # scorer backend: combinations per call
+# `optimal_positions` beyond this many combinations (e.g. 16 UAVs on 144 candidates: ~1e20) uses
+# `best_local_search` instead: exact search is infeasible there (see docs/scale.md for its gap)
+EXACT_COMBINATIONS_LIMIT = 10**11
 
 
 def _combinations_chunks(n: int, k: int, chunk: int) -> Iterator[IntArray]:
@@ -253,6 +257,11 @@ def best_combination(
     bandwidth_hz = scorer.network.radio.bandwidth_hz
     if backend == "scorer":
         return _search_scorer(scorer, n_uavs, chunk or DEFAULT_SCORER_CHUNK)
+    if backend == "torch":  # plain enumeration, batched on torch tensors (a GPU when present)
+        from uavctl.netmodel.torch_eval import TorchCandidateScorer
+
+        torch_scorer = TorchCandidateScorer(scorer)
+        return _search_scorer(torch_scorer, n_uavs, chunk or DEFAULT_SCORER_CHUNK)  # type: ignore[arg-type]
     if n_uavs == 1:
         scores = scorer.score(np.arange(n_cand)[:, None])
         k = int(np.argmax(scores))
@@ -270,9 +279,15 @@ def best_combination(
 def optimal_positions(
     network: Network, ue_xy_m: ArrayLike, candidates_xy_m: ArrayLike, n_uavs: int
 ) -> FloatArray:
-    """(M, 2) jointly optimal UAV positions among the candidates (ascending candidate order)."""
+    """(M, 2) jointly optimal UAV positions among the candidates (ascending candidate order).
+
+    Beyond `EXACT_COMBINATIONS_LIMIT` combinations (large fleets) the best local search instead.
+    """
     candidates = np.asarray(candidates_xy_m, dtype=np.float64).reshape(-1, 2)
-    idx, _ = best_combination(CandidateScorer(network, ue_xy_m, candidates), n_uavs)
+    scorer = CandidateScorer(network, ue_xy_m, candidates)
+    if math.comb(len(candidates), n_uavs) > EXACT_COMBINATIONS_LIMIT:
+        return candidates[best_local_search(scorer, n_uavs, ue_xy_m)]
+    idx, _ = best_combination(scorer, n_uavs)
     return candidates[idx]
 
 
@@ -350,5 +365,83 @@ class ExhaustivePlanner(Planner):
         scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
         idx, score = best_combination(scorer, self.context.n_uavs, backend=self.backend)
         self.last_indices, self.last_score_bps = idx, score
+        targets = self.candidates_xy_m[idx]
+        return targets[assign_min_travel(uav_xy_m, targets)]
+
+
+def coordinate_sweeps(
+    scorer: CandidateScorer, start: ArrayLike, max_sweeps: int = 20
+) -> tuple[IntArray, float]:
+    """Coordinate-wise exhaustive search from `start`: re-place one UAV at a time, best move.
+
+    Each sweep scores, for every UAV, all free candidates with the others fixed; stops when a
+    sweep improves nothing (a local optimum: no single UAV move helps). → (indices ascending, bps).
+    """
+    n_cand = scorer.n_candidates
+    chosen = [int(i) for i in np.asarray(start, dtype=np.intp)]
+    current = float(scorer.score(np.array([chosen], dtype=np.intp))[0])
+    for _ in range(max_sweeps):
+        improved = False
+        for slot in range(len(chosen)):
+            others = chosen[:slot] + chosen[slot + 1 :]
+            free = np.setdiff1d(np.arange(n_cand), others)
+            rows = np.column_stack([np.tile(others, (len(free), 1)), free]).astype(np.intp)
+            scores = scorer.score(rows)
+            k = int(np.argmax(scores))
+            if scores[k] > current * (1.0 + 1e-12):
+                chosen[slot], current, improved = int(free[k]), float(scores[k]), True
+        if not improved:
+            break
+    return np.sort(np.array(chosen, dtype=np.intp)), current
+
+
+def kmeans_start(scorer: CandidateScorer, n_uavs: int, ue_xy_m: ArrayLike, seed: int) -> IntArray:
+    """K-means centres of the UEs snapped to distinct nearest candidates (a local-search start)."""
+    from uavctl.planners.simple import kmeans
+
+    ue = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
+    centres = kmeans(ue, n_uavs, np.random.default_rng([seed, 0x4C53]), restarts=4)
+    cand = scorer.candidates_xy_m
+    taken: list[int] = []
+    for c in centres:
+        order = np.argsort(np.linalg.norm(cand - c, axis=1), kind="stable")
+        taken.append(int(next(i for i in order if int(i) not in taken)))
+    return np.array(taken, dtype=np.intp)
+
+
+def best_local_search(
+    scorer: CandidateScorer, n_uavs: int, ue_xy_m: ArrayLike, seed: int = 0
+) -> IntArray:
+    """The better of two local searches: greedy build + sweeps, and K-means start + sweeps.
+
+    The scalable reference for fleets where the exact search is infeasible (docs/scale.md).
+    """
+    greedy = local_search(scorer, n_uavs)
+    g_idx, g_bps = coordinate_sweeps(scorer, greedy)
+    k_idx, k_bps = coordinate_sweeps(scorer, kmeans_start(scorer, n_uavs, ue_xy_m, seed))
+    return k_idx if k_bps > g_bps else g_idx
+
+
+class LocalSearchPlanner(Planner):
+    """`local`: `best_local_search` on the grid every instant (no optimality guarantee).
+
+    Per instant it depends only on the UEs and the instant (K-means seeded per instant), like the
+    exhaustive planner, so `uavctl eval --workers` splits it over the horizon.
+    """
+
+    name = "local"
+
+    def __init__(self, context: PlanningContext, grid_size: int | None = None) -> None:
+        super().__init__(context)
+        self.grid_size = grid_size or context.grid_size or 10
+        self.candidates_xy_m = context.grid_candidates_xy_m(self.grid_size)
+        self.last_score_bps = math.nan
+        self.last_indices: IntArray | None = None
+
+    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+        scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
+        idx = best_local_search(scorer, self.context.n_uavs, ue_xy_m, seed=instant)
+        self.last_indices = idx
+        self.last_score_bps = float(scorer.score(idx[None])[0])
         targets = self.candidates_xy_m[idx]
         return targets[assign_min_travel(uav_xy_m, targets)]
