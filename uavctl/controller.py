@@ -88,6 +88,16 @@ class StopRequested(Exception):  # noqa: N818 - a signal, not an error
 
 
 @dataclass
+class LearnConfig:
+    """`run --learn`: online DQN learning from the flown instants (`uavctl.train.online`)."""
+
+    out_dir: Path
+    every_k_instants: int = 0  # also write the bundle every K instants (0: only at the end)
+    overrides: dict[str, Any] = field(default_factory=dict)  # LearnSettings fields
+    command: list[str] = field(default_factory=list)
+
+
+@dataclass
 class RunConfig:
     scenario_path: Path
     planner_spec: str
@@ -103,6 +113,8 @@ class RunConfig:
     takeoff_timeout_s: float = DEFAULT_TAKEOFF_TIMEOUT_S
     transit_timeout_s: float = DEFAULT_TRANSIT_TIMEOUT_S
     live: bool = True
+    seed: int | None = None  # walk + fading seed (default: the scenario's), for held-out walks
+    learn: LearnConfig | None = None
     extra_metadata: dict[str, Any] = field(default_factory=dict)
 
 
@@ -173,7 +185,7 @@ class Controller:
         self.n_instants = config.instants or scenario.instants
         if self.n_instants < 1:
             raise ValueError(f"--instants must be ≥ 1, got {self.n_instants}")
-        self.walk_seed, self.fading_seed = channel_seeds(scenario, None)
+        self.walk_seed, self.fading_seed = channel_seeds(scenario, config.seed)
         self.ue_xy_m = scenario.ue_trajectory(self.n_instants, self.walk_seed)  # (T, U, 2)
         self.area = AreaBox(0.0, scenario.width_m, 0.0, scenario.height_m)
         self.band_m = tuple(scenario.uav_altitude_band_m)
@@ -195,6 +207,76 @@ class Controller:
         self.lost_events = 0
         self._bar: Any = None
         self.initial_source = ""
+        self.learner: Any = None  # uavctl.train.online.OnlineLearner with --learn
+        if config.learn is not None:
+            self._make_learner(config.learn)
+
+    # --- online learning (--learn): the only place the controller touches uavctl.train ---
+    def _make_learner(self, learn: LearnConfig) -> None:
+        bundle = getattr(self.planner, "bundle", None)
+        if bundle is None:
+            raise ValueError("--learn needs a dqn:PATH planner (a policy bundle to learn from)")
+        if learn.every_k_instants < 0:
+            raise ValueError(f"--learn-every-k must be ≥ 0, got {learn.every_k_instants}")
+        if bundle.path is not None and Path(learn.out_dir).resolve() == bundle.path.resolve():
+            raise ValueError("--learn-out must not be the bundle that is flown (its parent)")
+        from uavctl.train.online import LearnSettings, OnlineLearner  # lazy: torch only here
+
+        settings = LearnSettings.from_bundle(bundle, **learn.overrides)
+        self.learner = OnlineLearner(
+            bundle,
+            settings,
+            learn.out_dir,
+            self.config.out_dir,
+            every_k_instants=learn.every_k_instants,
+            command=learn.command,
+        )
+        self.learner.open_log(self.recorder.out_dir, self.scenario.n_uavs)
+
+    def _learn_act(self, start_xy_m: np.ndarray, planned: np.ndarray) -> np.ndarray:
+        """ε-greedy over the planner's actions → planned positions (clamped again later)."""
+        actions = self.learner.explore(self.planner.last_actions)
+        self.planner.last_actions = actions
+        return self.context.clamp_to_area(start_xy_m + self.planner.moves_m[actions])
+
+    def _learn_observe(self, t: int, start_xyz: np.ndarray, statuses: list[LinkStatus]) -> Any:
+        from uavctl.policy import encode_observation
+
+        return encode_observation(
+            self.planner.bundle.observation, start_xyz[:, :2], self.ue_xy_m[t], t
+        ), np.array([s is LinkStatus.OK for s in statuses])
+
+    def _learn_step(
+        self, t: int, prev: dict[str, Any] | None, obs: np.ndarray, ok: np.ndarray
+    ) -> None:
+        """At the start of instant t: complete instant t−1's transition (next obs = obs_t)."""
+        if prev is None:
+            return
+        window = self.learner.add_transitions(
+            t - 1, prev["obs"], prev["actions"], prev["rewards"], obs, prev["ok"] & ok
+        )
+        written = ""
+        k = self.learner.every_k
+        if k and t % k == 0:
+            written = str(self.learner.save(t, final=False))
+        self.learner.log_instant(t - 1, window, prev["explored"], written)
+
+    def _learn_finish(self) -> None:
+        from uavctl.train.online import TRANSITIONS_NPZ
+
+        learner = self.learner
+        try:
+            learner.drain()
+            if learner.transitions:
+                out = learner.save(self.instants_completed, final=True)
+                self.recorder.event("learned_bundle", path=str(out), **learner.stats())
+                self._note(f"learned bundle: {out}")
+            learner.save_transitions(self.recorder.out_dir / TRANSITIONS_NPZ)
+        except Exception as exc:  # the run's log must still close
+            self.recorder.event("learn_failed", error=f"{type(exc).__name__}: {exc}")
+            self._note(f"writing the learned bundle failed: {exc}")
+        finally:
+            learner.close()
 
     # --- metadata ---
     def _policy_json(self) -> Path | None:
@@ -259,6 +341,11 @@ class Controller:
             "initial_uav_xy_m": np.asarray(initial_xy_m).tolist(),
             "initial_uav_xy_source": self.initial_source,
             "setpoint_rate_hz": self.config.setpoint_rate_hz,
+            **(
+                {"learning": {"out": str(self.learner.out_dir), **self.learner.stats()}}
+                if self.learner is not None
+                else {}
+            ),
             **self.config.extra_metadata,
         }
         self.recorder.write_metadata(run, self.config.scenario_path, policy_json)
@@ -424,6 +511,8 @@ class Controller:
             error = exc
         finally:
             self._safe_stop()
+            if self.learner is not None:
+                self._learn_finish()
             summary = self._summary(interrupted_reason)
             self.recorder.event("stop", reason=interrupted_reason or "completed")
             self.recorder.finish(summary)
@@ -505,13 +594,20 @@ class Controller:
         self.planner.reset(np.array([self._reported_xyz(v)[:2] for v in self.vehicles]))
         wall0 = time.monotonic()
         last_sum: float | None = None
+        learn_prev: dict[str, Any] | None = None
         for t in range(self.n_instants):
             t_start_ms = start_ms + t * instant_ms
             start_xyz = np.array([self._reported_xyz(v) for v in self.vehicles])
             ue = self.ue_xy_m[t]
-            planned = np.asarray(self.planner.plan(ue, start_xyz[:, :2].copy(), t), dtype=float)
-            actions = getattr(self.planner, "last_actions", None)
             statuses = [v.status for v in self.vehicles]
+            if self.learner is not None:
+                learn_obs, learn_ok = self._learn_observe(t, start_xyz, statuses)
+                self._learn_step(t, learn_prev, learn_obs, learn_ok)
+                self.planner.bundle.weights = self.learner.weights()  # act with the latest
+            planned = np.asarray(self.planner.plan(ue, start_xyz[:, :2].copy(), t), dtype=float)
+            if self.learner is not None:
+                planned = self._learn_act(start_xyz[:, :2], planned)
+            actions = getattr(self.planner, "last_actions", None)
             commanded = np.empty((len(self.vehicles), 3))
             for v in self.vehicles:
                 j = v.index
@@ -568,6 +664,14 @@ class Controller:
                 values[f"bs{k}_ues"] = int(ues_per_bs[k])
             self.recorder.write_instant(row_dict(self.recorder.columns, values), ue)
             self.instants_completed = t + 1
+            if self.learner is not None:
+                learn_prev = {
+                    "obs": learn_obs,
+                    "actions": np.asarray(actions, dtype=np.int64).copy(),
+                    "rewards": np.asarray(rewards, dtype=np.float64).copy(),
+                    "ok": learn_ok,
+                    "explored": self.learner.last_explored.copy(),
+                }
             self.sum_rates_bps.append(snap.sum_rate_bps)
             last_sum = snap.sum_rate_bps
             self._refresh_view(last_sum)
@@ -615,6 +719,7 @@ class Controller:
             "setpoint_rate_hz": [stats(r) for r in self.rates_hz],
             "position_error_m": [stats(e) for e in self.errors_m],
             "lost_events": self.lost_events,
+            **({"learning": self.learner.stats()} if self.learner is not None else {}),
         }
 
 

@@ -55,13 +55,63 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="a vehicle silent this long (wall) is marked lost (default: %(default)s)",
     )
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
+    parser.add_argument(
+        "--seed", type=int, default=None, help="walk and fading seed (default: the scenario's)"
+    )
+    learn = parser.add_argument_group("online learning (dqn:PATH planners)")
+    learn.add_argument(
+        "--learn",
+        action="store_true",
+        help="keep learning while flying: replay + target net + ε-greedy from the bundle's "
+        "training settings, rewards from the reported positions",
+    )
+    learn.add_argument(
+        "--learn-every-k",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also write the learned bundle every N instants (default: only at the end)",
+    )
+    learn.add_argument(
+        "--learn-out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="learned bundle directory (default: OUT/learned-policy)",
+    )
+    learn.add_argument(
+        "--learn-set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="override a learning setting, repeatable (epsilon, learning_rate, "
+        "updates_per_instant, learning_starts, budget_ms_per_instant, batch_size, …)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
-    from uavctl.controller import RunAbortedError, RunConfig, run_controller
+    from uavctl.controller import LearnConfig, RunAbortedError, RunConfig, run_controller
     from uavctl.mavlink import Flavour, HeartbeatTimeoutError, LinkError
     from uavctl.scenario import ScenarioError
 
+    learn: LearnConfig | None = None
+    if args.learn:
+        from uavctl.train.online import parse_overrides  # lazy: only with --learn
+
+        try:
+            overrides = parse_overrides(args.learn_set)
+        except ValueError as exc:
+            print(f"uavctl run: {exc}", file=sys.stderr)
+            return 2
+        learn = LearnConfig(
+            out_dir=args.learn_out or args.out / "learned-policy",
+            every_k_instants=args.learn_every_k,
+            overrides=overrides,
+            command=["uavctl", *sys.argv[1:]],
+        )
+    elif args.learn_set or args.learn_out or args.learn_every_k:
+        print("uavctl run: --learn-* options need --learn", file=sys.stderr)
+        return 2
     config = RunConfig(
         scenario_path=Path(args.scenario),
         planner_spec=args.planner,
@@ -75,6 +125,8 @@ def main(args: argparse.Namespace) -> int:
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         lost_timeout_s=args.lost_timeout_s,
         live=not args.no_live,
+        seed=args.seed,
+        learn=learn,
     )
     try:
         result = run_controller(config)

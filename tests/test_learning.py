@@ -1,0 +1,182 @@
+"""Flight-in-the-loop learning: `run --learn` over real flight_sim vehicles, `train --from-runs`.
+
+One flight (module fixture, airborne JSBSim vehicles on loopback UDP) serves every test: the run
+learns online and writes a bundle; `from_runs` must rebuild its transitions exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent / "controller"))
+from conftest import E2E_SCENARIO, RUN_TIMEOUT_S, needs_flight_sim, run_args, sim
+
+from uavctl.policy import (
+    NetworkSpec,
+    ObservationSpec,
+    encode_observation,
+    load_bundle,
+    save_bundle,
+)
+from uavctl.recording import load_run, sha256_file
+from uavctl.scenario import load_scenario
+
+INSTANTS = 8
+MIN_SETPOINT_RATE_HZ = 10.0
+LEARN_SET = [
+    "learning_starts=2",  # tiny flight: learn from the second transition on
+    "updates_per_instant=20",
+    "batch_size=8",
+    "epsilon=0.3",
+]
+
+
+def make_e2e_bundle(path: Path) -> Path:
+    """A random-weight `xy` bundle that fits e2e.toml (2 UAVs), with paper training settings."""
+    from uavctl.train.dqn import make_args
+
+    scenario = load_scenario(E2E_SCENARIO)
+    spec = ObservationSpec.for_scenario("xy", 1, scenario)
+    net = NetworkSpec(scenario.n_uavs, spec.obs_dim, (10,))
+    rng = np.random.default_rng(0)
+    weights = [
+        (
+            rng.uniform(-0.5, 0.5, (net.n_agents, n_in, n_out)).astype(np.float32),
+            rng.uniform(-0.5, 0.5, (net.n_agents, n_out)).astype(np.float32),
+        )
+        for n_in, n_out in net.layer_shapes()
+    ]
+    meta = {
+        "preset": "paper",
+        "step_m": scenario.uav_step_m,
+        "scenario": {"name": scenario.name, "content_hash": scenario.content_hash},
+        "initial_uav_xy_m": [[700.0, 700.0], [800.0, 700.0]],  # the launch points: no transit
+        "training": asdict(make_args("paper")),
+    }
+    return save_bundle(path, net, spec, weights, meta)
+
+
+@pytest.fixture(scope="module")
+def learned_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("learn")
+    bundle = make_e2e_bundle(tmp / "parent")
+    out, learned = tmp / "run", tmp / "learned"
+    extra = ["--learn", "--learn-every-k", "3", "--learn-out", str(learned)]
+    for item in LEARN_SET:
+        extra += ["--learn-set", item]
+    with sim(tmp, airborne_alt_m=120.0) as s:
+        proc = subprocess.run(
+            run_args(s.urls, out, *extra, planner=f"dqn:{bundle}", instants=INSTANTS),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return {"parent": bundle, "run": out, "learned": learned, "tmp": tmp}
+
+
+def test_runtime_does_not_import_training_code() -> None:
+    code = (
+        "import sys, uavctl.controller, uavctl.planners.dqn, uavctl.commands.run\n"
+        "bad = [m for m in sys.modules if m.startswith('uavctl.train') or m == 'torch']\n"
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_run_learn_changes_weights_and_writes_a_bundle(learned_run: dict[str, Path]) -> None:
+    parent = load_bundle(learned_run["parent"])
+    learned = load_bundle(learned_run["learned"], n_uavs=2)
+    changed = any(
+        not np.array_equal(w0, w1)
+        for (w0, _), (w1, _) in zip(parent.weights, learned.weights, strict=True)
+    )
+    assert changed
+    prov = learned.metadata["provenance"]
+    assert prov["parent"]["path"] == str(learned_run["parent"])
+    assert prov["parent"]["weights_sha256"] == sha256_file(
+        learned_run["parent"] / "weights.safetensors"
+    )
+    assert prov["runs"] == [str(learned_run["run"])]
+    assert prov["final"] is True
+    # two agents, one transition per consecutive pair of instants
+    assert prov["flown_transitions"] == 2 * (INSTANTS - 1)
+    assert prov["settings"]["updates_per_instant"] == 20
+    assert prov["gradient_steps"] > 0
+    # the setpoint stream kept its rate while learning
+    record = load_run(learned_run["run"])
+    for j in range(2):
+        rates = record.column(f"uav{j}_setpoint_rate_hz")
+        assert np.all(rates >= MIN_SETPOINT_RATE_HZ), rates
+    with open(learned_run["run"] / "learning.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["instant"]) for r in rows] == list(range(INSTANTS - 1))
+    assert any(r["bundle_written"] for r in rows)  # every K = 3 instants
+    summary = json.loads((learned_run["run"] / "summary.json").read_text())
+    assert summary["learning"]["transitions"] == 2 * (INSTANTS - 1)
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_from_runs_loads_the_flown_transitions_exactly(learned_run: dict[str, Path]) -> None:
+    from uavctl.train.from_runs import load_transitions, train_from_runs
+
+    parent = load_bundle(learned_run["parent"])
+    data = load_transitions(learned_run["run"], parent)
+    assert len(data) == 2 * (INSTANTS - 1)
+    # 1) the transitions the online learner stored, bit for bit
+    online = np.load(learned_run["run"] / "transitions.npz")
+    order = np.lexsort((online["agent"], online["instant"]))
+    for name in ("instant", "agent", "obs", "action", "reward", "next_obs"):
+        np.testing.assert_array_equal(getattr(data, name), online[name][order], err_msg=name)
+    # 2) independently from the recorded table: reported start positions, UEs, actions, rewards
+    record = load_run(learned_run["run"])
+    start = record.positions("start")
+    for k in range(len(data)):
+        t, j = int(data.instant[k]), int(data.agent[k])
+        obs = encode_observation(parent.observation, start[t, :, :2], record.ue_xy_m[t], t)
+        nxt = encode_observation(
+            parent.observation, start[t + 1, :, :2], record.ue_xy_m[t + 1], t + 1
+        )
+        np.testing.assert_array_equal(data.obs[k], obs[j])
+        np.testing.assert_array_equal(data.next_obs[k], nxt[j])
+        assert data.action[k] == int(record.rows[t][f"uav{j}_action"])
+        assert data.reward[k] == np.float32(float(record.rows[t][f"uav{j}_reward"]))
+    # fine-tune on it: a loadable bundle with provenance
+    out = learned_run["tmp"] / "from-runs"
+    result = train_from_runs(
+        [learned_run["run"]],
+        learned_run["parent"],
+        out,
+        gradient_steps=30,
+        overrides={"learning_starts": 2},
+    )
+    bundle = load_bundle(result.out, n_uavs=2)
+    prov = bundle.metadata["provenance"]
+    assert prov["flown_transitions"] == len(data)
+    assert prov["runs"][0]["path"] == str(learned_run["run"])
+    assert prov["gradient_steps"] == 30
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_train_from_runs_cli(learned_run: dict[str, Path]) -> None:
+    out = learned_run["tmp"] / "cli-bundle"
+    cmd = [sys.executable, "-m", "uavctl", "train", "--from-runs", str(learned_run["run"])]
+    cmd += ["--init", str(learned_run["learned"]), "--out", str(out), "--gradient-steps", "5"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    bundle = load_bundle(out)
+    prov = bundle.metadata["provenance"]
+    assert prov["parent"]["path"] == str(learned_run["learned"])
+    assert prov["parent_provenance"]["kind"].startswith("online")  # the chain is kept

@@ -1,0 +1,177 @@
+"""`uavctl train --from-runs`: recorded flights are a replay buffer; fine-tune a bundle on them.
+
+A run directory holds, per completed instant t, the reported positions at the start of the
+instant (`uavN_start_{x,y}_m`), the action flown (`uavN_action`), the reward from the network
+model on the reported positions (`uavN_reward`), the link state (`uavN_link`) and the UEs
+(`ue_xy_m.npy`). The transitions are exactly those `run --learn` stores:
+
+    obs_t      = encode(start_xy[t],   ue[t],   t)
+    next_obs_t = encode(start_xy[t+1], ue[t+1], t+1)      for consecutive completed instants,
+
+for every agent whose link was `ok` at t and t+1 (T − 1 per agent for a clean run of T instants).
+Values are read back bit for bit: the CSV stores floats with `repr`, the UEs in `.npy`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavctl.policy import PolicyBundle, encode_observation, load_bundle
+from uavctl.recording import RUN_JSON, load_run, sha256_file
+from uavctl.train.online import DQNUpdater, LearnSettings, write_learned_bundle
+
+
+class RunTransitionsError(ValueError):
+    """A run directory cannot be used as a replay buffer for this bundle."""
+
+
+@dataclass
+class Transitions:
+    """Flat arrays, one entry per (instant, agent) transition, in (instant, agent) order."""
+
+    instant: NDArray[np.int64]
+    agent: NDArray[np.int64]
+    obs: NDArray[np.float32]
+    action: NDArray[np.int64]
+    reward: NDArray[np.float32]
+    next_obs: NDArray[np.float32]
+
+    def __len__(self) -> int:
+        return int(self.instant.shape[0])
+
+    @staticmethod
+    def concat(parts: list[Transitions], obs_dim: int) -> Transitions:
+        if not parts:
+            empty_obs = np.zeros((0, obs_dim), np.float32)
+            e = np.zeros(0, np.int64)
+            return Transitions(e, e, empty_obs, e, np.zeros(0, np.float32), empty_obs)
+        return Transitions(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in Transitions.fields())
+        )
+
+    @staticmethod
+    def fields() -> tuple[str, ...]:
+        return ("instant", "agent", "obs", "action", "reward", "next_obs")
+
+
+def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
+    """The (obs, action, reward, next obs) of every agent and consecutive pair of instants."""
+    record = load_run(run_dir)
+    if record.n_uavs != bundle.n_uavs:
+        raise RunTransitionsError(
+            f"{run_dir}: run has {record.n_uavs} UAVs, bundle {bundle.path} has {bundle.n_uavs}"
+        )
+    if record.ue_xy_m is None:
+        raise RunTransitionsError(f"{run_dir}: no ue_xy_m.npy (UE positions)")
+    n = min(len(record.rows), len(record.ue_xy_m))
+    if n and any(r[f"uav{j}_action"] == "" for r in record.rows[:n] for j in range(record.n_uavs)):
+        raise RunTransitionsError(f"{run_dir}: no actions recorded (not a dqn:PATH run)")
+    instants = record.instants[:n]
+    start = record.positions("start")[:n, :, :2]
+    spec = bundle.observation
+    obs = [
+        encode_observation(spec, start[i], record.ue_xy_m[i], int(instants[i])) for i in range(n)
+    ]
+    parts: dict[str, list[Any]] = {f: [] for f in Transitions.fields()}
+    for i in range(n - 1):
+        if instants[i + 1] != instants[i] + 1:
+            continue  # not consecutive: no next observation for this one
+        row, nxt = record.rows[i], record.rows[i + 1]
+        for j in range(record.n_uavs):
+            if row[f"uav{j}_link"] != "ok" or nxt[f"uav{j}_link"] != "ok":
+                continue  # the move was replaced by "stay": not the agent's action
+            parts["instant"].append(int(instants[i]))
+            parts["agent"].append(j)
+            parts["obs"].append(obs[i][j])
+            parts["action"].append(int(row[f"uav{j}_action"]))
+            parts["reward"].append(float(row[f"uav{j}_reward"]))
+            parts["next_obs"].append(obs[i + 1][j])
+    if not parts["instant"]:
+        return Transitions.concat([], spec.obs_dim)
+    return Transitions(
+        np.array(parts["instant"], np.int64),
+        np.array(parts["agent"], np.int64),
+        np.array(parts["obs"], np.float32).reshape(-1, spec.obs_dim),
+        np.array(parts["action"], np.int64),
+        np.array(parts["reward"], np.float32),
+        np.array(parts["next_obs"], np.float32).reshape(-1, spec.obs_dim),
+    )
+
+
+@dataclass
+class FromRunsResult:
+    out: Path
+    transitions: int
+    gradient_steps: int
+    wall_s: float
+    mean_td_loss_last: float
+
+
+def train_from_runs(
+    run_dirs: list[str | Path],
+    init: str | Path,
+    out: str | Path,
+    gradient_steps: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    command: list[str] | None = None,
+) -> FromRunsResult:
+    """Fine-tune bundle `init` offline on the runs' transitions; write bundle `out`.
+
+    Default `gradient_steps`: the bundle's updates_per_instant × transitions per agent × 10 (a
+    flight has few transitions; ten passes over them in expectation)."""
+    bundle = load_bundle(init)
+    if Path(out).resolve() == Path(init).resolve():
+        raise ValueError("--out must not be the --init bundle")
+    settings = LearnSettings.from_bundle(bundle, **(overrides or {}))
+    per_run = [load_transitions(r, bundle) for r in run_dirs]
+    data = Transitions.concat(per_run, bundle.network.obs_dim)
+    if len(data) == 0:
+        raise RunTransitionsError("the runs hold no usable transitions")
+    per_agent = np.bincount(data.agent, minlength=bundle.n_uavs)
+    # every flown transition fits: the memory is the recorded data, nothing is evicted
+    updater = DQNUpdater(bundle, settings, capacity=max(int(per_agent.max()), 1))
+    for k in range(len(data)):
+        updater.replay.add(
+            int(data.agent[k]),
+            data.obs[k],
+            int(data.action[k]),
+            float(data.reward[k]),
+            data.next_obs[k],
+        )
+    steps = gradient_steps or 10 * settings.updates_per_instant * int(per_agent.max())
+    t0 = time.perf_counter()
+    losses = []
+    for _ in range(steps):
+        if updater.update():
+            losses.append(updater.last_loss)
+    wall_s = time.perf_counter() - t0
+    runs = []
+    for r, part in zip(run_dirs, per_run, strict=True):
+        runs.append(
+            {
+                "path": str(r),
+                "run_json_sha256": sha256_file(Path(r) / RUN_JSON),
+                "transitions": len(part),
+            }
+        )
+    provenance = {
+        "kind": "offline (uavctl train --from-runs)",
+        "runs": runs,
+        "flown_transitions": len(data),
+        "flown_transitions_per_agent": per_agent.tolist(),
+        "gradient_steps": updater.update_step,
+        "settings": asdict(settings),
+        "command": command or [],
+        "created_unix_s": round(time.time(), 3),
+    }
+    path = write_learned_bundle(out, bundle, updater.numpy_weights(), provenance)
+    tail = losses[-50:]
+    return FromRunsResult(
+        path, len(data), updater.update_step, wall_s, float(np.mean(tail)) if tail else np.nan
+    )

@@ -1,0 +1,517 @@
+"""Flight-in-the-loop learning: a DQN bundle keeps learning from the rewards of flown instants.
+
+`uavctl run --learn` builds an `OnlineLearner` from the policy bundle it flies. Per instant the
+controller hands it one transition per agent,
+
+    (obs_t, a_t, r_t, obs_{t+1})   obs from the REPORTED positions at the start of instant t and
+                                   of instant t+1 (with the UEs of t and t+1), a_t the action
+                                   flown (ε-greedy), r_t the network model's reward on the
+                                   reported positions (`sequential_rewards`),
+
+and a worker thread takes the gradient steps (the paper's Algorithm 1: replay memory, target net
+copied every C steps, ε-greedy) within a per-instant compute budget, so the setpoint stream and the
+control loop never wait for it. Updates that do not fit the budget before the next transition
+arrives are dropped and counted (`updates_dropped`, `behind` in `learning.csv`), never queued.
+
+The transition of instant t is completed at the start of instant t+1, so a run of T instants
+gives T − 1 transitions per agent; an agent whose link was not `ok` at t or t+1 contributes none
+(its move was replaced by "stay"). `uavctl.train.from_runs` rebuilds exactly these transitions
+from a run directory.
+
+The learned weights are written as a new bundle (every K instants and at the end) whose
+policy.json `provenance` names the parent bundle (path + hashes), the runs, the number of flown
+transitions and the settings used.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import os
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavctl.policy.bundle import POLICY_JSON, WEIGHTS_FILE, PolicyBundle, save_bundle
+from uavctl.train.dqn import args_from_json, make_agent_mlps
+
+LEARNING_CSV = "learning.csv"
+TRANSITIONS_NPZ = "transitions.npz"
+# The bundle's `learning_starts` (paper: 200) is sized for simulated episodes; a flight has tens
+# of transitions per agent, so online learning starts after this many unless overridden.
+ONLINE_LEARNING_STARTS = 16
+DEFAULT_BUDGET_MS_PER_INSTANT = 100.0
+STRUCTURAL_FIELDS = (
+    "format",
+    "format_version",
+    "name",
+    "network",
+    "observation",
+    "actions",
+    "n_uavs",
+    "weights",
+    "onnx",
+)
+
+
+@dataclass
+class LearnSettings:
+    """What online / from-runs learning uses; defaults come from the bundle's training settings."""
+
+    buffer_size: int = 2000
+    batch_size: int = 50
+    target_update_steps: int = 200
+    learning_rate: float = 0.01
+    gamma: float = 0.9
+    epsilon: float = 0.1
+    double_dqn: bool = False
+    loss: str = "mse"
+    max_grad_norm: float = 10.0
+    updates_per_instant: int = 1
+    learning_starts: int = ONLINE_LEARNING_STARTS
+    budget_ms_per_instant: float = DEFAULT_BUDGET_MS_PER_INSTANT
+    seed: int = 0
+
+    @classmethod
+    def from_bundle(cls, bundle: PolicyBundle, **overrides: Any) -> LearnSettings:
+        args = args_from_json(bundle.training_settings) if bundle.training_settings else None
+        base: dict[str, Any] = {}
+        if args is not None:
+            base = {
+                "buffer_size": args.buffer_size,
+                "batch_size": args.batch_size,
+                "target_update_steps": args.target_update_steps,
+                "learning_rate": args.learning_rate,
+                "gamma": args.gamma,
+                "epsilon": args.epsilon_end,  # a trained policy explores at its final ε
+                "double_dqn": args.double_dqn,
+                "loss": args.loss,
+                "max_grad_norm": args.max_grad_norm,
+                "updates_per_instant": args.updates_per_instant,
+                "learning_starts": min(args.learning_starts, ONLINE_LEARNING_STARTS),
+                "seed": args.seed,
+            }
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(overrides) - names
+        if unknown:
+            raise ValueError(
+                f"unknown learning setting(s) {sorted(unknown)}; known: {sorted(names)}"
+            )
+        return cls(**{**base, **overrides})
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """`KEY=VALUE` strings (CLI `--learn-set`) → typed LearnSettings overrides."""
+    types = {f.name: f.type for f in dataclasses.fields(LearnSettings)}
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in types:
+            raise ValueError(
+                f"--learn-set {item!r}: expected KEY=VALUE, KEY one of {sorted(types)}"
+            )
+        kind = str(types[key])
+        if kind == "bool":
+            out[key] = value.strip().lower() in ("1", "true", "yes", "on")
+        elif kind == "int":
+            out[key] = int(value)
+        elif kind == "float":
+            out[key] = float(value)
+        else:
+            out[key] = value
+    return out
+
+
+class AgentReplay:
+    """One circular replay memory per agent (numpy), so agents may hold different counts."""
+
+    def __init__(self, n_agents: int, capacity: int, obs_dim: int) -> None:
+        self.capacity = capacity
+        self.obs = np.zeros((n_agents, capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((n_agents, capacity, obs_dim), np.float32)
+        self.actions = np.zeros((n_agents, capacity), np.int64)
+        self.rewards = np.zeros((n_agents, capacity), np.float32)
+        self.pos = np.zeros(n_agents, np.int64)
+        self.size = np.zeros(n_agents, np.int64)
+
+    def add(
+        self, agent: int, obs: NDArray[Any], action: int, reward: float, next_obs: NDArray[Any]
+    ) -> None:
+        i = int(self.pos[agent])
+        self.obs[agent, i] = obs
+        self.next_obs[agent, i] = next_obs
+        self.actions[agent, i] = action
+        self.rewards[agent, i] = reward
+        self.pos[agent] = (i + 1) % self.capacity
+        self.size[agent] = min(int(self.size[agent]) + 1, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[NDArray[Any], ...]:
+        """Uniform per agent → (A, B, …) arrays; agents with an empty memory sample slot 0."""
+        n_agents = self.obs.shape[0]
+        idx = (rng.random((n_agents, batch_size)) * np.maximum(self.size, 1)[:, None]).astype(
+            np.int64
+        )
+        rows = np.arange(n_agents)[:, None]
+        return (
+            self.obs[rows, idx],
+            self.actions[rows, idx],
+            self.rewards[rows, idx],
+            self.next_obs[rows, idx],
+        )
+
+
+class DQNUpdater:
+    """Online net, target net (copied every C steps), Adam and the replay memory of all agents."""
+
+    def __init__(
+        self, bundle: PolicyBundle, settings: LearnSettings, capacity: int | None = None
+    ) -> None:
+        import torch
+
+        torch.set_num_threads(1)  # tiny nets; leave the cores to the sim and the controller
+        self.torch = torch
+        self.settings = settings
+        net = bundle.network
+        self.n_agents = net.n_agents
+        self.q_net = make_agent_mlps(
+            net.n_agents, net.obs_dim, net.hidden_sizes, net.n_actions, net.activation
+        )
+        with torch.no_grad():
+            for i, (w, b) in enumerate(bundle.weights):
+                getattr(self.q_net, f"w{i}").copy_(torch.as_tensor(w))
+                getattr(self.q_net, f"b{i}").copy_(torch.as_tensor(b))
+        self.target_net = make_agent_mlps(
+            net.n_agents, net.obs_dim, net.hidden_sizes, net.n_actions, net.activation
+        )
+        self.target_net.load_state_dict(self.q_net.state_dict())
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=settings.learning_rate)
+        self.replay = AgentReplay(net.n_agents, capacity or settings.buffer_size, net.obs_dim)
+        self.rng = np.random.default_rng([settings.seed, 0x0417])
+        self.update_step = 0
+        self.last_loss = float("nan")
+
+    def ready(self) -> NDArray[np.bool_]:
+        return self.replay.size >= max(1, self.settings.learning_starts)
+
+    def update(self) -> bool:
+        """One gradient step for every agent whose memory is ready; False if none is."""
+        torch = self.torch
+        mask_np = self.ready()
+        if not mask_np.any():
+            return False
+        s, a, r, s2 = (
+            torch.as_tensor(x) for x in self.replay.sample(self.settings.batch_size, self.rng)
+        )
+        mask = torch.as_tensor(mask_np, dtype=torch.float32)
+        with torch.no_grad():
+            q_next_target = self.target_net(s2)
+            if self.settings.double_dqn:
+                a2 = self.q_net(s2).argmax(-1, keepdim=True)
+                q_next = q_next_target.gather(-1, a2).squeeze(-1)
+            else:
+                q_next = q_next_target.max(-1).values
+            td_target = r + self.settings.gamma * q_next  # time limit only: always bootstrap
+        q_sa = self.q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
+        if self.settings.loss == "huber":
+            per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
+        else:
+            per = (q_sa - td_target) ** 2
+        # agents train independently; an agent not ready yet gets no gradient
+        loss = (per.mean(dim=1) * mask).sum()
+        self.optimizer.zero_grad()
+        loss.backward()
+        if self.settings.max_grad_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.settings.max_grad_norm)
+        self.optimizer.step()
+        self.update_step += 1
+        self.last_loss = float(loss.detach()) / max(1, int(mask_np.sum()))
+        if self.update_step % self.settings.target_update_steps == 0:
+            self.target_net.load_state_dict(self.q_net.state_dict())
+        return True
+
+    def numpy_weights(self) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
+        return self.q_net.numpy_weights()  # type: ignore[no-any-return]
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def parent_record(bundle: PolicyBundle) -> dict[str, Any]:
+    """Path and hashes of the bundle a fine-tuned one starts from."""
+    root = bundle.path
+    if root is None:
+        return {"path": None}
+    return {
+        "path": str(root),
+        "name": bundle.metadata.get("name"),
+        "policy_json_sha256": _sha256(root / POLICY_JSON),
+        "weights_sha256": _sha256(root / WEIGHTS_FILE),
+    }
+
+
+def write_learned_bundle(
+    out_dir: str | Path,
+    parent: PolicyBundle,
+    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
+    provenance: dict[str, Any],
+) -> Path:
+    """A bundle with the parent's metadata, new weights and a `provenance` record."""
+    meta = {k: v for k, v in parent.metadata.items() if k not in STRUCTURAL_FIELDS}
+    earlier = parent.metadata.get("provenance")
+    prov = {**provenance, "parent": parent_record(parent)}
+    if earlier is not None:
+        prov["parent_provenance"] = earlier  # the chain of fine-tunings stays readable
+    meta["provenance"] = prov
+    return save_bundle(out_dir, parent.network, parent.observation, weights, meta)
+
+
+class OnlineLearner:
+    """Transitions in, gradient steps in a worker thread, bundles out. Thread-safe by one lock."""
+
+    def __init__(
+        self,
+        bundle: PolicyBundle,
+        settings: LearnSettings,
+        out_dir: str | Path,
+        run_dir: str | Path,
+        every_k_instants: int = 0,
+        command: list[str] | None = None,
+    ) -> None:
+        self.parent = bundle
+        # the parent as loaded, before the planner's copy starts to change
+        self.parent_weights = [(w.copy(), b.copy()) for w, b in bundle.weights]
+        self.settings = settings
+        self.out_dir = Path(out_dir)
+        self.run_dir = Path(run_dir)
+        self.every_k = every_k_instants
+        self.command = command or []
+        self.updater = DQNUpdater(bundle, settings)
+        self.n_agents = bundle.n_uavs
+        self.explore_rng = np.random.default_rng([settings.seed, 0xE95])
+        self.transitions = 0
+        self._log: list[tuple[int, int, NDArray[Any], int, float, NDArray[Any]]] = []
+        self._lock = threading.Lock()
+        self._wake = threading.Condition()
+        self._pending = 0  # gradient steps asked for the current instant
+        self._window_start = time.perf_counter()
+        self._stop = False
+        self.updates_done = 0
+        self.updates_dropped = 0
+        self.instants_behind = 0
+        self.busy_s_window = 0.0
+        self.busy_s_total = 0.0
+        self._window_updates = 0
+        self.bundles_written: list[str] = []
+        self.last_explored = np.zeros(self.n_agents, bool)
+        self._csv_fh: Any = None
+        self._csv: Any = None
+        self._worker = threading.Thread(target=self._work, name="online-learner", daemon=True)
+        self._worker.start()
+
+    # --- acting ---
+    def explore(self, greedy_actions: NDArray[Any], n_actions: int = 5) -> NDArray[np.int64]:
+        """ε-greedy over the planner's greedy actions; the controller still clamps the result."""
+        greedy = np.asarray(greedy_actions, dtype=np.int64)
+        explore = self.explore_rng.random(greedy.shape) < self.settings.epsilon
+        random = self.explore_rng.integers(0, n_actions, greedy.shape)
+        self.last_explored = explore
+        return np.where(explore, random, greedy).astype(np.int64)
+
+    def weights(self) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
+        with self._lock:
+            return self.updater.numpy_weights()
+
+    # --- learning ---
+    def add_transitions(
+        self,
+        instant: int,
+        obs: NDArray[Any],
+        actions: NDArray[Any],
+        rewards: NDArray[Any],
+        next_obs: NDArray[Any],
+        valid: NDArray[np.bool_],
+    ) -> dict[str, Any]:
+        """Store instant t's transition of every valid agent and ask for this instant's updates.
+
+        Returns the stats of the window that just ended (the previous instant's updates)."""
+        with self._wake:
+            behind = self._pending > 0
+            dropped = self._pending
+            self._pending = self.settings.updates_per_instant
+            window = {
+                "updates_done": self._window_updates,
+                "updates_dropped": dropped,
+                "behind": int(behind),
+                "learner_ms": 1e3 * self.busy_s_window,
+            }
+            self.updates_dropped += dropped
+            self.instants_behind += int(behind)
+            self._window_updates = 0
+            self.busy_s_window = 0.0
+            self._window_start = time.perf_counter()
+            with self._lock:
+                for j in range(self.n_agents):
+                    if not valid[j]:
+                        continue
+                    self.updater.replay.add(
+                        j, obs[j], int(actions[j]), float(rewards[j]), next_obs[j]
+                    )
+                    self._log.append(
+                        (
+                            instant,
+                            j,
+                            np.asarray(obs[j]).copy(),
+                            int(actions[j]),
+                            float(rewards[j]),
+                            np.asarray(next_obs[j]).copy(),
+                        )
+                    )
+                    self.transitions += 1
+            self._wake.notify()
+        return window
+
+    def _work(self) -> None:
+        budget_s = self.settings.budget_ms_per_instant / 1e3
+        while True:
+            with self._wake:
+                while self._pending <= 0 and not self._stop:
+                    self._wake.wait()
+                if self._stop:
+                    return
+                if time.perf_counter() - self._window_start > budget_s:
+                    # out of budget for this instant: sleep until the next transition, which
+                    # counts what is left as dropped
+                    self._wake.wait()
+                    continue
+            t0 = time.perf_counter()
+            with self._lock:
+                did = self.updater.update()
+            dt = time.perf_counter() - t0
+            with self._wake:
+                self.busy_s_window += dt
+                self.busy_s_total += dt
+                if did:
+                    self._window_updates += 1
+                    self.updates_done += 1
+                # not ready (too few transitions) counts as done: nothing is lost by waiting
+                self._pending = max(0, self._pending - 1)
+            time.sleep(0)  # let the control loop and the streamer have the GIL
+
+    def drain(self, timeout_s: float = 5.0) -> None:
+        """Wait for the updates asked for so far (the end of a run, tests)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._wake:
+                if self._pending <= 0:
+                    return
+            time.sleep(0.005)
+
+    # --- records ---
+    def open_log(self, run_dir: Path, n_agents: int) -> None:
+        cols = [
+            "instant",
+            "transitions",
+            "replay_size_min",
+            "gradient_steps",
+            "updates_done",
+            "updates_dropped",
+            "behind",
+            "learner_ms",
+            "td_loss",
+            "epsilon",
+            *[f"uav{j}_explored" for j in range(n_agents)],
+            "bundle_written",
+        ]
+        self._csv_fh = open(run_dir / LEARNING_CSV, "w", newline="")  # noqa: SIM115
+        self._csv = csv.DictWriter(self._csv_fh, fieldnames=cols)
+        self._csv.writeheader()
+        self._csv_fh.flush()
+
+    def log_instant(
+        self, instant: int, window: dict[str, Any], explored: NDArray[Any], bundle_written: str = ""
+    ) -> None:
+        if self._csv is None:
+            return
+        row = {
+            "instant": instant,
+            "transitions": self.transitions,
+            "replay_size_min": int(self.updater.replay.size.min()),
+            "gradient_steps": self.updater.update_step,
+            **window,
+            "td_loss": "" if not np.isfinite(self.updater.last_loss) else self.updater.last_loss,
+            "epsilon": self.settings.epsilon,
+            "bundle_written": bundle_written,
+        }
+        for j, e in enumerate(np.asarray(explored)):
+            row[f"uav{j}_explored"] = int(bool(e))
+        self._csv.writerow(row)
+        self._csv_fh.flush()
+        os.fsync(self._csv_fh.fileno())
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "transitions": self.transitions,
+            "gradient_steps": self.updater.update_step,
+            "updates_dropped": self.updates_dropped,
+            "instants_behind": self.instants_behind,
+            "learner_busy_s": self.busy_s_total,
+            "bundles_written": list(self.bundles_written),
+            "out": str(self.out_dir),
+            "settings": asdict(self.settings),
+        }
+
+    def provenance(self, instants_flown: int, final: bool) -> dict[str, Any]:
+        return {
+            "kind": "online (uavctl run --learn)",
+            "runs": [str(self.run_dir)],
+            "flown_transitions": self.transitions,
+            "instants_flown": instants_flown,
+            "gradient_steps": self.updater.update_step,
+            "final": final,
+            "settings": asdict(self.settings),
+            "command": self.command,
+            "created_unix_s": round(time.time(), 3),
+        }
+
+    def save(self, instants_flown: int, final: bool) -> Path:
+        out = write_learned_bundle(
+            self.out_dir, self.parent, self.weights(), self.provenance(instants_flown, final)
+        )
+        self.bundles_written.append(str(out))
+        return out
+
+    def save_transitions(self, path: Path) -> None:
+        """Every stored transition in arrival order (tests compare `from_runs` against it)."""
+        with self._lock:
+            log = list(self._log)
+        dim = self.parent.network.obs_dim
+        np.savez(
+            path,
+            instant=np.array([x[0] for x in log], np.int64),
+            agent=np.array([x[1] for x in log], np.int64),
+            obs=np.array([x[2] for x in log], np.float32).reshape(-1, dim),
+            action=np.array([x[3] for x in log], np.int64),
+            reward=np.array([x[4] for x in log], np.float32),
+            next_obs=np.array([x[5] for x in log], np.float32).reshape(-1, dim),
+        )
+
+    def close(self) -> None:
+        with self._wake:
+            self._stop = True
+            self._wake.notify()
+        self._worker.join(timeout=5.0)
+        if self._csv_fh is not None and not self._csv_fh.closed:
+            self._csv_fh.close()
+
+
+def settings_json(settings: LearnSettings) -> str:
+    return json.dumps(asdict(settings), sort_keys=True)
