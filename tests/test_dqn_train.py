@@ -195,3 +195,60 @@ def test_eval_accepts_dqn_planner(trained, tmp_path: Path) -> None:
     assert rc == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert "dqn:bundle" in summary["planners"]
+
+
+def test_validation_selects_exported_weights_and_n_step(tmp_path: Path) -> None:
+    """With validation seeds the checkpoint keeps the best-validated weights; export takes them."""
+    args = make_args(
+        "dqn-grid",
+        scenario=SMALL,
+        seed=6,
+        episodes=24,
+        n_envs=8,
+        instants=15,
+        progress=False,
+        out_dir=str(tmp_path),
+        run_name="v",
+        encoding_version=2,
+        patch_cells=3,
+        n_step=3,
+        hidden_sizes=(16, 16),
+        validation_seeds=(101, 102),
+        eval_every_episodes=8,
+    )
+    result = train(args)
+    ckpt = torch.load(result.checkpoint, weights_only=True)
+    assert ckpt["best_episode"] in (8, 16, 24)
+    assert ckpt["validation_seeds"].tolist() == [101, 102]
+    out = export_checkpoint(result.checkpoint, tmp_path / "b")
+    doc = json.loads((out / "policy.json").read_text())
+    exported = doc["training_progress"]["exported"]
+    assert exported["weights"] == "best on validation"
+    assert exported["episode"] == ckpt["best_episode"]
+    assert doc["observation"]["version"] == 2 and doc["training"]["n_step"] == 3
+    bundle = load_bundle(out)
+    np.testing.assert_array_equal(bundle.weights[0][0], ckpt["best_q_net"]["w0"].numpy())
+    last = export_checkpoint(result.checkpoint, tmp_path / "last", which="last")
+    assert load_bundle(last).metadata["training_progress"]["exported"]["weights"] == "last"
+
+
+def test_exhaustive_tracking_moves_one_step_towards_the_optimum() -> None:
+    pytest.importorskip("uavctl.planners.exhaustive")
+    from uavctl.planners.exhaustive import ExhaustivePlanner
+    from uavctl.train.reference import ExhaustiveTrackingPlanner
+
+    sc = load_scenario(SMALL)
+    context = planning_context(sc)
+    ue = sc.ue_trajectory(instants=2)[0]
+    start = context.grid_candidates_xy_m()[: sc.n_uavs]  # grid points: targets are reachable
+    target = ExhaustivePlanner(context).plan(ue, start, 0)
+    planner = ExhaustiveTrackingPlanner(context, stride=1000)
+    planner.reset(start)
+    pos = start
+    for t in range(60):
+        new = planner.plan(ue, pos, t)
+        assert np.all(np.abs(new - pos).sum(axis=1) <= context.step_m + 1e-9)  # one move each
+        pos = new
+    # the UAVs end on the optimal set (in some order)
+    got = sorted(map(tuple, np.round(pos, 6)))
+    assert got == sorted(map(tuple, np.round(target, 6)))

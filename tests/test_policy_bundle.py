@@ -188,3 +188,29 @@ def test_runtime_never_imports_training() -> None:
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_grid_v2_patch_counts_and_v1_still_loads(tmp_path: Path) -> None:
+    spec = ObservationSpec(
+        "grid", 2, M, W_M, H_M, T, grid_cells=8, patch_cells=3, patch_cell_m=100.0
+    )
+    assert spec.obs_dim == 2 * M + 64 + 1 + 9
+    uav = np.array([[1000.0, 1000.0], [4000.0, 4000.0], [2500.0, 2500.0], [0.0, 0.0]])
+    # 4 UEs in UAV 0's centre cell, 2 in the cell to its right (+x), 1 outside every patch
+    ue = np.array([[1010.0, 990.0]] * 4 + [[1120.0, 1000.0]] * 2 + [[3000.0, 500.0]])
+    o = encode_observation(spec, uav, ue, 0)
+    assert o.shape == (M, spec.obs_dim)
+    expected = len(ue) * 100.0**2 / (W_M * H_M)
+    patch0 = o[0, -9:].reshape(3, 3)  # rows = y, cols = x, from the UAV's lower left
+    np.testing.assert_allclose(patch0[1, 1], np.log1p(4 / expected), rtol=1e-6)
+    np.testing.assert_allclose(patch0[1, 2], np.log1p(2 / expected), rtol=1e-6)
+    assert patch0.sum() == pytest.approx(np.log1p(4 / expected) + np.log1p(2 / expected), rel=1e-6)
+    assert np.all(o[1, -9:] == 0)
+    # v2's first values are exactly v1's
+    v1 = ObservationSpec("grid", 1, M, W_M, H_M, T, grid_cells=8)
+    np.testing.assert_array_equal(o[:, : v1.obs_dim], encode_observation(v1, uav, ue, 0))
+    # v1 specs keep their old JSON fields (shipped v1 bundles stay byte-compatible)
+    assert "patch_cells" not in v1.to_json() and spec.to_json()["patch_cells"] == 3
+    assert ObservationSpec.from_json(spec.to_json()) == spec
+    path, _ = _make(tmp_path, name="v1")
+    assert load_bundle(path).observation.version == 1

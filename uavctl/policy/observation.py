@@ -19,6 +19,11 @@ Encodings
     log(1 + share·G²) (0 for an empty cell, log 2 for the uniform density; log-scaled so that a
     hot spot holding most UEs stays within a few units); and the instant phase 2·t/(T−1) − 1.
     obs_dim = 2·M + G² + 1.
+`grid` v2 (preset `dqn-grid` since v2): v1's values followed by an egocentric P×P UE-count
+    patch centred on the UAV (cells of `patch_cell_m`, row-major from the UAV's lower-left, cells
+    outside the area count 0), as log(1 + count / expected count of the uniform density). The
+    global grid only says where the crowd is; the patch says which of the five moves gains users
+    at the 50 m scale of one step. obs_dim = 2·M + G² + 1 + P².
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 # name -> the versions this code can encode
-KNOWN_ENCODINGS: dict[str, tuple[int, ...]] = {"xy": (1,), "grid": (1,)}
+KNOWN_ENCODINGS: dict[str, tuple[int, ...]] = {"xy": (1,), "grid": (1, 2)}
 
 
 class ObservationError(ValueError):
@@ -50,6 +55,8 @@ class ObservationSpec:
     height_m: float
     instants: int
     grid_cells: int = 8  # G of the `grid` encoding's UE-count grid (ignored by `xy`)
+    patch_cells: int = 7  # P of `grid` v2's egocentric P×P UE-count patch (ignored otherwise)
+    patch_cell_m: float = 250.0  # cell side of that patch (m)
 
     def __post_init__(self) -> None:
         versions = KNOWN_ENCODINGS.get(self.encoding)
@@ -67,10 +74,15 @@ class ObservationSpec:
     def obs_dim(self) -> int:
         if self.encoding == "xy":
             return 2
-        return 2 * self.n_uavs + self.grid_cells**2 + 1
+        base = 2 * self.n_uavs + self.grid_cells**2 + 1
+        return base + (self.patch_cells**2 if self.version >= 2 else 0)
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        if self.encoding != "grid" or self.version < 2:  # v1 bundles keep their exact fields
+            out.pop("patch_cells")
+            out.pop("patch_cell_m")
+        return out
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> ObservationSpec:
@@ -82,11 +94,19 @@ class ObservationSpec:
             height_m=float(data["height_m"]),
             instants=int(data["instants"]),
             grid_cells=int(data.get("grid_cells", 8)),
+            patch_cells=int(data.get("patch_cells", 7)),
+            patch_cell_m=float(data.get("patch_cell_m", 250.0)),
         )
 
     @classmethod
     def for_scenario(
-        cls, encoding: str, version: int, scenario: Any, grid_cells: int = 8
+        cls,
+        encoding: str,
+        version: int,
+        scenario: Any,
+        grid_cells: int = 8,
+        patch_cells: int = 7,
+        patch_cell_m: float = 250.0,
     ) -> ObservationSpec:
         """Spec with the normalisation taken from a `Scenario`."""
         return cls(
@@ -97,6 +117,8 @@ class ObservationSpec:
             scenario.height_m,
             scenario.instants,
             grid_cells,
+            patch_cells,
+            patch_cell_m,
         )
 
 
@@ -114,6 +136,20 @@ def _ue_count_grid(spec: ObservationSpec, ue_xy_m: FloatArray) -> FloatArray:
     flat = row * g + col + (np.arange(n_env) * g * g)[:, None]
     counts = np.bincount(flat.ravel(), minlength=n_env * g * g).reshape(n_env, g * g)
     return np.log1p(counts * (g * g / max(n_ue, 1)))
+
+
+def _ue_patch(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+    """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, P²) egocentric log-count patch per UAV."""
+    n_env, m = uav_xy_m.shape[:2]
+    n_ue = ue_xy_m.shape[1]
+    p, c = spec.patch_cells, spec.patch_cell_m
+    rel = (ue_xy_m[:, None, :, :] - uav_xy_m[:, :, None, :]) / c + p / 2.0  # (E, M, U, 2)
+    cell = np.floor(rel).astype(np.int64)
+    inside = np.all((cell >= 0) & (cell < p), axis=-1)
+    flat = cell[..., 1] * p + cell[..., 0] + (np.arange(n_env * m) * p * p).reshape(n_env, m, 1)
+    counts = np.bincount(flat[inside], minlength=n_env * m * p * p).reshape(n_env, m, p * p)
+    expected = max(n_ue, 1) * c * c / (spec.width_m * spec.height_m)
+    return np.log1p(counts / expected)
 
 
 def encode_batch(
@@ -138,15 +174,15 @@ def encode_batch(
     others = own[:, others_idx, :].reshape(n_env, m, 2 * (m - 1))
     grid = _ue_count_grid(spec, ue)  # (E, G²)
     phase = 2.0 * t / max(spec.instants - 1, 1) - 1.0
-    out = np.concatenate(
-        [
-            own,
-            others,
-            np.broadcast_to(grid[:, None, :], (n_env, m, grid.shape[1])),
-            np.broadcast_to(phase[:, None, None], (n_env, m, 1)),
-        ],
-        axis=-1,
-    )
+    parts = [
+        own,
+        others,
+        np.broadcast_to(grid[:, None, :], (n_env, m, grid.shape[1])),
+        np.broadcast_to(phase[:, None, None], (n_env, m, 1)),
+    ]
+    if spec.version >= 2:
+        parts.append(_ue_patch(spec, uav, ue))
+    out = np.concatenate(parts, axis=-1)
     return out.astype(np.float32)
 
 

@@ -48,6 +48,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "double_dqn": True,
         "loss": "huber",
         "updates_per_instant": 2,
+        "validation_seeds": (101, 102, 103),
     },
 }
 
@@ -72,6 +73,10 @@ class Args:
     """version of the observation encoding"""
     grid_cells: int = 8
     """G of the `grid` encoding's G×G UE-count grid"""
+    patch_cells: int = 7
+    """P of the `grid` v2 encoding's egocentric P×P UE-count patch"""
+    patch_cell_m: float = 250.0
+    """cell side (m) of the `grid` v2 patch"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -96,6 +101,8 @@ class Args:
     """double DQN target: the online net picks a', the target net values it"""
     loss: str = "mse"
     """TD loss: mse (paper) or huber"""
+    n_step: int = 1
+    """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
     """gradient steps per batched instant (each agent, each step one mini-batch)"""
     learning_starts: int = 200
@@ -106,6 +113,10 @@ class Args:
     """greedy evaluation on the scenario's evaluation walk every this many episodes (0: off)"""
     eval_instants: int = 0
     """instants of the periodic evaluation (0: the episode length)"""
+    validation_seeds: tuple[int, ...] = ()
+    """walk seeds of the periodic greedy validation; the best-scoring weights are kept in the
+    checkpoint (`best_q_net`) and exported (empty: no validation, the last weights are exported).
+    Keep them apart from the evaluation seeds that are reported (1, 2, 3)"""
     checkpoint_every_episodes: int = 32
     """write checkpoint.pt every this many episodes (and at the end)"""
     device: str = "auto"
@@ -122,6 +133,8 @@ class Args:
     """checkpoint.pt to continue from (its settings are used; `episodes` may be raised)"""
     command: list[str] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
+    resume_commands: list[list[str]] = field(default_factory=list)
+    """the command lines that continued this run with `--resume` (recorded, not a setting)"""
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -143,6 +156,7 @@ def make_args(preset: str = "paper", **overrides: Any) -> Args:
     values = {**PRESETS[preset], **overrides, "preset": preset}
     args = Args(**values)
     args.hidden_sizes = tuple(int(h) for h in args.hidden_sizes)
+    args.validation_seeds = tuple(int(v) for v in args.validation_seeds)
     return args
 
 
@@ -150,6 +164,7 @@ def args_from_json(data: dict[str, Any]) -> Args:
     names = {f.name for f in dataclasses.fields(Args)}
     args = Args(**{k: v for k, v in data.items() if k in names})
     args.hidden_sizes = tuple(int(h) for h in args.hidden_sizes)
+    args.validation_seeds = tuple(int(v) for v in args.validation_seeds)
     return args
 
 
@@ -328,6 +343,7 @@ def train(args: Args) -> TrainResult:
         saved = args_from_json(json.loads(checkpoint_in["args_json"]))
         saved.episodes = max(saved.episodes, args.episodes if args.episodes != 256 else 0)
         saved.resume, saved.progress = args.resume, args.progress
+        saved.resume_commands = [*saved.resume_commands, list(args.command)]
         args = saved
 
     torch.set_num_threads(max(1, args.torch_threads))
@@ -335,7 +351,12 @@ def train(args: Args) -> TrainResult:
     scenario = load_scenario(args.scenario)
     instants = args.instants or scenario.instants
     obs_spec = ObservationSpec.for_scenario(
-        args.encoding, args.encoding_version, scenario, args.grid_cells
+        args.encoding,
+        args.encoding_version,
+        scenario,
+        args.grid_cells,
+        args.patch_cells,
+        args.patch_cell_m,
     )
     initial = initial_positions(scenario)
     m = scenario.n_uavs
@@ -367,6 +388,8 @@ def train(args: Args) -> TrainResult:
 
     episode, global_step, update_step, agent_steps = 0, 0, 0, 0
     wall_before = 0.0
+    best_state: dict[str, Any] | None = None  # weights with the best validation sum rate
+    best_episode, best_val = -1, -np.inf
     if checkpoint_in is not None:
         q_net.load_state_dict(checkpoint_in["q_net"])
         target_net.load_state_dict(checkpoint_in["target_net"])
@@ -379,10 +402,18 @@ def train(args: Args) -> TrainResult:
         update_step = int(checkpoint_in["update_step"])
         agent_steps = int(checkpoint_in["agent_steps"])
         wall_before = float(checkpoint_in["wall_s"])
+        if "best_q_net" in checkpoint_in:
+            best_state = checkpoint_in["best_q_net"]
+            best_episode = int(checkpoint_in["best_episode"])
+            best_val = float(checkpoint_in["best_val_sum_rate_bps"])
 
     eval_instants = args.eval_instants or instants
     eval_env = BatchedMovementEnv(scenario, 1, obs_spec, initial, eval_instants)
     eval_traj = scenario.ue_trajectory(eval_instants)[None]
+    val_seeds = list(args.validation_seeds)
+    if val_seeds:
+        val_env = BatchedMovementEnv(scenario, len(val_seeds), obs_spec, initial, eval_instants)
+        val_traj = np.stack([scenario.ue_trajectory(eval_instants, s) for s in val_seeds])
 
     csv_path = run_dir / "scalars.csv"
     new_csv = not csv_path.exists() or checkpoint_in is None
@@ -429,6 +460,16 @@ def train(args: Args) -> TrainResult:
                 "agent_steps": agent_steps,
                 "wall_s": wall_before + time.perf_counter() - t0,
                 "last_eval_sum_rate_bps": last_eval,
+                **(
+                    {
+                        "best_q_net": best_state,
+                        "best_episode": best_episode,
+                        "best_val_sum_rate_bps": best_val,
+                        "validation_seeds": torch.as_tensor(val_seeds),
+                    }
+                    if best_state is not None
+                    else {}
+                ),
             },
             tmp,
         )
@@ -454,6 +495,7 @@ def train(args: Args) -> TrainResult:
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False
+        pending: list[tuple[Any, Any, Any]] = []  # n-step window: (obs, actions, rewards)
         while not done:
             obs_t = torch.as_tensor(obs.transpose(1, 0, 2), device=device)  # (M, E, D)
             with torch.no_grad():
@@ -463,12 +505,18 @@ def train(args: Args) -> TrainResult:
             next_obs, rewards, sum_rate_bps, done = env.step(actions)
             ep_rates += sum_rate_bps
             ep_rewards += rewards.sum(axis=1)
-            memory.add(
-                obs_t,
-                torch.as_tensor(actions.T, device=device),
-                torch.as_tensor(rewards.T, dtype=torch.float32, device=device),
-                torch.as_tensor(next_obs.transpose(1, 0, 2), device=device),
-            )
+            pending.append((obs_t, actions.T, rewards.T))
+            if len(pending) == args.n_step:
+                # n-step return of the oldest instant in the window (n = 1: the plain transition);
+                # the last n − 1 instants of an episode have no full window and are not stored
+                ret = sum(args.gamma**i * p[2] for i, p in enumerate(pending))
+                first = pending.pop(0)
+                memory.add(
+                    first[0],
+                    torch.as_tensor(first[1], device=device),
+                    torch.as_tensor(ret, dtype=torch.float32, device=device),
+                    torch.as_tensor(next_obs.transpose(1, 0, 2), device=device),
+                )
             obs = next_obs
             global_step += 1
             agent_steps += args.n_envs * m
@@ -484,7 +532,7 @@ def train(args: Args) -> TrainResult:
                     else:
                         q_next = q_next_target.max(-1).values
                     # episodes end by a time limit only: always bootstrap
-                    td_target = r + args.gamma * q_next
+                    td_target = r + args.gamma**args.n_step * q_next
                 q_sa = q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
                 if args.loss == "huber":
                     per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
@@ -518,6 +566,14 @@ def train(args: Args) -> TrainResult:
         ):
             last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
             log("charts/eval_sum_rate_bps", last_eval)
+            if val_seeds:
+                val, _ = greedy_eval(q_net, val_env, val_traj, device)
+                log("charts/val_sum_rate_bps", val)
+                if val > best_val:
+                    best_val, best_episode = val, episode
+                    best_state = {
+                        k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()
+                    }
         bar.update(args.n_envs)
         bar.set_postfix(
             sum_rate_mbps=f"{ep_rates.mean() / instants / 1e6:.1f}",
@@ -580,6 +636,11 @@ def plot_training_curve(csv_path: Path, png_path: Path, title: str) -> None:
     ev = scalars.get("charts/eval_sum_rate_bps", [])
     if ev:
         ax.plot([e for e, _ in ev], [v / 1e6 for _, v in ev], "o-", ms=3, label="greedy, eval walk")
+    va = scalars.get("charts/val_sum_rate_bps", [])
+    if va:
+        ax.plot(
+            [e for e, _ in va], [v / 1e6 for _, v in va], "s-", ms=3, label="greedy, validation"
+        )
     ax.set_xlabel("training episode")
     ax.set_ylabel("mean sum rate over the episode (Mbit/s)")
     ax.set_title(title)
@@ -601,7 +662,7 @@ def add_arguments(parser: Any) -> None:
 
     docs = field_docs(Args)
     for f in dataclasses.fields(Args):
-        if f.name == "command":
+        if f.name in ("command", "resume_commands"):
             continue
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
@@ -617,7 +678,7 @@ def add_arguments(parser: Any) -> None:
                 default=argparse.SUPPRESS,
                 help=help_text,
             )
-        elif f.name == "hidden_sizes":
+        elif f.name in ("hidden_sizes", "validation_seeds"):
             parser.add_argument(
                 flag, type=int, nargs="+", default=argparse.SUPPRESS, help=help_text
             )

@@ -189,8 +189,10 @@ class BatchedMovementEnv:
 def _spaces(observation: ObservationSpec) -> tuple[Any, Any]:
     from gymnasium import spaces
 
-    # loose bounds: `xy` is in [−1, 1]; the grid's log-counts stay below log(1 + G²)
-    high = float(max(2.0, np.log1p(observation.grid_cells**2) + 1.0))
+    # loose bounds: `xy` is in [−1, 1]; the grid's log-counts stay below log(1 + G²), the
+    # patch's below log(1 + W·H / cell²) (every UE in one cell)
+    patch_max = observation.width_m * observation.height_m / observation.patch_cell_m**2
+    high = float(max(2.0, np.log1p(observation.grid_cells**2) + 1.0, np.log1p(patch_max) + 1.0))
     obs_space = spaces.Box(-high, high, shape=(observation.obs_dim,), dtype=np.float32)
     return obs_space, spaces.Discrete(N_ACTIONS)
 

@@ -25,7 +25,21 @@ import numpy as np
 from uavctl.evaluation import score_positions
 from uavctl.planners import make_planner, planner_label, planning_context
 from uavctl.scenario import Scenario, load_scenario
-from uavctl.train.reference import CACHE_DIR, GridSearchReference, initial_positions
+from uavctl.train.reference import (
+    CACHE_DIR,
+    ExhaustiveTrackingPlanner,
+    GridSearchReference,
+    initial_positions,
+)
+
+
+def build_planner(spec: str, context: Any, scenario: Scenario) -> Any:
+    """`make_planner` plus the training-side diagnostics: `tracking:K` = exhaustive tracking
+    (targets recomputed every K instants, one step per instant)."""
+    if spec.startswith("tracking"):
+        _, _, k = spec.partition(":")
+        return ExhaustiveTrackingPlanner(context, int(k or 1))
+    return make_planner(spec, context, scenario)
 
 
 def run_trace(
@@ -112,7 +126,7 @@ def compare(
     for seed in seeds:
         trajectory = scenario.ue_trajectory(n_t, seed)
         for spec in specs:
-            planner = make_planner(spec, context, scenario)
+            planner = build_planner(spec, context, scenario)
             trace = run_trace(planner, scenario, trajectory, initial, seed)
             per.setdefault(planner_label(spec), []).append(float(trace["sum_rate_bps"].mean()))
             if exhaustive_stride:

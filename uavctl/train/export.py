@@ -35,8 +35,12 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     return ckpt
 
 
-def checkpoint_weights(ckpt: dict[str, Any]) -> list[tuple[np.ndarray, np.ndarray]]:
-    state = ckpt["q_net"]
+def checkpoint_weights(
+    ckpt: dict[str, Any], which: str = "best"
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per-layer (w, b) of the checkpoint's nets: `best` = the weights with the best validation
+    sum rate when the run validated (else the last), `last` = the last weights."""
+    state = ckpt["best_q_net"] if which == "best" and "best_q_net" in ckpt else ckpt["q_net"]
     n_layers = sum(1 for k in state if k.startswith("w"))
     return [
         (
@@ -53,12 +57,26 @@ def export_checkpoint(
     write_onnx: bool = False,
     results: dict[str, Any] | None = None,
     export_command: list[str] | None = None,
+    which: str = "best",
 ) -> Path:
-    """Write `out_dir` as a bundle from a checkpoint; `results` go into policy.json as is."""
+    """Write `out_dir` as a bundle from a checkpoint; `results` go into policy.json as is.
+
+    `which`: `best` exports the weights that scored best on the run's validation walks (when it
+    validated; otherwise the last weights), `last` the last weights.
+    """
     ckpt = load_checkpoint(checkpoint)
     args = json.loads(ckpt["args_json"])
     obs = ObservationSpec.from_json(json.loads(ckpt["observation_json"]))
-    weights = checkpoint_weights(ckpt)
+    weights = checkpoint_weights(ckpt, which)
+    if which == "best" and "best_q_net" in ckpt:
+        selected = {
+            "weights": "best on validation",
+            "episode": int(ckpt["best_episode"]),
+            "validation_seeds": [int(v) for v in ckpt["validation_seeds"].tolist()],
+            "val_sum_rate_bps_mean_channel": float(ckpt["best_val_sum_rate_bps"]),
+        }
+    else:
+        selected = {"weights": "last", "episode": int(ckpt["episode"])}
     network = NetworkSpec(
         n_agents=obs.n_uavs,
         obs_dim=obs.obs_dim,
@@ -82,6 +100,7 @@ def export_checkpoint(
             "gradient_steps": int(ckpt["update_step"]),
             "wall_s": float(ckpt["wall_s"]),
             "eval_sum_rate_bps_mean_channel": float(ckpt["last_eval_sum_rate_bps"]),
+            "exported": selected,
         },
         "results": results or {},
         "command": args.get("command") or [],

@@ -174,3 +174,47 @@ class GreedyStepPlanner:
             trial[:, j] = self.context.clamp_to_area(pos[j] + MOVES * self.context.step_m)
             pos = trial[int(np.argmax(sum_rate_batch(self.context.network, ue_xy_m, trial)))]
         return pos
+
+
+class ExhaustiveTrackingPlanner:
+    """Movement-constrained ceiling: follow the exhaustive optimum with the five moves only.
+
+    Every `stride` instants the exhaustive planner (`uavctl.planners.exhaustive`, exact, ~0.5–1 s
+    per decision for the paper case) gives the optimal grid positions for the current UE
+    snapshot; they are the targets until the next update. Every instant the targets are assigned
+    to the UAVs by least total travel (from where the UAVs are now) and each UAV takes the one
+    move of the five (one step of `step_m`) that brings it closest to its target (stay when it is
+    there). So it is the exhaustive planner under the DQN's movement limit: what a movement
+    policy with a perfect, but myopic, target oracle reaches. `stride` > 1 is a cheaper stand-in
+    (stale targets for up to stride − 1 instants), so it is a lower estimate of stride 1.
+
+    `uavctl.train.evaluate --planner tracking:K` runs it (K = stride).
+    """
+
+    name = "exhaustive-tracking"
+
+    def __init__(self, context: Any, stride: int = 1) -> None:
+        from uavctl.planners.exhaustive import ExhaustivePlanner
+
+        self.context = context
+        self.stride = max(1, int(stride))
+        self.exhaustive = ExhaustivePlanner(context)
+        self._targets: NDArray[np.float64] | None = None
+
+    def reset(self, initial_uav_xy_m: NDArray[np.float64]) -> None:
+        self._targets = None
+
+    def plan(
+        self, ue_xy_m: NDArray[np.float64], uav_xy_m: NDArray[np.float64], instant: int
+    ) -> NDArray[np.float64]:
+        from uavctl.netmodel.mobility import MOVES
+        from uavctl.planners.simple import match_to_current
+
+        pos = np.array(uav_xy_m, dtype=np.float64)[:, :2]
+        if self._targets is None or instant % self.stride == 0:
+            self._targets = np.asarray(self.exhaustive.plan(ue_xy_m, pos, instant), float)[:, :2]
+        targets = match_to_current(pos, self._targets)
+        step = MOVES * self.context.step_m  # (5, 2)
+        trial = self.context.clamp_to_area(pos[:, None, :] + step[None, :, :])  # (M, 5, 2)
+        dist = np.linalg.norm(trial - targets[:, None, :], axis=2)
+        return trial[np.arange(len(pos)), np.argmin(dist, axis=1)]
