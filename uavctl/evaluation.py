@@ -26,8 +26,24 @@ from uavctl.planners import (
     planner_label,
     planning_context,
 )
-from uavctl.planners.base import FloatArray, PlanningContext
+from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.scenario import Scenario
+
+
+def make_eval_planner(spec: str, context: PlanningContext, scenario: Scenario) -> Planner:
+    """`make_planner` plus the specs that live beside the exhaustive search (docs/scale.md):
+    `local` (local search from greedy / K-means, the large-fleet reference) and
+    `exhaustive:BACKEND` (e.g. `exhaustive:torch`, the search on torch tensors / a GPU)."""
+    if spec == "local":
+        from uavctl.planners.exhaustive import LocalSearchPlanner
+
+        return LocalSearchPlanner(context)
+    if spec.startswith("exhaustive:"):
+        from uavctl.planners.exhaustive import ExhaustivePlanner
+
+        return ExhaustivePlanner(context, backend=spec.split(":", 1)[1])  # type: ignore[arg-type]
+    return make_planner(spec, context, scenario)
+
 
 # The paper's Table I (Intel Core i5-4430, 10 runs averaged), for comparison in table.md.
 PAPER_PROCESSING_MS = {"dqn": 210.0, "exhaustive": 4117.0, "kmeans": 387.0, "fixed": 0.0}
@@ -89,8 +105,10 @@ def run_planner(
     initial_xy_m: FloatArray,
     fading_seed: int,
     on_instant: Callable[[], None] | None = None,
+    planner: Planner | None = None,
 ) -> PlannerTrace:
-    planner = make_planner(spec, context, scenario)
+    # `planner`: a ready one (uavctl.distributed replays precomputed decisions through it)
+    planner = planner if planner is not None else make_eval_planner(spec, context, scenario)
     planner.reset(initial_xy_m)
     transmits = bool(getattr(planner, "transmits", True))
     n_t = len(trajectory)

@@ -32,6 +32,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--out", default="runs/eval", help="output directory (default: %(default)s)"
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="split the horizon of exhaustive/local/kmeans over N Ray workers; same results "
+        "as serial (needs `pip install 'uavctl[ray]'`; default: serial, no Ray)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --workers: an existing Ray cluster (e.g. ray://host:10001 or auto); "
+        "default: a local Ray with N CPUs",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("auto", "numba", "numpy", "torch"),
+        default=None,
+        help="exhaustive search backend: torch runs it batched on torch tensors (CUDA when "
+        "present); same as --planner exhaustive:BACKEND (default: auto)",
+    )
 
 
 def default_planners() -> list[str]:
@@ -54,10 +75,23 @@ def main(args: argparse.Namespace) -> int:
         print(f"uavctl eval: {exc}", file=sys.stderr)
         return 2
     specs = args.planners or default_planners()
+    if getattr(args, "backend", None):
+        specs = [f"exhaustive:{args.backend}" if s == "exhaustive" else s for s in specs]
     try:
-        result = run_evaluation(
-            scenario, specs, args.instants, args.seed, progress=not args.no_progress
-        )
+        if getattr(args, "workers", 0):
+            from uavctl.distributed import RayMissingError, run_evaluation_distributed
+
+            try:
+                result = run_evaluation_distributed(
+                    scenario, specs, args.instants, args.seed, args.workers, args.address
+                )
+            except RayMissingError as exc:
+                print(f"uavctl eval: {exc}", file=sys.stderr)
+                return 2
+        else:
+            result = run_evaluation(
+                scenario, specs, args.instants, args.seed, progress=not args.no_progress
+            )
     except (ValueError, FileNotFoundError) as exc:
         print(f"uavctl eval: {exc}", file=sys.stderr)
         return 2
