@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),
     "run": ("uavctl.commands.run", "fly a planner on MAVLink vehicles, score reported positions"),
     "demo": ("uavctl.commands.demo", "flight_sim + controller on the paper scenario, then plots"),
+    "replay": ("uavctl.commands.replay", "re-score a recorded run or tlog; planners on its users"),
+    "reproduce": ("uavctl.commands.reproduce", "the paper's figures and Table I in one report"),
 }
 
 

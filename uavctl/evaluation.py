@@ -178,11 +178,13 @@ def summary_dict(result: EvaluationResult) -> dict:
     reference = next((t for t in result.traces if t.label == "exhaustive"), None)
     planners: dict[str, dict] = {}
     for trace in result.traces:
+        # a trace without decision times (a replayed flight: NaN) gets None, not NaN, in JSON
+        timed = bool(np.all(np.isfinite(trace.decision_s)))
         entry: dict[str, float | None] = {
             "mean_sum_rate_bps": trace.mean_sum_rate_bps,
-            "decision_ms_median": float(np.median(trace.decision_s) * 1e3),
-            "decision_ms_mean": float(np.mean(trace.decision_s) * 1e3),
-            "decision_ms_max": float(np.max(trace.decision_s) * 1e3),
+            "decision_ms_median": float(np.median(trace.decision_s) * 1e3) if timed else None,
+            "decision_ms_mean": float(np.mean(trace.decision_s) * 1e3) if timed else None,
+            "decision_ms_max": float(np.max(trace.decision_s) * 1e3) if timed else None,
         }
         if reference is not None:
             entry["ratio_to_exhaustive"] = trace.mean_sum_rate_bps / reference.mean_sum_rate_bps
@@ -246,10 +248,12 @@ def table_markdown(summary: dict) -> str:
         base = label.split(":")[0]
         paper = PAPER_PROCESSING_MS.get(base)
         ratio = entry.get("ratio_to_exhaustive")
+        median, worst = entry["decision_ms_median"], entry["decision_ms_max"]
         lines.append(
             f"| {label} | {entry['mean_sum_rate_bps'] / 1e6:.1f} | "
-            f"{'' if ratio is None else f'{ratio:.4f}'} | {entry['decision_ms_median']:.3f} | "
-            f"{entry['decision_ms_max']:.3f} | {'' if paper is None else f'{paper:g}'} |"
+            f"{'' if ratio is None else f'{ratio:.4f}'} | "
+            f"{'' if median is None else f'{median:.3f}'} | "
+            f"{'' if worst is None else f'{worst:.3f}'} | {'' if paper is None else f'{paper:g}'} |"
         )
     return "\n".join(lines) + "\n"
 

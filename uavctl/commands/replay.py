@@ -1,0 +1,108 @@
+"""`uavctl replay`: re-score a recorded run (or a tlog) and compare planners on its users."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_NOT_REPRODUCED = 3  # replayed, but recorded values differ from the network model's
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "run_dir", nargs="?", type=Path, default=None, help="run directory written by `uavctl run`"
+    )
+    parser.add_argument(
+        "--planner",
+        action="append",
+        dest="planners",
+        default=[],
+        metavar="SPEC",
+        help="also run this planner offline on the same UEs and fading, repeatable: fixed, "
+        "kmeans, exhaustive, off, dqn:PATH",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    tlog = parser.add_argument_group("replaying a .tlog alone (instead of RUN_DIR)")
+    tlog.add_argument("--tlog", type=Path, default=None, help="MAVLink telemetry log")
+    tlog.add_argument("--scenario", type=Path, default=None, help="scenario to score it against")
+    tlog.add_argument(
+        "--instants", type=int, default=None, help="instants (default: as many as the log covers)"
+    )
+    tlog.add_argument(
+        "--start-s",
+        type=float,
+        default=None,
+        help="vehicle time (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
+        "(default: once every vehicle has reported a position)",
+    )
+    tlog.add_argument(
+        "--sysid",
+        action="append",
+        type=int,
+        dest="sysids",
+        default=None,
+        help="system id of UAV 0, 1, … in order, repeatable (default: every vehicle, sorted)",
+    )
+    tlog.add_argument(
+        "--source",
+        choices=["auto", "local", "global"],
+        default="auto",
+        help="LOCAL_POSITION_NED + HOME_POSITION, or GLOBAL_POSITION_INT (default: %(default)s)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from uavctl.replay import ReplayError, replay_run, replay_tlog, write_replay_outputs
+    from uavctl.scenario import ScenarioError, load_scenario
+
+    if (args.run_dir is None) == (args.tlog is None):
+        print("uavctl replay: give either RUN_DIR or --tlog FILE --scenario S", file=sys.stderr)
+        return 2
+    if args.tlog is not None and args.scenario is None:
+        print("uavctl replay: --tlog needs --scenario", file=sys.stderr)
+        return 2
+    bar = tqdm(disable=args.no_progress, unit="instant", dynamic_ncols=True, desc="planners")
+    try:
+        if args.run_dir is not None:
+            result = replay_run(args.run_dir, args.planners, on_instant=bar.update)
+        else:
+            scenario = load_scenario(args.scenario)
+            result = replay_tlog(
+                args.tlog,
+                scenario,
+                args.planners,
+                instants=args.instants,
+                start_s=args.start_s,
+                sysids=args.sysids,
+                source=args.source,
+                on_instant=bar.update,
+            )
+    except (ReplayError, ScenarioError, ValueError, FileNotFoundError) as exc:
+        bar.close()
+        print(f"uavctl replay: refused: {exc}", file=sys.stderr)
+        return 2
+    bar.close()
+    paths = write_replay_outputs(result, args.out)
+    ev = result.evaluation
+    print(f"scenario {ev.scenario.name} ({ev.scenario.content_hash[:12]}), {ev.instants} instants")
+    for note in result.notes:
+        print(f"  note: {note}")
+    for trace in ev.traces:
+        print(f"  {trace.label:>22}: mean sum rate {trace.mean_sum_rate_bps / 1e6:9.2f} Mbit/s")
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    if result.differences:
+        print(
+            f"uavctl replay: {len(result.differences)} recorded value(s) NOT reproduced "
+            f"(see summary.json replay.differences):",
+            file=sys.stderr,
+        )
+        for d in result.differences[:20]:
+            print(f"  {d}", file=sys.stderr)
+        return EXIT_NOT_REPRODUCED
+    if result.source == "run":
+        print(f"reproduced: all {ev.instants} recorded sum rates match the network model")
+    return 0

@@ -1,0 +1,466 @@
+"""`uavctl reproduce`: the paper's results (Fig. 3, 4, 5, Table I) from the shipped policies.
+
+One folder, one `report.md` that embeds the figures and puts our numbers beside the paper's and
+the machine they were measured on. The evaluation itself is `uavctl eval`'s (`run_evaluation` +
+`write_outputs`, one folder per seed under `eval/`); this module only chooses what to run,
+warms up the JIT kernels so that Table I measures decisions rather than compilation, averages
+over seeds and writes the figures and the report. `--train` retrains both presets first.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavctl.evaluation import (
+    PAPER_PROCESSING_MS,
+    EvaluationResult,
+    plot_snapshot,
+    run_evaluation,
+    summary_dict,
+    write_outputs,
+)
+from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
+from uavctl.planners import planner_label
+from uavctl.scenario import Scenario, load_scenario
+
+DEFAULT_SCENARIO = "scenarios/paper.toml"
+DEFAULT_BUNDLES = ("policies/paper-dqn", "policies/dqn-grid")  # the paper's preset, then ours
+BASELINES = ("exhaustive", "kmeans", "fixed")
+PAPER_MACHINE = "Intel Core i5-4430 (4 cores, 3.0 GHz), averaged over 10 runs"
+PAPER_INSTANTS = 500
+PAPER_EPISODES = 50_000
+SCALARS_IN_BUNDLE = "training_scalars.csv"  # what we ask bundles to ship
+FIG3 = "fig3_association.png"
+FIG4 = "fig4_training_curve.png"
+FIG5 = "fig5_sum_rate.png"
+TABLE1_MD = "table1.md"
+TABLE1_CSV = "table1.csv"
+RESULTS_JSON = "results.json"
+REPORT_MD = "report.md"
+
+
+@dataclass
+class ReproduceConfig:
+    out_dir: Path
+    scenario: Path = Path(DEFAULT_SCENARIO)
+    instants: int | None = None
+    seeds: Sequence[int] | None = None  # None: the scenario's own walk + fading seeds
+    bundles: Sequence[str] = DEFAULT_BUNDLES
+    train: bool = False
+    train_episodes: int | None = None  # None: each shipped bundle's episode count
+    progress: bool = True
+    command: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Reproduction:
+    out_dir: Path
+    report: Path
+    results: dict[str, Any]
+    figures: dict[str, Path]
+
+
+def _say(text: str) -> None:
+    print(f"uavctl reproduce: {text}", file=sys.stderr, flush=True)
+
+
+def machine_info() -> dict[str, Any]:
+    """Platform, CPU model (from /proc/cpuinfo where there is one), cores."""
+    cpu_model = platform.processor() or None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                cpu_model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        usable = os.cpu_count()
+    info: dict[str, Any] = {
+        "platform": platform.platform(),
+        "cpu_model": cpu_model,
+        "cpu_count": os.cpu_count(),
+        "usable_cores": usable,
+        "python": platform.python_version(),
+    }
+    try:
+        import numba
+
+        info["numba"] = numba.__version__
+    except ImportError:
+        info["numba"] = None  # the exhaustive planner falls back to numpy: slower
+    try:
+        load = os.getloadavg()
+        info["load_average_1m"] = round(load[0], 2)
+    except (AttributeError, OSError):
+        pass
+    return info
+
+
+def git_revision() -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def training_scalars(bundle: str | Path) -> Path | None:
+    """The training curve of a bundle: shipped beside it, else the run directory it came from."""
+    root = Path(bundle)
+    shipped = root / SCALARS_IN_BUNDLE
+    if shipped.exists():
+        return shipped
+    try:
+        training = json.loads((root / "policy.json").read_text()).get("training", {})
+    except (OSError, json.JSONDecodeError):
+        return None
+    run_name = training.get("run_name")
+    if not run_name:
+        return None
+    candidate = Path(training.get("out_dir", "runs")) / run_name / "scalars.csv"
+    return candidate if candidate.exists() else None
+
+
+def _bundle_meta(bundle: str | Path) -> dict[str, Any]:
+    return json.loads((Path(bundle) / "policy.json").read_text())
+
+
+def train_bundles(config: ReproduceConfig) -> list[tuple[str, Path]]:
+    """Retrain both presets from scratch into OUT/train and export them to OUT/policies."""
+    from uavctl.train.dqn import make_args, train
+    from uavctl.train.export import export_checkpoint
+
+    out: list[tuple[str, Path]] = []
+    for bundle in config.bundles:
+        meta = _bundle_meta(bundle) if (Path(bundle) / "policy.json").exists() else {}
+        preset = meta.get("preset") or ("dqn-grid" if "grid" in str(bundle) else "paper")
+        episodes = config.train_episodes or int(
+            meta.get("training_progress", {}).get("episodes", 256)
+        )
+        name = Path(bundle).name
+        _say(f"training preset {preset} for {episodes} episodes → {config.out_dir / 'train'}")
+        args = make_args(
+            preset,
+            scenario=str(config.scenario),
+            episodes=episodes,
+            out_dir=str(config.out_dir / "train"),
+            run_name=name,
+            progress=config.progress,
+            command=["uavctl", "reproduce", "--train"],
+        )
+        result = train(args)
+        bundle_dir = export_checkpoint(
+            result.checkpoint,
+            config.out_dir / "policies" / name,
+            export_command=["uavctl", "reproduce", "--train"],
+        )
+        out.append((str(bundle_dir), Path(result.run_dir) / "scalars.csv"))
+    return out
+
+
+def warm_up(scenario: Scenario, specs: Sequence[str]) -> None:
+    """One untimed decision per method: numba compiles its kernels on the first call."""
+    from uavctl.evaluation import run_planner
+    from uavctl.planners import initial_uav_positions, planning_context
+
+    trajectory = scenario.ue_trajectory(1)
+    context = planning_context(scenario)
+    initial = initial_uav_positions(context, trajectory[0])
+    for spec in specs:
+        run_planner(spec, scenario, context, trajectory, initial, scenario.seeds.fading)
+
+
+def reproduce(config: ReproduceConfig) -> Reproduction:
+    started = time.monotonic()
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = load_scenario(config.scenario)
+    n_t = config.instants or scenario.instants
+    if n_t < 1:
+        raise ValueError(f"--instants must be ≥ 1, got {n_t}")
+
+    if config.train:
+        trained = train_bundles(config)
+        bundles = [b for b, _ in trained]
+        scalars = {b: s for b, s in trained}
+    else:
+        bundles = list(config.bundles)
+        for b in bundles:
+            if not (Path(b) / "policy.json").exists():
+                raise FileNotFoundError(
+                    f"{b}/policy.json: no policy bundle there (pass --train to train one)"
+                )
+        scalars = {b: training_scalars(b) for b in bundles}
+    specs = [f"dqn:{b}" for b in bundles] + list(BASELINES)
+    seeds: list[int | None] = list(config.seeds) if config.seeds else [None]
+    steps = 2 + len(seeds)
+    _say(f"[1/{steps}] warming up {', '.join(planner_label(s) for s in specs)} (JIT, untimed)")
+    warm_up(scenario, specs)
+
+    results: list[EvaluationResult] = []
+    for k, seed in enumerate(seeds):
+        label = "scenario seeds" if seed is None else f"seed {seed}"
+        _say(f"[{k + 2}/{steps}] {label}: {len(specs)} methods × {n_t} instants")
+        result = run_evaluation(scenario, specs, n_t, seed, progress=config.progress)
+        write_outputs(result, out / "eval" / _seed_dir(seed, scenario))
+        results.append(result)
+
+    _say(f"[{steps}/{steps}] figures, Table I, report")
+    figures = {
+        "fig3": out / FIG3,
+        "fig4": out / FIG4,
+        "fig5": out / FIG5,
+    }
+    plot_snapshot(results[0], figures["fig3"])
+    plot_training_curves([(b, scalars.get(b)) for b in bundles], figures["fig4"])
+    plot_sum_rate_mean(results, figures["fig5"])
+    machine = machine_info()
+    table = table_rows(results)
+    summary: dict[str, Any] = {
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "command": config.command,
+        "git_revision": git_revision(),
+        "scenario": scenario.name,
+        "scenario_path": str(config.scenario),
+        "scenario_hash": scenario.content_hash,
+        "instants": n_t,
+        "scenario_instants": scenario.instants,
+        "seeds": [{"walk_seed": r.walk_seed, "fading_seed": r.fading_seed} for r in results],
+        "machine": machine,
+        "bundles": {
+            b: {
+                "preset": _bundle_meta(b).get("preset"),
+                "episodes": _bundle_meta(b).get("training_progress", {}).get("episodes"),
+                "training_scalars": None if scalars.get(b) is None else str(scalars[b]),
+            }
+            for b in bundles
+        },
+        "trained_here": config.train,
+        "table1": table,
+        "per_seed": [summary_dict(r)["planners"] for r in results],
+        "wall_s": None,
+    }
+    write_table(table, out / TABLE1_MD, out / TABLE1_CSV)
+    summary["wall_s"] = round(time.monotonic() - started, 1)
+    atomic_write_json(out / RESULTS_JSON, summary)
+    report = out / REPORT_MD
+    atomic_write_text(report, report_markdown(summary, figures, out))
+    _say(f"done in {summary['wall_s']:.0f} s: {report}")
+    return Reproduction(out, report, summary, figures)
+
+
+def _seed_dir(seed: int | None, scenario: Scenario) -> str:
+    return f"seed_{scenario.seeds.walk if seed is None else seed}"
+
+
+def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, Any]]:
+    """Table I: per method, decision time and sum rate averaged over the seeds."""
+    labels = [t.label for t in results[0].traces]
+    means = {
+        lab: float(np.mean([r.traces[i].mean_sum_rate_bps for r in results]))
+        for i, lab in enumerate(labels)
+    }
+    reference = means.get("exhaustive")
+    rows = []
+    for i, label in enumerate(labels):
+        decision_s = np.concatenate([r.traces[i].decision_s for r in results])
+        rows.append(
+            {
+                "method": label,
+                "decision_ms_mean": float(np.mean(decision_s) * 1e3),
+                "decision_ms_median": float(np.median(decision_s) * 1e3),
+                "decision_ms_max": float(np.max(decision_s) * 1e3),
+                "paper_ms": PAPER_PROCESSING_MS.get(label.split(":")[0]),
+                "mean_sum_rate_bps": means[label],
+                "ratio_to_exhaustive": None if not reference else means[label] / reference,
+            }
+        )
+    return rows
+
+
+def write_table(rows: Sequence[dict[str, Any]], md_path: Path, csv_path: Path) -> None:
+    atomic_write_text(md_path, table_markdown(rows))
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(csv_path, buf.getvalue())
+
+
+def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    lines = [
+        "| method | ours: decision mean (ms) | median (ms) | max (ms) | paper (ms) "
+        "| mean sum rate (Mbit/s) | ratio to exhaustive |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        paper = r["paper_ms"]
+        ratio = r["ratio_to_exhaustive"]
+        lines.append(
+            f"| {r['method']} | {r['decision_ms_mean']:.3f} | {r['decision_ms_median']:.3f} | "
+            f"{r['decision_ms_max']:.3f} | {'' if paper is None else f'{paper:g}'} | "
+            f"{r['mean_sum_rate_bps'] / 1e6:.1f} | {'' if ratio is None else f'{ratio:.4f}'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_training_curves(sources: Sequence[tuple[str, Path | None]], path: Path) -> None:
+    """Fig. 4: sum rate vs training episode, one panel per bundle (moving mean + greedy evals)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uavctl.train.dqn import read_scalars
+
+    n = len(sources)
+    fig, axes = plt.subplots(1, n, figsize=(6 * n, 4), dpi=110, squeeze=False)
+    for ax, (bundle, scalars_csv) in zip(axes.ravel(), sources, strict=True):
+        name = Path(bundle).name
+        ax.set_title(f"{name}", fontsize=10)
+        ax.set_xlabel("training episode")
+        ax.set_ylabel("mean sum rate over the episode (Mbit/s)")
+        ax.grid(alpha=0.3)
+        if scalars_csv is None:
+            ax.text(
+                0.5,
+                0.5,
+                "no training scalars found\n(bundle ships no training_scalars.csv,\n"
+                "its runs/ directory is absent; use --train)",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+            )
+            continue
+        scalars = read_scalars(scalars_csv)
+        ep = scalars.get("charts/episode_sum_rate_bps", [])
+        if ep:
+            x = np.array([e for e, _ in ep])
+            y = np.array([v for _, v in ep]) / 1e6
+            ax.plot(x, y, lw=0.5, alpha=0.35, label="training episode (ε-greedy)")
+            k = max(1, len(y) // 20)
+            ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
+        ev = scalars.get("charts/eval_sum_rate_bps", [])
+        if ev:
+            ax.plot(
+                [e for e, _ in ev], [v / 1e6 for _, v in ev], "o-", ms=3, label="greedy, eval walk"
+            )
+        ax.legend(fontsize=8)
+    fig.suptitle("Fig. 4 — training curves (paper: 50 000 episodes)", fontsize=10)
+    fig.tight_layout()
+    atomic_savefig(fig, path)
+    plt.close(fig)
+
+
+def plot_sum_rate_mean(results: Sequence[EvaluationResult], path: Path) -> None:
+    """Fig. 5: sum rate vs instant per method, averaged over the seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    for i, trace in enumerate(results[0].traces):
+        rate = np.mean([r.traces[i].sum_rate_bps for r in results], axis=0) / 1e6
+        ax.plot(rate, label=f"{trace.label} ({rate.mean():.0f})", lw=1.0)
+    ax.set_xlabel("instant")
+    ax.set_ylabel("sum rate (Mbit/s)")
+    seeds = "scenario seeds" if len(results) == 1 else f"mean of {len(results)} seeds"
+    ax.set_title(
+        f"Fig. 5 — sum rate per method, {results[0].scenario.name} ({seeds}; mean in legend)"
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    atomic_savefig(fig, path)
+    plt.close(fig)
+
+
+def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path) -> str:
+    m = summary["machine"]
+    n_t, t_full = summary["instants"], summary["scenario_instants"]
+    horizon = f"{n_t} instants" + (
+        "" if n_t == t_full else f" (**shortened**: the scenario's T is {t_full})"
+    )
+    seeds = ", ".join(
+        f"walk {s['walk_seed']} / fading {s['fading_seed']}" for s in summary["seeds"]
+    )
+    rel = {k: os.path.relpath(p, out) for k, p in figures.items()}
+    lines = [
+        f"# Reproduction of Zhong et al., scenario `{summary['scenario']}`",
+        "",
+        f"Generated {summary['created']} by `{' '.join(summary['command']) or 'uavctl reproduce'}`"
+        f" at revision `{summary['git_revision']}` in {summary['wall_s']:.0f} s.",
+        "",
+        f"- Horizon: {horizon}; the paper uses T = {PAPER_INSTANTS}.",
+        f"- Seeds: {seeds} ({len(summary['seeds'])} run(s); the paper averages 10).",
+        f"- Scenario: `{summary['scenario_path']}` (content hash "
+        f"`{summary['scenario_hash'][:16]}`).",
+        f"- Machine: {m['cpu_model']} — {m['usable_cores']} usable of {m['cpu_count']} cores, "
+        f"{m['platform']}, Python {m['python']}, numba {m['numba'] or 'absent (numpy fallback)'}"
+        + (
+            f", 1-min load average {m['load_average_1m']} at the end"
+            if "load_average_1m" in m
+            else ""
+        )
+        + ".",
+        f"- Paper's machine: {PAPER_MACHINE}.",
+        "- Policies: "
+        + "; ".join(
+            f"`{b}` (preset `{v['preset']}`, {v['episodes']} episodes"
+            f"{', trained by this command' if summary['trained_here'] else ''})"
+            for b, v in summary["bundles"].items()
+        )
+        + ". The first is the paper's DQN, the second our `dqn-grid` preset beside it.",
+        "",
+        "## Table I — processing time per decision",
+        "",
+        "Wall time of one `plan()` call (all UAVs), after one untimed warm-up decision per method "
+        "(numba compiles on first use); the paper's numbers are from its Table I.",
+        "",
+        table_markdown(summary["table1"]),
+        "## Fig. 5 — sum rate over time",
+        "",
+        f"![Fig. 5]({rel['fig5']})",
+        "",
+        "The paper shows Fig. 5 as a plot only (DQN close to exhaustive search, above K-means "
+        "and fixed positions); our means over the horizon are in the table above "
+        "(`ratio to exhaustive`). Per-seed CSVs, plots and tables: `eval/seed_*/`.",
+        "",
+        "## Fig. 3 — association snapshot",
+        "",
+        f"![Fig. 3]({rel['fig3']})",
+        "",
+        "## Fig. 4 — training curve",
+        "",
+        f"![Fig. 4]({rel['fig4']})",
+        "",
+        f"The paper trains {PAPER_EPISODES} episodes. Curves from: "
+        + "; ".join(
+            f"`{b}` → {('`' + v['training_scalars'] + '`') if v['training_scalars'] else 'none'}"
+            for b, v in summary["bundles"].items()
+        )
+        + ".",
+        "",
+    ]
+    return "\n".join(lines)
