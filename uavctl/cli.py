@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("uavctl.commands.demo", "flight_sim + controller on the paper scenario, then plots"),
     "replay": ("uavctl.commands.replay", "re-score a recorded run or tlog; planners on its users"),
     "reproduce": ("uavctl.commands.reproduce", "the paper's figures and Table I in one report"),
+    "sweep": ("uavctl.commands.sweep", "grid/random search of training settings on Ray"),
 }
 
 

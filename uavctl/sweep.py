@@ -1,0 +1,398 @@
+"""`uavctl sweep`: grid / random search over training settings × scenarios × seeds on Ray.
+
+A sweep config (TOML, see `sweeps/example.toml`):
+
+    name = "lr-x-net"
+    preset = "dqn-grid"                 # base preset of every trial (`uavctl train --preset`)
+    scenarios = ["scenarios/small.toml"]
+    seeds = [1, 2]                      # training seeds
+    search = "grid"                     # grid: cartesian product of [grid]; random: [random]
+    samples = 4                         # random only: settings drawn
+    random_seed = 0                     # random only
+    [train]                             # fixed overrides of every trial (any `Args` field)
+    episodes = 32
+    [grid]                              # field → list of values
+    learning_rate = [1e-3, 3e-3]
+    [random]                            # field → {loguniform|uniform = [lo, hi]} | {choice = [...]}
+    learning_rate = { loguniform = [1e-4, 1e-2] }
+    [eval]                              # evaluation of each trial's bundle (`uavctl eval` protocol)
+    instants = 60                       # 0: the scenario's T
+    seeds = [101]                       # walk/fading seeds (unseen by training)
+    planners = ["fixed", "kmeans"]      # references evaluated beside the bundle
+
+Each trial (setting, scenario, seed) runs as one Ray task (1 CPU): `train` → export a normal
+policy bundle (`trials/<id>/bundle`) → `uavctl eval` on it (`trials/<id>/eval_summary.json`).
+A trial whose bundle and summary exist is skipped, so an interrupted sweep resumes. At the end:
+`results.csv` (per trial), `table.md` and `table.csv` (per setting × scenario, mean ± std over
+seeds), `sum_rate.png`, and the best setting's best bundle copied to `best_bundle/`.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+import shutil
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
+
+BUNDLE = "bundle"
+EVAL_SUMMARY = "eval_summary.json"
+
+
+class SweepError(ValueError):
+    pass
+
+
+@dataclass
+class SweepConfig:
+    name: str
+    preset: str
+    scenarios: list[str]
+    seeds: list[int]
+    search: str = "grid"
+    samples: int = 4
+    random_seed: int = 0
+    train: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    random: dict[str, dict[str, Any]] = field(default_factory=dict)
+    eval_instants: int = 0
+    eval_seeds: list[int] = field(default_factory=lambda: [101])
+    eval_planners: list[str] = field(default_factory=lambda: ["fixed", "kmeans"])
+
+
+@dataclass(frozen=True)
+class Trial:
+    setting_id: str
+    setting: dict[str, Any]  # the swept fields only
+    scenario: str
+    seed: int
+
+    @property
+    def trial_id(self) -> str:
+        return f"{self.setting_id}__{Path(self.scenario).stem}__s{self.seed}"
+
+
+def load_config(path: str | Path) -> SweepConfig:
+    from uavctl.train.dqn import PRESETS, Args
+
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise SweepError(f"{path}: {exc}") from None
+    known = {
+        "name", "preset", "scenarios", "seeds", "search", "samples", "random_seed",
+        "train", "grid", "random", "eval",
+    }  # fmt: skip
+    unknown = set(data) - known
+    if unknown:
+        raise SweepError(f"{path}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+    ev = data.get("eval", {})
+    cfg = SweepConfig(
+        name=str(data.get("name", Path(path).stem)),
+        preset=str(data.get("preset", "paper")),
+        scenarios=[str(s) for s in data.get("scenarios", [])],
+        seeds=[int(s) for s in data.get("seeds", [1])],
+        search=str(data.get("search", "grid")),
+        samples=int(data.get("samples", 4)),
+        random_seed=int(data.get("random_seed", 0)),
+        train=dict(data.get("train", {})),
+        grid={k: list(v) for k, v in data.get("grid", {}).items()},
+        random=dict(data.get("random", {})),
+        eval_instants=int(ev.get("instants", 0)),
+        eval_seeds=[int(s) for s in ev.get("seeds", [101])],
+        eval_planners=[str(p) for p in ev.get("planners", ["fixed", "kmeans"])],
+    )
+    if cfg.preset not in PRESETS:
+        raise SweepError(f"{path}: unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
+    if not cfg.scenarios:
+        raise SweepError(f"{path}: `scenarios` is empty")
+    if cfg.search not in ("grid", "random"):
+        raise SweepError(f"{path}: search must be grid or random, got {cfg.search!r}")
+    fields = set(Args.__dataclass_fields__)
+    reserved = {"scenario", "seed", "out_dir", "run_name", "resume", "progress", "preset"}
+    for key in [*cfg.train, *cfg.grid, *cfg.random]:
+        if key not in fields or key in reserved:
+            raise SweepError(f"{path}: {key!r} is not a sweepable training setting")
+    return cfg
+
+
+def _sample(spec: dict[str, Any], rng: np.random.Generator, key: str) -> Any:
+    if "choice" in spec:
+        options = list(spec["choice"])
+        return options[int(rng.integers(len(options)))]
+    if "uniform" in spec:
+        lo, hi = spec["uniform"]
+        return float(rng.uniform(lo, hi))
+    if "loguniform" in spec:
+        lo, hi = spec["loguniform"]
+        return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    if "randint" in spec:
+        lo, hi = spec["randint"]
+        return int(rng.integers(lo, hi + 1))
+    raise SweepError(f"[random] {key}: give one of choice, uniform, loguniform, randint")
+
+
+def settings(cfg: SweepConfig) -> list[dict[str, Any]]:
+    """The swept settings: the grid's cartesian product, or `samples` random draws."""
+    if cfg.search == "grid":
+        keys = sorted(cfg.grid)
+        return [
+            dict(zip(keys, vals, strict=True))
+            for vals in itertools.product(*(cfg.grid[k] for k in keys))
+        ]
+    rng = np.random.default_rng(cfg.random_seed)
+    return [
+        {k: _sample(cfg.random[k], rng, k) for k in sorted(cfg.random)} for _ in range(cfg.samples)
+    ]
+
+
+def setting_id(setting: dict[str, Any]) -> str:
+    """Readable and stable: `learning_rate=0.001,hidden_sizes=64-64` shortened + hash."""
+    parts = []
+    for k in sorted(setting):
+        v = setting[k]
+        text = (
+            "-".join(map(str, v))
+            if isinstance(v, list | tuple)
+            else f"{v:.3g}"
+            if isinstance(v, float)
+            else str(v)
+        )
+        parts.append(f"{k}={text}")
+    digest = hashlib.sha1(json.dumps(setting, sort_keys=True).encode()).hexdigest()[:6]
+    return (",".join(parts)[:60] or "base") + f"~{digest}"
+
+
+def trials(cfg: SweepConfig) -> list[Trial]:
+    out = []
+    for s in settings(cfg):
+        sid = setting_id(s)
+        for scenario in cfg.scenarios:
+            for seed in cfg.seeds:
+                out.append(Trial(sid, s, scenario, seed))
+    return out
+
+
+def trial_done(out_dir: Path, trial: Trial) -> bool:
+    d = out_dir / "trials" / trial.trial_id
+    return (d / BUNDLE / "policy.json").is_file() and (d / EVAL_SUMMARY).is_file()
+
+
+def run_trial(cfg: SweepConfig, trial: Trial, out_dir: str) -> dict[str, Any]:
+    """Train → bundle → eval for one trial (runs in a Ray worker); returns the eval record."""
+    from uavctl.evaluation import run_evaluation, summary_dict
+    from uavctl.scenario import load_scenario
+    from uavctl.train.dqn import make_args, train
+    from uavctl.train.export import export_checkpoint
+
+    tdir = Path(out_dir) / "trials" / trial.trial_id
+    tdir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    args = make_args(
+        cfg.preset,
+        **{**cfg.train, **trial.setting},
+        scenario=trial.scenario,
+        seed=trial.seed,
+        out_dir=str(tdir),
+        run_name="train",
+        progress=False,
+        command=["uavctl", "sweep", cfg.name, trial.trial_id],
+    )
+    result = train(args)
+    # export into a temporary name, then rename: a bundle dir that exists is complete
+    tmp = tdir / f".{BUNDLE}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    export_checkpoint(result.checkpoint, tmp, export_command=["uavctl", "sweep", cfg.name])
+    shutil.rmtree(tdir / BUNDLE, ignore_errors=True)
+    tmp.rename(tdir / BUNDLE)
+    train_s = time.perf_counter() - start
+    scenario = load_scenario(trial.scenario)
+    label = "dqn:bundle"
+    per_seed: list[dict[str, Any]] = []
+    for ev_seed in cfg.eval_seeds:
+        specs = [f"dqn:{tdir / BUNDLE}", *cfg.eval_planners]
+        ev = run_evaluation(scenario, specs, cfg.eval_instants or None, ev_seed, progress=False)
+        per_seed.append(summary_dict(ev))
+    record = {
+        "trial_id": trial.trial_id,
+        "setting_id": trial.setting_id,
+        "setting": trial.setting,
+        "scenario": trial.scenario,
+        "seed": trial.seed,
+        "eval_seeds": cfg.eval_seeds,
+        "train_wall_s": train_s,
+        "eval_wall_s": time.perf_counter() - start - train_s,
+        "training_eval_sum_rate_bps": result.final_eval_sum_rate_bps,
+        "sum_rate_bps": float(
+            np.mean([s["planners"][label]["mean_sum_rate_bps"] for s in per_seed])
+        ),
+        "references_bps": {
+            p: float(np.mean([s["planners"][p]["mean_sum_rate_bps"] for s in per_seed]))
+            for p in cfg.eval_planners
+        },
+        "eval": per_seed,
+    }
+    atomic_write_json(tdir / EVAL_SUMMARY, record)
+    return record
+
+
+def run_sweep(
+    cfg: SweepConfig,
+    out_dir: str | Path,
+    address: str | None = None,
+    num_cpus: int | None = 2,
+    log: Any = print,
+) -> dict[str, Any]:
+    """Run (or resume) every trial on Ray, then write the table, plot and best bundle."""
+    from uavctl.distributed import init_ray
+
+    out = Path(out_dir)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "sweep.json", {**cfg.__dict__})
+    all_trials = trials(cfg)
+    todo = [t for t in all_trials if not trial_done(out, t)]
+    log(f"sweep {cfg.name}: {len(all_trials)} trials, {len(all_trials) - len(todo)} done, "
+        f"{len(todo)} to run")  # fmt: skip
+    if todo:
+        ray = init_ray(address, num_cpus=None if address else num_cpus)
+        remote = ray.remote(num_cpus=1)(run_trial)
+        pending = {remote.remote(cfg, t, str(out)): t for t in todo}
+        failures = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                t = pending.pop(ref)
+                try:
+                    rec = ray.get(ref)
+                    log(f"  {t.trial_id}: {rec['sum_rate_bps'] / 1e6:.2f} Mbit/s "
+                        f"(train {rec['train_wall_s']:.0f} s)")  # fmt: skip
+                except Exception as exc:  # one failed trial must not lose the others
+                    failures.append((t.trial_id, repr(exc)))
+                    log(f"  {t.trial_id}: FAILED {exc!r}")
+        if failures:
+            atomic_write_json(out / "failures.json", failures)
+    return summarise(cfg, out, all_trials)
+
+
+def summarise(cfg: SweepConfig, out: Path, all_trials: list[Trial]) -> dict[str, Any]:
+    records = []
+    for t in all_trials:
+        p = out / "trials" / t.trial_id / EVAL_SUMMARY
+        if p.is_file():
+            records.append(json.loads(p.read_text()))
+    # per trial
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    refs = list(cfg.eval_planners)
+    w.writerow(["trial_id", "setting_id", "scenario", "seed", "sum_rate_bps",
+                *[f"{r}_bps" for r in refs], "train_wall_s"])  # fmt: skip
+    for r in records:
+        w.writerow([r["trial_id"], r["setting_id"], r["scenario"], r["seed"],
+                    f"{r['sum_rate_bps']:.3f}", *[f"{r['references_bps'][x]:.3f}" for x in refs],
+                    f"{r['train_wall_s']:.1f}"])  # fmt: skip
+    atomic_write_text(out / "results.csv", buf.getvalue())
+    # per setting × scenario
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["setting_id"], r["scenario"]), []).append(r)
+    rows = []
+    for (sid, scen), rs in groups.items():
+        vals = np.array([r["sum_rate_bps"] for r in rs])
+        rows.append({
+            "setting_id": sid, "scenario": scen, "trials": len(rs),
+            "mean_bps": float(vals.mean()), "std_bps": float(vals.std()),
+            **{f"{x}_bps": float(np.mean([r["references_bps"][x] for r in rs])) for x in refs},
+        })  # fmt: skip
+    rows.sort(key=lambda r: (r["scenario"], -r["mean_bps"]))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    head = ["setting_id", "scenario", "trials", "mean_bps", "std_bps", *[f"{x}_bps" for x in refs]]
+    w.writerow(head)
+    for r in rows:
+        w.writerow([r[h] if isinstance(r[h], str | int) else f"{r[h]:.3f}" for h in head])
+    atomic_write_text(out / "table.csv", buf.getvalue())
+    md = [
+        f"# Sweep `{cfg.name}` — preset {cfg.preset}, seeds {cfg.seeds}, eval seeds "
+        f"{cfg.eval_seeds}",
+        "",
+        "Sum rate of each setting's bundles with the scenario's fading (`uavctl eval` "
+        "protocol), mean ± std over training seeds (Mbit/s).",
+        "",
+        "| setting | scenario | trials | sum rate | " + " | ".join(refs) + " |",
+        "|---|---|---:|---:|" + "---:|" * len(refs),
+    ]
+    for r in rows:
+        md.append(
+            f"| `{r['setting_id']}` | {Path(r['scenario']).stem} | {r['trials']} | "
+            f"{r['mean_bps'] / 1e6:.2f} ± {r['std_bps'] / 1e6:.2f} | "
+            + " | ".join(f"{r[f'{x}_bps'] / 1e6:.2f}" for x in refs)
+            + " |"
+        )
+    best: dict[str, Any] = {}
+    if rows:
+        # best setting by the mean over all its trials (every scenario), then its best trial
+        by_setting: dict[str, list[float]] = {}
+        for r in records:
+            by_setting.setdefault(r["setting_id"], []).append(r["sum_rate_bps"])
+        best_sid = max(by_setting, key=lambda s: float(np.mean(by_setting[s])))
+        best_rec = max((r for r in records if r["setting_id"] == best_sid),
+                       key=lambda r: r["sum_rate_bps"])  # fmt: skip
+        src = out / "trials" / best_rec["trial_id"] / BUNDLE
+        tmp = out / ".best_bundle.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(src, tmp)
+        shutil.rmtree(out / "best_bundle", ignore_errors=True)
+        tmp.rename(out / "best_bundle")
+        best = {
+            "setting_id": best_sid,
+            "trial_id": best_rec["trial_id"],
+            "sum_rate_bps": best_rec["sum_rate_bps"],
+            "bundle": str(out / "best_bundle"),
+        }
+        md += [
+            "",
+            f"Best setting: `{best_sid}`; best bundle (trial `{best_rec['trial_id']}`, "
+            f"{best_rec['sum_rate_bps'] / 1e6:.2f} Mbit/s) copied to `best_bundle/`.",
+        ]
+        atomic_write_json(out / "best.json", best)
+    atomic_write_text(out / "table.md", "\n".join(md) + "\n")
+    plot(rows, refs, out / "sum_rate.png", cfg.name)
+    return {"trials": len(all_trials), "completed": len(records), "rows": rows, "best": best}
+
+
+def plot(rows: list[dict[str, Any]], refs: list[str], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(rows) + 2), 4.5), dpi=110)
+    if rows:
+        x = np.arange(len(rows))
+        ax.bar(x, [r["mean_bps"] / 1e6 for r in rows],
+               yerr=[r["std_bps"] / 1e6 for r in rows], capsize=3, label="DQN bundle")  # fmt: skip
+        for k, ref in enumerate(refs):
+            ax.scatter(x, [r[f"{ref}_bps"] / 1e6 for r in rows], marker="_^v"[k % 3], s=200,
+                       zorder=3, label=ref)  # fmt: skip
+        labels = [f"{r['setting_id'].split('~')[0]}\n{Path(r['scenario']).stem}" for r in rows]
+        ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=7)
+        lo = min([r["mean_bps"] for r in rows] + [r[f"{x}_bps"] for r in rows for x in refs])
+        ax.set_ylim(bottom=0.9 * lo / 1e6)
+    ax.set_ylabel("sum rate (Mbit/s)")
+    ax.set_title(f"Sweep {title}: sum rate per setting (mean ± std over seeds)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    atomic_savefig(fig, path)
+    plt.close(fig)
