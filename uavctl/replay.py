@@ -500,7 +500,9 @@ def plot_tracks_density(result: ReplayResult, path: Path) -> None:
         cmap="Greys",
         cmin=1,
     )
-    fig.colorbar(hist[3], ax=ax, label=f"UE positions per cell (all {ev.instants} instants)")
+    fig.colorbar(
+        hist[3], ax=ax, shrink=0.8, label=f"UEs per cell, summed over {ev.instants} instants"
+    )
     cmap = plt.get_cmap("tab10")
     for k, trace in enumerate(ev.traces[:4]):
         style = "-" if k == 0 else "--"
@@ -525,7 +527,11 @@ def plot_tracks_density(result: ReplayResult, path: Path) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x = east (m)")
     ax.set_ylabel("y = north (m)")
-    ax.set_title(f"UAV tracks over the UE density — {s.name} (● start, ▲ end; colour = UAV)")
+    ax.set_title(
+        f"UAV tracks over the UE density — {s.name}\n(flown solid, alternatives dashed; "
+        "● start, ▲ end; colour = UAV)",
+        fontsize=9,
+    )
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     atomic_savefig(fig, path)
@@ -548,18 +554,21 @@ def plot_tracking_error(record: RunRecord, path: Path) -> None:
         for a, (axis, colour) in enumerate(zip("xyz", ("C0", "C1", "C2"), strict=True)):
             ax.plot(t, reported[:, j, a], "-", color=colour, label=f"{axis} reported")
             ax.plot(t, commanded[:, j, a], ":", color=colour, label=f"{axis} commanded")
-        ax.set_ylabel(f"UAV {j}: position (m)")
+        ax.set_ylabel(f"UAV {j} (m)")
         ax.grid(alpha=0.3)
         if j == 0:
             ax.legend(fontsize=7, ncol=3)
         err = np.linalg.norm(reported[:, j] - commanded[:, j], axis=1)
         ax = axes[j, 1]
         ax.plot(t, err, ".-", color="C3")
-        ax.set_ylabel("|reported − commanded| (m)")
+        ax.set_ylabel("tracking error (m)")
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("instant (reported at its end)")
     axes[-1, 1].set_xlabel("instant (reported at its end)")
-    fig.suptitle("Commanded vs reported positions and tracking error", fontsize=10)
+    fig.suptitle(
+        "Commanded (dotted) vs reported (solid) x/y/z per UAV; right: 3-D distance between them",
+        fontsize=10,
+    )
     fig.tight_layout()
     atomic_savefig(fig, path)
     plt.close(fig)

@@ -443,9 +443,9 @@ def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path
         "",
         f"![Fig. 5]({rel['fig5']})",
         "",
-        "The paper shows Fig. 5 as a plot only (DQN close to exhaustive search, above K-means "
-        "and fixed positions); our means over the horizon are in the table above "
-        "(`ratio to exhaustive`). Per-seed CSVs, plots and tables: `eval/seed_*/`.",
+        "The paper gives Fig. 5 as a plot; this report transcribes no numbers from it. Our "
+        "means over the horizon and their ratio to the exhaustive search are in the table "
+        "above. Per-seed CSVs, plots and tables: `eval/seed_*/`.",
         "",
         "## Fig. 3 — association snapshot",
         "",
