@@ -83,6 +83,23 @@ def learned_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"parent": bundle, "run": out, "learned": learned, "tmp": tmp}
 
 
+def test_learned_bundle_from_the_shipped_policy(tmp_path: Path) -> None:
+    """The shipped bundle's metadata (it holds NaN) goes into a strict-JSON learned bundle."""
+    from uavctl.train.online import LearnSettings, OnlineLearner
+
+    parent = load_bundle("policies/paper-dqn")
+    learner = OnlineLearner(parent, LearnSettings.from_bundle(parent), tmp_path / "b", tmp_path)
+    try:
+        obs = np.zeros((4, 2), np.float32)
+        learner.add_transitions(0, obs, np.zeros(4), np.ones(4), obs, np.ones(4, bool))
+        out = learner.save(1, final=True)
+    finally:
+        learner.close()
+    bundle = load_bundle(out, n_uavs=4)
+    assert bundle.metadata["provenance"]["flown_transitions"] == 4
+    assert bundle.training_settings == parent.training_settings
+
+
 def test_runtime_does_not_import_training_code() -> None:
     code = (
         "import sys, uavctl.controller, uavctl.planners.dqn, uavctl.commands.run\n"

@@ -258,6 +258,17 @@ def parent_record(bundle: PolicyBundle) -> dict[str, Any]:
     }
 
 
+def _json_safe(value: Any) -> Any:
+    """NaN/inf → None: a parent's policy.json may hold NaN, save_bundle writes strict JSON."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def write_learned_bundle(
     out_dir: str | Path,
     parent: PolicyBundle,
@@ -265,7 +276,7 @@ def write_learned_bundle(
     provenance: dict[str, Any],
 ) -> Path:
     """A bundle with the parent's metadata, new weights and a `provenance` record."""
-    meta = {k: v for k, v in parent.metadata.items() if k not in STRUCTURAL_FIELDS}
+    meta = {k: _json_safe(v) for k, v in parent.metadata.items() if k not in STRUCTURAL_FIELDS}
     earlier = parent.metadata.get("provenance")
     prov = {**provenance, "parent": parent_record(parent)}
     if earlier is not None:
