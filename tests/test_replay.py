@@ -201,6 +201,8 @@ def test_the_tlog_alone_gives_the_tables_positions(run_dir: Path, tmp_path: Path
         assert track.source == source and track.sysids == [1, 2]
         error_m = np.linalg.norm(track.xyz_m - table, axis=2)
         assert np.all(error_m <= tolerance_m + extra_m), (error_m, tolerance_m)
+        start_error_m = np.linalg.norm(track.start_xyz_m - record.positions("start")[0], axis=1)
+        assert np.all(start_error_m <= tolerance_m + extra_m), start_error_m
 
     out = tmp_path / "out"
     rc = cli_main(

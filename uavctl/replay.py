@@ -268,6 +268,7 @@ class TlogTrack:
     start_s: float  # reference vehicle time (time_boot_ms / 1000) at the start of instant 0
     vehicle_time_end_s: np.ndarray  # (T,) reference vehicle time of each sample
     source: str  # "local" (LOCAL_POSITION_NED + HOME_POSITION) or "global"
+    start_xyz_m: np.ndarray  # (M, 3) at the start of instant 0
 
 
 def track_from_tlog(
@@ -338,6 +339,7 @@ def track_from_tlog(
     samples: list[list[tuple[float, float, float]]] = []
     sample_ms: list[float] = []
     last_ref_ms: float | None = None
+    start: list[tuple[float, float, float]] | None = None  # positions at t0
     for m in msgs:
         sysid = m.get_srcSystem()
         if sysid not in index:
@@ -365,10 +367,12 @@ def track_from_tlog(
                 f"{now_ms:.0f}); pass --sysid with a reference vehicle that did not"
             )
         last_ref_ms = now_ms
+        if t0_ms is None and all(p is not None for p in latest):
+            t0_ms = now_ms
         if t0_ms is None:
-            if all(p is not None for p in latest):
-                t0_ms = now_ms
             continue
+        if start is None and now_ms >= t0_ms and all(p is not None for p in latest):
+            start = [p for p in latest if p is not None]
         while len(samples) < n_max and now_ms >= t0_ms + (len(samples) + 1) * instant_ms:
             if any(p is None for p in latest):
                 raise ReplayError(
@@ -392,7 +396,12 @@ def track_from_tlog(
             f"{t0_ms / MS_PER_S:.3f} s"
         )
     return TlogTrack(
-        sysids, np.array(samples), t0_ms / MS_PER_S, np.array(sample_ms) / MS_PER_S, source
+        sysids,
+        np.array(samples),
+        t0_ms / MS_PER_S,
+        np.array(sample_ms) / MS_PER_S,
+        source,
+        np.array(start if start is not None else samples[0]),
     )
 
 
@@ -422,7 +431,7 @@ def replay_tlog(
         )
     flown = PlannerTrace("tlog", rates, np.full(n_t, np.nan), track.xyz_m[:, :, :2].copy(), serving)
     # alternatives start where the logged flight was at the start of instant 0
-    initial = track.xyz_m[0, :, :2].copy()
+    initial = track.start_xyz_m[:, :2].copy()
     alternatives = _run_alternatives(
         planner_specs, scenario, ue_xy, initial, fading_seed, on_instant
     )
