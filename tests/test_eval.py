@@ -89,3 +89,13 @@ def test_bad_planner_and_scenario_are_clear_errors(tmp_path, capsys):
         == 2
     )
     assert "unknown planner 'magic'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "command", ["eval", "sim", "train", "export", "run", "demo", "replay", "reproduce", "sweep"]
+)
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    assert "usage: uavctl" in capsys.readouterr().out

@@ -666,7 +666,8 @@ def add_arguments(parser: Any) -> None:
             continue
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        # argparse %-formats help strings: a literal "90 %" must be escaped
+        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
         if f.name == "preset":
             parser.add_argument(
                 flag, choices=list(PRESETS), default=argparse.SUPPRESS, help=help_text
