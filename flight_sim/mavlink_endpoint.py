@@ -855,8 +855,19 @@ class MavlinkVehicle:
 
             return _ParamSpec(lambda: float(getattr(obj, name)), setter, low, high, is_int)
 
+        def cm_per_s(obj: object, name: str, low_m_s: float, high_m_s: float) -> _ParamSpec:
+            # ArduPilot's WPNAV_SPEED is in cm/s; it sets the same limit as MPC_XY_VEL_MAX
+            return _ParamSpec(
+                lambda: 100.0 * float(getattr(obj, name)),
+                lambda value: setattr(obj, name, value / 100.0),
+                100.0 * low_m_s,
+                100.0 * high_m_s,
+                False,
+            )
+
         return {
             "MPC_XY_VEL_MAX": attr(g, "max_speed_h_mps", 0.5, 20.0),
+            "WPNAV_SPEED": cm_per_s(g, "max_speed_h_mps", 0.5, 20.0),
             "MPC_Z_VEL_MAX_UP": attr(g, "max_speed_up_mps", 0.5, 8.0),
             "MPC_Z_VEL_MAX_DN": attr(g, "max_speed_down_mps", 0.5, 4.0),
             "MPC_TILTMAX_AIR": attr(g, "max_tilt_deg", 5.0, 45.0),

@@ -16,9 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "controller"))
-from conftest import E2E_SCENARIO, RUN_TIMEOUT_S, needs_flight_sim, run_args, sim
-
+from tests.controller.flight_helpers import (
+    E2E_SCENARIO,
+    RUN_TIMEOUT_S,
+    needs_flight_sim,
+    run_args,
+    sim,
+)
 from uavctl.policy import (
     NetworkSpec,
     ObservationSpec,

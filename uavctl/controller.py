@@ -41,6 +41,7 @@ from uavctl.mavlink import (
     AreaBox,
     Flavour,
     FleetLink,
+    LinkError,
     PositionTarget,
     ScenarioFrame,
     SetpointStreamer,
@@ -51,6 +52,7 @@ from uavctl.mavlink import (
     clamp_setpoint,
     hold,
     land,
+    set_parameter,
 )
 from uavctl.mavlink.takeoff import start_take_off, wait_take_off
 from uavctl.recording import TLOG, RunRecorder, row_dict, sha256_file
@@ -71,6 +73,12 @@ TRANSIT_LEAD_M = 100.0  # carrot distance during the transit: the clamp's max st
 MAX_STEP_FACTOR = 1.0  # per-instant max step = factor × scenario step (what 1 instant can fly)
 REJOIN_HEIGHT_TOLERANCE_M = 5.0
 MS_PER_S = 1000.0
+# A UAV must fly one scenario step (e.g. 50 m) within one instant (e.g. 5 s), accelerating and
+# braking included: the vehicle's horizontal speed limit is raised to this multiple of the
+# scenario's mean speed when it is lower (never lowered).
+SPEED_LIMIT_MARGIN = 1.5
+# horizontal speed limit parameter per autopilot convention, and its unit in m/s
+SPEED_LIMIT_PARAM = {Flavour.PX4: ("MPC_XY_VEL_MAX", 1.0), Flavour.ARDUPILOT: ("WPNAV_SPEED", 0.01)}
 
 
 class LinkStatus(StrEnum):
@@ -367,6 +375,7 @@ class Controller:
     def _setup_link(self, link: VehicleLink) -> VehicleFrame:
         for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
             link.request_message_interval(name, TELEMETRY_RATE_HZ)
+        self._raise_speed_limit(link)
         # A fresh HOME_POSITION: after a restart the old one may still be cached for a moment.
         homes_before = link.message_count("HOME_POSITION")
         link.request_message_interval("HOME_POSITION", HOME_REQUEST_RATE_HZ)
@@ -382,6 +391,22 @@ class Controller:
         )
         assert state.home is not None
         return self.frame.vehicle_frame(state.home)
+
+    def _raise_speed_limit(self, link: VehicleLink) -> None:
+        """Let the vehicle fly one scenario step per instant; log (not fail) if it refuses."""
+        flavour = self.config.flavour or link.state().flavour or Flavour.PX4
+        name, m_s_per_unit = SPEED_LIMIT_PARAM[Flavour(flavour)]
+        wanted_m_s = SPEED_LIMIT_MARGIN * self.scenario.uav_step_m / self.scenario.instant_s
+        try:
+            now_m_s = set_parameter(link, name, wanted_m_s / m_s_per_unit) * m_s_per_unit
+        except LinkError as exc:
+            self.recorder.event("speed_limit", name=link.name, param=name, error=str(exc))
+            return
+        self.recorder.event(
+            "speed_limit", name=link.name, param=name, value_m_s=now_m_s, wanted_m_s=wanted_m_s
+        )
+        if now_m_s < wanted_m_s - 1e-3:
+            self._note(f"{link.name}: {name} stays at {now_m_s:g} m/s (< {wanted_m_s:g} wanted)")
 
     # --- link supervision ---
     def _supervise(self) -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import E2E_SCENARIO
 
+from tests.controller.flight_helpers import E2E_SCENARIO
 from uavctl.commands.demo import launch_homes
 from uavctl.controller import VehicleClock
 from uavctl.mavlink import HomePosition, ScenarioFrame, clamp_setpoint

@@ -13,8 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import E2E_SCENARIO, RUN_TIMEOUT_S, needs_flight_sim, run_args, sim
 
+from tests.controller.flight_helpers import (
+    E2E_SCENARIO,
+    RUN_TIMEOUT_S,
+    needs_flight_sim,
+    run_args,
+    sim,
+)
 from uavctl.evaluation import score_positions
 from uavctl.netmodel import fading_gains
 from uavctl.netmodel.reward import sequential_rewards

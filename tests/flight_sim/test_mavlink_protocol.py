@@ -7,7 +7,6 @@ import math
 import random
 
 import pytest
-from mavclient import Client, M, command, make_runner, seen, wait_for
 
 from flight_sim.modes import (
     APM_GUIDED,
@@ -18,6 +17,7 @@ from flight_sim.modes import (
     Flavour,
     px4_custom_mode,
 )
+from tests.flight_sim.mavclient import Client, M, command, make_runner, seen, wait_for
 
 POS_ONLY = (
     M.POSITION_TARGET_TYPEMASK_VX_IGNORE

@@ -6,7 +6,8 @@ import socket
 from collections.abc import Callable, Iterator
 
 import pytest
-from fake_vehicle import FakeConfig, FakeVehicle
+
+from tests.mavlink.fake_vehicle import FakeConfig, FakeVehicle
 
 
 def free_udp_port() -> int:

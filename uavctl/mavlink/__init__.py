@@ -19,6 +19,7 @@ from uavctl.mavlink.commands import (
     mode_name,
     send_position_target_local_ned,
     set_mode,
+    set_parameter,
     takeoff,
 )
 from uavctl.mavlink.connection import (
@@ -73,6 +74,7 @@ __all__ = [
     "mode_name",
     "send_position_target_local_ned",
     "set_mode",
+    "set_parameter",
     "take_off",
     "takeoff",
 ]

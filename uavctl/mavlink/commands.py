@@ -11,6 +11,7 @@ timeout, retries, `CommandRefusedError` naming the MAV_RESULT). Modes are named 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -251,3 +252,40 @@ def send_position_target_local_ned(
         0.0,
     )
     link.send(msg)
+
+
+def set_parameter(
+    link: VehicleLink, name: str, value: float, *, timeout_s: float = 1.0, attempts: int = 3
+) -> float:
+    """PARAM_SET a REAL32 parameter and wait for the vehicle's PARAM_VALUE; returns its value.
+
+    The vehicle answers a PARAM_SET with the value it now holds (unchanged if it refused), so the
+    caller compares. Raises `LinkError` if it never answers.
+    """
+    system_id = link.system_id
+    if system_id is None:
+        raise LinkError(f"vehicle at {link.url}: system id unknown (wait_heartbeat() first)")
+    param_id = name.encode("ascii")
+    for _ in range(attempts):
+        seen = link.message_count("PARAM_VALUE")
+        link.send(
+            link.mav.param_set_encode(
+                system_id,
+                mavlink2.MAV_COMP_ID_AUTOPILOT1,
+                param_id,
+                float(value),
+                mavlink2.MAV_PARAM_TYPE_REAL32,
+            )
+        )
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if link.message_count("PARAM_VALUE") > seen:
+                reply = link.latest_message("PARAM_VALUE")
+                reply_id = reply.param_id
+                if isinstance(reply_id, bytes):
+                    reply_id = reply_id.decode("ascii", "replace")
+                if reply_id.rstrip("\x00") == name:
+                    return float(reply.param_value)
+                seen = link.message_count("PARAM_VALUE")
+            time.sleep(0.01)
+    raise LinkError(f"vehicle {link.name}: no PARAM_VALUE for {name} after {attempts} tries")
