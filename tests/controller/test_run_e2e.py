@@ -276,6 +276,16 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
             sim1.wait(timeout=10)
             second.__exit__(None, None, None)
             wait_for_event("lost", 30)
+            # stay dead for two more instants, so that rows record the lost state however
+            # loaded the machine is (an instant here is well under a second of wall time)
+            rows_at_loss = len((out / INSTANTS_CSV).read_text().splitlines())
+            deadline = time.monotonic() + 60
+            while (
+                time.monotonic() < deadline
+                and proc.poll() is None
+                and len((out / INSTANTS_CSV).read_text().splitlines()) < rows_at_loss + 2
+            ):
+                time.sleep(0.1)
             with running_flight_sim(cmds[1], tmp_path / "sim1b.err"):
                 wait_for_event("rejoined", 60)
                 _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
@@ -291,10 +301,15 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     assert all(r["uav0_link"] == "ok" for r in record.rows)
     kinds = [e["event"] for e in record.events]
     assert {"lost", "returned", "rejoined"} <= set(kinds)
-    # while lost, the vehicle stays in the network model at its last reported position
-    lost_rows = [i for i, v in enumerate(links) if v == "lost"]
+    # while lost, the vehicle stays in the network model at its last reported position. The
+    # link column is the state at the start of an instant; an instant whose successor starts
+    # lost too was lost throughout (the last lost one may end with the vehicle back).
+    lost_throughout = [i for i, v in enumerate(links[:-1]) if v == "lost" == links[i + 1]]
+    assert lost_throughout, links
+    last_known = next(e for e in record.events if e["event"] == "lost")["xyz_m"]
     reported = record.positions()
-    np.testing.assert_allclose(reported[lost_rows[0], 1], reported[lost_rows[-1], 1])
+    for i in lost_throughout:
+        np.testing.assert_allclose(reported[i, 1], last_known)
 
 
 def test_demo_short(tmp_path: Path) -> None:
