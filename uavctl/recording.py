@@ -7,7 +7,7 @@ Layout of `runs/NAME/`::
     scenario.toml    copy of the scenario file used
     policy.json      copy of the policy bundle's metadata (DQN planners only)
     instants.csv     one row per completed instant, flushed + fsynced instant by instant
-    ue_xy_m.npy      (T_done, U, 2) UE positions of the completed instants (rewritten atomically)
+    ue_xy_m.npy      (T_done, U, 2) UE positions of the completed instants (appended, fsynced)
     events.jsonl     link events (lost, returned, rejoined), take-off, stop; flushed per line
     traffic.tlog     every MAVLink message sent and received (`mavlogdump.py` reads it)
     summary.json     written at the end: completed or interrupted, means, setpoint rates
@@ -24,6 +24,7 @@ import hashlib
 import json
 import os
 import shutil
+import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from uavctl.io import atomic_savefig, atomic_write_bytes, atomic_write_json
+from uavctl.io import atomic_savefig, atomic_write_json
 
 RUN_FORMAT_VERSION = 1
 RUN_JSON = "run.json"
@@ -87,7 +88,7 @@ class RunRecorder:
         self._csv.writeheader()
         self._sync(self._csv_fh)
         self._events_fh = open(self.out_dir / EVENTS_JSONL, "a")  # noqa: SIM115
-        self._ue_rows: list[np.ndarray] = []
+        self._ue_npy: AppendableNpy | None = None
         self.rows_written = 0
 
     @property
@@ -116,9 +117,10 @@ class RunRecorder:
         """Append one instant: its CSV row (flushed + fsynced) and its UE positions."""
         self._csv.writerow(row)
         self._sync(self._csv_fh)
-        self._ue_rows.append(np.asarray(ue_xy_m, dtype=np.float64))
-        buf = _npy_bytes(np.stack(self._ue_rows))
-        atomic_write_bytes(self.out_dir / UE_NPY, buf)
+        ue = np.ascontiguousarray(ue_xy_m, dtype="<f8")
+        if self._ue_npy is None:
+            self._ue_npy = AppendableNpy(self.out_dir / UE_NPY, ue.shape)
+        self._ue_npy.append(ue)
         self.rows_written += 1
 
     def finish(self, summary: dict[str, Any]) -> None:
@@ -131,14 +133,67 @@ class RunRecorder:
         for fh in (self._csv_fh, self._events_fh):
             if not fh.closed:
                 fh.close()
+        if self._ue_npy is not None:
+            self._ue_npy.close()
 
 
-def _npy_bytes(array: np.ndarray) -> bytes:
-    import io
+_NPY_MAGIC = b"\x93NUMPY\x01\x00"
 
-    buf = io.BytesIO()
-    np.save(buf, array)
-    return buf.getvalue()
+
+class AppendableNpy:
+    """A `.npy` file of shape (n, *row_shape) that grows by one row at a time.
+
+    Each append writes only the new row, then rewrites the fixed-size header with the new n and
+    fsyncs, so the cost per instant is constant and a killed writer leaves a file that
+    `numpy.load` reads with every completed row (at most one unannounced row trails the data).
+    """
+
+    # room for a row count of up to 12 digits without the header growing
+    _HEADER_PAD_ROWS = 10**12 - 1
+
+    def __init__(self, path: Path, row_shape: tuple[int, ...]) -> None:
+        self.path = path
+        self.row_shape = tuple(row_shape)
+        self.rows = 0
+        self._fh = open(path, "w+b")  # noqa: SIM115 - kept open for the run
+        self._header_len = len(self._header(0))
+        self._write_header()
+        os.fsync(self._fh.fileno())
+
+    def _header(self, rows: int) -> bytes:
+        """NPY format 1.0 header, space-padded to one fixed length (a multiple of 64)."""
+        text = repr({"descr": "<f8", "fortran_order": False, "shape": (rows, *self.row_shape)})
+        longest = len(
+            repr(
+                {
+                    "descr": "<f8",
+                    "fortran_order": False,
+                    "shape": (self._HEADER_PAD_ROWS, *self.row_shape),
+                }
+            )
+        )
+        prefix_len = len(_NPY_MAGIC) + 2  # magic + version, then the uint16 header length
+        total = -(-(prefix_len + 2 + longest + 1) // 64) * 64
+        body = text.ljust(total - prefix_len - 2 - 1) + "\n"
+        return _NPY_MAGIC + struct.pack("<H", len(body)) + body.encode("latin1")
+
+    def _write_header(self) -> None:
+        self._fh.seek(0)
+        self._fh.write(self._header(self.rows))
+
+    def append(self, row: np.ndarray) -> None:
+        if row.shape != self.row_shape:
+            raise ValueError(f"{self.path}: row shape {row.shape}, expected {self.row_shape}")
+        self._fh.seek(self._header_len + self.rows * row.nbytes)
+        self._fh.write(row.tobytes())
+        self.rows += 1
+        self._write_header()
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
 
 
 @dataclass

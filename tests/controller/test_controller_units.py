@@ -85,3 +85,21 @@ def test_missing_vehicle_is_named(tmp_path: Path) -> None:
     assert f"no HEARTBEAT from vehicle at {url}" in proc.stderr
     assert "system id 7" in proc.stderr
     assert load_run(tmp_path / "run").summary["interrupted"] is True
+
+
+def test_ue_positions_append_in_constant_time_and_survive_a_torn_write(tmp_path: Path) -> None:
+    from uavctl.recording import AppendableNpy
+
+    rows = [np.random.default_rng(k).uniform(0, 5000, (7, 2)) for k in range(12)]
+    writer = AppendableNpy(tmp_path / "ue.npy", (7, 2))
+    sizes = []
+    for r in rows:
+        writer.append(r)
+        sizes.append((tmp_path / "ue.npy").stat().st_size)
+    assert np.array_equal(np.load(tmp_path / "ue.npy"), np.stack(rows))
+    assert len(set(np.diff(sizes))) == 1  # each instant adds exactly one row of bytes
+    # a writer killed after the data but before the header update: the file still loads
+    with open(tmp_path / "ue.npy", "ab") as fh:
+        fh.write(np.zeros((7, 2)).tobytes()[:40])
+    assert np.array_equal(np.load(tmp_path / "ue.npy"), np.stack(rows))
+    writer.close()
