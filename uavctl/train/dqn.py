@@ -33,9 +33,11 @@ import numpy as np
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
     "paper": {},
-    # sees the users and the other UAVs; double DQN, Huber loss, a larger net, decaying ε
+    # sees the users and the other UAVs; double DQN, Huber loss, a larger net, decaying ε,
+    # exported weights chosen on validation walks 101–103 (never the evaluation seeds 1–3)
     "dqn-grid": {
         "encoding": "grid",
+        "encoding_version": 2,  # v2 adds the egocentric UE patch (+10 % validation sum rate)
         "grid_cells": 8,
         "hidden_sizes": (64, 64),
         "buffer_size": 50_000,
