@@ -23,8 +23,11 @@ RATE_MEASURE_S = 5.0
 SIM_SPEED = 1.0
 
 
-def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float]:
-    """(median, p95) ms of plan + evaluate + sequential_rewards per instant."""
+def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float, str]:
+    """(median, p95) ms of plan + evaluate + sequential_rewards per instant, planner used.
+
+    A DQN bundle made for another fleet size cannot act for this one: k-means stands in then.
+    """
     from uavctl.netmodel import evaluate, fading_gains
     from uavctl.netmodel.reward import sequential_rewards
     from uavctl.planners import make_planner, planning_context
@@ -32,7 +35,15 @@ def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float]:
 
     scenario = load_scenario("scenarios/paper.toml")
     context = dataclasses.replace(planning_context(scenario), n_uavs=n_uavs)
-    planner = make_planner(planner_spec, context, scenario if n_uavs == scenario.n_uavs else None)
+    from uavctl.policy import BundleError
+
+    try:
+        planner = make_planner(
+            planner_spec, context, scenario if n_uavs == scenario.n_uavs else None
+        )
+    except BundleError:
+        planner_spec = "kmeans"
+        planner = make_planner(planner_spec, context, None)
     ue = scenario.ue_trajectory(INSTANTS)
     rng = np.random.default_rng(0)
     uav = rng.uniform(0, scenario.width_m, (n_uavs, 2))
@@ -51,7 +62,7 @@ def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float]:
         times.append((time.perf_counter() - start) * 1e3)
         uav = new
     times = times[1:]  # first call warms caches / JIT
-    return statistics.median(times), float(np.percentile(times, 95))
+    return statistics.median(times), float(np.percentile(times, 95)), planner_spec
 
 
 def setpoint_rates_hz(n_vehicles: int) -> list[float]:
@@ -86,8 +97,8 @@ def main() -> None:
     parser.add_argument("--no-sim", action="store_true", help="compute only")
     args = parser.parse_args()
     for n in args.sizes:
-        med, p95 = compute_ms(args.planner, n)
-        line = f"{n:3d} UAVs  {args.planner:<12} compute/instant median {med:7.2f} ms"
+        med, p95, used = compute_ms(args.planner, n)
+        line = f"{n:3d} UAVs  {used:<22} compute/instant median {med:7.2f} ms"
         line += f" p95 {p95:7.2f} ms"
         if not args.no_sim:
             rates = setpoint_rates_hz(n)
