@@ -73,25 +73,11 @@ def kmeans(
 
 
 def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> FloatArray:
-    """Reorder `targets` so that UAV j gets the target that minimises total travel.
+    """Reorder `targets` so that UAV j gets the target that minimises total travel (exact)."""
+    from uavctl.planners.exhaustive import assign_min_travel
 
-    Brute force over permutations for small fleets; greedy nearest pairs beyond 7 UAVs.
-    """
-    import itertools
-
-    m = len(current_xy_m)
-    cost = np.linalg.norm(current_xy_m[:, None, :] - targets_xy_m[None, :, :], axis=2)
-    if m <= 7:
-        perms = np.array(list(itertools.permutations(range(m))))
-        totals = cost[np.arange(m), perms].sum(axis=1)
-        return targets_xy_m[perms[int(np.argmin(totals))]]
-    order = np.full(m, -1)
-    free = np.ones(m, dtype=bool)
-    for flat in np.argsort(cost, axis=None):
-        j, t = divmod(int(flat), m)
-        if order[j] < 0 and free[t]:
-            order[j], free[t] = t, False
-    return targets_xy_m[order]
+    targets = np.asarray(targets_xy_m, dtype=np.float64)
+    return targets[assign_min_travel(current_xy_m, targets)]
 
 
 class KMeansPlanner(Planner):
