@@ -9,6 +9,13 @@ with limits on horizontal and vertical speed and on tilt, and integrators that s
 their output saturates. ``Autopilot`` adds the phases a vehicle goes through (disarmed, armed idle,
 take-off, tracking/hold, land with disarm on touchdown, return to launch).
 
+Loop rates: ``compute`` is called once per control tick (120 Hz). The outer loops (position and
+velocity, i.e. everything up to the acceleration/attitude command) run on every
+``OUTER_LOOP_DIVIDER``-th call, so at 60 Hz; between their updates the last roll/pitch/lift
+command is held, and the velocity integrators advance by the outer loop's dt
+(``OUTER_LOOP_DIVIDER * dt``). The yaw-rate command, the attitude and body-rate loops and the
+motor mixing run on every call (120 Hz). ``reset()`` makes the next call an outer-loop update.
+
 Frames: positions and velocities are NED in the vehicle's home frame (metres, m/s); attitude is
 roll/pitch/yaw in radians; body rates are p/q/r in rad/s. Motor order is the F450's engine order:
 front-right, aft-left, front-left, aft-right.
@@ -29,6 +36,9 @@ MIX_PITCH = (1.0, -1.0, 1.0, -1.0)
 MIX_YAW = (1.0, 1.0, -1.0, -1.0)
 BRAKE_FRACTION = 0.6
 INTEGRATE_BELOW_MPS = 1.0
+# The position and velocity loops run on every OUTER_LOOP_DIVIDER-th compute() call (60 Hz at the
+# 120 Hz control rate); attitude, rate and mixing run on every call.
+OUTER_LOOP_DIVIDER = 2
 # Commanded upward specific force stays within [0.2 g, 2 g].
 _LIFT_MIN_MPS2 = 0.2 * GRAVITY_MPS2
 _LIFT_MAX_MPS2 = 2.0 * GRAVITY_MPS2
@@ -116,10 +126,18 @@ class _Integrators:
     yaw_rate: float = 0.0
     roll_rate_err_prev: float = 0.0
     pitch_rate_err_prev: float = 0.0
+    # Outer-loop schedule and its held output (acceleration -> attitude command, upward force).
+    outer_countdown: int = 0
+    roll_cmd: float = 0.0
+    pitch_cmd: float = 0.0
+    lift_mps2: float = GRAVITY_MPS2
 
 
 class PositionController:
-    """Cascaded position controller; ``compute`` returns four motor commands in [0, 1]."""
+    """Cascaded position controller; ``compute`` returns four motor commands in [0, 1].
+
+    Position/velocity loops at 1/``OUTER_LOOP_DIVIDER`` of the call rate, attitude/rate/mixing at
+    the call rate (see the module docstring)."""
 
     def __init__(self, gains: Gains | None = None) -> None:
         self.gains = gains if gains is not None else Gains()
@@ -134,90 +152,106 @@ class PositionController:
     ) -> tuple[float, float, float, float]:
         # Hot path (every vehicle, every tick): locals and inline clamps instead of attribute
         # look-ups and _clamp() calls; the arithmetic is the same as the cascade described above.
+        # The outer loops run on every OUTER_LOOP_DIVIDER-th call and their command is held.
         g = self.gains
         integ = self._i
-        north_t = target.north_m
-        east_t = target.east_m
-        down_t = target.down_m
-        # Position -> velocity command (P, limited; vertical limits differ up and down).
-        if north_t is not None and east_t is not None:
-            err_n = north_t - state.north_m
-            err_e = east_t - state.east_m
-            dist_m = math.hypot(err_n, err_e)
-            # P near the target; further out no faster than braking at BRAKE_FRACTION of the
-            # acceleration limit allows, so long hops arrive without overshoot.
-            speed = min(
-                g.pos_p_h * dist_m, math.sqrt(2.0 * BRAKE_FRACTION * g.max_accel_h_mps2 * dist_m)
-            )
-            scale = speed / dist_m if dist_m > 1e-9 else 0.0
-            vn_cmd = err_n * scale + target.v_north_mps
-            ve_cmd = err_e * scale + target.v_east_mps
-        else:
-            vn_cmd = target.v_north_mps
-            ve_cmd = target.v_east_mps
-        speed_h = math.hypot(vn_cmd, ve_cmd)
-        max_speed_h = g.max_speed_h_mps
-        if speed_h > max_speed_h:
-            scale = max_speed_h / speed_h
-            vn_cmd *= scale
-            ve_cmd *= scale
-        if down_t is not None:
-            vd_cmd = g.pos_p_v * (down_t - state.down_m) + target.v_down_mps
-        else:
-            vd_cmd = target.v_down_mps
-        if vd_cmd < -g.max_speed_up_mps:
-            vd_cmd = -g.max_speed_up_mps
-        elif vd_cmd > g.max_speed_down_mps:
-            vd_cmd = g.max_speed_down_mps
-
-        # Velocity -> acceleration (PI, the integrators absorb wind and hover-throttle error).
-        en = vn_cmd - state.v_north_mps
-        ee = ve_cmd - state.v_east_mps
-        ed = vd_cmd - state.v_down_mps
-        vel_p_h = g.vel_p_h
-        an = vel_p_h * en + integ.v_north
-        ae = vel_p_h * ee + integ.v_east
-        ad = g.vel_p_v * ed + integ.v_down
-        acc_h = math.hypot(an, ae)
-        max_tilt_rad = math.radians(g.max_tilt_deg)
-        max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(max_tilt_rad))
-        if acc_h > max_acc_h:
-            scale = max_acc_h / acc_h
-            an *= scale
-            ae *= scale
-        elif -INTEGRATE_BELOW_MPS < en < INTEGRATE_BELOW_MPS and (
-            -INTEGRATE_BELOW_MPS < ee < INTEGRATE_BELOW_MPS
-        ):
-            # Integrate only near the commanded velocity: during a hop's acceleration the
-            # integrator would otherwise wind up and overshoot the arrival.
-            k = g.vel_i_h * dt
-            integ.v_north = _clamp(integ.v_north + k * en, -3.0, 3.0)
-            integ.v_east = _clamp(integ.v_east + k * ee, -3.0, 3.0)
-        # Upward specific force needed; never ask for less than a little positive thrust.
-        lift_mps2 = GRAVITY_MPS2 - ad
-        if _LIFT_MIN_MPS2 < lift_mps2 < _LIFT_MAX_MPS2:
-            integ.v_down = _clamp(integ.v_down + g.vel_i_v * ed * dt, -5.0, 5.0)
-        elif lift_mps2 <= _LIFT_MIN_MPS2:
-            lift_mps2 = _LIFT_MIN_MPS2
-        else:
-            lift_mps2 = _LIFT_MAX_MPS2
-
-        # Acceleration -> attitude, in the heading frame.
         yaw = state.yaw_rad
-        cos_y = math.cos(yaw)
-        sin_y = math.sin(yaw)
-        a_fwd = an * cos_y + ae * sin_y
-        a_right = -an * sin_y + ae * cos_y
-        pitch_cmd = -math.atan2(a_fwd, lift_mps2)
-        if pitch_cmd < -max_tilt_rad:
-            pitch_cmd = -max_tilt_rad
-        elif pitch_cmd > max_tilt_rad:
-            pitch_cmd = max_tilt_rad
-        roll_cmd = math.atan2(a_right * math.cos(pitch_cmd), lift_mps2)
-        if roll_cmd < -max_tilt_rad:
-            roll_cmd = -max_tilt_rad
-        elif roll_cmd > max_tilt_rad:
-            roll_cmd = max_tilt_rad
+        countdown = integ.outer_countdown
+        if countdown > 0:
+            # Between outer-loop updates: hold the last attitude/lift command.
+            integ.outer_countdown = countdown - 1
+            roll_cmd = integ.roll_cmd
+            pitch_cmd = integ.pitch_cmd
+            lift_mps2 = integ.lift_mps2
+        else:
+            # Outer loops (position, velocity, acceleration -> attitude) at the outer rate.
+            integ.outer_countdown = OUTER_LOOP_DIVIDER - 1
+            max_tilt_rad = math.radians(g.max_tilt_deg)
+            dt_outer = dt * OUTER_LOOP_DIVIDER
+            north_t = target.north_m
+            east_t = target.east_m
+            down_t = target.down_m
+            # Position -> velocity command (P, limited; vertical limits differ up and down).
+            if north_t is not None and east_t is not None:
+                err_n = north_t - state.north_m
+                err_e = east_t - state.east_m
+                dist_m = math.hypot(err_n, err_e)
+                # P near the target; further out no faster than braking at BRAKE_FRACTION of the
+                # acceleration limit allows, so long hops arrive without overshoot.
+                speed = min(
+                    g.pos_p_h * dist_m,
+                    math.sqrt(2.0 * BRAKE_FRACTION * g.max_accel_h_mps2 * dist_m),
+                )
+                scale = speed / dist_m if dist_m > 1e-9 else 0.0
+                vn_cmd = err_n * scale + target.v_north_mps
+                ve_cmd = err_e * scale + target.v_east_mps
+            else:
+                vn_cmd = target.v_north_mps
+                ve_cmd = target.v_east_mps
+            speed_h = math.hypot(vn_cmd, ve_cmd)
+            max_speed_h = g.max_speed_h_mps
+            if speed_h > max_speed_h:
+                scale = max_speed_h / speed_h
+                vn_cmd *= scale
+                ve_cmd *= scale
+            if down_t is not None:
+                vd_cmd = g.pos_p_v * (down_t - state.down_m) + target.v_down_mps
+            else:
+                vd_cmd = target.v_down_mps
+            if vd_cmd < -g.max_speed_up_mps:
+                vd_cmd = -g.max_speed_up_mps
+            elif vd_cmd > g.max_speed_down_mps:
+                vd_cmd = g.max_speed_down_mps
+
+            # Velocity -> acceleration (PI, the integrators absorb wind and hover-throttle error).
+            en = vn_cmd - state.v_north_mps
+            ee = ve_cmd - state.v_east_mps
+            ed = vd_cmd - state.v_down_mps
+            vel_p_h = g.vel_p_h
+            an = vel_p_h * en + integ.v_north
+            ae = vel_p_h * ee + integ.v_east
+            ad = g.vel_p_v * ed + integ.v_down
+            acc_h = math.hypot(an, ae)
+            max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(max_tilt_rad))
+            if acc_h > max_acc_h:
+                scale = max_acc_h / acc_h
+                an *= scale
+                ae *= scale
+            elif -INTEGRATE_BELOW_MPS < en < INTEGRATE_BELOW_MPS and (
+                -INTEGRATE_BELOW_MPS < ee < INTEGRATE_BELOW_MPS
+            ):
+                # Integrate only near the commanded velocity: during a hop's acceleration the
+                # integrator would otherwise wind up and overshoot the arrival.
+                k = g.vel_i_h * dt_outer
+                integ.v_north = _clamp(integ.v_north + k * en, -3.0, 3.0)
+                integ.v_east = _clamp(integ.v_east + k * ee, -3.0, 3.0)
+            # Upward specific force needed; never ask for less than a little positive thrust.
+            lift_mps2 = GRAVITY_MPS2 - ad
+            if _LIFT_MIN_MPS2 < lift_mps2 < _LIFT_MAX_MPS2:
+                integ.v_down = _clamp(integ.v_down + g.vel_i_v * ed * dt_outer, -5.0, 5.0)
+            elif lift_mps2 <= _LIFT_MIN_MPS2:
+                lift_mps2 = _LIFT_MIN_MPS2
+            else:
+                lift_mps2 = _LIFT_MAX_MPS2
+
+            # Acceleration -> attitude, in the heading frame.
+            cos_y = math.cos(yaw)
+            sin_y = math.sin(yaw)
+            a_fwd = an * cos_y + ae * sin_y
+            a_right = -an * sin_y + ae * cos_y
+            pitch_cmd = -math.atan2(a_fwd, lift_mps2)
+            if pitch_cmd < -max_tilt_rad:
+                pitch_cmd = -max_tilt_rad
+            elif pitch_cmd > max_tilt_rad:
+                pitch_cmd = max_tilt_rad
+            roll_cmd = math.atan2(a_right * math.cos(pitch_cmd), lift_mps2)
+            if roll_cmd < -max_tilt_rad:
+                roll_cmd = -max_tilt_rad
+            elif roll_cmd > max_tilt_rad:
+                roll_cmd = max_tilt_rad
+            integ.roll_cmd = roll_cmd
+            integ.pitch_cmd = pitch_cmd
+            integ.lift_mps2 = lift_mps2
         if target.yaw_rate_rps is not None:
             yaw_rate_cmd = target.yaw_rate_rps
         elif target.yaw_rad is not None:

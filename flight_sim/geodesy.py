@@ -65,8 +65,17 @@ class LocalFrame:
         self, lat_deg: float, lon_deg: float, alt_m: float
     ) -> tuple[float, float, float]:
         """Geodetic point -> (north_m, east_m, down_m) in this frame."""
-        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
-        dx, dy, dz = x - self._x0, y - self._y0, z - self._z0
+        # geodetic_to_ecef() inlined (same operations in the same order, so bit-identical): this
+        # runs once per vehicle per control tick, for the position loop and telemetry alike.
+        lat = math.radians(lat_deg)
+        lon = math.radians(lon_deg)
+        sin_lat = math.sin(lat)
+        cos_lat = math.cos(lat)
+        n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+        r_cos_lat = (n_m + alt_m) * cos_lat
+        dx = r_cos_lat * math.cos(lon) - self._x0
+        dy = r_cos_lat * math.sin(lon) - self._y0
+        dz = (n_m * (1.0 - WGS84_E2) + alt_m) * sin_lat - self._z0
         sl, cl, so, co = self._sl, self._cl, self._so, self._co
         north_m = -sl * co * dx - sl * so * dy + cl * dz
         east_m = -so * dx + co * dy
