@@ -252,3 +252,29 @@ def test_exhaustive_tracking_moves_one_step_towards_the_optimum() -> None:
     # the UAVs end on the optimal set (in some order)
     got = sorted(map(tuple, np.round(pos, 6)))
     assert got == sorted(map(tuple, np.round(target, 6)))
+
+
+def test_exported_bundle_carries_its_training_curve(trained) -> None:
+    import hashlib
+    import json
+
+    bundle = Path(trained["bundle"])
+    curve = bundle / "training_scalars.csv"
+    run_curve = Path(trained["result"].checkpoint).parent / "scalars.csv"
+    assert curve.read_bytes() == run_curve.read_bytes()
+    doc = json.loads((bundle / "policy.json").read_text())
+    assert doc["files"]["training_scalars.csv"]["sha256"] == hashlib.sha256(
+        curve.read_bytes()
+    ).hexdigest()
+
+
+@pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid"])
+def test_shipped_bundles_carry_their_training_curve(name) -> None:
+    import hashlib
+    import json
+
+    bundle = Path("policies") / name
+    doc = json.loads((bundle / "policy.json").read_text())
+    data = (bundle / "training_scalars.csv").read_bytes()
+    assert doc["files"]["training_scalars.csv"]["sha256"] == hashlib.sha256(data).hexdigest()
+    assert b"charts/episode_sum_rate_bps" in data

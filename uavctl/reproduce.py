@@ -34,6 +34,7 @@ from uavctl.evaluation import (
 )
 from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
 from uavctl.planners import planner_label
+from uavctl.policy.bundle import TRAINING_SCALARS_FILE
 from uavctl.scenario import Scenario, load_scenario
 
 DEFAULT_SCENARIO = "scenarios/paper.toml"
@@ -42,7 +43,6 @@ BASELINES = ("exhaustive", "kmeans", "fixed")
 PAPER_MACHINE = "Intel Core i5-4430 (4 cores, 3.0 GHz), averaged over 10 runs"
 PAPER_INSTANTS = 500
 PAPER_EPISODES = 50_000
-SCALARS_IN_BUNDLE = "training_scalars.csv"  # what we ask bundles to ship
 FIG3 = "fig3_association.png"
 FIG4 = "fig4_training_curve.png"
 FIG5 = "fig5_sum_rate.png"
@@ -125,7 +125,7 @@ def git_revision() -> str | None:
 def training_scalars(bundle: str | Path) -> Path | None:
     """The training curve of a bundle: shipped beside it, else the run directory it came from."""
     root = Path(bundle)
-    shipped = root / SCALARS_IN_BUNDLE
+    shipped = root / TRAINING_SCALARS_FILE
     if shipped.exists():
         return shipped
     try:

@@ -37,6 +37,7 @@ BUNDLE_FORMAT_VERSION = 1
 POLICY_JSON = "policy.json"
 WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "policy.onnx"
+TRAINING_SCALARS_FILE = "training_scalars.csv"  # the training curve, when the bundle ships it
 ACTIVATIONS = ("relu", "tanh")
 
 
@@ -167,11 +168,13 @@ def save_bundle(
     weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
     metadata: dict[str, Any],
     write_onnx: bool = False,
+    extra_files: dict[str, bytes] | None = None,
 ) -> Path:
     """Write a bundle atomically (temp dir + rename) and return its path.
 
     `metadata` supplies the free-form fields (scenario, training, results, command, …); the
     structural fields (format, network, observation, actions, n_uavs, weights hash) are set here.
+    `extra_files` (name → content, e.g. the training curve) go in beside them, listed by hash.
     """
     from safetensors.numpy import save_file
 
@@ -200,6 +203,11 @@ def save_bundle(
 
             _write_onnx(tmp / ONNX_FILE, network, weights)
             doc["onnx"] = {"file": ONNX_FILE, "sha256": _sha256(tmp / ONNX_FILE)}
+        for name, content in (extra_files or {}).items():
+            if Path(name).name != name or name in (POLICY_JSON, WEIGHTS_FILE, ONNX_FILE):
+                raise ValueError(f"extra bundle file {name!r}: must be a plain, unused file name")
+            (tmp / name).write_bytes(content)
+            doc.setdefault("files", {})[name] = {"sha256": _sha256(tmp / name)}
         (tmp / POLICY_JSON).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
         for p in tmp.iterdir():
             os.chmod(p, 0o644)

@@ -149,8 +149,10 @@ def compare(
         entry: dict[str, Any] = {
             "mean_sum_rate_bps_per_seed": values,
             "mean_sum_rate_bps": float(np.mean(values)),
-            "decision_ms_median": float(np.mean(per.get(name + "/decision_ms_median", [np.nan]))),
         }
+        # a reference computed outside the timed loop has no decision time: null, not NaN (JSON)
+        timed = per.get(name + "/decision_ms_median")
+        entry["decision_ms_median"] = float(np.mean(timed)) if timed else None
         for base in (ref_label, "fixed", "kmeans"):
             if base and base in per and base != name:
                 ratios = [a / b for a, b in zip(values, per[base], strict=True)]

@@ -10,8 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from uavctl.policy.bundle import NetworkSpec, save_bundle
+from uavctl.policy.bundle import TRAINING_SCALARS_FILE, NetworkSpec, save_bundle
 from uavctl.policy.observation import ObservationSpec
+
+TRAINING_SCALARS_FILE_IN_RUN = "scalars.csv"  # in the training run directory
 
 PACKAGES = ("uavctl", "numpy", "torch", "safetensors", "onnx", "onnxruntime")
 
@@ -107,4 +109,9 @@ def export_checkpoint(
         "export_command": export_command or [],
         "packages": package_versions(),
     }
-    return save_bundle(out_dir, network, obs, weights, meta, write_onnx=write_onnx)
+    # the training curve travels with the bundle (the paper's Fig. 4 from a shipped policy)
+    scalars_csv = Path(checkpoint).parent / TRAINING_SCALARS_FILE_IN_RUN
+    extra = {TRAINING_SCALARS_FILE: scalars_csv.read_bytes()} if scalars_csv.exists() else None
+    return save_bundle(
+        out_dir, network, obs, weights, meta, write_onnx=write_onnx, extra_files=extra
+    )
