@@ -1,19 +1,28 @@
 """Benchmark of the batched evaluator and the exhaustive planner; prints small tables.
 
     python bench/netmodel.py [--repeats 3] [--skip-numpy] [--cold-jit]
+    python bench/netmodel.py --compare REV [--repeat 3]
 
 Everything is measured side by side in one run (the machine is shared, so read the ratios).
 Scenario: a stand-in for scenarios/paper.toml: 5000 m × 5000 m, one GBS at the centre, 500 UEs,
 4 UAVs at 200 m, the paper's radio defaults (`RadioConfig()`), mean channel.
+
+``--compare REV`` measures the throughput of every evaluator path, one exhaustive decision and
+the training environment (`BatchedMovementEnv`, 8 episodes of scenarios/paper.toml, agent-steps/s)
+for the package as committed at git revision REV (exported to a temporary folder) and for the
+working tree, alternating old and new child processes so that both see the same machine load,
+and prints new/old per path (> 1: the working tree is faster).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from collections.abc import Callable
@@ -21,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# a `--compare` worker measures the exported old tree named by UAVCTL_BENCH_TREE
+sys.path.insert(0, os.environ.get("UAVCTL_BENCH_TREE") or str(Path(__file__).resolve().parents[1]))
 
 from uavctl.netmodel import _kernels
 from uavctl.netmodel.network import (
@@ -34,6 +44,7 @@ from uavctl.netmodel.network import (
 from uavctl.planners.exhaustive import best_combination, local_search
 from uavctl.planners.simple import kmeans
 
+_REPO = Path(__file__).resolve().parents[1]
 AREA_M = 5000.0
 N_UE = 500
 N_UAV = 4
@@ -102,12 +113,130 @@ def cold_jit_seconds() -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def env_agent_steps_per_s(min_s: float = 2.0) -> float:
+    """Training-environment throughput: 8 episodes of the paper scenario, random moves."""
+    from uavctl.policy.observation import ObservationSpec
+    from uavctl.scenario import load_scenario
+    from uavctl.train.env import BatchedMovementEnv
+
+    sc = load_scenario("scenarios/paper.toml")
+    spec = ObservationSpec.for_scenario("xy", 1, sc, 8)
+    init = np.array([[1250.0, 1250.0], [3750.0, 1250.0], [1250.0, 3750.0], [3750.0, 3750.0]])
+    env = BatchedMovementEnv(sc, 8, spec, init[: sc.n_uavs])
+    env.reset(list(range(11, 19)))
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 5, (1000, 8, sc.n_uavs))
+    steps, start = 0, time.perf_counter()
+    while True:
+        env.step(actions[steps % len(actions)])
+        steps += 1
+        if env.t >= env.instants:
+            env.reset(list(range(11, 19)))
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_s:
+            return steps * 8 * sc.n_uavs / elapsed
+
+
+def measure_paths() -> dict[str, float]:
+    """One side of ``--compare``: items per second of each path in the tree being imported."""
+    from uavctl.netmodel import torch_eval
+
+    net = paper_network()
+    cand = grid_candidates()
+    ue = snapshots()["uniform"]
+    rng = np.random.default_rng(1)
+    configs = np.array([rng.choice(len(cand), N_UAV, replace=False) for _ in range(20000)])
+    xy = cand[configs]
+    scorer = CandidateScorer(net, ue, cand)
+    scorer.score(configs[:10])  # JIT cache load outside the clock
+    best_combination(CandidateScorer(net, ue[:20], cand[:8]), N_UAV)
+    out = {
+        "sum_rate per configuration (loop)": rate_per_s(
+            lambda: [sum_rate(net, ue, xy[k]) for k in range(200)], 200
+        ),
+        "sum_rate_batch (exact, chunked)": rate_per_s(
+            lambda: sum_rate_batch(net, ue, xy[:2000]), 2000
+        ),
+        "torch_eval.sum_rate_batch (CPU, float64)": rate_per_s(
+            lambda: torch_eval.sum_rate_batch(net, ue, xy[:4000], device="cpu"), 4000
+        ),
+        "CandidateScorer construction (500 UEs × 100)": rate_per_s(
+            lambda: CandidateScorer(net, ue, cand), 1
+        ),
+        "CandidateScorer numpy path": rate_per_s(lambda: scorer._score_numpy(configs), 20000),
+    }
+    if _kernels.HAVE_NUMBA:
+        big = np.tile(configs, (10, 1))
+        out["CandidateScorer numba (score)"] = rate_per_s(lambda: scorer.score(big), len(big))
+        ue90 = snapshots()["90% in Section 1"]
+        out["exhaustive decision, numba B&B (decisions/s)"] = rate_per_s(
+            lambda: best_combination(CandidateScorer(net, ue90, cand), N_UAV, backend="numba"), 1
+        )
+    out["training env BatchedMovementEnv (agent-steps/s)"] = env_agent_steps_per_s()
+    return out
+
+
+def _export(rev: str, into: str) -> None:
+    archive = os.path.join(into, "old.tar")
+    subprocess.run(
+        ["git", "-C", str(_REPO), "archive", "-o", archive, rev, "uavctl", "scenarios"], check=True
+    )
+    with tarfile.open(archive) as tar:
+        tar.extractall(into, filter="data")
+
+
+def _child(tree: str) -> dict[str, float]:
+    env = dict(os.environ, UAVCTL_BENCH_TREE=tree, PYTHONPATH=tree)
+    out = subprocess.run(
+        [sys.executable, os.path.abspath(__file__), "--worker"],
+        env=env,
+        cwd=tree,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def compare(rev: str, repeat: int) -> None:
+    with tempfile.TemporaryDirectory() as old_tree:
+        _export(rev, old_tree)
+        old: list[dict[str, float]] = []
+        new: list[dict[str, float]] = []
+        for _ in range(repeat):
+            # interleaved, so a load change on the shared machine hits both sides alike
+            old.append(_child(old_tree))
+            new.append(_child(str(_REPO)))
+    rows = []
+    ratios = []
+    for name in new[0]:
+        o = statistics.median(r[name] for r in old)
+        w = statistics.median(r[name] for r in new)
+        ratios.append(w / o)
+        rows.append([name, f"{o:,.1f}", f"{w:,.1f}", f"{w / o:.3f}"])
+    table(
+        f"old = {rev}, new = working tree; items/s, median of {repeat} alternating runs each",
+        ["path", "old /s", "new /s", "new/old"],
+        rows,
+    )
+    print(f"geometric mean new/old: {statistics.geometric_mean(ratios):.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="exhaustive runs per median")
     parser.add_argument("--skip-numpy", action="store_true", help="skip the slow numpy search")
     parser.add_argument("--cold-jit", action="store_true", help="also time a cold numba compile")
+    parser.add_argument("--compare", metavar="REV", help="throughput at git REV vs the tree")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per side with --compare")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(measure_paths()))
+        return
+    if args.compare:
+        compare(args.compare, args.repeat)
+        return
 
     net = paper_network()
     cand = grid_candidates()

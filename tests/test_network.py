@@ -7,11 +7,13 @@ import pytest
 
 from uavctl.netmodel import (
     CandidateScorer,
+    LinkTables,
     Network,
     RadioConfig,
     a2g_path_loss_db,
     evaluate,
     fading_gains,
+    ground_path_loss_db,
     paper_reward,
     sum_rate,
     sum_rate_batch,
@@ -119,3 +121,122 @@ def test_without_gbs_a_ue_out_of_reach_is_unserved_and_permutation_invariant():
     assert sum_rate(no_gbs, ues, uavs[::-1]) == pytest.approx(snap.sum_rate_bps)
     scorer = CandidateScorer(no_gbs, ues, uavs)
     assert scorer.score(np.array([[0, 1]]))[0] == pytest.approx(snap.sum_rate_bps)
+
+
+# --- the shared link tables (`LinkTables`): one formula for numpy, torch, kernels and training --
+
+
+def _tables_equal(a: LinkTables, b: LinkTables) -> None:
+    for name in ("uav_dist_m", "uav_rx_mw", "uav_eligible", "gbs_dist_m", "gbs_rx_mw"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_link_tables_move_one_uav_equals_a_rebuild():
+    ues = RNG.uniform(0, 5000, (3, 200, 2))  # three episodes, each its own UEs
+    uavs = RNG.uniform(0, 5000, (3, 4, 2))
+    links = LinkTables.build(NET, ues, uavs)
+    caller_copy = uavs.copy()
+    new_xy = RNG.uniform(0, 5000, (3, 2))
+    links.move_uav(2, new_xy)
+    np.testing.assert_array_equal(uavs, caller_copy)  # the caller's positions are not written
+    moved = uavs.copy()
+    moved[:, 2] = new_xy
+    _tables_equal(links, LinkTables.build(NET, ues, moved))
+    # and the batched tables give each episode's own evaluation
+    for e in range(3):
+        assert links.sum_rate_bps()[e] == pytest.approx(sum_rate(NET, ues[e], moved[e]), rel=1e-12)
+
+
+def test_link_tables_move_with_a_reported_height_and_new_ues():
+    links = LinkTables.build(NET, UES, UAVS)
+    links.move_uav(1, np.array([1300.0, 3800.0, 150.0]))
+    xyz = np.concatenate([UAVS, np.full((4, 1), 200.0)], axis=1)
+    xyz[1] = [1300.0, 3800.0, 150.0]
+    _tables_equal(links, LinkTables.build(NET, UES, xyz))
+    new_ues = RNG.uniform(0, 5000, (120, 2))
+    links.set_ues(new_ues)
+    _tables_equal(links, LinkTables.build(NET, new_ues, xyz))
+    assert float(links.sum_rate_bps()) == pytest.approx(sum_rate(NET, new_ues, xyz), rel=1e-12)
+
+
+@pytest.mark.parametrize("spectrum", ["shared", "split"])
+@pytest.mark.parametrize("n_gbs", [0, 1, 2])
+def test_link_tables_on_torch_match_numpy(spectrum: str, n_gbs: int):
+    torch = pytest.importorskip("torch")
+    net = Network(replace(NET.radio, spectrum=spectrum), RNG.uniform(0, 5000, (n_gbs, 2)), 200.0)
+    ues, uavs = RNG.uniform(0, 5000, (150, 2)), RNG.uniform(0, 5000, (8, 4, 2))
+    h = fading_gains(2, 5, 150, 4 + n_gbs)
+    ref = LinkTables.build(net, ues, uavs).faded(h)
+    got = LinkTables.build(net, torch.as_tensor(ues), torch.as_tensor(uavs)).faded(h)
+    assert got.xp.name == "torch" and isinstance(got.uav_rx_mw, torch.Tensor)
+    for name in ("uav_dist_m", "uav_rx_mw", "gbs_dist_m", "gbs_rx_mw"):
+        np.testing.assert_allclose(getattr(got, name).numpy(), getattr(ref, name), rtol=1e-12)
+    np.testing.assert_array_equal(got.uav_eligible.numpy(), ref.uav_eligible)
+    serving_t, sinr_t = got.association_sinr()
+    serving, sinr = ref.association_sinr()
+    np.testing.assert_array_equal(serving_t.numpy(), serving)
+    np.testing.assert_allclose(sinr_t.numpy(), sinr, rtol=1e-11)
+    np.testing.assert_allclose(got.sum_rate_bps().numpy(), ref.sum_rate_bps(), rtol=1e-12)
+    # an incremental move on torch follows the numpy one
+    ref.move_uav(0, np.array([[10.0, 20.0]] * 8))
+    got.move_uav(0, torch.tensor([[10.0, 20.0]] * 8))
+    np.testing.assert_allclose(got.sum_rate_bps().numpy(), ref.sum_rate_bps(), rtol=1e-12)
+    f32 = LinkTables.build(net, torch.as_tensor(ues), torch.as_tensor(uavs), dtype=torch.float32)
+    assert f32.sum_rate_bps().dtype == torch.float32
+    want = LinkTables.build(net, ues, uavs).sum_rate_bps()
+    np.testing.assert_allclose(f32.sum_rate_bps().numpy(), want, rtol=1e-4)
+
+
+def test_channel_formulas_take_torch_tensors():
+    torch = pytest.importorskip("torch")
+    r = np.linspace(0.0, 6000.0, 101)
+    for h in (200.0, np.full(101, 120.0)):
+        got = a2g_path_loss_db(h if isinstance(h, float) else torch.as_tensor(h),
+                               torch.as_tensor(r), NET.radio.a2g)  # fmt: skip
+        np.testing.assert_allclose(got.numpy(), a2g_path_loss_db(h, r, NET.radio.a2g), rtol=1e-13)
+    np.testing.assert_allclose(
+        ground_path_loss_db(torch.as_tensor(r), NET.radio.ground).numpy(),
+        ground_path_loss_db(r, NET.radio.ground),
+        rtol=1e-13,
+    )
+
+
+def _tie_case(n_gbs: int, spectrum: str) -> tuple[Network, np.ndarray, np.ndarray]:
+    """UEs exactly as far from a GBS as from a candidate, and candidates that coincide."""
+    gbs = np.array([[2500.0, 2500.0], [600.0, 4400.0]])[:n_gbs]
+    net = Network(replace(RadioConfig(), spectrum=spectrum), gbs, 200.0)
+    rng = np.random.default_rng(21)
+    cand = np.concatenate(
+        [[[2500.0, 2700.0], [2500.0, 2700.0], [2700.0, 2500.0]], rng.uniform(0, 5000, (9, 2))]
+    )
+    ues = np.concatenate(
+        [[[2500.0, 2600.0], [2600.0, 2500.0], [2500.0, 2800.0]], rng.uniform(0, 5000, (157, 2))]
+    )
+    return net, ues, cand
+
+
+@pytest.mark.parametrize("spectrum", ["shared", "split"])
+@pytest.mark.parametrize("n_gbs", [0, 1, 2])
+def test_scorer_paths_and_kernels_match_the_shared_formula(spectrum: str, n_gbs: int):
+    """The compiled kernels, the numpy and the torch scorer against `LinkTables`, with ties."""
+    from uavctl.netmodel import _kernels
+
+    net, ues, cand = _tie_case(n_gbs, spectrum)
+    scorer = CandidateScorer(net, ues, cand)
+    rng = np.random.default_rng(n_gbs)
+    for n_uavs in (0, 1, 2, 3, 5):
+        rows = rng.integers(0, len(cand), (60, n_uavs))
+        if n_uavs >= 2:
+            rows[:5, :2] = [0, 1]  # two UAVs on the same spot: ties to the lower index
+        want = LinkTables.build(net, ues, cand[rows].reshape(60, n_uavs, 2)).sum_rate_bps()
+        np.testing.assert_allclose(scorer._score_numpy(rows), want, rtol=1e-12)
+        if _kernels.HAVE_NUMBA:
+            # block products of the kernels round differently: a few 1e-12; a tie resolved the
+            # wrong way would move a UE to another server, ~1e-3 of the sum
+            np.testing.assert_allclose(scorer._score_numba(rows), want, rtol=1e-10)
+        torch_eval = pytest.importorskip("uavctl.netmodel.torch_eval")
+        tscorer = torch_eval.TorchCandidateScorer(scorer, device="cpu")
+        np.testing.assert_allclose(tscorer.score(rows), want, rtol=1e-12)
+    # the tie cases do what the docs say: UE 0 is 100 m from the GBS and from candidate 0
+    serving, _ = LinkTables.build(net, ues, cand[[0, 1]]).association_sinr()
+    assert serving[0] == (2 if n_gbs else 0)  # GBS first, else the lower UAV index

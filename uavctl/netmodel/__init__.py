@@ -1,7 +1,8 @@
-"""Ground-side network model: pure numpy, no I/O, no clocks, no sockets.
+"""Ground-side network model: pure numpy (optionally torch), no I/O, no clocks, no sockets.
 
 Path loss (Al-Hourani A2G, ground power law), SINR, nearest-eligible association, rates, the
-paper's reward and UE mobility.
+paper's reward and UE mobility. The rate physics is written once, in `links` (`LinkTables`:
+incrementally updatable UE × base-station tables, on numpy or torch).
 """
 
 from uavctl.netmodel.channel import (
@@ -12,12 +13,14 @@ from uavctl.netmodel.channel import (
     GroundPathLoss,
     a2g_path_loss_db,
     coverage_radius_m,
+    dbm_to_mw,
     free_space_path_loss_db,
     ground_path_loss_db,
     los_probability,
     optimal_altitude_m,
     optimal_elevation_deg,
 )
+from uavctl.netmodel.links import LinkTables, association_sinr
 from uavctl.netmodel.mobility import MOVES, Leg, RandomWalkMobility, Rect, UEGroup, share_inside
 from uavctl.netmodel.network import (
     CandidateScorer,
@@ -40,6 +43,7 @@ __all__ = [
     "CandidateScorer",
     "GroundPathLoss",
     "Leg",
+    "LinkTables",
     "Network",
     "NetworkSnapshot",
     "RadioConfig",
@@ -47,7 +51,9 @@ __all__ = [
     "Rect",
     "UEGroup",
     "a2g_path_loss_db",
+    "association_sinr",
     "coverage_radius_m",
+    "dbm_to_mw",
     "evaluate",
     "fading_gains",
     "free_space_path_loss_db",

@@ -1,6 +1,8 @@
 """Path loss: Al-Hourani's probabilistic LoS/NLoS air-to-ground model and a ground power law.
 
-All functions broadcast numpy arrays. Distances are metres, frequencies hertz, losses dB.
+All functions broadcast numpy arrays, or torch tensors (device and dtype kept): the formulas are
+written once against an array namespace `xp` (`uavctl.netmodel._xp`), inferred from the inputs
+or passed in. Distances are metres, frequencies hertz, losses dB, powers dBm / mW.
 
 Al-Hourani, Kandeepan, Lardner, "Optimal LAP Altitude for Maximum Coverage", IEEE WCL 2014:
     P_LoS(θ) = 1 / (1 + a·exp(−b·(θ − a))),  θ = 180/π · atan(H / r)  (degrees)
@@ -16,6 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from uavctl.netmodel._xp import NumpyNamespace, TorchNamespace, namespace_of
+
+Namespace = NumpyNamespace | TorchNamespace
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 
@@ -51,24 +57,37 @@ def resolve_environment(env: str | A2GEnvironment) -> A2GEnvironment:
         raise ValueError(f"unknown A2G environment {env!r}; known: {known}") from None
 
 
-def free_space_path_loss_db(distance_m: ArrayLike, carrier_hz: float = 2e9) -> NDArray[np.float64]:
+def free_space_path_loss_db(
+    distance_m: ArrayLike, carrier_hz: float = 2e9, *, xp: Namespace | None = None
+) -> NDArray[np.float64]:
     """FSPL = 20·log10(4π·f·d / c)."""
-    d = np.asarray(distance_m, dtype=np.float64)
-    return 20.0 * np.log10(4.0 * np.pi * carrier_hz * d / SPEED_OF_LIGHT_M_S)
+    xp = xp or namespace_of(distance_m)
+    d = xp.asarray(distance_m)
+    return 20.0 * xp.log10(4.0 * np.pi * carrier_hz * d / SPEED_OF_LIGHT_M_S)
 
 
-def elevation_deg(height_m: ArrayLike, horizontal_m: ArrayLike) -> NDArray[np.float64]:
+def elevation_deg(
+    height_m: ArrayLike, horizontal_m: ArrayLike, *, xp: Namespace | None = None
+) -> NDArray[np.float64]:
     """Elevation angle seen from the ground, degrees (90° straight below the UAV)."""
-    return np.degrees(np.arctan2(np.asarray(height_m, float), np.asarray(horizontal_m, float)))
+    xp = xp or namespace_of(height_m, horizontal_m)
+    r = xp.asarray(horizontal_m)
+    h = xp.asarray_like(height_m, r) if _scalar(height_m) else xp.asarray(height_m)
+    return xp.rad2deg(xp.atan2(h, r))
 
 
 def los_probability(
-    height_m: ArrayLike, horizontal_m: ArrayLike, env: str | A2GEnvironment = "urban"
+    height_m: ArrayLike,
+    horizontal_m: ArrayLike,
+    env: str | A2GEnvironment = "urban",
+    *,
+    xp: Namespace | None = None,
 ) -> NDArray[np.float64]:
     """Probability of line of sight between a UAV at `height_m` and a UE `horizontal_m` away."""
     e = resolve_environment(env)
-    theta_deg = elevation_deg(height_m, horizontal_m)
-    return 1.0 / (1.0 + e.a * np.exp(-e.b * (theta_deg - e.a)))
+    theta_deg = elevation_deg(height_m, horizontal_m, xp=xp)
+    xp = xp or namespace_of(height_m, horizontal_m)
+    return 1.0 / (1.0 + e.a * xp.exp(-e.b * (theta_deg - e.a)))
 
 
 def a2g_path_loss_db(
@@ -76,15 +95,28 @@ def a2g_path_loss_db(
     horizontal_m: ArrayLike,
     env: str | A2GEnvironment = "urban",
     carrier_hz: float = 2e9,
+    *,
+    xp: Namespace | None = None,
 ) -> NDArray[np.float64]:
     """Mean air-to-ground path loss, dB: FSPL(d) + P_LoS·η_LoS + (1 − P_LoS)·η_NLoS."""
     e = resolve_environment(env)
-    h = np.asarray(height_m, dtype=np.float64)
-    r = np.asarray(horizontal_m, dtype=np.float64)
-    p_los = los_probability(h, r, e)
-    distance_m = np.sqrt(h * h + r * r)
+    xp = xp or namespace_of(height_m, horizontal_m)
+    r = xp.asarray(horizontal_m)
+    h = xp.asarray_like(height_m, r) if _scalar(height_m) else xp.asarray(height_m)
+    p_los = los_probability(h, r, e, xp=xp)
+    distance_m = xp.sqrt(h * h + r * r)
     excess_db = p_los * e.eta_los_db + (1.0 - p_los) * e.eta_nlos_db
-    return free_space_path_loss_db(distance_m, carrier_hz) + excess_db
+    return free_space_path_loss_db(distance_m, carrier_hz, xp=xp) + excess_db
+
+
+def dbm_to_mw(power_dbm: ArrayLike, *, xp: Namespace | None = None) -> NDArray[np.float64]:
+    """10^(P/10): dBm → mW."""
+    xp = xp or namespace_of(power_dbm)
+    return xp.power(10.0, xp.asarray(power_dbm) / 10.0)
+
+
+def _scalar(x: object) -> bool:
+    return isinstance(x, int | float)
 
 
 def _coverage_function(theta_rad: float, env: A2GEnvironment) -> float:
@@ -187,7 +219,10 @@ GROUND_PATH_LOSS_PRESETS: dict[str, GroundPathLoss] = {
 }
 
 
-def ground_path_loss_db(horizontal_m: ArrayLike, model: GroundPathLoss) -> NDArray[np.float64]:
+def ground_path_loss_db(
+    horizontal_m: ArrayLike, model: GroundPathLoss, *, xp: Namespace | None = None
+) -> NDArray[np.float64]:
     """Path loss from a ground base station at horizontal distance r, dB."""
-    r = np.maximum(np.asarray(horizontal_m, dtype=np.float64), model.min_distance_m)
-    return model.eta_db + 10.0 * model.alpha * np.log10(r)
+    xp = xp or namespace_of(horizontal_m)
+    r = xp.maximum(xp.asarray(horizontal_m), model.min_distance_m)
+    return model.eta_db + 10.0 * model.alpha * xp.log10(r)

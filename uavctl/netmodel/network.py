@@ -10,6 +10,9 @@ Association (the paper's constraints C1–C3, with PL_max): each UE is served by
 the nearest in horizontal distance among all GBSs and those UAVs whose mean A2G path loss to the
 UE is ≤ PL_max. GBSs are always eligible. Ties go to the GBS, then to the lower UAV index.
 PL_max thus bounds a UAV's cell: beyond its coverage radius a UAV only interferes.
+
+The link tables and the SINR rule live in `uavctl.netmodel.links` (`LinkTables`), shared with
+the torch path, the compiled kernels' inputs and the training environment.
 """
 
 from __future__ import annotations
@@ -20,21 +23,18 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uavctl.netmodel._xp import NUMPY
 from uavctl.netmodel.channel import (
     A2G_ENVIRONMENTS,
     GROUND_PATH_LOSS_PRESETS,
     A2GEnvironment,
     GroundPathLoss,
-    a2g_path_loss_db,
-    ground_path_loss_db,
+    dbm_to_mw,
 )
+from uavctl.netmodel.links import LinkTables, ground_tables
 
 Spectrum = Literal["shared", "split"]
 FloatArray = NDArray[np.float64]
-
-
-def dbm_to_mw(power_dbm: ArrayLike) -> FloatArray:
-    return np.power(10.0, np.asarray(power_dbm, dtype=np.float64) / 10.0)
 
 
 @dataclass(frozen=True)
@@ -84,78 +84,6 @@ class NetworkSnapshot:
         return np.bincount(self.serving_bs[self.serving_bs >= 0], minlength=n_bs)
 
 
-def _split_uav_positions(uav_pos_m: FloatArray, default_height_m: float) -> tuple[FloatArray, ...]:
-    uav_pos_m = np.asarray(uav_pos_m, dtype=np.float64)
-    if uav_pos_m.shape[-1] == 3:
-        return uav_pos_m[..., :2], uav_pos_m[..., 2]
-    if uav_pos_m.shape[-1] != 2:
-        raise ValueError(
-            f"UAV positions must end in 2 (x, y) or 3 (x, y, z), got {uav_pos_m.shape}"
-        )
-    return uav_pos_m, np.full(uav_pos_m.shape[:-1], default_height_m)
-
-
-def _horizontal_distance_m(ue_xy_m: FloatArray, bs_xy_m: FloatArray) -> FloatArray:
-    """(…, B, 2) base stations and (U, 2) UEs → (…, U, B) horizontal distances."""
-    diff = ue_xy_m[:, None, :] - bs_xy_m[..., None, :, :]
-    return np.sqrt(np.sum(diff * diff, axis=-1))
-
-
-def ground_link_tables(network: Network, ue_xy_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(U, G) horizontal distance to each GBS and mean received power from it (mW)."""
-    gbs_xy = np.asarray(network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
-    dist_m = _horizontal_distance_m(ue_xy_m, gbs_xy)
-    rx_mw = dbm_to_mw(network.radio.gbs_tx_dbm - ground_path_loss_db(dist_m, network.radio.ground))
-    return dist_m, rx_mw
-
-
-def uav_link_tables(
-    network: Network, ue_xy_m: FloatArray, uav_pos_m: FloatArray
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
-    uav_xy, uav_h = _split_uav_positions(uav_pos_m, network.uav_height_m)
-    dist_m = _horizontal_distance_m(ue_xy_m, uav_xy)
-    radio = network.radio
-    pl_db = a2g_path_loss_db(uav_h[..., None, :], dist_m, radio.a2g, radio.carrier_hz)
-    return dist_m, dbm_to_mw(radio.uav_tx_dbm - pl_db), pl_db <= radio.pl_max_db
-
-
-def _rates_from_tables(
-    radio: RadioConfig,
-    uav_dist_m: FloatArray,
-    uav_rx_mw: FloatArray,
-    uav_eligible: NDArray[np.bool_],
-    gbs_dist_m: FloatArray,
-    gbs_rx_mw: FloatArray,
-) -> tuple[NDArray[np.int64], FloatArray]:
-    """Association and SINR (linear) from per-link tables shaped (…, U, M) and (…, U, G)."""
-    n_uav = uav_dist_m.shape[-1]
-    eff_dist = np.where(uav_eligible, uav_dist_m, np.inf)
-    gbs_dist_m = np.broadcast_to(gbs_dist_m, eff_dist.shape[:-1] + gbs_dist_m.shape[-1:])
-    gbs_rx_mw = np.broadcast_to(gbs_rx_mw, eff_dist.shape[:-1] + gbs_rx_mw.shape[-1:])
-    # GBSs first in the concatenation so that argmin's first-index rule breaks ties to the GBS
-    all_dist = np.concatenate([gbs_dist_m, eff_dist], axis=-1)
-    all_rx = np.concatenate([gbs_rx_mw, uav_rx_mw], axis=-1)
-    n_gbs = gbs_dist_m.shape[-1]
-    pick = np.argmin(all_dist, axis=-1)
-    serving_rx = np.take_along_axis(all_rx, pick[..., None], axis=-1)[..., 0]
-    if radio.spectrum == "shared":
-        interference = all_rx.sum(axis=-1) - serving_rx
-    else:
-        uav_total = uav_rx_mw.sum(axis=-1)
-        gbs_total = gbs_rx_mw.sum(axis=-1)
-        interference = np.where(pick >= n_gbs, uav_total, gbs_total) - serving_rx
-    interference = np.maximum(interference, 0.0)  # round-off when one BS carries all power
-    sinr = serving_rx / (radio.noise_mw + interference)
-    serving = np.where(pick >= n_gbs, pick - n_gbs, pick + n_uav)
-    # without GBSs a UE out of every UAV's reach has no server: rate 0, serving index −1
-    unserved = ~np.isfinite(np.min(all_dist, axis=-1))
-    if np.any(unserved):
-        sinr = np.where(unserved, 0.0, sinr)
-        serving = np.where(unserved, -1, serving)
-    return serving.astype(np.int64), sinr
-
-
 def evaluate(
     network: Network,
     ue_xy_m: ArrayLike,
@@ -167,14 +95,8 @@ def evaluate(
     `fading`: (U, M+G) power gains h (UAVs then GBSs) or None for the mean channel (h = 1).
     """
     ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
-    uav_pos = np.asarray(uav_pos_m, dtype=np.float64)
-    n_uav = uav_pos.shape[0]
-    uav_dist, uav_rx, uav_ok = uav_link_tables(network, ue_xy, uav_pos)
-    gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
-    if fading is not None:
-        uav_rx = uav_rx * fading[:, :n_uav]
-        gbs_rx = gbs_rx * fading[:, n_uav:]
-    serving, sinr = _rates_from_tables(network.radio, uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx)
+    links = LinkTables.build(network, ue_xy, np.asarray(uav_pos_m, dtype=np.float64), xp=NUMPY)
+    serving, sinr = links.faded(fading).association_sinr()
     rate = network.radio.bandwidth_hz * np.log2(1.0 + sinr)
     with np.errstate(divide="ignore"):  # an unserved UE has SINR 0: −inf dB
         sinr_db = 10.0 * np.log10(sinr)
@@ -202,18 +124,12 @@ def sum_rate_batch(
     """
     ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
     batch = np.asarray(uav_pos_batch_m, dtype=np.float64)
-    n_uav = batch.shape[1]
-    gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
-    if fading is not None:
-        gbs_rx = gbs_rx * fading[:, n_uav:]
+    ground = ground_tables(network, ue_xy, xp=NUMPY)  # configuration-independent: once
     out = np.empty(batch.shape[0])
     for start in range(0, batch.shape[0], chunk_size):
         part = batch[start : start + chunk_size]
-        uav_dist, uav_rx, uav_ok = uav_link_tables(network, ue_xy, part)
-        if fading is not None:
-            uav_rx = uav_rx * fading[:, :n_uav]
-        _, sinr = _rates_from_tables(network.radio, uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx)
-        out[start : start + len(part)] = network.radio.bandwidth_hz * np.log2(1.0 + sinr).sum(-1)
+        links = LinkTables.build(network, ue_xy, part, ground=ground, xp=NUMPY).faded(fading)
+        out[start : start + len(part)] = links.sum_rate_bps()
     return out
 
 
@@ -233,12 +149,15 @@ class CandidateScorer:
         self.network = network
         ue_xy = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
         self.candidates_xy_m = np.asarray(candidates_xy_m, dtype=np.float64).reshape(-1, 2)
-        dist, rx, ok = uav_link_tables(network, ue_xy, self.candidates_xy_m)  # (U, P)
+        # the candidates as P UAVs of one configuration: the shared link tables, (U, P)
+        self.links = LinkTables.build(network, ue_xy, self.candidates_xy_m, xp=NUMPY)
+        links = self.links
         # (P, U) so that a gather over candidates yields rows contiguous in UEs
-        self._rx_mw = np.ascontiguousarray(rx.T)
-        self._eff_dist_m = np.ascontiguousarray(np.where(ok, dist, np.inf).T)
-        gbs_dist, gbs_rx = ground_link_tables(network, ue_xy)
-        self._gbs_dist_all_m, self._gbs_rx_all_mw = gbs_dist, gbs_rx
+        self._rx_mw = np.ascontiguousarray(links.uav_rx_mw.T)
+        self._eff_dist_m = np.ascontiguousarray(
+            np.where(links.uav_eligible, links.uav_dist_m, np.inf).T
+        )
+        gbs_dist, gbs_rx = links.gbs_dist_m, links.gbs_rx_mw
         if gbs_dist.shape[1] > 0:
             nearest = np.argmin(gbs_dist, axis=1)
             self._gbs_dist_m = gbs_dist[np.arange(len(ue_xy)), nearest]
@@ -249,6 +168,36 @@ class CandidateScorer:
         self._gbs_total_mw = gbs_rx.sum(axis=1)
         self._noise_mw = network.radio.noise_mw
         self._layouts: dict[tuple[int, bool], object] = {}
+
+    # the scorer's tables, read by the torch scorer and the kernel layout
+    @property
+    def rx_mw_by_candidate(self) -> FloatArray:
+        """(P, U) mean received power from each candidate position, mW."""
+        return self._rx_mw
+
+    @property
+    def eligible_dist_m_by_candidate(self) -> FloatArray:
+        """(P, U) horizontal distance where PL ≤ PL_max, inf where the UE is out of reach."""
+        return self._eff_dist_m
+
+    @property
+    def nearest_gbs_dist_m(self) -> FloatArray:
+        """(U,) distance to the nearest GBS (inf without GBSs)."""
+        return self._gbs_dist_m
+
+    @property
+    def nearest_gbs_rx_mw(self) -> FloatArray:
+        """(U,) power received from the nearest GBS (0 without GBSs)."""
+        return self._gbs_serving_mw
+
+    @property
+    def gbs_total_rx_mw(self) -> FloatArray:
+        """(U,) power received from all GBSs together."""
+        return self._gbs_total_mw
+
+    @property
+    def noise_mw(self) -> float:
+        return self._noise_mw
 
     @property
     def n_candidates(self) -> int:
@@ -266,8 +215,8 @@ class CandidateScorer:
             self._layouts[key] = _kernels.make_layout(
                 self._rx_mw,
                 self._eff_dist_m,
-                self._gbs_dist_all_m,
-                self._gbs_rx_all_mw,
+                self.links.gbs_dist_m,
+                self.links.gbs_rx_mw,
                 self._noise_mw,
                 n_uavs,
                 split=self.network.radio.spectrum == "split",

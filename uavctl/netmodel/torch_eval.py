@@ -1,10 +1,10 @@
 """The batched network model on torch tensors: `sum_rate_batch` and candidate scoring.
 
-Same definitions as `uavctl.netmodel.network` (association by nearest eligible BS, ties to the
-GBS then the lower UAV index; shared or split spectrum; unserved UEs rate 0), written on torch so
-that the exhaustive search can run on a GPU. The device is chosen at run time (`resolve_device`:
-CUDA when present). In float64 the results equal the numpy path to ~1e-12 relative; float32 on a
-GPU is ~1e-6 relative (enough to rank configurations, not to break exact ties the same way).
+`sum_rate_batch` is the shared link physics (`uavctl.netmodel.links.LinkTables`, the same code
+as the numpy path) run on torch tensors, so that the exhaustive search can run on a GPU. The
+device is chosen at run time (`resolve_device`: CUDA when present). In float64 the results
+equal the numpy path to ~1e-12 relative; float32 on a GPU is ~1e-6 relative (enough to rank
+configurations, not to break exact ties the same way).
 
 Pure numerics: no I/O. torch is imported lazily by the functions (the project depends on it).
 """
@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uavctl.netmodel.channel import SPEED_OF_LIGHT_M_S, resolve_environment
-from uavctl.netmodel.network import CandidateScorer, Network, ground_link_tables
+from uavctl.netmodel._xp import torch_namespace
+from uavctl.netmodel.links import LinkTables, ground_tables
+from uavctl.netmodel.network import CandidateScorer, Network
 
 FloatArray = NDArray[np.float64]
 
@@ -39,44 +40,6 @@ def resolve_device(device: str | Any = "auto") -> Any:
     return torch.device(device)
 
 
-def _a2g_path_loss_db(network: Network, height_m: Any, horizontal_m: Any) -> Any:
-    """Torch twin of `channel.a2g_path_loss_db` (Al-Hourani: FSPL + LoS-weighted excess)."""
-    torch = _torch()
-    e = resolve_environment(network.radio.a2g)
-    theta_deg = torch.rad2deg(torch.atan2(height_m, horizontal_m))
-    p_los = 1.0 / (1.0 + e.a * torch.exp(-e.b * (theta_deg - e.a)))
-    distance_m = torch.sqrt(height_m * height_m + horizontal_m * horizontal_m)
-    fspl_db = 20.0 * torch.log10(
-        4.0 * math.pi * network.radio.carrier_hz * distance_m / SPEED_OF_LIGHT_M_S
-    )
-    return fspl_db + p_los * e.eta_los_db + (1.0 - p_los) * e.eta_nlos_db
-
-
-def _sinr_from_tables(
-    network: Network, uav_dist: Any, uav_rx: Any, uav_ok: Any, gbs_dist: Any, gbs_rx: Any
-) -> Any:
-    """(K, U, M) UAV tables and (U, G) GBS tables → (K, U) linear SINR (0 when unserved)."""
-    torch = _torch()
-    radio = network.radio
-    k = uav_dist.shape[0]
-    eff = torch.where(uav_ok, uav_dist, torch.full_like(uav_dist, math.inf))
-    g_dist = gbs_dist.expand(k, *gbs_dist.shape)
-    g_rx = gbs_rx.expand(k, *gbs_rx.shape)
-    # GBSs first so that argmin's first-index rule breaks ties to the GBS (as numpy does)
-    all_dist = torch.cat([g_dist, eff], dim=-1)
-    all_rx = torch.cat([g_rx, uav_rx], dim=-1)
-    n_gbs = gbs_dist.shape[-1]
-    best_dist, pick = torch.min(all_dist, dim=-1)
-    serving = torch.gather(all_rx, -1, pick[..., None])[..., 0]
-    if radio.spectrum == "shared":
-        interference = all_rx.sum(-1) - serving
-    else:
-        interference = torch.where(pick >= n_gbs, uav_rx.sum(-1), g_rx.sum(-1)) - serving
-    interference = torch.clamp(interference, min=0.0)
-    sinr = serving / (radio.noise_mw + interference)
-    return torch.where(torch.isfinite(best_dist), sinr, torch.zeros_like(sinr))
-
-
 def sum_rate_batch(
     network: Network,
     ue_xy_m: ArrayLike,
@@ -89,36 +52,18 @@ def sum_rate_batch(
 ) -> FloatArray:
     """Torch twin of `network.sum_rate_batch`: (K, M, 2|3) configurations → (K,) bit/s (numpy)."""
     torch = _torch()
+    xp = torch_namespace()
     dev = resolve_device(device)
     dt = dtype or torch.float64
-    radio = network.radio
     ue = torch.as_tensor(np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2), device=dev, dtype=dt)
     batch_np = np.asarray(uav_pos_batch_m, dtype=np.float64)
-    n_uav = batch_np.shape[1]
-    # ground tables are configuration-independent: the numpy ones, moved once
-    g_dist_np, g_rx_np = ground_link_tables(network, np.asarray(ue_xy_m, float).reshape(-1, 2))
-    if fading is not None:
-        g_rx_np = g_rx_np * fading[:, n_uav:]
-    g_dist = torch.as_tensor(g_dist_np, device=dev, dtype=dt)
-    g_rx = torch.as_tensor(g_rx_np, device=dev, dtype=dt)
-    fad = None if fading is None else torch.as_tensor(fading[:, :n_uav], device=dev, dtype=dt)
+    ground = ground_tables(network, ue, xp=xp)  # configuration-independent: once
+    fad = None if fading is None else torch.as_tensor(fading, device=dev, dtype=dt)
     out = np.empty(batch_np.shape[0])
     for start in range(0, batch_np.shape[0], chunk_size):
         part = torch.as_tensor(batch_np[start : start + chunk_size], device=dev, dtype=dt)
-        xy = part[..., :2]
-        if part.shape[-1] == 3:
-            h = part[..., 2]
-        else:
-            h = torch.full_like(xy[..., 0], network.uav_height_m)
-        diff = ue[None, :, None, :] - xy[:, None, :, :]  # (K, U, M, 2)
-        dist = torch.sqrt((diff * diff).sum(-1))
-        pl_db = _a2g_path_loss_db(network, h[:, None, :].expand_as(dist), dist)
-        rx = torch.pow(10.0, (radio.uav_tx_dbm - pl_db) / 10.0)
-        if fad is not None:
-            rx = rx * fad
-        sinr = _sinr_from_tables(network, dist, rx, pl_db <= radio.pl_max_db, g_dist, g_rx)
-        rates = radio.bandwidth_hz * torch.log2(1.0 + sinr).sum(-1)
-        out[start : start + len(part)] = rates.cpu().numpy()
+        links = LinkTables.build(network, ue, part, ground=ground, xp=xp).faded(fad)
+        out[start : start + len(part)] = links.sum_rate_bps().cpu().numpy()
     return out
 
 
@@ -139,12 +84,13 @@ class TorchCandidateScorer:
         self.device = resolve_device(device)
         self.dtype = dtype or torch.float64
         kw = {"device": self.device, "dtype": self.dtype}
-        self._rx = torch.as_tensor(scorer._rx_mw, **kw)  # (P, U)
-        self._dist = torch.as_tensor(scorer._eff_dist_m, **kw)  # (P, U), inf = not eligible
-        self._gbs_dist = torch.as_tensor(scorer._gbs_dist_m, **kw)  # (U,) nearest GBS
-        self._gbs_serving = torch.as_tensor(scorer._gbs_serving_mw, **kw)
-        self._gbs_total = torch.as_tensor(scorer._gbs_total_mw, **kw)
-        self._noise_mw = float(scorer._noise_mw)
+        self._rx = torch.as_tensor(scorer.rx_mw_by_candidate, **kw)  # (P, U)
+        # (P, U), inf = not eligible
+        self._dist = torch.as_tensor(scorer.eligible_dist_m_by_candidate, **kw)
+        self._gbs_dist = torch.as_tensor(scorer.nearest_gbs_dist_m, **kw)  # (U,) nearest GBS
+        self._gbs_serving = torch.as_tensor(scorer.nearest_gbs_rx_mw, **kw)
+        self._gbs_total = torch.as_tensor(scorer.gbs_total_rx_mw, **kw)
+        self._noise_mw = float(scorer.noise_mw)
         self.candidates_xy_m = scorer.candidates_xy_m
 
     @classmethod

@@ -33,9 +33,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from uavctl.netmodel.channel import a2g_path_loss_db, ground_path_loss_db
+from uavctl.netmodel.links import LinkTables
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
-from uavctl.netmodel.network import _rates_from_tables, dbm_to_mw
 from uavctl.netmodel.reward import paper_reward
 from uavctl.policy.observation import ObservationSpec, encode_batch
 
@@ -60,8 +59,9 @@ def training_walk_seed(seed: int, episode: int) -> int:
 class BatchedMovementEnv:
     """E episodes stepped together: positions (E, M, 2), UE snapshots (E, U, 2), rewards (E, M).
 
-    The A2G path-loss tables (E, U, M) are kept per instant, so an agent's move recomputes only
-    its own column: one instant costs about 2·M column evaluations of E·U links.
+    The network model's link tables (`LinkTables`, (E, U, M)) are kept per instant, so an
+    agent's move recomputes only its own column: one instant costs about 2·M column evaluations
+    of E·U links.
     """
 
     def __init__(
@@ -89,33 +89,15 @@ class BatchedMovementEnv:
         self.ue_traj_m = np.zeros((self.n_envs, self.instants, scenario.n_ues, 2))
 
     # --- the network model on per-env UE sets -------------------------------------------------
-    def _uav_columns(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray) -> tuple[FloatArray, ...]:
-        """(E, U, 2) UEs, (E, K, 2) UAVs → (E, U, K) distance, rx power (mW), eligibility."""
-        diff = ue_xy_m[:, :, None, :] - uav_xy_m[:, None, :, :]
-        dist = np.sqrt(np.sum(diff * diff, axis=-1))
-        radio = self.network.radio
-        pl_db = a2g_path_loss_db(self.network.uav_height_m, dist, radio.a2g, radio.carrier_hz)
-        return dist, dbm_to_mw(radio.uav_tx_dbm - pl_db), pl_db <= radio.pl_max_db
-
     def _load_instant(self) -> None:
         ue = self.ue_traj_m[:, min(self.t, self.instants - 1)]
         self._ue = ue
-        gbs = np.asarray(self.network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
-        gdiff = ue[:, :, None, :] - gbs[None, None, :, :]
-        self._gbs_dist = np.sqrt(np.sum(gdiff * gdiff, axis=-1))
-        self._gbs_rx = dbm_to_mw(
-            self.network.radio.gbs_tx_dbm
-            - ground_path_loss_db(self._gbs_dist, self.network.radio.ground)
-        )
-        self._dist, self._rx, self._ok = self._uav_columns(ue, self.uav_xy_m)
+        self._links = LinkTables.build(self.network, ue, self.uav_xy_m)
         self._current_bps: FloatArray | None = None  # sum rate of the current configuration
 
     def _sum_rate(self) -> FloatArray:
-        # the network model's own association/SINR rule, so training and evaluation agree
-        _, sinr = _rates_from_tables(
-            self.network.radio, self._dist, self._rx, self._ok, self._gbs_dist, self._gbs_rx
-        )
-        return self.network.radio.bandwidth_hz * np.log2(1.0 + sinr).sum(axis=-1)
+        # the network model's own link tables and SINR rule, so training and evaluation agree
+        return self._links.sum_rate_bps()
 
     # --- episode API --------------------------------------------------------------------------
     def reset(self, walk_seeds: NDArray[np.int64] | list[int]) -> NDArray[np.float32]:
@@ -153,12 +135,7 @@ class BatchedMovementEnv:
             self.area_hi_m,
         )
         self.uav_xy_m[:, j] = new
-        d, rx, ok = self._uav_columns(self._ue, new[:, None, :])
-        self._dist[:, :, j], self._rx[:, :, j], self._ok[:, :, j] = (
-            d[..., 0],
-            rx[..., 0],
-            ok[..., 0],
-        )
+        self._links.move_uav(j, new)
         self._current_bps = self._sum_rate()
         return paper_reward(before, self._current_bps)
 

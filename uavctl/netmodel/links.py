@@ -1,0 +1,256 @@
+"""The rate physics, once: per-link tables between UEs and base stations, and the SINR rule.
+
+`LinkTables` holds, for U UEs and the M UAVs and G ground base stations (GBSs), the horizontal
+distance, the mean received power and (UAVs) the PL ≤ PL_max eligibility of every link, batched
+over any leading axes (…): (…, U, M) for the UAVs, (…, U, G) or (U, G) for the GBSs. It is
+updated in place when one UAV moves (`move_uav`: one column) or the UEs move (`set_ues`), and
+gives association, SINR and rates (`association_sinr`, `rates_bps`, `sum_rate_bps`).
+
+Every user of the rate model goes through here: `network.evaluate` / `sum_rate_batch`, the
+torch path (`torch_eval`), the candidate tables the compiled kernels are laid out from
+(`CandidateScorer`), and the training environment. The same code runs on numpy or torch through
+an array namespace `xp` (`uavctl.netmodel._xp`), inferred from the inputs or passed in.
+
+Association (the paper's C1–C3 with PL_max): each UE is served by the nearest, in horizontal
+distance, of all GBSs and the UAVs whose mean A2G path loss to it is ≤ PL_max; ties go to the GBS,
+then to the lower UAV index. Without GBSs a UE out of every UAV's reach is unserved (serving index
+−1, SINR 0, rate 0). Base-station index order: UAVs 0..M−1, then GBSs M..M+G−1.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from uavctl.netmodel._xp import NUMPY, NumpyNamespace, TorchNamespace, namespace_of
+from uavctl.netmodel.channel import a2g_path_loss_db, dbm_to_mw, ground_path_loss_db
+
+if TYPE_CHECKING:
+    from uavctl.netmodel.network import Network, RadioConfig
+
+Namespace = NumpyNamespace | TorchNamespace
+Array = Any  # a numpy array or a torch tensor, per `xp`
+
+
+def horizontal_distance_m(ue_xy_m: Array, bs_xy_m: Array, xp: Namespace = NUMPY) -> Array:
+    """(…, U, 2) UEs and (…, B, 2) base stations → (…, U, B) horizontal distances."""
+    diff = ue_xy_m[..., :, None, :] - bs_xy_m[..., None, :, :]
+    return xp.sqrt(xp.sum(diff * diff, axis=-1))
+
+
+def split_uav_positions(
+    uav_pos_m: Array, default_height_m: float, xp: Namespace = NUMPY
+) -> tuple[Array, Array]:
+    """(…, M, 2) at the common altitude or (…, M, 3) with own heights → (…, M, 2), (…, M)."""
+    if uav_pos_m.shape[-1] == 3:
+        return uav_pos_m[..., :2], uav_pos_m[..., 2]
+    if uav_pos_m.shape[-1] != 2:
+        raise ValueError(
+            f"UAV positions must end in 2 (x, y) or 3 (x, y, z), got {tuple(uav_pos_m.shape)}"
+        )
+    return uav_pos_m, xp.full_like(uav_pos_m[..., 0], default_height_m)
+
+
+def uav_links(
+    radio: RadioConfig, ue_xy_m: Array, uav_xy_m: Array, uav_height_m: Array, xp: Namespace
+) -> tuple[Array, Array, Array]:
+    """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
+    dist_m = horizontal_distance_m(ue_xy_m, uav_xy_m, xp)
+    pl_db = a2g_path_loss_db(uav_height_m[..., None, :], dist_m, radio.a2g, radio.carrier_hz, xp=xp)
+    return dist_m, dbm_to_mw(radio.uav_tx_dbm - pl_db, xp=xp), pl_db <= radio.pl_max_db
+
+
+def ground_links(
+    radio: RadioConfig, ue_xy_m: Array, gbs_xy_m: Array, xp: Namespace
+) -> tuple[Array, Array]:
+    """(…, U, G) horizontal distance to each GBS and mean received power from it (mW)."""
+    dist_m = horizontal_distance_m(ue_xy_m, gbs_xy_m, xp)
+    rx_mw = dbm_to_mw(radio.gbs_tx_dbm - ground_path_loss_db(dist_m, radio.ground, xp=xp), xp=xp)
+    return dist_m, rx_mw
+
+
+def association_sinr(
+    radio: RadioConfig,
+    uav_dist_m: Array,
+    uav_rx_mw: Array,
+    uav_eligible: Array,
+    gbs_dist_m: Array,
+    gbs_rx_mw: Array,
+    xp: Namespace = NUMPY,
+) -> tuple[Array, Array]:
+    """Serving BS index (…, U) and linear SINR (…, U) from (…, U, M) and (…, U, G) tables."""
+    n_uav = uav_dist_m.shape[-1]
+    eff_dist = xp.where(uav_eligible, uav_dist_m, xp.inf)
+    lead = tuple(eff_dist.shape[:-1])
+    gbs_dist_m = xp.broadcast_to(gbs_dist_m, (*lead, gbs_dist_m.shape[-1]))
+    gbs_rx_mw = xp.broadcast_to(gbs_rx_mw, (*lead, gbs_rx_mw.shape[-1]))
+    # GBSs first in the concatenation so that argmin's first-index rule breaks ties to the GBS
+    all_dist = xp.concat([gbs_dist_m, eff_dist], axis=-1)
+    all_rx = xp.concat([gbs_rx_mw, uav_rx_mw], axis=-1)
+    n_gbs = gbs_dist_m.shape[-1]
+    if n_gbs + n_uav == 0:  # no base station at all: nobody is served
+        zeros = xp.sum(all_dist, axis=-1)  # a sum over no base station: (…, U) zeros
+        return xp.to_int64(zeros - 1.0), zeros
+    pick = xp.argmin(all_dist, axis=-1)
+    serving_rx = xp.take_along_axis(all_rx, pick[..., None], axis=-1)[..., 0]
+    uav_serves = pick >= n_gbs
+    if radio.spectrum == "shared":
+        interference = xp.sum(all_rx, axis=-1) - serving_rx
+    else:
+        uav_total = xp.sum(uav_rx_mw, axis=-1)
+        gbs_total = xp.sum(gbs_rx_mw, axis=-1)
+        interference = xp.where(uav_serves, uav_total, gbs_total) - serving_rx
+    interference = xp.maximum(interference, 0.0)  # round-off when one BS carries all power
+    sinr = serving_rx / (radio.noise_mw + interference)
+    serving = xp.where(uav_serves, pick - n_gbs, pick + n_uav)
+    # without GBSs a UE out of every UAV's reach has no server: rate 0, serving index −1
+    served = xp.isfinite(xp.min(all_dist, axis=-1))
+    # (numpy: skip the selects in the usual all-served case; torch: no host sync on a GPU)
+    if xp is not NUMPY or not served.all():
+        sinr = xp.where(served, sinr, 0.0)
+        serving = xp.where(served, serving, -1)
+    return xp.to_int64(serving), sinr
+
+
+class LinkTables:
+    """Link tables of U UEs against M UAVs and G GBSs, batched over leading axes (…).
+
+    Attributes (arrays of `xp`, numpy or torch): `ue_xy_m` (…, U, 2), `uav_xy_m` (…, M, 2),
+    `uav_height_m` (…, M), `uav_dist_m` / `uav_rx_mw` / `uav_eligible` (…, U, M), `gbs_dist_m` /
+    `gbs_rx_mw` (…, U, G) or (U, G) when the UEs are shared by the whole batch.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        ue_xy_m: Array,
+        uav_xy_m: Array,
+        uav_height_m: Array,
+        uav_dist_m: Array,
+        uav_rx_mw: Array,
+        uav_eligible: Array,
+        gbs_dist_m: Array,
+        gbs_rx_mw: Array,
+        xp: Namespace = NUMPY,
+    ) -> None:
+        self.network = network
+        self.xp = xp
+        self.ue_xy_m = ue_xy_m
+        self.uav_xy_m = uav_xy_m
+        self.uav_height_m = uav_height_m
+        self.uav_dist_m = uav_dist_m
+        self.uav_rx_mw = uav_rx_mw
+        self.uav_eligible = uav_eligible
+        self.gbs_dist_m = gbs_dist_m
+        self.gbs_rx_mw = gbs_rx_mw
+        self._own_positions = False  # uav_xy_m may be the caller's array until the first move
+
+    @classmethod
+    def build(
+        cls,
+        network: Network,
+        ue_xy_m: Array,
+        uav_pos_m: Array,
+        *,
+        ground: tuple[Array, Array] | None = None,
+        xp: Namespace | None = None,
+        dtype: Any = None,
+        device: Any = None,
+    ) -> LinkTables:
+        """Tables for UEs (…, U, 2) and UAVs (…, M, 2|3); numpy unless given tensors or `xp`.
+
+        `ground`: the (dist, rx) GBS tables of these UEs when already known (`ground_tables`).
+        """
+        xp = xp or namespace_of(ue_xy_m, uav_pos_m)
+        ue = xp.asarray(ue_xy_m, dtype=dtype, device=device)
+        if ue.ndim == 1:
+            ue = ue.reshape(-1, 2)
+        pos = xp.asarray(uav_pos_m, dtype=dtype, device=device)
+        uav_xy, uav_h = split_uav_positions(pos, network.uav_height_m, xp)
+        dist, rx, ok = uav_links(network.radio, ue, uav_xy, uav_h, xp)
+        if ground is None:
+            ground = ground_tables(network, ue, xp=xp)
+        return cls(network, ue, uav_xy, uav_h, dist, rx, ok, *ground, xp=xp)
+
+    @property
+    def n_ues(self) -> int:
+        return int(self.uav_dist_m.shape[-2])
+
+    @property
+    def n_uavs(self) -> int:
+        return int(self.uav_dist_m.shape[-1])
+
+    @property
+    def n_gbs(self) -> int:
+        return int(self.gbs_dist_m.shape[-1])
+
+    def move_uav(self, j: int, pos_m: Array) -> None:
+        """UAV j moved to (…, 2) at the common altitude or (…, 3): recompute its column only."""
+        xp = self.xp
+        pos = xp.asarray(pos_m, dtype=self.uav_dist_m.dtype, device=_device(self.uav_dist_m))
+        xy, h = split_uav_positions(pos[..., None, :], self.network.uav_height_m, xp)
+        dist, rx, ok = uav_links(self.network.radio, self.ue_xy_m, xy, h, xp)
+        if not self._own_positions:  # write into copies, never into the caller's positions
+            self.uav_xy_m, self.uav_height_m = xp.copy(self.uav_xy_m), xp.copy(self.uav_height_m)
+            self._own_positions = True
+        self.uav_xy_m[..., j, :] = xy[..., 0, :]
+        self.uav_height_m[..., j] = h[..., 0]
+        self.uav_dist_m[..., j] = dist[..., 0]
+        self.uav_rx_mw[..., j] = rx[..., 0]
+        self.uav_eligible[..., j] = ok[..., 0]
+
+    def set_ues(self, ue_xy_m: Array) -> None:
+        """The UEs moved to (…, U, 2): recompute every table for the same UAVs."""
+        xp = self.xp
+        ue = xp.asarray(ue_xy_m, dtype=self.uav_dist_m.dtype, device=_device(self.uav_dist_m))
+        self.ue_xy_m = ue
+        self.uav_dist_m, self.uav_rx_mw, self.uav_eligible = uav_links(
+            self.network.radio, ue, self.uav_xy_m, self.uav_height_m, xp
+        )
+        self.gbs_dist_m, self.gbs_rx_mw = ground_tables(self.network, ue, xp=xp)
+
+    def faded(self, fading: Array | None) -> LinkTables:
+        """New tables with small-scale power gains h (U, M+G), UAVs then GBSs (None: as is)."""
+        if fading is None:
+            return self
+        xp = self.xp
+        h = xp.asarray(fading, dtype=self.uav_rx_mw.dtype, device=_device(self.uav_rx_mw))
+        m = self.n_uavs
+        return LinkTables(
+            self.network, self.ue_xy_m, self.uav_xy_m, self.uav_height_m,
+            self.uav_dist_m, self.uav_rx_mw * h[:, :m], self.uav_eligible,
+            self.gbs_dist_m, self.gbs_rx_mw * h[:, m:], xp=xp,
+        )  # fmt: skip
+
+    def association_sinr(self) -> tuple[Array, Array]:
+        """Serving BS (…, U) (UAVs then GBSs, −1 unserved) and linear SINR (…, U)."""
+        return association_sinr(
+            self.network.radio, self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
+            self.gbs_dist_m, self.gbs_rx_mw, self.xp,
+        )  # fmt: skip
+
+    def rates_bps(self) -> Array:
+        """Shannon rate of each UE (…, U), bit/s."""
+        _, sinr = self.association_sinr()
+        return self.network.radio.bandwidth_hz * self.xp.log2(1.0 + sinr)
+
+    def sum_rate_bps(self) -> Array:
+        """Sum rate over the UEs (…), bit/s."""
+        _, sinr = self.association_sinr()
+        return self.network.radio.bandwidth_hz * self.xp.sum(self.xp.log2(1.0 + sinr), axis=-1)
+
+
+def ground_tables(
+    network: Network, ue_xy_m: Array, *, xp: Namespace | None = None
+) -> tuple[Array, Array]:
+    """(…, U, G) distance to each of the network's GBSs and mean received power (mW)."""
+    xp = xp or namespace_of(ue_xy_m)
+    ue = xp.asarray(ue_xy_m)
+    gbs = np.asarray(network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
+    gbs_xy = xp.asarray(gbs, dtype=ue.dtype, device=_device(ue))
+    return ground_links(network.radio, ue, gbs_xy, xp)
+
+
+def _device(x: Array) -> Any:
+    return getattr(x, "device", None) if not isinstance(x, np.ndarray) else None
