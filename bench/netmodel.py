@@ -11,7 +11,7 @@ Scenario: a stand-in for scenarios/paper.toml: 5000 m × 5000 m, one GBS at the 
 the training environment (`BatchedMovementEnv`, 8 episodes of scenarios/paper.toml, agent-steps/s)
 for the package as committed at git revision REV (exported to a temporary folder) and for the
 working tree, alternating old and new child processes so that both see the same machine load,
-and prints new/old per path (> 1: the working tree is faster).
+and prints new/old per path (> 1: the working tree is faster). Rates there are per CPU second.
 """
 
 from __future__ import annotations
@@ -73,13 +73,18 @@ def grid_candidates(g: int = GRID) -> np.ndarray:
     return np.stack([gx.ravel(), gy.ravel()], axis=-1)
 
 
-def rate_per_s(fn: Callable[[], object], n_items: int, min_s: float = 0.5) -> float:
-    """Items per second of fn() (repeats until min_s has passed)."""
-    calls, start = 0, time.perf_counter()
+def rate_per_s(
+    fn: Callable[[], object],
+    n_items: int,
+    min_s: float = 0.5,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
+    """Items per second of fn() (repeats until min_s of `clock` has passed)."""
+    calls, start = 0, clock()
     while True:
         fn()
         calls += 1
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         if elapsed >= min_s:
             return calls * n_items / elapsed
 
@@ -113,7 +118,9 @@ def cold_jit_seconds() -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def env_agent_steps_per_s(min_s: float = 2.0) -> float:
+def env_agent_steps_per_s(
+    min_s: float = 2.0, clock: Callable[[], float] = time.process_time
+) -> float:
     """Training-environment throughput: 8 episodes of the paper scenario, random moves."""
     from uavctl.policy.observation import ObservationSpec
     from uavctl.scenario import load_scenario
@@ -126,19 +133,24 @@ def env_agent_steps_per_s(min_s: float = 2.0) -> float:
     env.reset(list(range(11, 19)))
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 5, (1000, 8, sc.n_uavs))
-    steps, start = 0, time.perf_counter()
+    steps, start = 0, clock()
     while True:
         env.step(actions[steps % len(actions)])
         steps += 1
         if env.t >= env.instants:
             env.reset(list(range(11, 19)))
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         if elapsed >= min_s:
             return steps * 8 * sc.n_uavs / elapsed
 
 
 def measure_paths() -> dict[str, float]:
-    """One side of ``--compare``: items per second of each path in the tree being imported."""
+    """One side of ``--compare``: items per CPU second of each path in the tree being imported.
+
+    CPU time (all threads of this process), not wall time: on a shared machine the wall clock
+    mostly measures the neighbours; CPU time per item is what a change to the code moves.
+    """
+    cpu = time.process_time
     from uavctl.netmodel import torch_eval
 
     net = paper_network()
@@ -152,25 +164,31 @@ def measure_paths() -> dict[str, float]:
     best_combination(CandidateScorer(net, ue[:20], cand[:8]), N_UAV)
     out = {
         "sum_rate per configuration (loop)": rate_per_s(
-            lambda: [sum_rate(net, ue, xy[k]) for k in range(200)], 200
+            lambda: [sum_rate(net, ue, xy[k]) for k in range(200)], 200, clock=cpu
         ),
         "sum_rate_batch (exact, chunked)": rate_per_s(
-            lambda: sum_rate_batch(net, ue, xy[:2000]), 2000
+            lambda: sum_rate_batch(net, ue, xy[:2000]), 2000, clock=cpu
         ),
         "torch_eval.sum_rate_batch (CPU, float64)": rate_per_s(
-            lambda: torch_eval.sum_rate_batch(net, ue, xy[:4000], device="cpu"), 4000
+            lambda: torch_eval.sum_rate_batch(net, ue, xy[:4000], device="cpu"), 4000, clock=cpu
         ),
         "CandidateScorer construction (500 UEs × 100)": rate_per_s(
-            lambda: CandidateScorer(net, ue, cand), 1
+            lambda: CandidateScorer(net, ue, cand), 1, clock=cpu
         ),
-        "CandidateScorer numpy path": rate_per_s(lambda: scorer._score_numpy(configs), 20000),
+        "CandidateScorer numpy path": rate_per_s(
+            lambda: scorer._score_numpy(configs), 20000, clock=cpu
+        ),
     }
     if _kernels.HAVE_NUMBA:
         big = np.tile(configs, (10, 1))
-        out["CandidateScorer numba (score)"] = rate_per_s(lambda: scorer.score(big), len(big))
+        out["CandidateScorer numba (score)"] = rate_per_s(
+            lambda: scorer.score(big), len(big), clock=cpu
+        )
         ue90 = snapshots()["90% in Section 1"]
         out["exhaustive decision, numba B&B (decisions/s)"] = rate_per_s(
-            lambda: best_combination(CandidateScorer(net, ue90, cand), N_UAV, backend="numba"), 1
+            lambda: best_combination(CandidateScorer(net, ue90, cand), N_UAV, backend="numba"),
+            1,
+            clock=cpu,
         )
     out["training env BatchedMovementEnv (agent-steps/s)"] = env_agent_steps_per_s()
     return out

@@ -77,6 +77,38 @@ class NumpyNamespace:
     def copy(x: Any) -> Any:
         return np.array(x, copy=True)
 
+    # updates of an array the caller owns: in place on numpy (no allocation), returned
+    @staticmethod
+    def where_into(dst: Any, cond: Any, src: Any) -> Any:
+        np.copyto(dst, src, where=cond)
+        return dst
+
+    @staticmethod
+    def minimum_into(dst: Any, other: Any) -> Any:
+        return np.minimum(dst, other, out=dst)
+
+    @staticmethod
+    def maximum_into(dst: Any, other: Any) -> Any:
+        return np.maximum(dst, other, out=dst)
+
+    @staticmethod
+    def add_into(dst: Any, other: Any) -> Any:
+        dst += other
+        return dst
+
+    @staticmethod
+    def divide_into(dst: Any, other: Any) -> Any:
+        return np.divide(dst, other, out=dst)
+
+    @staticmethod
+    def log1p_into(dst: Any) -> Any:
+        return np.log1p(dst, out=dst)
+
+    @staticmethod
+    def zeros_like_rows(ref: Any, n_rows: int) -> Any:
+        """(n_rows, ref.shape[1]) zeros of ref's kind."""
+        return np.zeros((n_rows, ref.shape[1]))
+
     @staticmethod
     def to_numpy(x: Any) -> np.ndarray:
         return np.asarray(x)
@@ -152,6 +184,28 @@ class TorchNamespace:
 
     def copy(self, x: Any) -> Any:
         return x.clone()
+
+    # the numpy namespace updates in place; torch returns new tensors (autograd- and GPU-safe)
+    def where_into(self, dst: Any, cond: Any, src: Any) -> Any:
+        return self.torch.where(cond, src, dst)
+
+    def minimum_into(self, dst: Any, other: Any) -> Any:
+        return self.torch.minimum(dst, other)
+
+    def maximum_into(self, dst: Any, other: Any) -> Any:
+        return self.maximum(dst, other)
+
+    def add_into(self, dst: Any, other: Any) -> Any:
+        return dst + other
+
+    def divide_into(self, dst: Any, other: Any) -> Any:
+        return dst / other
+
+    def log1p_into(self, dst: Any) -> Any:
+        return self.torch.log1p(dst)
+
+    def zeros_like_rows(self, ref: Any, n_rows: int) -> Any:
+        return self.torch.zeros((n_rows, ref.shape[1]), dtype=ref.dtype, device=ref.device)
 
     def to_numpy(self, x: Any) -> np.ndarray:
         return x.detach().cpu().numpy()

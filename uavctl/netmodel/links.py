@@ -254,3 +254,48 @@ def ground_tables(
 
 def _device(x: Array) -> Any:
     return getattr(x, "device", None) if not isinstance(x, np.ndarray) else None
+
+
+def candidate_rows_log_rate(
+    rx_by_candidate: Array,
+    eligible_dist_by_candidate: Array,
+    nearest_gbs_dist_m: Array,
+    nearest_gbs_rx_mw: Array,
+    gbs_total_rx_mw: Array,
+    noise_mw: float,
+    split: bool,
+    rows: Array,
+    xp: Namespace = NUMPY,
+) -> Array:
+    """Σ_u ln(1 + SINR_u) of configurations (K, M) of candidate indices → (K,), mean channel.
+
+    The `association_sinr` rule specialised to tables gathered from P candidate positions
+    ((P, U) power and eligible distance, inf out of reach) and the GBS tier folded into its
+    nearest station: UAVs are added in row order and a later one takes a UE only when strictly
+    nearer (ties to the lower index), the GBS keeps ties. One formula for the numpy and the torch
+    scorer; on numpy the updates are in place.
+    """
+    n_rows, n_uav = rows.shape
+    if n_uav == 0:
+        rx = xp.zeros_like_rows(rx_by_candidate, n_rows)
+        dist = rx + xp.inf
+    else:
+        rx = rx_by_candidate[rows[:, 0]]
+        dist = eligible_dist_by_candidate[rows[:, 0]]
+    best_rx = xp.copy(rx)
+    total_uav = rx  # a fresh gather: updated in place below
+    for j in range(1, n_uav):
+        rx_j = rx_by_candidate[rows[:, j]]
+        dist_j = eligible_dist_by_candidate[rows[:, j]]
+        best_rx = xp.where_into(best_rx, dist_j < dist, rx_j)
+        dist = xp.minimum_into(dist, dist_j)
+        total_uav = xp.add_into(total_uav, rx_j)
+    uav_serves = dist < nearest_gbs_dist_m  # strict: ties go to the GBS
+    serving = xp.where(uav_serves, best_rx, nearest_gbs_rx_mw)
+    if split:
+        interference = xp.where(uav_serves, total_uav, gbs_total_rx_mw) - serving
+    else:
+        interference = total_uav + gbs_total_rx_mw - serving
+    interference = xp.maximum_into(interference, 0.0)
+    interference = xp.add_into(interference, noise_mw)
+    return xp.sum(xp.log1p_into(xp.divide_into(serving, interference)), axis=1)

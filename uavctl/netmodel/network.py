@@ -31,7 +31,7 @@ from uavctl.netmodel.channel import (
     GroundPathLoss,
     dbm_to_mw,
 )
-from uavctl.netmodel.links import LinkTables, ground_tables
+from uavctl.netmodel.links import LinkTables, candidate_rows_log_rate, ground_tables
 
 Spectrum = Literal["shared", "split"]
 FloatArray = NDArray[np.float64]
@@ -260,33 +260,11 @@ class CandidateScorer:
         return out
 
     def _score_chunk(self, idx: NDArray[np.intp]) -> FloatArray:
-        n_uav = idx.shape[1]
-        if n_uav == 0:
-            idx_rx = np.zeros((len(idx), self._rx_mw.shape[1]))
-            rx, dist = idx_rx, np.full_like(idx_rx, np.inf)
-        else:
-            rx = self._rx_mw[idx[:, 0]]
-            dist = self._eff_dist_m[idx[:, 0]]
-        best_rx = rx.copy()
-        total_uav = rx.copy()
-        for j in range(1, n_uav):
-            rx_j = self._rx_mw[idx[:, j]]
-            dist_j = self._eff_dist_m[idx[:, j]]
-            closer = dist_j < dist
-            np.copyto(best_rx, rx_j, where=closer)
-            np.minimum(dist, dist_j, out=dist)
-            total_uav += rx_j
-        uav_serves = dist < self._gbs_dist_m  # strict: ties go to the GBS
-        serving = np.where(uav_serves, best_rx, self._gbs_serving_mw)
-        if self.network.radio.spectrum == "shared":
-            interference = total_uav + self._gbs_total_mw - serving
-        else:
-            interference = np.where(uav_serves, total_uav, self._gbs_total_mw) - serving
-        np.maximum(interference, 0.0, out=interference)
-        interference += self._noise_mw
-        np.divide(serving, interference, out=serving)
-        np.log1p(serving, out=serving)
-        return serving.sum(axis=1) * (self.network.radio.bandwidth_hz / np.log(2.0))
+        log_rates = candidate_rows_log_rate(
+            self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
+            self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split", idx,
+        )  # fmt: skip
+        return log_rates * (self.network.radio.bandwidth_hz / np.log(2.0))
 
 
 def fading_gains(

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel._xp import torch_namespace
-from uavctl.netmodel.links import LinkTables, ground_tables
+from uavctl.netmodel.links import LinkTables, candidate_rows_log_rate, ground_tables
 from uavctl.netmodel.network import CandidateScorer, Network
 
 FloatArray = NDArray[np.float64]
@@ -123,29 +123,9 @@ class TorchCandidateScorer:
         return out
 
     def _score_chunk(self, idx: Any) -> Any:
-        torch = _torch()
-        n_uav = idx.shape[1]
-        n_ue = self._rx.shape[1]
-        if n_uav == 0:
-            rx = torch.zeros((len(idx), 0, n_ue), device=self.device, dtype=self.dtype)
-            dist = torch.full_like(rx, math.inf)
-        else:
-            rx = self._rx[idx]  # (K, M, U)
-            dist = self._dist[idx]
-        total_uav = rx.sum(1)
-        if n_uav:
-            # first minimum = lower UAV index on ties, as the sequential strict `<` of numpy
-            best_dist, j = torch.min(dist, dim=1)
-            best_rx = torch.gather(rx, 1, j[:, None, :])[:, 0, :]
-        else:
-            best_dist = torch.full((len(idx), n_ue), math.inf, device=self.device, dtype=self.dtype)
-            best_rx = torch.zeros_like(best_dist)
-        uav_serves = best_dist < self._gbs_dist  # strict: ties go to the GBS
-        serving = torch.where(uav_serves, best_rx, self._gbs_serving)
-        if self.network.radio.spectrum == "shared":
-            interference = total_uav + self._gbs_total - serving
-        else:
-            interference = torch.where(uav_serves, total_uav, self._gbs_total) - serving
-        interference = torch.clamp(interference, min=0.0) + self._noise_mw
-        bits = torch.log1p(serving / interference).sum(1)
-        return bits * (self.network.radio.bandwidth_hz / math.log(2.0))
+        # the numpy scorer's formula (`links.candidate_rows_log_rate`), on torch
+        log_rates = candidate_rows_log_rate(
+            self._rx, self._dist, self._gbs_dist, self._gbs_serving, self._gbs_total,
+            self._noise_mw, self.network.radio.spectrum == "split", idx, torch_namespace(),
+        )  # fmt: skip
+        return log_rates * (self.network.radio.bandwidth_hz / math.log(2.0))
