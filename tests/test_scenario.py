@@ -79,6 +79,18 @@ CASES = [
     (["origin", "latitude_deg"], 95.0, "origin.latitude_deg = 95.0"),
     (["uavs", "altitude_band_m"], [250.0, 300.0], "uavs.altitude_band_m = [250.0, 300.0]"),
     (["seeds"], KeyError, "seeds: missing required table"),
+    (["seeds", "walk"], -1, "seeds.walk = -1: must be ≥ 0"),
+    (["time", "instants"], 2.5, "time.instants = 2.5: must be an integer"),
+    (["area", "height_m"], float("inf"), "area.height_m = inf: must be finite"),
+    (["gbs"], {"x_m": 1.0}, "gbs = {'x_m': 1.0}: must be an array of tables ([[gbs]])"),
+    (["ues", "groups", 0, "legs"], [], "ues.groups[0].legs = []: must be a non-empty array"),
+    (["ues", "groups"], [], "ues.groups = []: must be a non-empty array of tables ([[ues"),
+    (["uavs", "launch_xy_m"], [[700.0], [1.0, 1.0]], "uavs.launch_xy_m[0] = [700.0]: must be"),
+    (["channel", "ground"], "moon", "channel.ground = 'moon': unknown ground path-loss preset"),
+    (["channel", "a2g_custom"], 3, "channel.a2g_custom = 3: must be a table"),
+    (["ues", "groups", 0, "legs", 1, "until"], 0.4, "legs[1].until = 0.4: must increase"),
+    (["ues", "groups", 0, "start"], [0, 0, 1, 1, 1], "ues.groups[0].start = [0, 0, 1, 1, 1]"),
+    (["name"], "  ", "name = '  ': must not be empty"),
 ]
 
 
@@ -104,3 +116,86 @@ def test_file_level_errors(tmp_path):
 
 def test_short_name_resolves_to_shipped_file():
     assert load_scenario("paper").name == "paper"
+
+
+# --- the content hash is of the validated, normalised content ----------------------------------
+
+
+def _hash_of(tree: dict) -> str:
+    return parse_scenario(tree, source="scen.toml").content_hash
+
+
+def test_hash_is_of_normalised_numbers():
+    """`1500` and `1500.0` (a float field written as an integer) are the same content."""
+    as_int = copy.deepcopy(BASE)
+    as_int["area"]["width_m"] = 1500
+    as_int["uavs"]["launch_xy_m"] = [[700, 700], [800, 700.0]]
+    as_int["ues"]["groups"][0]["legs"][0]["target"] = [0, 0, 500, 500]
+    assert _hash_of(as_int) == _hash_of(BASE)
+    as_int["area"]["width_m"] = 1501
+    assert _hash_of(as_int) != _hash_of(BASE)
+
+
+def test_hash_is_the_same_with_defaults_spelled_out_or_left_out():
+    spelled = copy.deepcopy(BASE)
+    spelled["description"] = BASE["description"]
+    spelled["channel"].update(
+        carrier_hz=2e9, spectrum="shared", bandwidth_hz=1e6, noise_dbm_per_hz=-174,
+        ground_eta_db=30, ground_alpha=4,  # the "paper" ground preset's values
+    )  # fmt: skip
+    spelled["gbs"][0]["tx_dbm"] = 40
+    spelled["uavs"]["tx_dbm"] = 37.0
+    spelled["ues"]["groups"][1].update(
+        start="area", drift_probability=0.9, legs=[{"until": 1, "target": "free"}]
+    )
+    assert _hash_of(spelled) == _hash_of(BASE)
+    left_out = copy.deepcopy(BASE)
+    del left_out["planning"]  # grid_size defaults to 10
+    del left_out["uavs"]["altitude_band_m"]  # defaults to [0.5, 1.5] × altitude: [100, 300]
+    del left_out["channel"]["pl_max_db"]
+    ten = copy.deepcopy(BASE)
+    ten["planning"]["grid_size"] = 10
+    assert _hash_of(left_out) == _hash_of(ten)
+    # and a default that is *not* the value written changes it
+    spelled["channel"]["ground_alpha"] = 3.5
+    assert _hash_of(spelled) != _hash_of(BASE)
+
+
+def test_default_ue_group_equals_the_written_out_one():
+    one = copy.deepcopy(BASE)
+    del one["ues"]["groups"]
+    written = copy.deepcopy(one)
+    written["ues"]["groups"] = [{"name": "all", "share": 1.0}]
+    a = parse_scenario(one, source="scen.toml")
+    assert a.content_hash == _hash_of(written)
+    assert [(g.name, g.count, g.drift_probability) for g in a.ue_groups] == [("all", 60, 0.9)]
+
+
+def test_normalised_content_is_a_fixed_point_and_carries_every_default():
+    s = load_scenario("scenarios/small.toml")
+    content = s.content
+    assert content["planning"] == {"grid_size": 6}
+    assert content["channel"]["carrier_hz"] == 2e9  # default filled in
+    assert content["ues"]["groups"][1]["legs"] == [{"until": 1.0, "target": "free"}]
+    again = parse_scenario(copy.deepcopy(content), source="again")
+    assert again.content == content and again.content_hash == s.content_hash
+
+
+def test_an_unread_table_does_not_change_the_hash():
+    custom = copy.deepcopy(BASE)
+    custom["channel"]["a2g_custom"] = {"a": 1.0, "b": 0.1, "eta_los_db": 1.0, "eta_nlos_db": 2.0}
+    assert _hash_of(custom) == _hash_of(BASE)  # a2g = "paper": the custom values are not used
+    custom["channel"]["a2g"] = "custom"
+    s = parse_scenario(custom, source="scen.toml")
+    assert s.radio.a2g.a == 1.0 and s.content_hash != _hash_of(BASE)
+    del custom["channel"]["a2g_custom"]
+    with pytest.raises(ScenarioError, match=r"channel\.a2g_custom: missing required table"):
+        parse_scenario(custom, source="scen.toml")
+
+
+def test_allowed_keys_in_errors_come_from_the_schema():
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(mutate(["uavs", "colour"], "red"), source="scen.toml")
+    for key in ("altitude_band_m", "altitude_m", "count", "launch_xy_m", "speed_m_s", "tx_dbm"):
+        assert key in str(info.value)
+    assert str(info.value).startswith("scen.toml: uavs.colour: unknown key")

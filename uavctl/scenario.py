@@ -1,8 +1,20 @@
-"""Scenario files (`scenarios/*.toml`): schema, loader and validation.
+"""Scenario files (`scenarios/*.toml`): one typed schema drives parsing, validation and errors.
+
+The file format is written once, as the dataclasses below (`ScenarioFile` and its tables):
+each field's type says what the TOML value must be (a number, an integer, one of some words, a
+table, an array of tables), its `field(default=…, metadata=rule(…))` the default, the checks
+and, for a structured value ([x, y], a rectangle), its reader. `parse_scenario_file` walks that
+definition; nothing else knows the field names, the defaults or the allowed keys. The few rules
+that relate fields (a point inside the area, a count that matches a list) are checked after it,
+in `_cross_checks`.
 
 Every error names the file, the field and the value, e.g.
-`scenarios/x.toml: uavs.count = -1: must be ≥ 1`. A scenario's content hash (SHA-256 over its
-validated content in canonical JSON, comments and key order ignored) identifies it.
+`scenarios/x.toml: uavs.count = -1: must be ≥ 1`.
+
+A scenario's content hash is SHA-256 over the *validated, normalised* content in canonical JSON:
+every default spelled out, numbers as the type the schema gives them, so `1000` and `1000.0`, or
+an omitted field and its default written out, give the same hash; comments and key order do not
+count.
 
 Frames: x = east, y = north, metres from the area's (0, 0) corner, whose geodetic position is
 `origin`. Heights are metres above the origin's altitude.
@@ -10,13 +22,17 @@ Frames: x = east, y = north, metres from the area's (0, 0) corner, whose geodeti
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
 import tomllib
-from dataclasses import dataclass, field
+import types
+import typing
+from collections.abc import Callable
+from dataclasses import MISSING, dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -30,10 +46,501 @@ from uavctl.netmodel.mobility import Leg, RandomWalkMobility, Rect, UEGroup
 from uavctl.netmodel.network import Network, RadioConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+_RADIO = RadioConfig()  # the radio defaults the schema's defaults come from
 
 
 class ScenarioError(ValueError):
     """A scenario file is missing, malformed or fails validation."""
+
+
+# --- the schema ---------------------------------------------------------------------------------
+
+# A check gets the value and the fields read before it in the same table; it returns an error
+# message, or None when the value is fine.
+Check = Callable[[Any, dict[str, Any]], str | None]
+# A reader turns a raw TOML value into the field's value, or returns an error message (a str).
+Reader = Callable[[Any], Any]
+
+
+class _Invalid(str):
+    """A reader's error message (so that a reader can return a plain string value as well)."""
+
+
+def rule(
+    *,
+    checks: tuple[Check, ...] = (),
+    read: Reader | None = None,
+    default_from: Callable[[dict[str, Any]], Any] | None = None,
+    doc: str = "",
+) -> dict[str, Any]:
+    """A schema field's rules, as `dataclasses.field` metadata: checks, reader, description.
+
+    `default_from(earlier)`: the default, computed from the fields read before it in the table
+    (such a field still declares a placeholder default of its type).
+    """
+    return {"checks": checks, "read": read, "default_from": default_from, "doc": doc}
+
+
+def positive(value: float, _: dict[str, Any]) -> str | None:
+    return None if value > 0 else "must be > 0"
+
+
+def at_least(minimum: int) -> Check:
+    def check(value: int, _: dict[str, Any]) -> str | None:
+        return None if value >= minimum else f"must be ≥ {minimum}"
+
+    return check
+
+
+def within(lo: float, hi: float, lo_open: bool, hi_open: bool, shown: str) -> Check:
+    def check(value: float, _: dict[str, Any]) -> str | None:
+        ok_lo = value > lo if lo_open else value >= lo
+        ok_hi = value < hi if hi_open else value <= hi
+        return None if ok_lo and ok_hi else f"must be in {shown}"
+
+    return check
+
+
+def one_of(choices: Callable[[], list[str]], what: str) -> Check:
+    def check(value: str, _: dict[str, Any]) -> str | None:
+        known = choices()
+        return None if value in known else f"{what} (known: {', '.join(known)})"
+
+    return check
+
+
+def not_blank(value: str, _: dict[str, Any]) -> str | None:
+    return None if value.strip() else "must not be empty"
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def read_point(value: Any) -> Any:
+    """[x_m, y_m] → (x, y) floats."""
+    if isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value):
+        return [float(v) for v in value]
+    return _Invalid("must be [x_m, y_m]")
+
+
+def read_rect(value: Any) -> Any:
+    """[x_min_m, y_min_m, x_max_m, y_max_m] with min < max."""
+    if not (isinstance(value, list) and len(value) == 4 and all(_is_number(v) for v in value)):
+        return _Invalid("must be [x_min_m, y_min_m, x_max_m, y_max_m]")
+    rect = [float(v) for v in value]
+    if rect[0] >= rect[2] or rect[1] >= rect[3]:
+        return _Invalid("must have x_min < x_max and y_min < y_max")
+    return rect
+
+
+def read_start(value: Any) -> Any:
+    return value if value == "area" else read_rect(value)
+
+
+def read_target(value: Any) -> Any:
+    if value in ("free", "home"):
+        return value
+    if isinstance(value, list):
+        return read_rect(value)
+    return _Invalid("must be 'free', 'home' or [x_min_m, y_min_m, x_max_m, y_max_m]")
+
+
+def read_points(value: Any) -> Any:
+    if not isinstance(value, list):
+        return _Invalid("must be an array")
+    return value  # each point is read by `_cross_checks`, which names its index
+
+
+def read_band(value: Any) -> Any:
+    if isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value):
+        return [float(v) for v in value]
+    return _Invalid("must be [min, max] with 0 < min < uavs.altitude_m < max")
+
+
+def band_inside(value: list[float], earlier: dict[str, Any]) -> str | None:
+    ok = 0 < value[0] < earlier["altitude_m"] < value[1]
+    return None if ok else "must be [min, max] with 0 < min < uavs.altitude_m < max"
+
+
+@dataclass(frozen=True, kw_only=True)
+class AreaSpec:
+    width_m: float = field(metadata=rule(checks=(positive,), doc="extent east, m"))
+    height_m: float = field(metadata=rule(checks=(positive,), doc="extent north, m"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class OriginSpec:
+    """Geodetic position of the area's (0, 0) corner."""
+
+    latitude_deg: float = field(
+        metadata=rule(checks=(within(-90.0, 90.0, True, True, "(−90, 90)"),))
+    )
+    longitude_deg: float = field(
+        metadata=rule(checks=(within(-180.0, 180.0, False, False, "[−180, 180]"),))
+    )
+    altitude_m: float = field(default=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeSpec:
+    instants: int = field(metadata=rule(checks=(at_least(2),), doc="T, decisions per episode"))
+    instant_s: float = field(metadata=rule(checks=(positive,), doc="seconds per instant"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class A2GCustomSpec:
+    a: float
+    b: float
+    eta_los_db: float
+    eta_nlos_db: float
+
+
+def _ground_default(attr: str) -> Callable[[dict[str, Any]], float]:
+    return lambda earlier: getattr(GROUND_PATH_LOSS_PRESETS[earlier["ground"]], attr)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChannelSpec:
+    a2g: str = field(
+        default="paper",
+        metadata=rule(
+            checks=(one_of(lambda: [*A2G_ENVIRONMENTS, "custom"], "unknown A2G environment"),)
+        ),
+    )
+    a2g_custom: A2GCustomSpec | None = field(
+        default=None, metadata=rule(doc="read when a2g = 'custom'")
+    )
+    carrier_hz: float = field(default=_RADIO.carrier_hz, metadata=rule(checks=(positive,)))
+    pl_max_db: float = field(default=_RADIO.pl_max_db)
+    noise_dbm_per_hz: float = field(default=_RADIO.noise_dbm_per_hz)
+    bandwidth_hz: float = field(default=_RADIO.bandwidth_hz, metadata=rule(checks=(positive,)))
+    spectrum: Literal["shared", "split"] = field(default="shared")
+    fading: Literal["rayleigh", "none"] = field(default="rayleigh")
+    ground: str = field(
+        default="paper",
+        metadata=rule(
+            checks=(
+                one_of(lambda: list(GROUND_PATH_LOSS_PRESETS), "unknown ground path-loss preset"),
+            )
+        ),
+    )
+    ground_eta_db: float = field(
+        default=math.nan, metadata=rule(default_from=_ground_default("eta_db"))
+    )
+    ground_alpha: float = field(
+        default=math.nan, metadata=rule(default_from=_ground_default("alpha"), checks=(positive,))
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class GbsSpec:
+    x_m: float
+    y_m: float
+    tx_dbm: float = field(default=_RADIO.gbs_tx_dbm)
+
+
+@dataclass(frozen=True, kw_only=True)
+class UavSpec:
+    count: int = field(metadata=rule(checks=(at_least(1),)))
+    altitude_m: float = field(metadata=rule(checks=(positive,), doc="the common altitude H"))
+    tx_dbm: float = field(default=_RADIO.uav_tx_dbm)
+    speed_m_s: float = field(metadata=rule(checks=(positive,)))
+    altitude_band_m: list[float] = field(
+        default_factory=list,
+        metadata=rule(
+            default_from=lambda earlier: [earlier["altitude_m"] * 0.5, earlier["altitude_m"] * 1.5],
+            read=read_band,
+            checks=(band_inside,),
+            doc="geofence band for the flight side",
+        ),
+    )
+    launch_xy_m: list[list[float]] = field(
+        metadata=rule(read=read_points, doc="take-off points, one per UAV")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class LegSpec:
+    until: float = field(metadata=rule(doc="fraction of the schedule this leg ends at"))
+    target: str | list[float] = field(default="free", metadata=rule(read=read_target))
+
+
+@dataclass(frozen=True, kw_only=True)
+class UeGroupSpec:
+    name: str
+    share: float = field(metadata=rule(checks=(within(0.0, 1.0, True, False, "(0, 1]"),)))
+    start: str | list[float] = field(default="area", metadata=rule(read=read_start))
+    legs: tuple[LegSpec, ...] = field(default_factory=lambda: (LegSpec(until=1.0, target="free"),))
+    drift_probability: float = field(
+        default=0.9, metadata=rule(checks=(within(0.0, 1.0, False, False, "[0, 1]"),))
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class UeSpec:
+    count: int = field(metadata=rule(checks=(at_least(1),)))
+    speed_m_s: float = field(metadata=rule(checks=(positive,)))
+    groups: tuple[UeGroupSpec, ...] = field(
+        default_factory=lambda: (UeGroupSpec(name="all", share=1.0),)
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanningSpec:
+    grid_size: int = field(
+        default=10, metadata=rule(checks=(at_least(1),), doc="candidate grid is grid_size²")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SeedsSpec:
+    ue_init: int = field(
+        metadata=rule(checks=(at_least(0),), doc="initial UE positions and goal points")
+    )
+    walk: int = field(metadata=rule(checks=(at_least(0),), doc="UE walk noise of the evaluation"))
+    fading: int = field(
+        metadata=rule(checks=(at_least(0),), doc="small-scale fading per (instant, UE, BS)")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioFile:
+    """The content of a scenario file, validated and normalised (every default filled in)."""
+
+    name: str = field(metadata=rule(checks=(not_blank,)))
+    description: str = field(default="")
+    area: AreaSpec
+    origin: OriginSpec
+    time: TimeSpec
+    channel: ChannelSpec
+    gbs: tuple[GbsSpec, ...] = field(default_factory=tuple)
+    uavs: UavSpec
+    ues: UeSpec
+    planning: PlanningSpec = field(default_factory=PlanningSpec)
+    seeds: SeedsSpec
+
+    def content(self) -> dict[str, Any]:
+        """Plain JSON-able form (what the hash is of)."""
+        return _plain(dataclasses.asdict(self))
+
+
+# the array-of-tables messages name the TOML syntax for that array
+_ARRAY_HINTS = {"gbs": "[[gbs]]", "ues.groups": "[[ues.groups]]"}
+_NON_EMPTY = {"ues.groups", "ues.groups[*].legs"}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):  # an absent optional table (None) is left out
+        return {k: _plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+# --- the walk over the schema -----------------------------------------------------------------
+
+
+class _Walker:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field_path: str, value: Any, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {field_path} = {value!r}: {message}")
+
+    def table(self, cls: type, tree: dict[str, Any], path: str) -> Any:
+        hints = typing.get_type_hints(cls)
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(tree) - set(names))
+        if unknown:
+            where = f"{path}." if path else ""
+            raise ScenarioError(
+                f"{self.source}: {where}{unknown[0]}: unknown key"
+                f" (allowed here: {', '.join(sorted(names))})"
+            )
+        values: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
+            full = f"{path}.{f.name}" if path else f.name
+            meta = f.metadata
+            kind = hints[f.name]
+            if f.name in tree:
+                values[f.name] = self.value(kind, tree[f.name], full, meta)
+            elif meta.get("default_from") is not None:
+                values[f.name] = meta["default_from"](values)
+            elif f.default is not MISSING or f.default_factory is not MISSING:
+                default = f.default if f.default_factory is MISSING else f.default_factory()
+                # a default written as a plain value is read like a spelled-out one; typed
+                # defaults (a table, an array of tables, an absent optional table) are as is
+                typed = default is None or isinstance(default, tuple) or is_dataclass(default)
+                values[f.name] = default if typed else self.value(kind, default, full, meta)
+            else:
+                what = "table" if _table_class(kind) else "field"
+                raise ScenarioError(f"{self.source}: {full}: missing required {what}")
+            for check in meta.get("checks", ()):
+                message = check(values[f.name], values)
+                if message is not None:
+                    raise self.fail(full, tree.get(f.name, values[f.name]), message)
+        return cls(**values)
+
+    def value(self, kind: Any, raw: Any, full: str, meta: Any) -> Any:
+        if meta.get("read") is not None:
+            out = meta["read"](raw)
+            if isinstance(out, _Invalid):
+                raise self.fail(full, raw, str(out))
+            return out
+        table_cls = _table_class(kind)
+        if table_cls is not None:
+            if not isinstance(raw, dict):
+                raise self.fail(full, raw, "must be a table")
+            return self.table(table_cls, raw, full)
+        array_cls = _array_class(kind)
+        if array_cls is not None:
+            generic = _generic_path(full)
+            hint = _ARRAY_HINTS.get(generic)
+            if not isinstance(raw, list) or (generic in _NON_EMPTY and not raw):
+                empty = "a non-empty " if generic in _NON_EMPTY else "an "
+                raise self.fail(
+                    full, raw, f"must be {empty}array of tables" + (f" ({hint})" if hint else "")
+                )
+            items = []
+            for k, item in enumerate(raw):
+                if not isinstance(item, dict):
+                    raise self.fail(f"{full}[{k}]", item, "must be a table")
+                items.append(self.table(array_cls, item, f"{full}[{k}]"))
+            return tuple(items)
+        if typing.get_origin(kind) is Literal:
+            choices = typing.get_args(kind)
+            if raw not in choices:
+                raise self.fail(full, raw, "must be " + " or ".join(repr(c) for c in choices))
+            return raw
+        if kind is float:
+            if isinstance(raw, bool) or not isinstance(raw, int | float):
+                raise self.fail(full, raw, "must be a number")
+            if not math.isfinite(raw):
+                raise self.fail(full, raw, "must be finite")
+            return float(raw)
+        if kind is int:
+            if isinstance(raw, bool) or not isinstance(raw, int):
+                raise self.fail(full, raw, "must be an integer")
+            return raw
+        if kind is str:
+            if not isinstance(raw, str):
+                raise self.fail(full, raw, "must be a string")
+            return raw
+        raise TypeError(f"scenario schema: no reader for {full} ({kind!r})")  # a schema bug
+
+
+def _table_class(kind: Any) -> type | None:
+    if dataclasses.is_dataclass(kind) and isinstance(kind, type):
+        return kind
+    if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
+        for arg in typing.get_args(kind):
+            if dataclasses.is_dataclass(arg):
+                return arg
+    return None
+
+
+def _array_class(kind: Any) -> type | None:
+    if typing.get_origin(kind) is tuple:
+        args = typing.get_args(kind)
+        if len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
+            return args[0]
+    return None
+
+
+def _generic_path(full: str) -> str:
+    """`ues.groups[2].legs` → `ues.groups[*].legs` (for the per-array messages)."""
+    import re
+
+    return re.sub(r"\[\d+\](?=.)", "[*]", full)
+
+
+# --- rules that relate fields ---------------------------------------------------------------
+
+
+def _check_inside(w: _Walker, field_path: str, xy: list[float], area: AreaSpec) -> None:
+    if not (0.0 <= xy[0] <= area.width_m and 0.0 <= xy[1] <= area.height_m):
+        raise w.fail(
+            field_path,
+            list(xy),
+            f"outside the area [0, {area.width_m:g}] × [0, {area.height_m:g}] m",
+        )
+
+
+def _check_rect_inside(w: _Walker, field_path: str, rect: list[float], area: AreaSpec) -> None:
+    if rect[0] < 0.0 or rect[1] < 0.0 or rect[2] > area.width_m or rect[3] > area.height_m:
+        raise w.fail(
+            field_path, rect, f"outside the area [0, {area.width_m:g}] × [0, {area.height_m:g}] m"
+        )
+
+
+def _cross_checks(w: _Walker, f: ScenarioFile) -> ScenarioFile:
+    """The rules between fields; returns `f` with the launch points normalised."""
+    if f.channel.a2g == "custom" and f.channel.a2g_custom is None:
+        raise ScenarioError(f"{w.source}: channel.a2g_custom: missing required table")
+    if f.channel.a2g != "custom" and f.channel.a2g_custom is not None:
+        # not read: keep it out of the content so that it does not change the hash
+        f = dataclasses.replace(f, channel=dataclasses.replace(f.channel, a2g_custom=None))
+    for k, g in enumerate(f.gbs):
+        _check_inside(w, f"gbs[{k}].x_m/y_m", [g.x_m, g.y_m], f.area)
+    tx = sorted({g.tx_dbm for g in f.gbs})
+    if len(tx) > 1:
+        raise w.fail("gbs[*].tx_dbm", tx, "all GBSs must share one transmit power")
+    launch = f.uavs.launch_xy_m
+    if len(launch) != f.uavs.count:
+        raise w.fail("uavs.launch_xy_m", launch, f"must list {f.uavs.count} points (uavs.count)")
+    points = []
+    for k, pt in enumerate(launch):
+        xy = read_point(pt)
+        if isinstance(xy, _Invalid):
+            raise w.fail(f"uavs.launch_xy_m[{k}]", pt, str(xy))
+        _check_inside(w, f"uavs.launch_xy_m[{k}]", xy, f.area)
+        points.append(xy)
+    f = dataclasses.replace(f, uavs=dataclasses.replace(f.uavs, launch_xy_m=points))
+    for k, g in enumerate(f.ues.groups):
+        if g.start != "area":
+            _check_rect_inside(w, f"ues.groups[{k}].start", g.start, f.area)  # type: ignore[arg-type]
+        previous = 0.0
+        for j, leg in enumerate(g.legs):
+            lp = f"ues.groups[{k}].legs[{j}]"
+            if not previous < leg.until <= 1.0:
+                raise w.fail(
+                    f"{lp}.until",
+                    leg.until,
+                    f"must increase along the legs and lie in ({previous:g}, 1]",
+                )
+            previous = leg.until
+            if isinstance(leg.target, list):
+                _check_rect_inside(w, f"{lp}.target", leg.target, f.area)
+    shares = [g.share for g in f.ues.groups]
+    if abs(sum(shares) - 1.0) > 1e-9:
+        raise w.fail("ues.groups[*].share", shares, "shares must add up to 1")
+    counts = _group_counts(shares, f.ues.count)
+    if min(counts) < 0:
+        raise w.fail("ues.groups[*].share", shares, f"cannot split {f.ues.count} UEs this way")
+    grid = f.planning.grid_size
+    if grid * grid < f.uavs.count:
+        raise w.fail(
+            "planning.grid_size",
+            grid,
+            f"a {grid}×{grid} grid cannot place {f.uavs.count} UAVs (uavs.count)",
+        )
+    return f
+
+
+def _group_counts(shares: list[float], n_ues: int) -> list[int]:
+    counts = [round(s * n_ues) for s in shares]
+    counts[-1] = n_ues - sum(counts[:-1])  # rounding remainder goes to the last group
+    return counts
+
+
+def parse_scenario_file(tree: dict[str, Any], source: str = "<scenario>") -> ScenarioFile:
+    """Validate a TOML tree against the schema → the normalised `ScenarioFile`."""
+    w = _Walker(source)
+    return _cross_checks(w, w.table(ScenarioFile, tree, ""))
+
+
+# --- the scenario the rest of the package uses ----------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -73,7 +580,7 @@ class Scenario:
     ue_groups: tuple[UEGroup, ...]
     grid_size: int
     seeds: Seeds
-    content: dict[str, Any] = field(repr=False)
+    content: dict[str, Any] = field(repr=False)  # the normalised file content (`ScenarioFile`)
 
     @property
     def width_m(self) -> float:
@@ -119,104 +626,9 @@ class Scenario:
 
 
 def scenario_hash(content: dict[str, Any]) -> str:
+    """SHA-256 of canonical JSON (sorted keys, no spaces) of normalised content."""
     canonical = json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(canonical.encode()).hexdigest()
-
-
-class _Reader:
-    """Typed access into the TOML tree that remembers field paths for error messages."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-        self.seen: set[str] = set()
-
-    def fail(self, field_path: str, value: Any, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {field_path} = {value!r}: {message}")
-
-    def table(self, tree: dict[str, Any], key: str, path: str, required: bool = True) -> dict:
-        full = f"{path}.{key}" if path else key
-        if key not in tree:
-            if required:
-                raise ScenarioError(f"{self.source}: {full}: missing required table")
-            return {}
-        value = tree[key]
-        if not isinstance(value, dict):
-            raise self.fail(full, value, "must be a table")
-        return value
-
-    def get(
-        self,
-        tree: dict[str, Any],
-        key: str,
-        path: str,
-        kind: type | tuple[type, ...],
-        default: Any = ...,
-    ) -> Any:
-        full = f"{path}.{key}" if path else key
-        if key not in tree:
-            if default is ...:
-                raise ScenarioError(f"{self.source}: {full}: missing required field")
-            return default
-        value = tree[key]
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if isinstance(value, bool) and bool not in kinds:
-            raise self.fail(full, value, f"must be {_kind_name(kinds)}")
-        if not isinstance(value, kinds):
-            raise self.fail(full, value, f"must be {_kind_name(kinds)}")
-        if isinstance(value, float) and not math.isfinite(value):
-            raise self.fail(full, value, "must be finite")
-        return value
-
-    def positive(self, tree: dict, key: str, path: str, default: Any = ...) -> float:
-        value = self.get(tree, key, path, float, default)
-        if value <= 0:
-            raise self.fail(f"{path}.{key}", value, "must be > 0")
-        return value
-
-    def count(self, tree: dict, key: str, path: str, minimum: int = 1, default: Any = ...) -> int:
-        value = self.get(tree, key, path, int, default)
-        if value < minimum:
-            raise self.fail(f"{path}.{key}", value, f"must be ≥ {minimum}")
-        return value
-
-    @staticmethod
-    def check_keys(tree: dict[str, Any], allowed: set[str], path: str, source: str) -> None:
-        unknown = sorted(set(tree) - allowed)
-        if unknown:
-            where = f"{path}." if path else ""
-            raise ScenarioError(
-                f"{source}: {where}{unknown[0]}: unknown key"
-                f" (allowed here: {', '.join(sorted(allowed))})"
-            )
-
-
-def _kind_name(kinds: tuple[type, ...]) -> str:
-    names = {
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        bool: "true or false",
-        list: "an array",
-        dict: "a table",
-    }
-    return " or ".join(names.get(k, k.__name__) for k in kinds)
-
-
-_TOP_KEYS = {
-    "name",
-    "description",
-    "area",
-    "origin",
-    "time",
-    "channel",
-    "gbs",
-    "uavs",
-    "ues",
-    "planning",
-    "seeds",
-}
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -241,299 +653,67 @@ def load_scenario(path: str | Path) -> Scenario:
 def parse_scenario(
     tree: dict[str, Any], source: str = "<scenario>", path: Path | None = None
 ) -> Scenario:
-    r = _Reader(source)
-    _Reader.check_keys(tree, _TOP_KEYS, "", source)
-    name = r.get(tree, "name", "", str)
-    if not name.strip():
-        raise r.fail("name", name, "must not be empty")
-    description = r.get(tree, "description", "", str, "")
-
-    area_t = r.table(tree, "area", "")
-    _Reader.check_keys(area_t, {"width_m", "height_m"}, "area", source)
-    width_m = r.positive(area_t, "width_m", "area")
-    height_m = r.positive(area_t, "height_m", "area")
-    area = Rect(0.0, 0.0, width_m, height_m)
-
-    origin_t = r.table(tree, "origin", "")
-    _Reader.check_keys(origin_t, {"latitude_deg", "longitude_deg", "altitude_m"}, "origin", source)
-    lat = r.get(origin_t, "latitude_deg", "origin", float)
-    lon = r.get(origin_t, "longitude_deg", "origin", float)
-    if not -90.0 < lat < 90.0:
-        raise r.fail("origin.latitude_deg", lat, "must be in (−90, 90)")
-    if not -180.0 <= lon <= 180.0:
-        raise r.fail("origin.longitude_deg", lon, "must be in [−180, 180]")
-    origin = GeodeticOrigin(lat, lon, r.get(origin_t, "altitude_m", "origin", float, 0.0))
-
-    time_t = r.table(tree, "time", "")
-    _Reader.check_keys(time_t, {"instants", "instant_s"}, "time", source)
-    instants = r.count(time_t, "instants", "time", minimum=2)
-    instant_s = r.positive(time_t, "instant_s", "time")
-
-    radio, fading = _parse_channel(r, r.table(tree, "channel", ""), source)
-
-    gbs_list = tree.get("gbs", [])
-    if not isinstance(gbs_list, list):
-        raise r.fail("gbs", gbs_list, "must be an array of tables ([[gbs]])")
-    gbs_xy = []
-    gbs_tx: set[float] = set()
-    for k, g in enumerate(gbs_list):
-        gp = f"gbs[{k}]"
-        if not isinstance(g, dict):
-            raise r.fail(gp, g, "must be a table")
-        _Reader.check_keys(g, {"x_m", "y_m", "tx_dbm"}, gp, source)
-        x = r.get(g, "x_m", gp, float)
-        y = r.get(g, "y_m", gp, float)
-        _check_inside(r, f"{gp}.x_m/y_m", (x, y), area)
-        gbs_xy.append((x, y))
-        gbs_tx.add(r.get(g, "tx_dbm", gp, float, radio.gbs_tx_dbm))
-    if len(gbs_tx) > 1:
-        raise r.fail("gbs[*].tx_dbm", sorted(gbs_tx), "all GBSs must share one transmit power")
-    if gbs_tx:
-        radio = _replace(radio, gbs_tx_dbm=gbs_tx.pop())
-
-    uav_t = r.table(tree, "uavs", "")
-    _Reader.check_keys(
-        uav_t,
-        {"count", "altitude_m", "tx_dbm", "speed_m_s", "altitude_band_m", "launch_xy_m"},
-        "uavs",
-        source,
-    )
-    n_uavs = r.count(uav_t, "count", "uavs")
-    altitude_m = r.positive(uav_t, "altitude_m", "uavs")
-    radio = _replace(radio, uav_tx_dbm=r.get(uav_t, "tx_dbm", "uavs", float, radio.uav_tx_dbm))
-    speed = r.positive(uav_t, "speed_m_s", "uavs")
-    band = r.get(uav_t, "altitude_band_m", "uavs", list, [altitude_m * 0.5, altitude_m * 1.5])
-    if (
-        len(band) != 2
-        or not all(isinstance(b, int | float) for b in band)
-        or not 0 < band[0] < altitude_m < band[1]
-    ):
-        raise r.fail(
-            "uavs.altitude_band_m", band, "must be [min, max] with 0 < min < uavs.altitude_m < max"
-        )
-    launch = r.get(uav_t, "launch_xy_m", "uavs", list)
-    if len(launch) != n_uavs:
-        raise r.fail("uavs.launch_xy_m", launch, f"must list {n_uavs} points (uavs.count)")
-    launch_xy = []
-    for k, pt in enumerate(launch):
-        fp = f"uavs.launch_xy_m[{k}]"
-        if not (
-            isinstance(pt, list)
-            and len(pt) == 2
-            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pt)
-        ):
-            raise r.fail(fp, pt, "must be [x_m, y_m]")
-        _check_inside(r, fp, (float(pt[0]), float(pt[1])), area)
-        launch_xy.append((float(pt[0]), float(pt[1])))
-
-    ue_t = r.table(tree, "ues", "")
-    _Reader.check_keys(ue_t, {"count", "speed_m_s", "groups"}, "ues", source)
-    n_ues = r.count(ue_t, "count", "ues")
-    ue_speed = r.positive(ue_t, "speed_m_s", "ues")
-    groups = _parse_groups(r, ue_t, n_ues, area, source)
-
-    plan_t = r.table(tree, "planning", "", required=False)
-    _Reader.check_keys(plan_t, {"grid_size"}, "planning", source)
-    grid_size = r.count(plan_t, "grid_size", "planning", minimum=1, default=10)
-    if grid_size * grid_size < n_uavs:
-        raise r.fail(
-            "planning.grid_size",
-            grid_size,
-            f"a {grid_size}×{grid_size} grid cannot place {n_uavs} UAVs (uavs.count)",
-        )
-
-    seeds_t = r.table(tree, "seeds", "")
-    _Reader.check_keys(seeds_t, {"ue_init", "walk", "fading"}, "seeds", source)
-    seeds = Seeds(*(r.count(seeds_t, k, "seeds", minimum=0) for k in ("ue_init", "walk", "fading")))
-
-    return Scenario(
-        name=name,
-        description=description,
-        path=path,
-        area=area,
-        origin=origin,
-        instants=instants,
-        instant_s=instant_s,
-        radio=radio,
-        fading=fading,
-        gbs_xy_m=np.array(gbs_xy, dtype=np.float64).reshape(-1, 2),
-        n_uavs=n_uavs,
-        uav_altitude_m=altitude_m,
-        uav_speed_m_s=speed,
-        uav_altitude_band_m=(float(band[0]), float(band[1])),
-        launch_xy_m=np.array(launch_xy, dtype=np.float64),
-        ue_speed_m_s=ue_speed,
-        ue_groups=groups,
-        grid_size=grid_size,
-        seeds=seeds,
-        content=tree,
-    )
+    """Validate a TOML tree and build the `Scenario` from its normalised content."""
+    return scenario_from_file(parse_scenario_file(tree, source), path)
 
 
-def _replace(radio: RadioConfig, **changes: Any) -> RadioConfig:
-    from dataclasses import replace
-
-    return replace(radio, **changes)
+def _rect(r: str | list[float], area: Rect) -> Rect:
+    return area if r == "area" else Rect(*r)  # type: ignore[misc]
 
 
-def _check_inside(r: _Reader, field_path: str, xy: tuple[float, float], area: Rect) -> None:
-    if not (area.x_min_m <= xy[0] <= area.x_max_m and area.y_min_m <= xy[1] <= area.y_max_m):
-        raise r.fail(
-            field_path,
-            list(xy),
-            f"outside the area [0, {area.x_max_m:g}] × [0, {area.y_max_m:g}] m",
-        )
-
-
-_CHANNEL_KEYS = {
-    "a2g",
-    "a2g_custom",
-    "carrier_hz",
-    "pl_max_db",
-    "noise_dbm_per_hz",
-    "bandwidth_hz",
-    "spectrum",
-    "fading",
-    "ground",
-    "ground_eta_db",
-    "ground_alpha",
-}
-
-
-def _parse_channel(r: _Reader, t: dict[str, Any], source: str) -> tuple[RadioConfig, str]:
-    _Reader.check_keys(t, _CHANNEL_KEYS, "channel", source)
-    a2g_name = r.get(t, "a2g", "channel", str, "paper")
-    if a2g_name == "custom":
-        c = r.table(t, "a2g_custom", "channel")
-        _Reader.check_keys(c, {"a", "b", "eta_los_db", "eta_nlos_db"}, "channel.a2g_custom", source)
-        a2g = A2GEnvironment(
-            *(
-                r.get(c, k, "channel.a2g_custom", float)
-                for k in ("a", "b", "eta_los_db", "eta_nlos_db")
-            )
-        )
-    elif a2g_name in A2G_ENVIRONMENTS:
-        a2g = A2G_ENVIRONMENTS[a2g_name]
+def scenario_from_file(f: ScenarioFile, path: Path | None = None) -> Scenario:
+    area = Rect(0.0, 0.0, f.area.width_m, f.area.height_m)
+    ch = f.channel
+    if ch.a2g == "custom":
+        c = ch.a2g_custom
+        assert c is not None  # _cross_checks
+        a2g = A2GEnvironment(c.a, c.b, c.eta_los_db, c.eta_nlos_db)
     else:
-        raise r.fail(
-            "channel.a2g",
-            a2g_name,
-            f"unknown A2G environment (known: {', '.join(A2G_ENVIRONMENTS)}, custom)",
-        )
-    ground_name = r.get(t, "ground", "channel", str, "paper")
-    if ground_name not in GROUND_PATH_LOSS_PRESETS:
-        raise r.fail(
-            "channel.ground",
-            ground_name,
-            f"unknown ground path-loss preset (known: {', '.join(GROUND_PATH_LOSS_PRESETS)})",
-        )
-    preset = GROUND_PATH_LOSS_PRESETS[ground_name]
-    ground = GroundPathLoss(
-        eta_db=r.get(t, "ground_eta_db", "channel", float, preset.eta_db),
-        alpha=r.positive(t, "ground_alpha", "channel", preset.alpha),
-    )
-    spectrum = r.get(t, "spectrum", "channel", str, "shared")
-    if spectrum not in ("shared", "split"):
-        raise r.fail("channel.spectrum", spectrum, "must be 'shared' or 'split'")
-    fading = r.get(t, "fading", "channel", str, "rayleigh")
-    if fading not in ("rayleigh", "none"):
-        raise r.fail("channel.fading", fading, "must be 'rayleigh' or 'none'")
+        a2g = A2G_ENVIRONMENTS[ch.a2g]
     radio = RadioConfig(
         a2g=a2g,
-        ground=ground,
-        carrier_hz=r.positive(t, "carrier_hz", "channel", 2e9),
-        pl_max_db=r.get(t, "pl_max_db", "channel", float, 103.0),
-        noise_dbm_per_hz=r.get(t, "noise_dbm_per_hz", "channel", float, -174.0),
-        bandwidth_hz=r.positive(t, "bandwidth_hz", "channel", 1e6),
-        spectrum=spectrum,  # type: ignore[arg-type]
+        ground=GroundPathLoss(eta_db=ch.ground_eta_db, alpha=ch.ground_alpha),
+        carrier_hz=ch.carrier_hz,
+        pl_max_db=ch.pl_max_db,
+        uav_tx_dbm=f.uavs.tx_dbm,
+        gbs_tx_dbm=f.gbs[0].tx_dbm if f.gbs else _RADIO.gbs_tx_dbm,
+        noise_dbm_per_hz=ch.noise_dbm_per_hz,
+        bandwidth_hz=ch.bandwidth_hz,
+        spectrum=ch.spectrum,
     )
-    return radio, fading
-
-
-def _parse_rect(r: _Reader, value: Any, field_path: str, area: Rect) -> Rect:
-    if not (
-        isinstance(value, list)
-        and len(value) == 4
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    ):
-        raise r.fail(field_path, value, "must be [x_min_m, y_min_m, x_max_m, y_max_m]")
-    rect = Rect(*(float(v) for v in value))
-    if rect.x_min_m >= rect.x_max_m or rect.y_min_m >= rect.y_max_m:
-        raise r.fail(field_path, value, "must have x_min < x_max and y_min < y_max")
-    if (
-        rect.x_min_m < area.x_min_m
-        or rect.y_min_m < area.y_min_m
-        or rect.x_max_m > area.x_max_m
-        or rect.y_max_m > area.y_max_m
-    ):
-        raise r.fail(
-            field_path, value, f"outside the area [0, {area.x_max_m:g}] × [0, {area.y_max_m:g}] m"
+    counts = _group_counts([g.share for g in f.ues.groups], f.ues.count)
+    groups = tuple(
+        UEGroup(
+            g.name,
+            n,
+            _rect(g.start, area),
+            tuple(
+                Leg(leg.until, leg.target if isinstance(leg.target, str) else Rect(*leg.target))
+                for leg in g.legs
+            ),
+            g.drift_probability,
         )
-    return rect
-
-
-def _parse_groups(
-    r: _Reader, ue_t: dict, n_ues: int, area: Rect, source: str
-) -> tuple[UEGroup, ...]:
-    raw = ue_t.get("groups")
-    if raw is None:
-        return (UEGroup("all", n_ues, area, (Leg(1.0, "free"),)),)
-    if not isinstance(raw, list) or not raw:
-        raise r.fail("ues.groups", raw, "must be a non-empty array of tables ([[ues.groups]])")
-    shares: list[float] = []
-    parsed: list[tuple[str, Rect, tuple[Leg, ...], float]] = []
-    for k, g in enumerate(raw):
-        gp = f"ues.groups[{k}]"
-        if not isinstance(g, dict):
-            raise r.fail(gp, g, "must be a table")
-        _Reader.check_keys(g, {"name", "share", "start", "legs", "drift_probability"}, gp, source)
-        gname = r.get(g, "name", gp, str)
-        share = r.get(g, "share", gp, float)
-        if not 0.0 < share <= 1.0:
-            raise r.fail(f"{gp}.share", share, "must be in (0, 1]")
-        start = g.get("start", "area")
-        start_rect = area if start == "area" else _parse_rect(r, start, f"{gp}.start", area)
-        drift = r.get(g, "drift_probability", gp, float, 0.9)
-        if not 0.0 <= drift <= 1.0:
-            raise r.fail(f"{gp}.drift_probability", drift, "must be in [0, 1]")
-        legs_raw = g.get("legs", [{"until": 1.0, "target": "free"}])
-        if not isinstance(legs_raw, list) or not legs_raw:
-            raise r.fail(f"{gp}.legs", legs_raw, "must be a non-empty array of tables")
-        legs: list[Leg] = []
-        previous = 0.0
-        for j, leg in enumerate(legs_raw):
-            lp = f"{gp}.legs[{j}]"
-            if not isinstance(leg, dict):
-                raise r.fail(lp, leg, "must be a table")
-            _Reader.check_keys(leg, {"until", "target"}, lp, source)
-            until = r.get(leg, "until", lp, float)
-            if not previous < until <= 1.0:
-                raise r.fail(
-                    f"{lp}.until",
-                    until,
-                    f"must increase along the legs and lie in ({previous:g}, 1]",
-                )
-            previous = until
-            target = leg.get("target", "free")
-            if target in ("free", "home"):
-                legs.append(Leg(until, target))
-            elif isinstance(target, list):
-                legs.append(Leg(until, _parse_rect(r, target, f"{lp}.target", area)))
-            else:
-                raise r.fail(
-                    f"{lp}.target",
-                    target,
-                    "must be 'free', 'home' or [x_min_m, y_min_m, x_max_m, y_max_m]",
-                )
-        shares.append(share)
-        parsed.append((gname, start_rect, tuple(legs), drift))
-    if abs(sum(shares) - 1.0) > 1e-9:
-        raise r.fail("ues.groups[*].share", shares, "shares must add up to 1")
-    counts = [round(s * n_ues) for s in shares]
-    counts[-1] = n_ues - sum(counts[:-1])  # rounding remainder goes to the last group
-    if min(counts) < 0:
-        raise r.fail("ues.groups[*].share", shares, f"cannot split {n_ues} UEs this way")
-    return tuple(
-        UEGroup(gname, c, start_rect, legs, drift)
-        for (gname, start_rect, legs, drift), c in zip(parsed, counts, strict=True)
+        for g, n in zip(f.ues.groups, counts, strict=True)
+    )
+    return Scenario(
+        name=f.name,
+        description=f.description,
+        path=path,
+        area=area,
+        origin=GeodeticOrigin(f.origin.latitude_deg, f.origin.longitude_deg, f.origin.altitude_m),
+        instants=f.time.instants,
+        instant_s=f.time.instant_s,
+        radio=radio,
+        fading=ch.fading,
+        gbs_xy_m=np.array([[g.x_m, g.y_m] for g in f.gbs], dtype=np.float64).reshape(-1, 2),
+        n_uavs=f.uavs.count,
+        uav_altitude_m=f.uavs.altitude_m,
+        uav_speed_m_s=f.uavs.speed_m_s,
+        uav_altitude_band_m=(f.uavs.altitude_band_m[0], f.uavs.altitude_band_m[1]),
+        launch_xy_m=np.array(f.uavs.launch_xy_m, dtype=np.float64).reshape(-1, 2),
+        ue_speed_m_s=f.ues.speed_m_s,
+        ue_groups=groups,
+        grid_size=f.planning.grid_size,
+        seeds=Seeds(f.seeds.ue_init, f.seeds.walk, f.seeds.fading),
+        content=f.content(),
     )
