@@ -26,6 +26,7 @@ from uavctl.mavlink.frames import HomePosition
 from uavctl.mavlink.signing import SigningConfig
 from uavctl.mavlink.telemetry import Flavour, VehicleState
 from uavctl.mavlink.tlog import TlogWriter
+from uavctl.mavlink.wire import mavlink2_connection
 
 DEFAULT_DIALECT = "ardupilotmega"  # superset of common: PX4 and ArduPilot messages both decode
 GCS_SYSTEM_ID = 255
@@ -161,13 +162,12 @@ class _Endpoint:
         signing_link_id: int,
         tlog: TlogWriter | None,
     ) -> None:
-        # pymavlink picks MAVLink 1 or 2 from this variable when the dialect is (re)loaded; we
-        # always speak 2 (signing, extensions), like PX4/ArduPilot SITL do.
-        os.environ["MAVLINK20"] = "1"
         self.url = url
         self.source_system = source_system
         try:
-            self._conn = mavutil.mavlink_connection(
+            # always MAVLink 2 (signing, extensions), like PX4/ArduPilot SITL; per connection,
+            # not through the process-wide MAVLINK20 variable (`uavctl.mavlink.wire`)
+            self._conn = mavlink2_connection(
                 url, source_system=source_system, source_component=source_component, dialect=dialect
             )
         except (OSError, ValueError) as exc:

@@ -5,7 +5,7 @@ planners decide on the mean channel, sum rates use the scenario's fading; `seed`
 the walk and the fading seed, as `uavctl eval --seed` does. The reference is the exhaustive
 planner when `uavctl.planners.exhaustive` exists and `use_exhaustive` is set, otherwise
 `GridSearchReference` (same grid and objective, iterated best response); reference traces are
-cached in `runs/cache/` per (scenario hash, seed, instants).
+cached in `uavctl.train.reference.default_cache_dir()` per (scenario hash, seed, instants).
 
     python -m uavctl.train.evaluate --scenario scenarios/paper.toml --seeds 1 2 3 \
         --planner dqn:policies/paper-dqn --planner dqn:policies/dqn-grid
@@ -26,9 +26,9 @@ from uavctl.evaluation import score_positions
 from uavctl.planners import make_planner, planner_label, planning_context
 from uavctl.scenario import Scenario, load_scenario
 from uavctl.train.reference import (
-    CACHE_DIR,
     ExhaustiveTrackingPlanner,
     GridSearchReference,
+    default_cache_dir,
     initial_positions,
 )
 
@@ -65,7 +65,9 @@ def exhaustive_subsample(scenario: Scenario, seed: int, instants: int, stride: i
     The exhaustive planner needs no history, so instants can be skipped; the ratio of a planner
     is then taken over the same subsample of its own full-horizon trace.
     """
-    cache = CACHE_DIR / f"exh_{scenario.content_hash[:16]}_s{seed}_T{instants}_k{stride}.json"
+    cache = (
+        default_cache_dir() / f"exh_{scenario.content_hash[:16]}_s{seed}_T{instants}_k{stride}.json"
+    )
     if cache.is_file():
         return np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
     context = planning_context(scenario)
@@ -86,7 +88,9 @@ def reference_trace(
 ) -> tuple[str, np.ndarray]:
     """(label, sum rate per instant) of the reference planner, cached on disk."""
     label = "exhaustive" if use_exhaustive else "gridsearch"
-    cache = CACHE_DIR / f"ref_{label}_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
+    cache = (
+        default_cache_dir() / f"ref_{label}_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
+    )
     if cache.is_file():
         return label, np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
     context = planning_context(scenario)

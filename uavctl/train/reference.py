@@ -3,14 +3,20 @@
 The paper starts every episode at the positions that are optimal at t = 0 (Section IV-A). The
 exhaustive planner (`uavctl.planners.exhaustive`) computes them; it is slow in pure numpy (~tens
 of seconds to minutes for the paper case), so the answer is cached per scenario content hash in
-this process and on disk (`runs/cache/initial_<hash>.json`), and stored in every bundle's
+this process and on disk (`<cache dir>/initial_<hash>.json`), and stored in every bundle's
 `policy.json` so that the runtime never recomputes it.
+
+The cache folder is explicit: a `cache_dir` argument, else `default_cache_dir()`, i.e.
+`$UAVCTL_CACHE_DIR`, else `$XDG_CACHE_HOME/uavctl`, else `~/.cache/uavctl` (never a folder
+relative to wherever the process happens to run).
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import os
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,7 +28,7 @@ from uavctl.netmodel.network import CandidateScorer, Network
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-CACHE_DIR = Path("runs/cache")
+CACHE_DIR_ENV = "UAVCTL_CACHE_DIR"
 _memo: dict[str, NDArray[np.float64]] = {}
 
 
@@ -48,12 +54,44 @@ def exhaustive_grid_optimum(
     return np.asarray(candidates_xy_m, dtype=np.float64)[best_cfg]
 
 
-def initial_positions(scenario: Scenario, use_disk_cache: bool = True) -> NDArray[np.float64]:
-    """(M, 2) UAV positions optimal at t = 0 for the scenario's UE start (cached)."""
+def default_cache_dir() -> Path:
+    """uavctl's cache folder: $UAVCTL_CACHE_DIR, else $XDG_CACHE_HOME/uavctl, else ~/.cache/uavctl.
+
+    Read at each call, so a process may point it elsewhere at any time. A relative
+    XDG_CACHE_HOME is ignored, as the XDG base-directory specification says.
+    """
+    explicit = os.environ.get(CACHE_DIR_ENV)
+    if explicit:
+        return Path(explicit).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "uavctl"
+
+
+def write_cache_json(path: Path, data: Any) -> None:
+    """Write a cache entry atomically (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def initial_positions(
+    scenario: Scenario, use_disk_cache: bool = True, cache_dir: str | Path | None = None
+) -> NDArray[np.float64]:
+    """(M, 2) UAV positions optimal at t = 0 for the scenario's UE start (cached).
+
+    `cache_dir`: where the on-disk cache lives (default `default_cache_dir()`).
+    """
     key = scenario.content_hash
     if key in _memo:
         return _memo[key].copy()
-    cache_file = CACHE_DIR / f"initial_{key[:16]}.json"
+    cache_file = Path(cache_dir or default_cache_dir()) / f"initial_{key[:16]}.json"
     if use_disk_cache and cache_file.is_file():
         data = json.loads(cache_file.read_text())
         if data.get("content_hash") == key:
@@ -73,10 +111,7 @@ def initial_positions(scenario: Scenario, use_disk_cache: bool = True) -> NDArra
         )
     _memo[key] = pos
     if use_disk_cache:
-        cache_file.parent.mkdir(parents=True, exist_ok=True)
-        cache_file.write_text(
-            json.dumps({"content_hash": key, "initial_uav_xy_m": pos.tolist()}, indent=1)
-        )
+        write_cache_json(cache_file, {"content_hash": key, "initial_uav_xy_m": pos.tolist()})
     return pos.copy()
 
 
