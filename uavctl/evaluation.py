@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
+from uavctl import plotting
+from uavctl.io import atomic_write_json, atomic_write_text
 from uavctl.netmodel.network import Network, evaluate, fading_gains
 from uavctl.planners import (
     initial_uav_positions,
@@ -227,8 +228,12 @@ def write_outputs(result: EvaluationResult, out_dir: str | Path) -> dict[str, Pa
     summary = summary_dict(result)
     atomic_write_json(paths["summary"], summary)
     atomic_write_text(paths["table"], table_markdown(summary))
-    plot_sum_rate(result, paths["sum_rate_png"])
-    plot_snapshot(result, paths["snapshot_png"])
+    plotting.plot_sum_rate(
+        [(t.label, t.sum_rate_bps) for t in result.traces],
+        paths["sum_rate_png"],
+        f"Sum rate per method — {result.scenario.name}",
+    )
+    plotting.plot_snapshot(result, paths["snapshot_png"])
     return paths
 
 
@@ -256,65 +261,3 @@ def table_markdown(summary: dict) -> str:
             f"{'' if worst is None else f'{worst:.3f}'} | {'' if paper is None else f'{paper:g}'} |"
         )
     return "\n".join(lines) + "\n"
-
-
-def plot_sum_rate(result: EvaluationResult, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    for trace in result.traces:
-        ax.plot(
-            trace.sum_rate_bps / 1e6,
-            label=f"{trace.label} ({trace.mean_sum_rate_bps / 1e6:.0f})",
-            linewidth=1.0,
-        )
-    ax.set_xlabel("instant")
-    ax.set_ylabel("sum rate (Mbit/s)")
-    ax.set_title(f"Sum rate per method — {result.scenario.name} (mean in legend)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)
-
-
-def plot_snapshot(result: EvaluationResult, path: Path, instant: int | None = None) -> None:
-    """UEs coloured by serving BS at one instant (default: mid-window), one panel per planner."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    s = result.scenario
-    k = result.instants // 2 if instant is None else instant
-    traces = [t for t in result.traces if t.transmits] or result.traces
-    n = len(traces)
-    cols = min(n, 3)
-    rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), dpi=110, squeeze=False)
-    cmap = plt.get_cmap("tab10")
-    n_uav = s.n_uavs
-    ue = result.trajectory[k]
-    for ax, trace in zip(axes.ravel(), traces, strict=False):
-        colour_idx = trace.serving_bs[k]
-        ax.scatter(ue[:, 0], ue[:, 1], c=[cmap(int(c) % 10) for c in colour_idx], s=6)
-        for j in range(n_uav):
-            x, y = trace.uav_xy_m[k, j]
-            ax.scatter([x], [y], marker="^", s=120, color=cmap(j % 10), edgecolors="black")
-        for g, (x, y) in enumerate(s.gbs_xy_m):
-            ax.scatter(
-                [x], [y], marker="s", s=120, color=cmap((n_uav + g) % 10), edgecolors="black"
-            )
-        ax.set_xlim(0, s.width_m)
-        ax.set_ylim(0, s.height_m)
-        ax.set_aspect("equal")
-        ax.set_title(f"{trace.label}: {trace.sum_rate_bps[k] / 1e6:.0f} Mbit/s", fontsize=9)
-    for ax in axes.ravel()[n:]:
-        ax.axis("off")
-    fig.suptitle(f"Association at instant {k} (▲ UAV, ■ GBS; colour = serving BS)", fontsize=10)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)

@@ -11,7 +11,8 @@ Layout of `runs/NAME/`::
     events.jsonl     link events (lost, returned, rejoined), take-off, stop; flushed per line
     traffic.tlog     every MAVLink message sent and received (`mavlogdump.py` reads it)
     summary.json     written at the end: completed or interrupted, means, setpoint rates
-    sum_rate.png, tracks.png   (`plot_run`)
+    sum_rate.png, tracks.png   (`uavctl.plotting.plot_run`)
+    animation.mp4 (or .gif)    `uavctl demo`; `uavctl.plotting.animation`
 
 A killed run leaves run.json, every completed row of instants.csv, events.jsonl and the tlog
 readable; `load_run` tolerates a missing summary.json and a half-written last CSV line.
@@ -33,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from uavctl.io import atomic_savefig, atomic_write_json
+from uavctl.io import atomic_write_json
 
 RUN_FORMAT_VERSION = 1
 RUN_JSON = "run.json"
@@ -46,7 +47,6 @@ TLOG = "traffic.tlog"
 SUMMARY_JSON = "summary.json"
 SUM_RATE_PNG = "sum_rate.png"
 TRACKS_PNG = "tracks.png"
-BPS_PER_GBPS = 1e9
 XYZ = ("x", "y", "z")
 
 
@@ -252,56 +252,6 @@ def load_run(path: str | Path) -> RunRecord:
             except json.JSONDecodeError:
                 break
     return RunRecord(root, run, rows, ue, summary, events)
-
-
-def plot_run(record: RunRecord, out_dir: str | Path | None = None) -> list[Path]:
-    """sum_rate.png (sum rate per instant) and tracks.png (reported tracks, setpoints, UEs)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir) if out_dir is not None else record.path
-    written: list[Path] = []
-    label = record.run.get("planner", {}).get("label", "planner")
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(record.instants, record.column("sum_rate_bps") / BPS_PER_GBPS, marker=".", label=label)
-    ax.set_xlabel("instant")
-    ax.set_ylabel("sum rate (Gbit/s), reported positions")
-    ax.set_title(f"{record.run.get('scenario', {}).get('name', '')}: flight in the loop")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    atomic_savefig(fig, out / SUM_RATE_PNG, dpi=110)
-    plt.close(fig)
-    written.append(out / SUM_RATE_PNG)
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    width_m = record.run.get("scenario", {}).get("width_m")
-    height_m = record.run.get("scenario", {}).get("height_m")
-    if record.ue_xy_m is not None and len(record.ue_xy_m):
-        last = record.ue_xy_m[-1]
-        ax.scatter(last[:, 0], last[:, 1], s=3, c="0.6", label="UEs (last instant)")
-    reported = record.positions()
-    commanded = record.positions("cmd")
-    for j in range(record.n_uavs):
-        (line,) = ax.plot(reported[:, j, 0], reported[:, j, 1], marker=".", label=f"UAV {j}")
-        ax.plot(commanded[:, j, 0], commanded[:, j, 1], "x", color=line.get_color(), alpha=0.6)
-    for k, gbs in enumerate(record.run.get("gbs_xy_m", [])):
-        ax.plot(gbs[0], gbs[1], "k^", label="GBS" if k == 0 else None)
-    if width_m and height_m:
-        ax.set_xlim(0, width_m)
-        ax.set_ylim(0, height_m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x = east (m)")
-    ax.set_ylabel("y = north (m)")
-    ax.set_title("reported tracks (·) and setpoints (×)")
-    ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    atomic_savefig(fig, out / TRACKS_PNG, dpi=110)
-    plt.close(fig)
-    written.append(out / TRACKS_PNG)
-    return written
 
 
 def as_csv_value(value: Any) -> Any:

@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from uavctl import plotting
 from uavctl.evaluation import EvaluationResult, PlannerTrace, run_planner, score_positions
-from uavctl.io import atomic_savefig, atomic_write_json
+from uavctl.io import atomic_write_json
 from uavctl.recording import (
     INSTANTS_CSV,
     RUN_FORMAT_VERSION,
@@ -49,7 +50,6 @@ REQUIRED_FILES = (RUN_JSON, SCENARIO_COPY, INSTANTS_CSV)
 TRACKS_DENSITY_PNG = "tracks_density.png"
 TRACKING_ERROR_PNG = "tracking_error.png"
 MS_PER_S = 1000.0
-DENSITY_BINS = 60
 
 
 class ReplayError(ValueError):
@@ -479,105 +479,12 @@ def write_replay_outputs(result: ReplayResult, out_dir: str | Path) -> dict[str,
         ]
     atomic_write_json(paths["summary"], summary)
     paths["tracks_density_png"] = out / TRACKS_DENSITY_PNG
-    plot_tracks_density(result, paths["tracks_density_png"])
+    plotting.plot_tracks_density(result.evaluation, paths["tracks_density_png"])
     if result.record is not None:
         paths["tracking_error_png"] = out / TRACKING_ERROR_PNG
-        plot_tracking_error(result.record, paths["tracking_error_png"])
+        plotting.plot_tracking_error(result.record, paths["tracking_error_png"])
     return paths
 
 
 def _finite_or_none(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
-
-
-def plot_tracks_density(result: ReplayResult, path: Path) -> None:
-    """UAV tracks (flown first, alternatives dashed) over a 2-D histogram of all UE positions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ev = result.evaluation
-    s = ev.scenario
-    fig, ax = plt.subplots(figsize=(6.5, 6), dpi=110)
-    ue = ev.trajectory.reshape(-1, 2)
-    hist = ax.hist2d(
-        ue[:, 0],
-        ue[:, 1],
-        bins=DENSITY_BINS,
-        range=[[0, s.width_m], [0, s.height_m]],
-        cmap="Greys",
-        cmin=1,
-    )
-    fig.colorbar(
-        hist[3], ax=ax, shrink=0.8, label=f"UEs per cell, summed over {ev.instants} instants"
-    )
-    cmap = plt.get_cmap("tab10")
-    for k, trace in enumerate(ev.traces[:4]):
-        style = "-" if k == 0 else "--"
-        for j in range(s.n_uavs):
-            xy = trace.uav_xy_m[:, j]
-            ax.plot(
-                xy[:, 0],
-                xy[:, 1],
-                style,
-                color=cmap(j % 10),
-                lw=1.6 if k == 0 else 0.8,
-                alpha=1.0 if k == 0 else 0.6,
-                label=f"{trace.label}" if j == 0 else None,
-            )
-            if k == 0:
-                ax.plot(xy[0, 0], xy[0, 1], "o", color=cmap(j % 10), ms=5)
-                ax.plot(xy[-1, 0], xy[-1, 1], "^", color=cmap(j % 10), ms=8, mec="black")
-    for g, (x, y) in enumerate(s.gbs_xy_m):
-        ax.plot(x, y, "ks", ms=8, label="GBS" if g == 0 else None)
-    ax.set_xlim(0, s.width_m)
-    ax.set_ylim(0, s.height_m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x = east (m)")
-    ax.set_ylabel("y = north (m)")
-    ax.set_title(
-        f"UAV tracks over the UE density — {s.name}\n(flown solid, alternatives dashed; "
-        "● start, ▲ end; colour = UAV)",
-        fontsize=9,
-    )
-    ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)
-
-
-def plot_tracking_error(record: RunRecord, path: Path) -> None:
-    """Per UAV: commanded vs reported x/y/z over the instants, and the 3-D tracking error."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    reported, commanded = record.positions(), record.positions("cmd")
-    t = record.instants
-    n = record.n_uavs
-    fig, axes = plt.subplots(n, 2, figsize=(10, 2.6 * n), dpi=110, squeeze=False, sharex=True)
-    for j in range(n):
-        ax = axes[j, 0]
-        for a, (axis, colour) in enumerate(zip("xyz", ("C0", "C1", "C2"), strict=True)):
-            ax.plot(t, reported[:, j, a], "-", color=colour, label=f"{axis} reported")
-            ax.plot(t, commanded[:, j, a], ":", color=colour, label=f"{axis} commanded")
-        ax.set_ylabel(f"UAV {j} (m)")
-        ax.grid(alpha=0.3)
-        if j == 0:
-            ax.legend(fontsize=7, ncol=3)
-        err = np.linalg.norm(reported[:, j] - commanded[:, j], axis=1)
-        ax = axes[j, 1]
-        ax.plot(t, err, ".-", color="C3")
-        ax.set_ylabel("tracking error (m)")
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("instant (reported at its end)")
-    axes[-1, 1].set_xlabel("instant (reported at its end)")
-    fig.suptitle(
-        "Commanded (dotted) vs reported (solid) x/y/z per UAV; right: 3-D distance between them",
-        fontsize=10,
-    )
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)

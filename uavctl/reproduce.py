@@ -24,15 +24,15 @@ from typing import Any
 
 import numpy as np
 
+from uavctl import plotting
 from uavctl.evaluation import (
     PAPER_PROCESSING_MS,
     EvaluationResult,
-    plot_snapshot,
     run_evaluation,
     summary_dict,
     write_outputs,
 )
-from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
+from uavctl.io import atomic_write_json, atomic_write_text
 from uavctl.planners import planner_label
 from uavctl.policy.bundle import TRAINING_SCALARS_FILE
 from uavctl.scenario import Scenario, load_scenario
@@ -229,7 +229,7 @@ def reproduce(config: ReproduceConfig) -> Reproduction:
         "fig4": out / FIG4,
         "fig5": out / FIG5,
     }
-    plot_snapshot(results[0], figures["fig3"])
+    plotting.plot_snapshot(results[0], figures["fig3"])
     plot_training_curves([(b, scalars.get(b)) for b in bundles], figures["fig4"])
     plot_sum_rate_mean(results, figures["fig5"])
     machine = machine_info()
@@ -325,75 +325,27 @@ def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def plot_training_curves(sources: Sequence[tuple[str, Path | None]], path: Path) -> None:
-    """Fig. 4: sum rate vs training episode, one panel per bundle (moving mean + greedy evals)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Fig. 4: one panel per bundle, from its training scalars CSV (None: not found)."""
     from uavctl.train.dqn import read_scalars
 
-    n = len(sources)
-    fig, axes = plt.subplots(1, n, figsize=(6 * n, 4), dpi=110, squeeze=False)
-    for ax, (bundle, scalars_csv) in zip(axes.ravel(), sources, strict=True):
-        name = Path(bundle).name
-        ax.set_title(f"{name}", fontsize=10)
-        ax.set_xlabel("training episode")
-        ax.set_ylabel("mean sum rate over the episode (Mbit/s)")
-        ax.grid(alpha=0.3)
-        if scalars_csv is None:
-            ax.text(
-                0.5,
-                0.5,
-                "no training scalars found\n(bundle ships no training_scalars.csv,\n"
-                "its runs/ directory is absent; use --train)",
-                ha="center",
-                va="center",
-                transform=ax.transAxes,
-            )
-            continue
-        scalars = read_scalars(scalars_csv)
-        ep = scalars.get("charts/episode_sum_rate_bps", [])
-        if ep:
-            x = np.array([e for e, _ in ep])
-            y = np.array([v for _, v in ep]) / 1e6
-            ax.plot(x, y, lw=0.5, alpha=0.35, label="training episode (ε-greedy)")
-            k = max(1, len(y) // 20)
-            ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
-        ev = scalars.get("charts/eval_sum_rate_bps", [])
-        if ev:
-            ax.plot(
-                [e for e, _ in ev], [v / 1e6 for _, v in ev], "o-", ms=3, label="greedy, eval walk"
-            )
-        ax.legend(fontsize=8)
-    fig.suptitle("Fig. 4 — training curves (paper: 50 000 episodes)", fontsize=10)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)
+    plotting.plot_training_curves(
+        [(Path(b).name, None if csv is None else read_scalars(csv)) for b, csv in sources],
+        path,
+        "Fig. 4 — training curves (paper: 50 000 episodes)",
+    )
 
 
 def plot_sum_rate_mean(results: Sequence[EvaluationResult], path: Path) -> None:
     """Fig. 5: sum rate vs instant per method, averaged over the seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    for i, trace in enumerate(results[0].traces):
-        rate = np.mean([r.traces[i].sum_rate_bps for r in results], axis=0) / 1e6
-        ax.plot(rate, label=f"{trace.label} ({rate.mean():.0f})", lw=1.0)
-    ax.set_xlabel("instant")
-    ax.set_ylabel("sum rate (Mbit/s)")
     seeds = "scenario seeds" if len(results) == 1 else f"mean of {len(results)} seeds"
-    ax.set_title(
-        f"Fig. 5 — sum rate per method, {results[0].scenario.name} ({seeds}; mean in legend)"
+    plotting.plot_sum_rate(
+        [
+            (trace.label, np.mean([r.traces[i].sum_rate_bps for r in results], axis=0))
+            for i, trace in enumerate(results[0].traces)
+        ],
+        path,
+        f"Fig. 5 — sum rate per method, {results[0].scenario.name} ({seeds})",
     )
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)
 
 
 def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path) -> str:

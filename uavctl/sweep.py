@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
+from uavctl.io import atomic_write_json, atomic_write_text
+from uavctl.plotting import plot_sweep
 
 BUNDLE = "bundle"
 EVAL_SUMMARY = "eval_summary.json"
@@ -367,32 +368,5 @@ def summarise(cfg: SweepConfig, out: Path, all_trials: list[Trial]) -> dict[str,
         ]
         atomic_write_json(out / "best.json", best)
     atomic_write_text(out / "table.md", "\n".join(md) + "\n")
-    plot(rows, refs, out / "sum_rate.png", cfg.name)
+    plot_sweep(rows, refs, out / "sum_rate.png", cfg.name)
     return {"trials": len(all_trials), "completed": len(records), "rows": rows, "best": best}
-
-
-def plot(rows: list[dict[str, Any]], refs: list[str], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(rows) + 2), 4.5), dpi=110)
-    if rows:
-        x = np.arange(len(rows))
-        ax.bar(x, [r["mean_bps"] / 1e6 for r in rows],
-               yerr=[r["std_bps"] / 1e6 for r in rows], capsize=3, label="DQN bundle")  # fmt: skip
-        for k, ref in enumerate(refs):
-            ax.scatter(x, [r[f"{ref}_bps"] / 1e6 for r in rows], marker="_^v"[k % 3], s=200,
-                       zorder=3, label=ref)  # fmt: skip
-        labels = [f"{r['setting_id'].split('~')[0]}\n{Path(r['scenario']).stem}" for r in rows]
-        ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=7)
-        lo = min([r["mean_bps"] for r in rows] + [r[f"{x}_bps"] for r in rows for x in refs])
-        ax.set_ylim(bottom=0.9 * lo / 1e6)
-    ax.set_ylabel("sum rate (Mbit/s)")
-    ax.set_title(f"Sweep {title}: sum rate per setting (mean ± std over seeds)")
-    ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)

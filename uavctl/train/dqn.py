@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from uavctl.plotting import plot_training_curve
+
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
     "paper": {},
@@ -596,7 +598,7 @@ def train(args: Args) -> TrainResult:
     if tb is not None:
         tb.close()
     plot_training_curve(
-        csv_path, run_dir / "training_curve.png", f"{scenario.name} / {args.preset}"
+        read_scalars(csv_path), run_dir / "training_curve.png", f"{scenario.name} / {args.preset}"
     )
     wall_s = wall_before + time.perf_counter() - t0
     return TrainResult(run_dir, checkpoint, last_eval, episode, wall_s, agent_steps)
@@ -616,43 +618,6 @@ def read_scalars(csv_path: Path) -> dict[str, list[tuple[int, float]]]:
         for row in csv.DictReader(f):
             out.setdefault(row["name"], []).append((int(row["episode"]), float(row["value"])))
     return out
-
-
-def plot_training_curve(csv_path: Path, png_path: Path, title: str) -> None:
-    """Sum rate vs training episode (the paper's Fig. 4), with a moving average and evals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    scalars = read_scalars(csv_path)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ep = scalars.get("charts/episode_sum_rate_bps", [])
-    if ep:
-        x = np.array([e for e, _ in ep])
-        y = np.array([v for _, v in ep]) / 1e6
-        ax.plot(x, y, lw=0.6, alpha=0.4, label="training episode (ε-greedy)")
-        k = max(1, len(y) // 20)
-        if len(y) >= k:
-            ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
-    ev = scalars.get("charts/eval_sum_rate_bps", [])
-    if ev:
-        ax.plot([e for e, _ in ev], [v / 1e6 for _, v in ev], "o-", ms=3, label="greedy, eval walk")
-    va = scalars.get("charts/val_sum_rate_bps", [])
-    if va:
-        ax.plot(
-            [e for e, _ in va], [v / 1e6 for _, v in va], "s-", ms=3, label="greedy, validation"
-        )
-    ax.set_xlabel("training episode")
-    ax.set_ylabel("mean sum rate over the episode (Mbit/s)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    tmp = png_path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(png_path)
 
 
 # --- command line ------------------------------------------------------------------------------
