@@ -149,7 +149,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from uavctl.controller import RunConfig, run_controller
-    from uavctl.recording import load_run, plot_run
+    from uavctl.plotting import plot_run
+    from uavctl.plotting.animation import AnimationError, animate_run
+    from uavctl.recording import load_run
+    from uavctl.replay import ReplayError
 
     planner = args.planner
     if planner is None:
@@ -179,6 +182,15 @@ def main(args: argparse.Namespace) -> int:
         )
         result = run_controller(config)
     plots = plot_run(load_run(out))
+    try:
+        video = animate_run(out)
+        plots.append(video.path)
+        print(
+            f"uavctl demo: animation of {video.frames} instants drawn in {video.render_s:.1f} s "
+            f"+ {video.encode_s:.1f} s set-up and encoding ({video.writer.split()[0]})"
+        )
+    except (AnimationError, ReplayError, FileExistsError) as exc:
+        print(f"uavctl demo: no animation: {exc}", file=sys.stderr)
     s = result.summary
     mean = s["mean_sum_rate_bps"]
     print(

@@ -51,6 +51,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="LOCAL_POSITION_NED + HOME_POSITION, or GLOBAL_POSITION_INT (default: %(default)s)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    video = parser.add_argument_group("animation")
+    video.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write OUT/animation.mp4 (GIF without ffmpeg): UEs coloured by serving BS, "
+        "reported tracks and setpoints, the sum rate beside them; one frame per instant",
+    )
+    video.add_argument(
+        "--animate-format",
+        choices=["auto", "mp4", "gif"],
+        default="auto",
+        help="auto = MP4 when ffmpeg is found (imageio-ffmpeg's or on PATH), else GIF "
+        "(default: %(default)s)",
+    )
+    video.add_argument(
+        "--animate-fps", type=float, default=5.0, help="instants per second (default: %(default)s)"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -87,6 +104,19 @@ def main(args: argparse.Namespace) -> int:
         return 2
     bar.close()
     paths = write_replay_outputs(result, args.out)
+    if args.animate:
+        from uavctl.plotting.animation import AnimationError, animate_replay
+
+        try:
+            video = animate_replay(result, args.out, args.animate_format, args.animate_fps)
+        except (AnimationError, FileExistsError, ValueError) as exc:
+            print(f"uavctl replay: animation not written: {exc}", file=sys.stderr)
+            return 2
+        paths["animation"] = video.path
+        print(
+            f"animation: {video.frames} frames at {video.fps:g} fps, drawn in "
+            f"{video.render_s:.1f} s + {video.encode_s:.1f} s set-up and encoding ({video.writer})"
+        )
     ev = result.evaluation
     print(f"scenario {ev.scenario.name} ({ev.scenario.content_hash[:12]}), {ev.instants} instants")
     for note in result.notes:
