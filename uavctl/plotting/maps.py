@@ -210,7 +210,7 @@ def plot_run_tracks(record: RunRecord, path: str | Path) -> None:
     scenario = record.run.get("scenario", {})
     gbs = record.run.get("gbs_xy_m", [])
     reported, commanded = record.positions(), record.positions("cmd")
-    with figure_to(path, (7.6, 6.0)) as (fig, ax):
+    with figure_to(path, (6.6, 7.2)) as (fig, ax):
         handles = []
         if record.ue_xy_m is not None and len(record.ue_xy_m):
             last = record.ue_xy_m[-1]
@@ -233,7 +233,7 @@ def plot_run_tracks(record: RunRecord, path: str | Path) -> None:
         ]
         _area_axes(ax, scenario.get("width_m"), scenario.get("height_m"))
         ax.set_title("reported tracks (·) and setpoints (×)")
-        fig.legend(handles=handles, loc="outside right center")
+        fig.legend(handles=handles, loc="outside lower center", ncol=4)
 
 
 def plot_run(record: RunRecord, out_dir: str | Path | None = None) -> list[Path]:
