@@ -11,6 +11,7 @@ import numpy as np
 from uavctl.plotting.style import BPS_PER_MBPS, SUM_RATE_LABEL, figure_to
 
 MARKERS_UP_TO_POINTS = 60  # short series (a demo run) get a marker per instant
+MOVING_MEAN_PARTS = 20  # the training curve's moving mean spans 1/20 of the episodes
 Scalars = Mapping[str, Sequence[tuple[int, float]]]  # `uavctl.train.dqn.read_scalars`
 
 
@@ -48,9 +49,12 @@ def draw_training_curve(ax: Any, scalars: Scalars) -> None:
     if ep:
         x = np.array([e for e, _ in ep])
         y = np.array([v for _, v in ep]) / BPS_PER_MBPS
-        ax.plot(x, y, lw=0.5, alpha=0.35, label="training episode (ε-greedy)")
-        k = max(1, len(y) // 20)
-        ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
+        k = len(y) // MOVING_MEAN_PARTS
+        if k > 1:  # faint per-episode line under its moving mean
+            ax.plot(x, y, lw=0.5, alpha=0.35, label="training episode (ε-greedy)")
+            ax.plot(x[k - 1 :], np.convolve(y, np.ones(k) / k, mode="valid"), label=f"mean of {k}")
+        else:  # too few episodes for a mean: each one shown
+            ax.plot(x, y, ".-", label="training episode (ε-greedy)")
     for name, fmt, label in (
         ("charts/eval_sum_rate_bps", "o-", "greedy, eval walk"),
         ("charts/val_sum_rate_bps", "s-", "greedy, validation"),
