@@ -10,6 +10,7 @@ written by Pillow (a matplotlib dependency).
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import subprocess
@@ -231,6 +232,7 @@ class _FrameDrawer:
         return np.ascontiguousarray(rgba[:, :, :3])
 
 
+@functools.cache
 def _encoders(ffmpeg: str) -> str:
     out = subprocess.run(
         [ffmpeg, "-hide_banner", "-encoders"], capture_output=True, text=True, timeout=30
@@ -246,8 +248,8 @@ def _write_mp4(
     cmd = [ffmpeg, "-hide_banner", "-loglevel", "error", "-y"]
     cmd += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-"]
     cmd += ["-an", "-c:v", codec, "-pix_fmt", "yuv420p", "-movflags", "+faststart"]
-    if codec == "mpeg4":
-        cmd += ["-q:v", "3"]
+    # veryfast: ~2× quicker than the default preset, the file a little larger (flat plots)
+    cmd += ["-preset", "veryfast"] if codec == "libx264" else ["-q:v", "3"]
     cmd += ["-f", "mp4", str(path)]
     # stderr to a file: a pipe nobody reads while frames are written could fill and block ffmpeg
     with tempfile.TemporaryFile() as err:
