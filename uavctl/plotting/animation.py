@@ -126,6 +126,7 @@ class _FrameDrawer:
 
     def __init__(self, data: FlightFrames) -> None:
         from matplotlib.lines import Line2D
+        from matplotlib.ticker import MaxNLocator
 
         self.data = data
         m = data.reported_xy_m.shape[1]
@@ -170,6 +171,7 @@ class _FrameDrawer:
         pad = max(0.05 * (hi - lo), 1.0)
         ax_rate.set_ylim(lo - pad, hi + pad)
         ax_rate.set_xlabel("instant")
+        ax_rate.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_rate.set_ylabel(SUM_RATE_LABEL)
         (self.rate_line,) = ax_rate.plot([], [], ".-", color="C0", ms=5)
         self.rate_now = ax_rate.axvline(x[0], color="0.5", lw=0.8)

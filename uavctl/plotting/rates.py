@@ -26,7 +26,10 @@ def draw_sum_rate(
         x = np.arange(len(rate)) if instants is None else instants
         marker = "." if len(rate) <= MARKERS_UP_TO_POINTS else None
         ax.plot(x, rate, marker=marker, ms=4, label=f"{label} ({np.nanmean(rate):.0f})")
+    from matplotlib.ticker import MaxNLocator
+
     ax.set_xlabel("instant")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(SUM_RATE_LABEL)
     ax.legend(title="method (mean Mbit/s)", title_fontsize=8)
 
