@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tests.test_plotting import assert_legend_outside_the_area, drawn
+from uavctl import plotting
 from uavctl.cli import main as cli_main
 from uavctl.plotting import animation
 from uavctl.plotting.animation import (
@@ -126,3 +128,12 @@ def test_without_ffmpeg_auto_falls_back_to_gif_and_mp4_is_refused(
     assert not list(tmp_path.glob(".animation*"))  # no temporary file left behind
     with Image.open(result.path) as gif:
         assert gif.n_frames == INSTANTS
+
+
+def test_the_runs_tracks_legend_hides_no_uav(
+    demo_run: tuple[Path, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    record = load_run(demo_run[0])
+    fig = drawn(monkeypatch, plotting.plot_run_tracks, record, tmp_path / "tracks.png")
+    labels = assert_legend_outside_the_area(fig, fig.axes[0])
+    assert [f"UAV {j}" for j in range(record.n_uavs)] == [x for x in labels if x.startswith("UAV")]

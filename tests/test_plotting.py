@@ -92,8 +92,8 @@ def evaluation() -> Any:
     return run_evaluation(scenario, ["fixed", "kmeans"], instants=6, progress=False)
 
 
-def _capture(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
-    """Keep every figure saved (they are still written)."""
+def drawn(monkeypatch: pytest.MonkeyPatch, plot: Any, *args: Any) -> Any:
+    """Call `plot(*args)` and return the figure it saved (it is still written)."""
     figures: list[Any] = []
     real = style.atomic_savefig
 
@@ -102,26 +102,30 @@ def _capture(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
         real(fig, path, **kw)
 
     monkeypatch.setattr(style, "atomic_savefig", keep)
-    return figures
+    plot(*args)
+    (fig,) = figures
+    return fig
 
 
-def _overlaps(a: Any, b: Any) -> bool:
-    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+def assert_legend_outside_the_area(fig: Any, area: Any) -> list[str]:
+    """The figure's one legend does not overlap the map axes; returns its labels."""
+    renderer = fig.canvas.get_renderer()
+    (legend,) = fig.legends
+    a, b = legend.get_window_extent(renderer), area.get_window_extent(renderer)
+    assert a.x1 <= b.x0 or b.x1 <= a.x0 or a.y1 <= b.y0 or b.y1 <= a.y0, (a, b)
+    return [t.get_text() for t in legend.get_texts()]
 
 
 def test_fig3_snapshot_has_axis_units_and_a_legend_of_every_base_station(
     evaluation: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    figures = _capture(monkeypatch)
-    plotting.plot_snapshot(evaluation, tmp_path / "fig3.png")
-    (fig,) = figures
+    fig = drawn(monkeypatch, plotting.plot_snapshot, evaluation, tmp_path / "fig3.png")
     panels = [ax for ax in fig.axes if ax.get_visible() and ax.axison]
     assert len(panels) == 2  # fixed, kmeans
     for ax in panels:
         assert ax.get_xlabel() == X_EAST_LABEL and ax.get_ylabel() == Y_NORTH_LABEL
-    (legend,) = fig.legends
     n_uavs = evaluation.scenario.n_uavs
-    assert [t.get_text() for t in legend.get_texts()] == [
+    assert assert_legend_outside_the_area(fig, panels[-1]) == [
         *(f"UAV {j}" for j in range(n_uavs)),
         "GBS",
     ]
@@ -132,14 +136,10 @@ def test_tracks_legends_hide_no_uav(
     evaluation: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The legend lies outside the area (it used to sit in the upper right, over a UAV)."""
-    figures = _capture(monkeypatch)
-    plotting.plot_tracks_density(evaluation, tmp_path / "tracks_density.png")
-    (fig,) = figures
+    png = tmp_path / "tracks_density.png"
+    fig = drawn(monkeypatch, plotting.plot_tracks_density, evaluation, png)
     area = fig.axes[0]
-    renderer = fig.canvas.get_renderer()
-    (legend,) = fig.legends
-    assert not _overlaps(legend.get_window_extent(renderer), area.get_window_extent(renderer))
-    labels = [t.get_text() for t in legend.get_texts()]
+    labels = assert_legend_outside_the_area(fig, area)
     assert {"fixed", "kmeans"} <= set(labels)
     assert {f"UAV {j}" for j in range(evaluation.scenario.n_uavs)} <= set(labels)
     assert (area.get_xlabel(), area.get_ylabel()) == (X_EAST_LABEL, Y_NORTH_LABEL)
