@@ -189,7 +189,7 @@ def main(args: argparse.Namespace) -> int:
             f"uavctl demo: animation of {video.frames} instants drawn in {video.render_s:.1f} s "
             f"+ {video.encode_s:.1f} s set-up and encoding ({video.writer.split()[0]})"
         )
-    except (AnimationError, ReplayError, FileExistsError) as exc:
+    except (AnimationError, ReplayError, OSError) as exc:  # the flight itself is kept
         print(f"uavctl demo: no animation: {exc}", file=sys.stderr)
     s = result.summary
     mean = s["mean_sum_rate_bps"]

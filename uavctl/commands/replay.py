@@ -109,7 +109,7 @@ def main(args: argparse.Namespace) -> int:
 
         try:
             video = animate_replay(result, args.out, args.animate_format, args.animate_fps)
-        except (AnimationError, FileExistsError, ValueError) as exc:
+        except (AnimationError, OSError, ValueError) as exc:
             print(f"uavctl replay: animation not written: {exc}", file=sys.stderr)
             return 2
         paths["animation"] = video.path

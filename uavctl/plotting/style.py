@@ -21,7 +21,7 @@ X_EAST_LABEL = "x = east (m)"
 Y_NORTH_LABEL = "y = north (m)"
 DPI = 110
 # Applied (rc_context) while a figure is built and saved: nothing leaks into the caller's rcParams.
-STYLE: dict[str, Any] = {
+STYLE: dict[Any, Any] = {  # keys: matplotlib rcParams names
     "figure.dpi": DPI,
     "savefig.dpi": "figure",
     "figure.constrained_layout.use": True,
