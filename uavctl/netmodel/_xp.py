@@ -17,7 +17,8 @@ import numpy as np
 
 
 class NumpyNamespace:
-    """numpy behind the names the formulas use."""
+    """numpy behind the names the formulas use (numpy's own functions where the call matches:
+    `sum(x, axis=…)`, `concat(arrays, axis=…)`, …, so the numpy path adds no Python layer)."""
 
     name = "numpy"
     inf = np.inf
@@ -32,6 +33,12 @@ class NumpyNamespace:
     maximum = staticmethod(np.maximum)
     isfinite = staticmethod(np.isfinite)
     power = staticmethod(np.power)
+    concat = staticmethod(np.concatenate)
+    broadcast_to = staticmethod(np.broadcast_to)
+    take_along_axis = staticmethod(np.take_along_axis)
+    argmin = staticmethod(np.argmin)
+    min = staticmethod(np.min)
+    sum = staticmethod(np.sum)
 
     @staticmethod
     def asarray(x: Any, dtype: Any = None, device: Any = None) -> np.ndarray:
@@ -40,30 +47,6 @@ class NumpyNamespace:
     @staticmethod
     def asarray_like(x: Any, ref: Any) -> np.ndarray:
         return np.asarray(x, dtype=np.float64)
-
-    @staticmethod
-    def sum(x: Any, axis: int) -> Any:
-        return np.sum(x, axis=axis)
-
-    @staticmethod
-    def min(x: Any, axis: int) -> Any:
-        return np.min(x, axis=axis)
-
-    @staticmethod
-    def argmin(x: Any, axis: int) -> Any:
-        return np.argmin(x, axis=axis)
-
-    @staticmethod
-    def take_along_axis(x: Any, idx: Any, axis: int) -> Any:
-        return np.take_along_axis(x, idx, axis=axis)
-
-    @staticmethod
-    def concat(arrays: list[Any], axis: int) -> Any:
-        return np.concatenate(arrays, axis=axis)
-
-    @staticmethod
-    def broadcast_to(x: Any, shape: tuple[int, ...]) -> Any:
-        return np.broadcast_to(x, shape)
 
     @staticmethod
     def full_like(x: Any, value: float) -> Any:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,13 +58,31 @@ def resolve_environment(env: str | A2GEnvironment) -> A2GEnvironment:
         raise ValueError(f"unknown A2G environment {env!r}; known: {known}") from None
 
 
+# The formulas on arrays of the namespace `xp` (no conversion); the public functions convert.
+def _fspl_db(d: Any, carrier_hz: float, xp: Namespace) -> Any:
+    return 20.0 * xp.log10(4.0 * np.pi * carrier_hz * d / SPEED_OF_LIGHT_M_S)
+
+
+def _elevation_deg(h: Any, r: Any, xp: Namespace) -> Any:
+    return xp.rad2deg(xp.atan2(h, r))
+
+
+def _p_los(e: A2GEnvironment, h: Any, r: Any, xp: Namespace) -> Any:
+    return 1.0 / (1.0 + e.a * xp.exp(-e.b * (_elevation_deg(h, r, xp) - e.a)))
+
+
+def _height_and_horizontal(height_m: Any, horizontal_m: Any, xp: Namespace) -> tuple[Any, Any]:
+    r = xp.asarray(horizontal_m)
+    h = xp.asarray_like(height_m, r) if isinstance(height_m, int | float) else xp.asarray(height_m)
+    return h, r
+
+
 def free_space_path_loss_db(
     distance_m: ArrayLike, carrier_hz: float = 2e9, *, xp: Namespace | None = None
 ) -> NDArray[np.float64]:
     """FSPL = 20·log10(4π·f·d / c)."""
     xp = xp or namespace_of(distance_m)
-    d = xp.asarray(distance_m)
-    return 20.0 * xp.log10(4.0 * np.pi * carrier_hz * d / SPEED_OF_LIGHT_M_S)
+    return _fspl_db(xp.asarray(distance_m), carrier_hz, xp)
 
 
 def elevation_deg(
@@ -71,9 +90,7 @@ def elevation_deg(
 ) -> NDArray[np.float64]:
     """Elevation angle seen from the ground, degrees (90° straight below the UAV)."""
     xp = xp or namespace_of(height_m, horizontal_m)
-    r = xp.asarray(horizontal_m)
-    h = xp.asarray_like(height_m, r) if _scalar(height_m) else xp.asarray(height_m)
-    return xp.rad2deg(xp.atan2(h, r))
+    return _elevation_deg(*_height_and_horizontal(height_m, horizontal_m, xp), xp)
 
 
 def los_probability(
@@ -84,10 +101,9 @@ def los_probability(
     xp: Namespace | None = None,
 ) -> NDArray[np.float64]:
     """Probability of line of sight between a UAV at `height_m` and a UE `horizontal_m` away."""
-    e = resolve_environment(env)
-    theta_deg = elevation_deg(height_m, horizontal_m, xp=xp)
     xp = xp or namespace_of(height_m, horizontal_m)
-    return 1.0 / (1.0 + e.a * xp.exp(-e.b * (theta_deg - e.a)))
+    h, r = _height_and_horizontal(height_m, horizontal_m, xp)
+    return _p_los(resolve_environment(env), h, r, xp)
 
 
 def a2g_path_loss_db(
@@ -101,22 +117,17 @@ def a2g_path_loss_db(
     """Mean air-to-ground path loss, dB: FSPL(d) + P_LoS·η_LoS + (1 − P_LoS)·η_NLoS."""
     e = resolve_environment(env)
     xp = xp or namespace_of(height_m, horizontal_m)
-    r = xp.asarray(horizontal_m)
-    h = xp.asarray_like(height_m, r) if _scalar(height_m) else xp.asarray(height_m)
-    p_los = los_probability(h, r, e, xp=xp)
+    h, r = _height_and_horizontal(height_m, horizontal_m, xp)
+    p_los = _p_los(e, h, r, xp)
     distance_m = xp.sqrt(h * h + r * r)
     excess_db = p_los * e.eta_los_db + (1.0 - p_los) * e.eta_nlos_db
-    return free_space_path_loss_db(distance_m, carrier_hz, xp=xp) + excess_db
+    return _fspl_db(distance_m, carrier_hz, xp) + excess_db
 
 
 def dbm_to_mw(power_dbm: ArrayLike, *, xp: Namespace | None = None) -> NDArray[np.float64]:
     """10^(P/10): dBm → mW."""
     xp = xp or namespace_of(power_dbm)
     return xp.power(10.0, xp.asarray(power_dbm) / 10.0)
-
-
-def _scalar(x: object) -> bool:
-    return isinstance(x, int | float)
 
 
 def _coverage_function(theta_rad: float, env: A2GEnvironment) -> float:

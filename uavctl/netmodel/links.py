@@ -35,8 +35,11 @@ Array = Any  # a numpy array or a torch tensor, per `xp`
 
 def horizontal_distance_m(ue_xy_m: Array, bs_xy_m: Array, xp: Namespace = NUMPY) -> Array:
     """(…, U, 2) UEs and (…, B, 2) base stations → (…, U, B) horizontal distances."""
-    diff = ue_xy_m[..., :, None, :] - bs_xy_m[..., None, :, :]
-    return xp.sqrt(xp.sum(diff * diff, axis=-1))
+    # per coordinate: the same sums as reducing (…, U, B, 2) over its last axis, bit for bit,
+    # without the slow reduction over an axis of two
+    dx = ue_xy_m[..., :, None, 0] - bs_xy_m[..., None, :, 0]
+    dy = ue_xy_m[..., :, None, 1] - bs_xy_m[..., None, :, 1]
+    return xp.sqrt(dx * dx + dy * dy)
 
 
 def split_uav_positions(

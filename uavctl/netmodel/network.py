@@ -18,6 +18,7 @@ the torch path, the compiled kernels' inputs and the training environment.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -51,7 +52,7 @@ class RadioConfig:
     bandwidth_hz: float = 1e6
     spectrum: Spectrum = "shared"
 
-    @property
+    @cached_property  # a frozen dataclass: computed once per radio (it is in every SINR)
     def noise_mw(self) -> float:
         """σ² = N0 + 10·log10(B), in mW."""
         return float(dbm_to_mw(self.noise_dbm_per_hz + 10.0 * np.log10(self.bandwidth_hz)))
