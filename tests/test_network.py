@@ -147,6 +147,18 @@ def test_link_tables_move_one_uav_equals_a_rebuild():
         assert links.sum_rate_bps()[e] == pytest.approx(sum_rate(NET, ues[e], moved[e]), rel=1e-12)
 
 
+def test_faded_link_tables_keep_their_gains_when_a_uav_moves():
+    h = fading_gains(4, 1, len(UES), 5)
+    links = LinkTables.build(NET, UES, UAVS).faded(h)
+    links.move_uav(3, np.array([2000.0, 2100.0]))
+    moved = UAVS.copy()
+    moved[3] = [2000.0, 2100.0]
+    _tables_equal(links, LinkTables.build(NET, UES, moved).faded(h))
+    assert float(links.sum_rate_bps()) == pytest.approx(sum_rate(NET, UES, moved, h), rel=1e-12)
+    with pytest.raises(ValueError, match="faded already"):
+        links.faded(h)
+
+
 def test_link_tables_move_with_a_reported_height_and_new_ues():
     links = LinkTables.build(NET, UES, UAVS)
     links.move_uav(1, np.array([1300.0, 3800.0, 150.0]))

@@ -148,6 +148,7 @@ class LinkTables:
         self.gbs_dist_m = gbs_dist_m
         self.gbs_rx_mw = gbs_rx_mw
         self._own_positions = False  # uav_xy_m may be the caller's array until the first move
+        self.fading: Array | None = None  # (U, M+G) power gains applied by `faded`, if any
 
     @classmethod
     def build(
@@ -194,6 +195,8 @@ class LinkTables:
         pos = xp.asarray(pos_m, dtype=self.uav_dist_m.dtype, device=_device(self.uav_dist_m))
         xy, h = split_uav_positions(pos[..., None, :], self.network.uav_height_m, xp)
         dist, rx, ok = uav_links(self.network.radio, self.ue_xy_m, xy, h, xp)
+        if self.fading is not None:  # the link keeps its small-scale gain
+            rx = rx * self.fading[:, j : j + 1]
         if not self._own_positions:  # write into copies, never into the caller's positions
             self.uav_xy_m, self.uav_height_m = xp.copy(self.uav_xy_m), xp.copy(self.uav_height_m)
             self._own_positions = True
@@ -204,7 +207,10 @@ class LinkTables:
         self.uav_eligible[..., j] = ok[..., 0]
 
     def set_ues(self, ue_xy_m: Array) -> None:
-        """The UEs moved to (…, U, 2): recompute every table for the same UAVs."""
+        """The UEs moved to (…, U, 2): recompute every table for the same UAVs.
+
+        Small-scale gains belong to the old links: the new tables are on the mean channel.
+        """
         xp = self.xp
         ue = xp.asarray(ue_xy_m, dtype=self.uav_dist_m.dtype, device=_device(self.uav_dist_m))
         self.ue_xy_m = ue
@@ -212,19 +218,27 @@ class LinkTables:
             self.network.radio, ue, self.uav_xy_m, self.uav_height_m, xp
         )
         self.gbs_dist_m, self.gbs_rx_mw = ground_tables(self.network, ue, xp=xp)
+        self.fading = None
 
     def faded(self, fading: Array | None) -> LinkTables:
-        """New tables with small-scale power gains h (U, M+G), UAVs then GBSs (None: as is)."""
+        """New tables with small-scale power gains h (U, M+G), UAVs then GBSs (None: as is).
+
+        The new tables share the positions and distances with these (moves copy them first).
+        """
         if fading is None:
             return self
         xp = self.xp
         h = xp.asarray(fading, dtype=self.uav_rx_mw.dtype, device=_device(self.uav_rx_mw))
+        if self.fading is not None:
+            raise ValueError("these link tables are faded already")
         m = self.n_uavs
-        return LinkTables(
+        out = LinkTables(
             self.network, self.ue_xy_m, self.uav_xy_m, self.uav_height_m,
             self.uav_dist_m, self.uav_rx_mw * h[:, :m], self.uav_eligible,
             self.gbs_dist_m, self.gbs_rx_mw * h[:, m:], xp=xp,
         )  # fmt: skip
+        out.fading = h  # a later `move_uav` on the new tables keeps the gains
+        return out
 
     def association_sinr(self) -> tuple[Array, Array]:
         """Serving BS (…, U) (UAVs then GBSs, −1 unserved) and linear SINR (…, U)."""
