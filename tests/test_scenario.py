@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from uavctl.scenario import ScenarioError, load_scenario, parse_scenario
+from uavctl.scenario import ScenarioError, describe_schema, load_scenario, parse_scenario
 
 SHIPPED = sorted(Path("scenarios").glob("*.toml"))
 BASE = tomllib.loads(Path("scenarios/small.toml").read_text())
@@ -199,3 +199,25 @@ def test_allowed_keys_in_errors_come_from_the_schema():
     for key in ("altitude_band_m", "altitude_m", "count", "launch_xy_m", "speed_m_s", "tx_dbm"):
         assert key in str(info.value)
     assert str(info.value).startswith("scen.toml: uavs.colour: unknown key")
+
+
+def test_schema_description_lists_every_field_the_parser_accepts():
+    rows = {path: (kind, default) for path, kind, default, _ in describe_schema()}
+    assert rows["area.width_m"] == ("float", "required")
+    assert rows["planning.grid_size"] == ("int", "10")
+    assert rows["channel.ground_alpha"][1] == "derived"
+    assert "ues.groups[*].legs[*].until" in rows and "gbs[*].tx_dbm" in rows
+    # every leaf of the shipped paper scenario is a described field
+    tree = tomllib.loads(Path("scenarios/paper.toml").read_text())
+
+    def leaves(node, prefix=""):
+        for k, v in node.items():
+            if isinstance(v, dict):
+                yield from leaves(v, f"{prefix}{k}.")
+            elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+                for x in v:
+                    yield from leaves(x, f"{prefix}{k}[*].")
+            else:
+                yield f"{prefix}{k}"
+
+    assert set(leaves(tree)) <= set(rows)

@@ -71,14 +71,25 @@ def rule(
     checks: tuple[Check, ...] = (),
     read: Reader | None = None,
     default_from: Callable[[dict[str, Any]], Any] | None = None,
+    non_empty: bool = False,
+    toml: str = "",
     doc: str = "",
 ) -> dict[str, Any]:
-    """A schema field's rules, as `dataclasses.field` metadata: checks, reader, description.
+    """A schema field's rules, as `dataclasses.field` metadata.
 
-    `default_from(earlier)`: the default, computed from the fields read before it in the table
-    (such a field still declares a placeholder default of its type).
+    `checks` and `read` as above; `default_from(earlier)`: the default, computed from the fields
+    read before it in the table (such a field still declares a placeholder default of its type);
+    `non_empty`: an array that must not be empty; `toml`: the TOML spelling named in errors
+    (`[[gbs]]`); `doc`: what the field means, with units.
     """
-    return {"checks": checks, "read": read, "default_from": default_from, "doc": doc}
+    return {
+        "checks": checks,
+        "read": read,
+        "default_from": default_from,
+        "non_empty": non_empty,
+        "toml": toml,
+        "doc": doc,
+    }
 
 
 def positive(value: float, _: dict[str, Any]) -> str | None:
@@ -271,7 +282,10 @@ class UeGroupSpec:
     name: str
     share: float = field(metadata=rule(checks=(within(0.0, 1.0, True, False, "(0, 1]"),)))
     start: str | list[float] = field(default="area", metadata=rule(read=read_start))
-    legs: tuple[LegSpec, ...] = field(default_factory=lambda: (LegSpec(until=1.0, target="free"),))
+    legs: tuple[LegSpec, ...] = field(
+        default_factory=lambda: (LegSpec(until=1.0, target="free"),),
+        metadata=rule(non_empty=True, doc="the schedule, in order"),
+    )
     drift_probability: float = field(
         default=0.9, metadata=rule(checks=(within(0.0, 1.0, False, False, "[0, 1]"),))
     )
@@ -282,7 +296,8 @@ class UeSpec:
     count: int = field(metadata=rule(checks=(at_least(1),)))
     speed_m_s: float = field(metadata=rule(checks=(positive,)))
     groups: tuple[UeGroupSpec, ...] = field(
-        default_factory=lambda: (UeGroupSpec(name="all", share=1.0),)
+        default_factory=lambda: (UeGroupSpec(name="all", share=1.0),),
+        metadata=rule(non_empty=True, toml="[[ues.groups]]", doc="default: one free-walking group"),
     )
 
 
@@ -314,7 +329,9 @@ class ScenarioFile:
     origin: OriginSpec
     time: TimeSpec
     channel: ChannelSpec
-    gbs: tuple[GbsSpec, ...] = field(default_factory=tuple)
+    gbs: tuple[GbsSpec, ...] = field(
+        default_factory=tuple, metadata=rule(toml="[[gbs]]", doc="ground base stations")
+    )
     uavs: UavSpec
     ues: UeSpec
     planning: PlanningSpec = field(default_factory=PlanningSpec)
@@ -323,11 +340,6 @@ class ScenarioFile:
     def content(self) -> dict[str, Any]:
         """Plain JSON-able form (what the hash is of)."""
         return _plain(dataclasses.asdict(self))
-
-
-# the array-of-tables messages name the TOML syntax for that array
-_ARRAY_HINTS = {"gbs": "[[gbs]]", "ues.groups": "[[ues.groups]]"}
-_NON_EMPTY = {"ues.groups", "ues.groups[*].legs"}
 
 
 def _plain(value: Any) -> Any:
@@ -395,13 +407,10 @@ class _Walker:
             return self.table(table_cls, raw, full)
         array_cls = _array_class(kind)
         if array_cls is not None:
-            generic = _generic_path(full)
-            hint = _ARRAY_HINTS.get(generic)
-            if not isinstance(raw, list) or (generic in _NON_EMPTY and not raw):
-                empty = "a non-empty " if generic in _NON_EMPTY else "an "
-                raise self.fail(
-                    full, raw, f"must be {empty}array of tables" + (f" ({hint})" if hint else "")
-                )
+            non_empty, hint = meta.get("non_empty", False), meta.get("toml", "")
+            if not isinstance(raw, list) or (non_empty and not raw):
+                what = "a non-empty array of tables" if non_empty else "an array of tables"
+                raise self.fail(full, raw, f"must be {what}" + (f" ({hint})" if hint else ""))
             items = []
             for k, item in enumerate(raw):
                 if not isinstance(item, dict):
@@ -446,13 +455,6 @@ def _array_class(kind: Any) -> type | None:
         if len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
             return args[0]
     return None
-
-
-def _generic_path(full: str) -> str:
-    """`ues.groups[2].legs` → `ues.groups[*].legs` (for the per-array messages)."""
-    import re
-
-    return re.sub(r"\[\d+\](?=.)", "[*]", full)
 
 
 # --- rules that relate fields ---------------------------------------------------------------
@@ -532,6 +534,33 @@ def _group_counts(shares: list[float], n_ues: int) -> list[int]:
     counts = [round(s * n_ues) for s in shares]
     counts[-1] = n_ues - sum(counts[:-1])  # rounding remainder goes to the last group
     return counts
+
+
+def describe_schema(cls: type = ScenarioFile, prefix: str = "") -> list[tuple[str, str, str, str]]:
+    """(field path, type, default, description) of every field, from the schema itself."""
+    rows: list[tuple[str, str, str, str]] = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}{f.name}"
+        kind = hints[f.name]
+        sub = _table_class(kind) or _array_class(kind)
+        if f.metadata.get("default_from") is not None:
+            default = "derived"
+        elif f.default is not MISSING:
+            default = repr(f.default)
+        elif f.default_factory is not MISSING:
+            default = "see below" if sub else repr(f.default_factory())
+        else:
+            default = "required"
+        type_name = (
+            kind.__name__
+            if isinstance(kind, type)
+            else str(kind).replace("typing.", "").replace(f"{__name__}.", "")
+        )
+        rows.append((path, type_name, default, f.metadata.get("doc", "")))
+        if sub is not None:
+            rows += describe_schema(sub, f"{path}[*]." if _array_class(kind) else f"{path}.")
+    return rows
 
 
 def parse_scenario_file(tree: dict[str, Any], source: str = "<scenario>") -> ScenarioFile:
