@@ -16,6 +16,9 @@ command is held, and the velocity integrators advance by the outer loop's dt
 (``OUTER_LOOP_DIVIDER * dt``). The yaw-rate command, the attitude and body-rate loops and the
 motor mixing run on every call (120 Hz). ``reset()`` makes the next call an outer-loop update.
 
+Size: ~530 lines, over the project's ~500 on purpose: the cascade and the phases that drive it are
+one idea, and ``compute`` is written out inline (the simulator's hot path, see bench/flight_sim.py).
+
 Frames: positions and velocities are NED in the vehicle's home frame (metres, m/s); attitude is
 roll/pitch/yaw in radians; body rates are p/q/r in rad/s. Motor order is the F450's engine order:
 front-right, aft-left, front-left, aft-right.

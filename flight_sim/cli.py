@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from flight_sim.modes import Flavour
+from flight_sim.flavours import Flavour
 
 
 def _numbers(option: str, text: str, count: int, names: str) -> tuple[float, ...]:
@@ -145,7 +145,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add(
         "--gcs-port",
         type=_bounded("--gcs-port", int, 1, 65535),
-        help="also stream every vehicle to this port (e.g. 14550 for a ground station)",
+        help="also stream every vehicle to this port, for a ground station watching or flying "
+        "alongside the controller (e.g. 14550: QGroundControl, MAVProxy udpin)",
+    )
+    add(
+        "--gcs-port-per-vehicle",
+        action="store_true",
+        help="with --gcs-port P: vehicle k streams to P+k-1 instead (one ground-station link per "
+        "vehicle, e.g. one MAVProxy each)",
     )
     add(
         "--fence-origin",
@@ -173,15 +180,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     add(
         "--offboard-timeout-s",
-        type=_bounded("--offboard-timeout-s", float, 0.1, 60.0),
-        default=1.0,
-        help="sim seconds without setpoints before OFFBOARD falls back to hold",
+        type=_bounded("--offboard-timeout-s", float, 0.1, 100000.0),
+        help="sim seconds without setpoints before OFFBOARD falls back to hold (default: 1 wall "
+        "second, i.e. 1 x --speed sim seconds)",
     )
     add(
         "--gcs-timeout-s",
-        type=_bounded("--gcs-timeout-s", float, 0.5, 300.0),
-        default=5.0,
-        help="sim seconds without a GCS/controller heartbeat before the loss action",
+        type=_bounded("--gcs-timeout-s", float, 0.5, 100000.0),
+        help="sim seconds without a GCS/controller heartbeat before the loss action (default: 5 "
+        "wall seconds, i.e. 5 x --speed sim seconds)",
     )
     add(
         "--gcs-loss-action",
@@ -206,10 +213,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def build_config(args: argparse.Namespace):
     """A SimConfig from parsed options; ValueError names the option and value at fault."""
-    from flight_sim.mavlink_endpoint import GCS_LOSS_ACTIONS, load_signing_key
+    from flight_sim.link import load_signing_key
+    from flight_sim.params import GCS_LOSS_ACTIONS
     from flight_sim.runner import SimConfig
     from flight_sim.vehicle import Geodetic, Wind
 
+    if args.gcs_port_per_vehicle and args.gcs_port is None:
+        raise ValueError("--gcs-port-per-vehicle needs --gcs-port")
     if (args.fence_origin is None) != (args.fence_size_m is None):
         raise ValueError("--fence-origin and --fence-size-m go together")
     homes = args.home or [Geodetic(47.397742, 8.545594, 488.0)]
@@ -243,6 +253,7 @@ def build_config(args: argparse.Namespace):
         base_port=args.base_port,
         bind_port=args.bind_port,
         gcs_port=args.gcs_port,
+        gcs_port_per_vehicle=args.gcs_port_per_vehicle,
         fence_origin=args.fence_origin,
         fence_size_m=args.fence_size_m,
         alt_band_m=args.alt_band,
@@ -256,7 +267,7 @@ def build_config(args: argparse.Namespace):
 
 def main(args: argparse.Namespace) -> int:
     """Run the simulator until --duration or SIGINT/SIGTERM. Returns the exit status."""
-    from flight_sim.runner import Runner
+    from flight_sim.runner import Runner, describe_failsafes
 
     try:
         config = build_config(args)
@@ -282,6 +293,14 @@ def main(args: argparse.Namespace) -> int:
                 f"speed {config.speed:g}, listening sysid@port {ports}",
                 file=sys.stderr,
             )
+            if config.gcs_port:
+                last = config.gcs_port + (config.vehicles - 1 if config.gcs_port_per_vehicle else 0)
+                where = f"{config.gcs_port}..{last}" if last != config.gcs_port else str(last)
+                print(
+                    f"flight_sim: ground station link to {config.target_host}:{where}",
+                    file=sys.stderr,
+                )
+            print(f"flight_sim: {describe_failsafes(config)}", file=sys.stderr)
 
             def ready() -> None:
                 print("READY", flush=True)

@@ -18,8 +18,10 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 from flight_sim.autopilot import Autopilot
-from flight_sim.mavlink_endpoint import EndpointConfig, Fence, MavlinkVehicle, Params
-from flight_sim.modes import Flavour
+from flight_sim.fence import Fence
+from flight_sim.flavours import Flavour
+from flight_sim.mavlink_endpoint import EndpointConfig, MavlinkVehicle
+from flight_sim.params import Params
 from flight_sim.vehicle import CONTROL_DT_S, Geodetic, Vehicle, Wind
 
 DEFAULT_BASE_PORT = 14540
@@ -28,6 +30,12 @@ DEFAULT_SPACING_M = 10.0
 # Sockets are read every POLL_EVERY_TICKS ticks (60 Hz sim time).
 POLL_EVERY_TICKS = 2
 MAX_LAG_S = 0.5
+# Link-loss failsafe defaults, in WALL seconds: a ground station or controller heartbeats and
+# streams setpoints on the wall clock whatever the simulator's speed, so the default timeouts are
+# these times the speed in sim seconds (at --speed 0, unpaced, they are taken as sim seconds).
+# Explicit --gcs-timeout-s / --offboard-timeout-s (and the parameters) are sim seconds.
+DEFAULT_GCS_TIMEOUT_WALL_S = 5.0
+DEFAULT_OFFBOARD_TIMEOUT_WALL_S = 1.0
 
 
 @dataclass
@@ -46,14 +54,42 @@ class SimConfig:
     base_port: int = DEFAULT_BASE_PORT  # 0: no default destination (reply to senders only)
     bind_port: int = DEFAULT_BIND_PORT  # 0: ephemeral ports
     gcs_port: int | None = None
+    gcs_port_per_vehicle: bool = False  # vehicle k streams to gcs_port + k - 1
     fence_origin: tuple[float, float] | None = None  # lat_deg, lon_deg of the south-west corner
     fence_size_m: tuple[float, float] | None = None  # east_m, north_m
     alt_band_m: tuple[float, float] | None = None  # min, max above home
-    offboard_timeout_s: float = 1.0
-    gcs_timeout_s: float = 5.0
+    offboard_timeout_s: float | None = None  # sim s; None: DEFAULT_OFFBOARD_TIMEOUT_WALL_S x speed
+    gcs_timeout_s: float | None = None  # sim s; None: DEFAULT_GCS_TIMEOUT_WALL_S x speed
     gcs_loss_action: int = 1
     takeoff_alt_m: float = 2.5
     seed: int = 1
+
+
+def failsafe_timeouts_s(config: SimConfig) -> tuple[float, float]:
+    """(GCS-loss, offboard-loss) timeouts in sim seconds: the given ones, or the wall-second
+    defaults scaled by the speed."""
+    scale = config.speed if config.speed > 0.0 else 1.0
+    gcs_s = config.gcs_timeout_s
+    offboard_s = config.offboard_timeout_s
+    return (
+        gcs_s if gcs_s is not None else DEFAULT_GCS_TIMEOUT_WALL_S * scale,
+        offboard_s if offboard_s is not None else DEFAULT_OFFBOARD_TIMEOUT_WALL_S * scale,
+    )
+
+
+def describe_failsafes(config: SimConfig) -> str:
+    """One line saying what the failsafe timeouts mean at this speed (printed at start)."""
+    gcs_s, offboard_s = failsafe_timeouts_s(config)
+    if config.speed > 0.0:
+        return (
+            f"failsafes: GCS heartbeat loss after {gcs_s:g} sim s (= {gcs_s / config.speed:g} "
+            f"wall s at speed {config.speed:g}), offboard setpoint loss after {offboard_s:g} sim s "
+            f"(= {offboard_s / config.speed:g} wall s)"
+        )
+    return (
+        f"failsafes: GCS heartbeat loss after {gcs_s:g} sim s, offboard setpoint loss after "
+        f"{offboard_s:g} sim s (unpaced: no wall-clock meaning)"
+    )
 
 
 def vehicle_homes(config: SimConfig) -> list[Geodetic]:
@@ -126,7 +162,8 @@ class Runner:
         if c.base_port:
             targets.append((c.target_host, c.base_port + system_id - 1))
         if c.gcs_port:
-            targets.append((c.target_host, c.gcs_port))
+            offset = system_id - 1 if c.gcs_port_per_vehicle else 0
+            targets.append((c.target_host, c.gcs_port + offset))
         endpoint = EndpointConfig(
             system_id=system_id,
             bind_port=c.bind_port + system_id - 1 if c.bind_port else 0,
@@ -135,10 +172,11 @@ class Runner:
             signing_key=c.signing_key,
             fence=_fence_for(c, vehicle),
         )
+        gcs_timeout_s, offboard_timeout_s = failsafe_timeouts_s(c)
         params = Params(
             takeoff_alt_m=c.takeoff_alt_m,
-            offboard_loss_timeout_s=c.offboard_timeout_s,
-            gcs_loss_timeout_s=c.gcs_timeout_s,
+            offboard_loss_timeout_s=offboard_timeout_s,
+            gcs_loss_timeout_s=gcs_timeout_s,
             gcs_loss_action=c.gcs_loss_action,
         )
         return MavlinkVehicle(vehicle, endpoint, Autopilot(), params)

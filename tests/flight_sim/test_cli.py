@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from flight_sim.mavlink_endpoint import load_signing_key
+from flight_sim.link import load_signing_key
 
 BASE = [
     sys.executable,

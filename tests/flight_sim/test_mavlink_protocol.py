@@ -8,13 +8,13 @@ import random
 
 import pytest
 
-from flight_sim.modes import (
-    APM_GUIDED,
+from flight_sim.flavours import Flavour
+from flight_sim.flavours.ardupilot import APM_GUIDED
+from flight_sim.flavours.px4 import (
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     PX4_SUB_AUTO_LAND,
     PX4_SUB_AUTO_LOITER,
-    Flavour,
     px4_custom_mode,
 )
 from tests.flight_sim.mavclient import Client, M, command, make_runner, seen, wait_for
@@ -358,7 +358,7 @@ def test_signing_drops_unsigned_and_wrong_key(client: Client) -> None:
 
 
 def test_gcs_heartbeat_loss_triggers_action(client: Client) -> None:
-    from flight_sim.mavlink_endpoint import GCS_LOSS_ACTIONS
+    from flight_sim.params import GCS_LOSS_ACTIONS
 
     with make_runner(
         client, airborne_alt_m=15.0, gcs_loss_action=GCS_LOSS_ACTIONS["land"]

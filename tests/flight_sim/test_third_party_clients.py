@@ -22,8 +22,9 @@ from pathlib import Path
 
 import pytest
 
+from flight_sim.flavours import Flavour
 from flight_sim.mavlink_endpoint import MavlinkVehicle
-from flight_sim.modes import Flavour, Mode
+from flight_sim.modes import Mode
 from flight_sim.runner import Runner, SimConfig
 
 # Sim seconds per wall second: the flight below is ~45 sim s, so ~11 s of wall time.

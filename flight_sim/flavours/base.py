@@ -1,0 +1,81 @@
+"""What an autopilot flavour decides: the one place flight_sim asks "what would PX4 / ArduPilot
+do here?". A flavour is a ``FlavourProfile`` subclass in this package, registered in
+``flight_sim/flavours/__init__.py``; nothing else in flight_sim branches on the flavour."""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import ClassVar
+
+from pymavlink import mavutil
+
+from flight_sim.modes import Mode
+
+M = mavutil.mavlink
+
+
+class FlavourProfile:
+    """Defaults shared by the flavours; a profile overrides what its autopilot does differently."""
+
+    name: str = ""
+    autopilot_type: int = M.MAV_AUTOPILOT_GENERIC
+    # The logical mode -> HEARTBEAT.custom_mode of this flavour (its keys are the allowed modes).
+    custom_modes: ClassVar[dict[Mode, int]] = {}
+    tracking_mode: Mode = Mode.GUIDED  # where position/velocity setpoints are flown
+    reposition_mode: Mode = Mode.HOLD  # the mode DO_REPOSITION leaves the vehicle in
+    mission_mode: Mode = Mode.MISSION
+    takeoff_mode: Mode | None = None  # the mode NAV_TAKEOFF switches to (None: stay)
+    after_takeoff_mode: Mode | None = None  # the mode a finished TAKEOFF-mode climb ends in
+    after_landing_mode: Mode | None = None  # the mode after touchdown and disarm (None: stay)
+    int_params_bytewise: bool = False  # integer parameters sent bytewise in the float field
+    supports_orbit: bool = False
+    # Mission uploads: refuse items this simulator cannot fly (PX4) or accept and skip them in
+    # flight (ArduPilot); ArduPilot's mission item 0 is home, the mission proper starts at 1.
+    rejects_unknown_items: bool = True
+    mission_seq0_is_home: bool = False
+    # COMMAND_ACK result for SET_MESSAGE_INTERVAL on an essential stream (HEARTBEAT).
+    essential_interval_result: int = M.MAV_RESULT_DENIED
+    # Geofence: the parameter that sets the breach action and its values -> logical actions
+    # ("none", "hold", "rtl", "land").
+    fence_action_param: str = "GF_ACTION"
+    fence_actions: ClassVar[dict[int, str]] = {0: "none", 1: "none", 2: "hold", 3: "rtl", 5: "land"}
+    default_fence_action: int = 2
+
+    def __init__(self) -> None:
+        self._modes_by_custom = {value: mode for mode, value in self.custom_modes.items()}
+
+    @property
+    def modes(self) -> frozenset[Mode]:
+        return frozenset(self.custom_modes)
+
+    def custom_mode(self, mode: Mode) -> int:
+        """HEARTBEAT.custom_mode that reports ``mode``."""
+        return self.custom_modes[mode]
+
+    def mode_from_custom(self, custom: int) -> Mode | None:
+        """The mode of a whole custom_mode (SET_MODE, HEARTBEAT), or None if there is none."""
+        return self._modes_by_custom.get(custom)
+
+    def mode_from_do_set_mode(self, param2: float, param3: float) -> Mode | None:
+        """The mode MAV_CMD_DO_SET_MODE asks for with params 2 and 3."""
+        return self.mode_from_custom(int(param2))
+
+    def takeoff_height_m(
+        self, alt_param: float, home_alt_m: float, default_m: float, mode: Mode
+    ) -> float | None:
+        """Height above home NAV_TAKEOFF's param 7 asks for (NaN: ``default_m``); None = deny."""
+        return alt_param if math.isfinite(alt_param) else default_m
+
+    def encode_int_param(self, value: int) -> float:
+        if self.int_params_bytewise:
+            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(value)
+
+    def decode_int_param(self, value: float, param_type: int) -> float:
+        if self.int_params_bytewise and param_type == M.MAV_PARAM_TYPE_INT32:
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return value
+
+    def fence_action(self, value: int) -> str:
+        return self.fence_actions.get(int(value), "hold")
