@@ -74,7 +74,10 @@ class CommandHandler:
             counters.unsupported_commands += 1
             result = M.MAV_RESULT_UNSUPPORTED
         else:
-            result = handler(p, frame)
+            try:
+                result = handler(p, frame)
+            except (ValueError, OverflowError):  # NaN / inf where an integer is meant
+                result = M.MAV_RESULT_DENIED
         self.ack(msg, command, result)
 
     def _mode_result(self, mode: Mode) -> int:
@@ -208,6 +211,8 @@ class CommandHandler:
     def _get_interval(self, p: Params7, frame: int | None) -> int:
         ep = self._ep
         msg_id = int(p[0])
+        if not 0 <= msg_id <= 0xFFFF:
+            return M.MAV_RESULT_DENIED
         ep.send(ep.mav_out.message_interval_encode(msg_id, ep.streams.get_interval_us(msg_id)))
         return M.MAV_RESULT_ACCEPTED
 

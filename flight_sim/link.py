@@ -56,6 +56,7 @@ class Counters:
     unsupported_commands: int = 0
     fence_clamps: int = 0
     send_errors: int = 0
+    input_errors: int = 0  # valid messages whose handling raised (also counted as malformed)
 
 
 MessageHandler = Callable[[mavlink2.MAVLink_message], None]
@@ -165,6 +166,7 @@ class Link:
                 on_message(msg)
             except Exception as exc:  # a bad field value must not stop the vehicle
                 c.malformed += 1
+                c.input_errors += 1
                 on_error(exc)
 
     def _learn_peer(self, addr: tuple[str, int]) -> None:
