@@ -233,6 +233,7 @@ def test_fuzzed_datagrams_leave_the_vehicle_discoverable_and_flyable(
             f"armed {v.autopilot.armed}, failed {v.failed}"
         )
         assert c.datagrams > 0.9 * sent  # loopback drops very few
+        assert c.input_errors == 0, "a handler raised on a well-formed message"
         assert not v.failed, "the fuzz drove the physics into a fault"
         discovered, flew = fly_after(runner)
         print(f"fuzz seed {seed}: discoverable after {discovered}, flown after {flew}")
