@@ -12,6 +12,7 @@ import contextlib
 import importlib.util
 import math
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -279,3 +280,219 @@ def test_mavsdk_offboard_takeoff_fly_hold_land(px4_sim: tuple[SimThread, int]) -
         assert v.vehicle.state.on_ground
     finally:
         sdk.destroy()
+
+
+@pytest.mark.skipif(_mavsdk_missing(), reason="mavsdk (4.x, native binding) is not installed")
+def test_mavsdk_mission_geofence_and_orbit(px4_sim: tuple[SimThread, int]) -> None:
+    """MAVSDK's Mission, Geofence and Action.do_orbit flows: what issue 16 found failing."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action, OrbitYawBehavior
+    from mavsdk.plugins.geofence import Circle, FenceType, Geofence, GeofenceData, Point, Polygon
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+
+    sim, port = px4_sim
+    v = sim.vehicle
+    frame = v.vehicle.frame
+
+    def latlon(north_m: float, east_m: float) -> tuple[float, float]:
+        lat, lon, _ = frame.geodetic_from_ned(north_m, east_m, 0.0)
+        return lat, lon
+
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        deadline = time.monotonic() + WAIT_WALL_S
+        systems = []
+        while not systems and time.monotonic() < deadline:
+            systems = sdk.get_systems()
+            time.sleep(0.1)
+        assert systems, "MAVSDK discovered no system"
+        system = systems[0]
+        action, mission, geofence = Action(system), Mission(system), Geofence(system)
+        sim.wait("MAVSDK heartbeat", lambda: v._last_gcs_heartbeat_s is not None)
+
+        # Geofence: a 60 m square inclusion polygon and a small exclusion circle; read back.
+        square = [Point(*latlon(n, e)) for n, e in ((-60, -60), (-60, 60), (60, 60), (60, -60))]
+        data = GeofenceData(
+            polygons=[Polygon(square, FenceType.INCLUSION)],
+            circles=[Circle(Point(*latlon(40, -40)), 8.0, FenceType.EXCLUSION)],
+        )
+        geofence.upload_geofence(data)
+        assert len(v.fence.plan.zones) == 2
+        assert v.fence.allows(0.0, 0.0) and not v.fence.allows(40.0, -40.0)
+        assert not v.fence.allows(70.0, 0.0)
+        back = geofence.download_geofence()
+        assert len(back.polygons) == 1 and len(back.polygons[0].points) == 4
+        assert len(back.circles) == 1 and abs(back.circles[0].radius - 8.0) < 1e-3
+
+        # Mission: two waypoints, then MAVSDK watches progress to the end.
+        items = [
+            MissionItem(*latlon(20, 0), TAKEOFF_M, 5.0, False, acceptance_radius_m=2.0),
+            MissionItem(*latlon(20, 20), TAKEOFF_M, 5.0, False, acceptance_radius_m=2.0),
+        ]
+        mission.upload_mission(MissionPlan(items))
+        assert len(mission.download_mission().mission_items) == 2
+        action.arm()
+        sim.wait("armed", lambda: v.autopilot.armed)
+        mission.start_mission()
+        sim.wait("AUTO.MISSION", lambda: v.mode is Mode.MISSION)
+        deadline = time.monotonic() + 40.0
+        while not mission.is_mission_finished() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert mission.is_mission_finished()
+        progress = mission.mission_progress()
+        assert progress.total == 2
+        s = v.vehicle.state
+        assert math.hypot(s.north_m - 20, s.east_m - 20) < 2.5
+        assert abs(-s.down_m - TAKEOFF_M) < 1.0
+
+        # Orbit (PX4): 8 m around a point 10 m east, at 2 m/s.
+        lat, lon = latlon(20, 30)
+        action.do_orbit(8.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat, lon,
+                        v.vehicle.home.alt_m + TAKEOFF_M)  # fmt: skip
+        sim.wait("orbit", lambda: v.mode is Mode.ORBIT)
+
+        def radius_m() -> float:
+            st = v.vehicle.state
+            return math.hypot(st.north_m - 20, st.east_m - 30)
+
+        sim.wait("on the circle", lambda: abs(radius_m() - 8.0) < 0.5, 30.0)
+
+        action.return_to_launch()
+        sim.wait("landed at home", lambda: not v.autopilot.armed, 60.0)
+        s = v.vehicle.state
+        assert math.hypot(s.north_m, s.east_m) < 1.5
+    finally:
+        sdk.destroy()
+
+
+class MavProxy:
+    """MAVProxy as a child process fed commands on stdin; its output goes to a file."""
+
+    def __init__(self, port: int, tmp_path: Path, modules: str) -> None:
+        self._path = tmp_path / "mavproxy.out"
+        self._log = open(self._path, "w+b")  # noqa: SIM115 (closed in close())
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "MAVProxy.mavproxy",
+                f"--master=udpin:127.0.0.1:{port}",
+                f"--default-modules={modules}",
+                "--no-state",
+                "--source-system=255",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            cwd=tmp_path,
+            env=dict(os.environ, TERM="dumb"),
+        )
+
+    def send(self, line: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write((line + "\n").encode())
+        self.proc.stdin.flush()
+
+    def output(self) -> str:
+        self._log.flush()
+        return self._path.read_text(errors="replace")
+
+    def wait_output(self, text: str, wall_s: float = WAIT_WALL_S) -> None:
+        deadline = time.monotonic() + wall_s
+        while text not in self.output() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert text in self.output(), self.output()[-2000:]
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.send("exit")
+        try:
+            self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5.0)
+        self._log.close()
+
+
+def _wpl_line(seq: int, frame: int, cmd: int, p: tuple[float, ...], lat: float, lon: float,
+              alt: float) -> str:  # fmt: skip
+    params = "\t".join(f"{x:.6f}" for x in p)
+    return f"{seq}\t0\t{frame}\t{cmd}\t{params}\t{lat:.8f}\t{lon:.8f}\t{alt:.6f}\t1"
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("MAVProxy") is None,
+    reason="MAVProxy is not installed (pip install MAVProxy; it is in the test extra)",
+)
+def test_mavproxy_wp_load_and_fence_load(
+    ardupilot_sim: tuple[SimThread, int], tmp_path: Path
+) -> None:
+    from pymavlink import mavutil
+
+    M = mavutil.mavlink
+    sim, port = ardupilot_sim
+    v = sim.vehicle
+    frame = v.vehicle.frame
+    home = v.vehicle.home
+
+    def latlon(north_m: float, east_m: float) -> tuple[float, float]:
+        lat, lon, _ = frame.geodetic_from_ned(north_m, east_m, 0.0)
+        return lat, lon
+
+    rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    wp_lines = [
+        "QGC WPL 110",
+        _wpl_line(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, (0, 0, 0, 0), home.lat_deg,
+                  home.lon_deg, home.alt_m),  # ArduPilot's item 0: home
+        _wpl_line(1, rel, M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0), 0, 0, TAKEOFF_M),
+        _wpl_line(2, rel, M.MAV_CMD_NAV_WAYPOINT, (0, 2, 0, 0), *latlon(15, 10), TAKEOFF_M),
+        _wpl_line(3, rel, M.MAV_CMD_NAV_LAND, (0, 0, 0, 0), *latlon(15, 10), 0),
+    ]  # fmt: skip
+    (tmp_path / "mission.txt").write_text("\n".join(wp_lines) + "\n")
+    vertex = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    corners = ((-50, -50), (-50, 50), (50, 50), (50, -50))
+    fence_lines = ["QGC WPL 110"] + [
+        _wpl_line(i, M.MAV_FRAME_GLOBAL, vertex, (4, 0, 0, 0), *latlon(n, e), 0)
+        for i, (n, e) in enumerate(corners)
+    ]
+    fence_lines.append(
+        _wpl_line(4, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, (6, 0, 0, 0),
+                  *latlon(-30, 30), 0)
+    )  # fmt: skip
+    (tmp_path / "fence.txt").write_text("\n".join(fence_lines) + "\n")
+
+    mp = MavProxy(port, tmp_path, "arm,mode,cmdlong,wp,fence")
+    try:
+        sim.wait("MAVProxy heartbeat", lambda: v._last_gcs_heartbeat_s is not None, 40.0)
+        mp.wait_output("Detected vehicle")
+        mp.send("fence load fence.txt")
+        sim.wait("fence stored", lambda: len(v.fence.plan.zones) == 2)
+        assert v.fence.allows(0.0, 0.0) and not v.fence.allows(-30.0, 30.0)
+        assert not v.fence.allows(0.0, 60.0)
+        mp.send("wp load mission.txt")
+        sim.wait("mission stored", lambda: len(v.missions.mission) == 4)
+        mp.wait_output("Sent all 4 waypoints")
+        # Download: MAVProxy reads the plan back and prints one line per item.
+        mp.send("wp list")
+        mp.wait_output("Requesting 4 waypoints")
+
+        def listed() -> list[int]:
+            text = mp.output().split("Requesting 4 waypoints", 1)[1]
+            return [int(m.group(1)) for m in re.finditer(r"^(\d+) (\d+) \S+ \S+", text, re.M)]
+
+        deadline = time.monotonic() + WAIT_WALL_S
+        while len(listed()) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert listed() == [int(w.split("\t")[3]) for w in wp_lines[1:]], mp.output()[-1500:]
+
+        mp.send("mode AUTO")
+        sim.wait("AUTO", lambda: v.mode is Mode.MISSION)
+        mp.send("arm throttle")
+        sim.wait("armed", lambda: v.autopilot.armed)
+        sim.wait("landed after the mission", lambda: v.navigator.finished and not v.autopilot.armed,
+                 60.0)  # fmt: skip
+        s = v.vehicle.state
+        assert s.on_ground and math.hypot(s.north_m - 15, s.east_m - 10) < 1.5
+    finally:
+        mp.close()
