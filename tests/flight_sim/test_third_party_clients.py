@@ -369,7 +369,9 @@ def test_mavsdk_mission_geofence_and_orbit(px4_sim: tuple[SimThread, int]) -> No
 class MavProxy:
     """MAVProxy as a child process fed commands on stdin; its output goes to a file."""
 
-    def __init__(self, port: int, tmp_path: Path, modules: str) -> None:
+    def __init__(
+        self, port: int, tmp_path: Path, modules: str, state: tuple[str, ...] = ("--no-state",)
+    ) -> None:
         self._path = tmp_path / "mavproxy.out"
         self._log = open(self._path, "w+b")  # noqa: SIM115 (closed in close())
         self.proc = subprocess.Popen(
@@ -379,7 +381,7 @@ class MavProxy:
                 "MAVProxy.mavproxy",
                 f"--master=udpin:127.0.0.1:{port}",
                 f"--default-modules={modules}",
-                "--no-state",
+                *state,
                 "--source-system=255",
             ],
             stdin=subprocess.PIPE,
@@ -496,3 +498,84 @@ def test_mavproxy_wp_load_and_fence_load(
         assert s.on_ground and math.hypot(s.north_m - 15, s.east_m - 10) < 1.5
     finally:
         mp.close()
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("MAVProxy") is None,
+    reason="MAVProxy is not installed (pip install MAVProxy; it is in the test extra)",
+)
+def test_gcs_port_lets_mavproxy_watch_vehicles_live_while_a_controller_flies_them(
+    tmp_path: Path,
+) -> None:
+    """``--gcs-port``: every vehicle also streams to a ground station's port. MAVProxy listens
+    there (recording a tlog) while a separate controller link flies vehicle 2 offboard; the
+    ground station must see both vehicles, and vehicle 2 moving, while it happens."""
+    from pymavlink import mavutil
+
+    from tests.flight_sim.mavclient import Client
+
+    M = mavutil.mavlink
+    gcs_port = _free_udp_port()
+    config = SimConfig(
+        vehicles=2, speed=SPEED, flavour=Flavour.PX4, base_port=0, bind_port=0,
+        gcs_port=gcs_port, gcs_timeout_s=60.0, airborne_alt_m=10.0,
+    )  # fmt: skip
+    sim = SimThread(config)
+    controller = Client()
+    mp = MavProxy(gcs_port, tmp_path, "link", state=("--logfile=gcs.tlog",))
+    try:
+        v2 = sim.runner.vehicles[1]
+        mp.wait_output("Detected vehicle 1:1")
+        mp.wait_output("Detected vehicle 2:1")
+        # The controller flies vehicle 2 over its own link (as `uavctl run` does on 14541).
+        mask = 0b0000_1111_1111_1000  # position only (velocity, acceleration, yaw rate ignored)
+        goal = (25.0, -15.0, -10.0)
+
+        def push() -> None:
+            controller.send(
+                controller.mav.set_position_target_local_ned_encode(
+                    0, 2, 1, M.MAV_FRAME_LOCAL_NED, mask, *goal, 0, 0, 0, 0, 0, 0, 0, 0
+                ),
+                v2.address,
+            )
+            controller.drain()
+
+        push()
+        time.sleep(0.2)
+        controller.send(
+            controller.mav.command_long_encode(2, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0),
+            v2.address,
+        )
+        deadline = time.monotonic() + WAIT_WALL_S
+        t_moving = None
+        while time.monotonic() < deadline:
+            push()
+            s = v2.vehicle.state
+            if t_moving is None and math.hypot(s.north_m, s.east_m) > 5.0:
+                t_moving = time.time()
+            if math.dist((s.north_m, s.east_m, s.down_m), goal) < 0.5:
+                break
+            time.sleep(0.05)
+        assert v2.mode is Mode.OFFBOARD
+        assert math.dist((s.north_m, s.east_m, s.down_m), goal) < 0.5
+        t_arrived = time.time()
+        time.sleep(1.0)
+    finally:
+        mp.close()
+        controller.close()
+        sim.stop()
+    # What the ground station recorded, with its own receive timestamps.
+    log = mavutil.mavlink_connection(str(tmp_path / "gcs.tlog"))
+    seen: dict[int, list[tuple[float, float, float]]] = {1: [], 2: []}
+    frame = v2.vehicle.frame
+    while (msg := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        if msg.get_srcSystem() in seen:
+            n, e, _ = frame.ned_from_geodetic(msg.lat * 1e-7, msg.lon * 1e-7, 0.0)
+            seen[msg.get_srcSystem()].append((msg._timestamp, n, e))
+    assert len(seen[1]) > 20 and len(seen[2]) > 20
+    moving = [t for t, n, e in seen[2] if 5.0 < math.hypot(n, e) < 20.0]
+    assert moving, "the ground station never saw vehicle 2 under way"
+    # Seen live: while the vehicle was between 5 m out and arrival, not afterwards.
+    assert t_moving is not None and t_moving - 1.0 <= min(moving) <= t_arrived + 0.5
+    _, last_n, last_e = seen[2][-1]
+    assert math.hypot(last_n - goal[0], last_e - goal[1]) < 1.5
