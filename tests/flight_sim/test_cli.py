@@ -91,3 +91,27 @@ def test_signing_key_formats(tmp_path) -> None:
     bad.write_text("abc")
     with pytest.raises(ValueError, match="64 hex characters"):
         load_signing_key(str(bad))
+
+
+def test_start_line_says_what_the_failsafe_timeouts_mean_at_this_speed() -> None:
+    proc = subprocess.run(
+        [*BASE, "--speed", "20", "--duration", "0.5", "--gcs-port", "14999"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "GCS heartbeat loss after 100 sim s (= 5 wall s at speed 20)" in proc.stderr
+    assert "offboard setpoint loss after 20 sim s (= 1 wall s)" in proc.stderr
+    assert "ground station link to 127.0.0.1:14999" in proc.stderr
+    explicit = subprocess.run(
+        [*BASE, "--speed", "20", "--duration", "0.5", "--gcs-timeout-s", "7"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert "GCS heartbeat loss after 7 sim s (= 0.35 wall s at speed 20)" in explicit.stderr
+    bad = subprocess.run(
+        [*BASE, "--duration", "0", "--gcs-port-per-vehicle"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--gcs-port-per-vehicle needs --gcs-port" in bad.stderr
