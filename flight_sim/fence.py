@@ -92,6 +92,7 @@ class FenceGuard:
         self.plan = FencePlan()
         self.breached = False
         self.breaches = 0
+        self._above_alt_min = False  # the minimum altitude applies once it was reached
 
     # --- the box -------------------------------------------------------------------------------
     def report_clamp(self) -> None:
@@ -160,11 +161,22 @@ class FenceGuard:
     def check_breach(self) -> None:
         """Run the fence action when the vehicle leaves the plan's area (once per breach)."""
         ep = self._ep
-        if not self.plan.zones:
+        params = ep.params
+        alt_max_m, alt_min_m = params.fence_alt_max_m, params.fence_alt_min_m
+        if not self.plan.zones and alt_max_m <= 0.0 and alt_min_m <= 0.0:
             self.breached = False
             return
         s = ep.vehicle.state
-        inside = self.plan.allows(s.north_m, s.east_m)
+        alt_m = -s.down_m
+        if alt_min_m > 0.0 and alt_m >= alt_min_m:
+            self._above_alt_min = True
+        elif not ep.autopilot.armed:
+            self._above_alt_min = False
+        inside = (
+            self.plan.allows(s.north_m, s.east_m)
+            and not (alt_max_m > 0.0 and alt_m > alt_max_m)
+            and not (alt_min_m > 0.0 and self._above_alt_min and alt_m < alt_min_m)
+        )
         if inside:
             self.breached = False
             return

@@ -36,6 +36,10 @@ class Params:
     fence_action: int | None = None
     # Default acceptance radius of mission waypoints whose param 2 is 0 (PX4 NAV_ACC_RAD).
     acceptance_radius_m: float = 2.0
+    # Fence altitude limits above home, metres; 0 = off (PX4 GF_MAX_VER_DIST, ArduPilot
+    # FENCE_ALT_MAX / FENCE_ALT_MIN).
+    fence_alt_max_m: float = 0.0
+    fence_alt_min_m: float = 0.0
 
 
 @dataclass(slots=True)
@@ -88,6 +92,9 @@ class ParamTable:
         if pr.fence_action is None:
             pr.fence_action = profile.default_fence_action
         actions = profile.fence_actions
+        alt_params = {profile.fence_alt_max_param: attr(pr, "fence_alt_max_m", 0.0, 10000.0)}
+        if profile.fence_alt_min_param is not None:
+            alt_params[profile.fence_alt_min_param] = attr(pr, "fence_alt_min_m", 0.0, 10000.0)
         return {
             "MPC_XY_VEL_MAX": attr(g, "max_speed_h_mps", 0.5, 20.0),
             "WPNAV_SPEED": cm_per_s(g, "max_speed_h_mps", 0.5, 20.0),
@@ -116,6 +123,7 @@ class ParamTable:
             profile.fence_action_param: attr(
                 pr, "fence_action", min(actions), max(actions), is_int=True
             ),
+            **alt_params,
         }
 
     def send(self, index: int) -> None:

@@ -55,6 +55,8 @@ class ArduPilotProfile(FlavourProfile):
         5: "rtl",
     }
     default_fence_action = 1
+    fence_alt_max_param = "FENCE_ALT_MAX"
+    fence_alt_min_param = "FENCE_ALT_MIN"
 
     def takeoff_height_m(
         self, alt_param: float, home_alt_m: float, default_m: float, mode: Mode

@@ -41,6 +41,9 @@ class FlavourProfile:
     fence_action_param: str = "GF_ACTION"
     fence_actions: ClassVar[dict[int, str]] = {0: "none", 1: "none", 2: "hold", 3: "rtl", 5: "land"}
     default_fence_action: int = 2
+    # Altitude limits of the uploaded fence, metres above home (0 = off): the parameter names.
+    fence_alt_max_param: str = "GF_MAX_VER_DIST"
+    fence_alt_min_param: str | None = None
 
     def __init__(self) -> None:
         self._modes_by_custom = {value: mode for mode, value in self.custom_modes.items()}

@@ -316,3 +316,23 @@ def test_ardupilot_has_no_do_orbit(client: Client) -> None:
     with make_runner(client, flavour=Flavour.ARDUPILOT, airborne_alt_m=15.0) as runner:
         result = command(runner, client, M.MAV_CMD_DO_ORBIT, 10.0, 2.0, 0, 0, 0, 0, 0)
         assert result == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_fence_altitude_limit_parameter(client: Client) -> None:
+    with make_runner(client, airborne_alt_m=10.0) as runner:
+        v = runner.vehicles[0]
+        client.send(
+            client.mav.param_set_encode(1, 1, b"GF_MAX_VER_DIST", 15.0, M.MAV_PARAM_TYPE_REAL32),
+            v.address,
+        )
+        reply = wait_for(runner, client, "PARAM_VALUE", lambda m: m.param_id == "GF_MAX_VER_DIST")
+        assert reply is not None and reply.param_value == 15.0
+        lat, lon = geo(runner, 0, 0)
+        nan = math.nan
+        # Climb with DO_REPOSITION to 30 m above home: the fence stops it near 15 m.
+        result = command(runner, client, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, nan, lat, lon,
+                         v.vehicle.home.alt_m + 30.0)  # fmt: skip
+        assert result == M.MAV_RESULT_ACCEPTED
+        runner.run_for(20.0)
+        assert v.mode is Mode.HOLD and v.fence.breaches == 1
+        assert 15.0 < -v.vehicle.state.down_m < 18.0
