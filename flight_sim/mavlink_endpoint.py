@@ -113,6 +113,10 @@ class MavlinkVehicle:
         self.missions = MissionStore(self, self.navigator.validate, self.navigator.on_stored)
         self.commands = CommandHandler(self)
         self._dispatch_table = self._build_dispatch()
+        # Bound once: poll_input runs every other tick for every vehicle.
+        self._poll = self.link.poll
+        self._on_message = self._dispatch
+        self._on_error = self._input_error
         if vehicle.airborne_start:
             self.autopilot.update(CONTROL_DT_S, vehicle.state)
             self.autopilot.start_airborne()
@@ -126,7 +130,7 @@ class MavlinkVehicle:
 
     def poll_input(self) -> None:
         """Read and handle every datagram waiting on the socket."""
-        self.link.poll(self._dispatch, self._input_error)
+        self._poll(self._on_message, self._on_error)
 
     def handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """Parse one datagram and act on every valid message in it; never raises."""

@@ -115,6 +115,7 @@ class RunConfig:
     flavour: Flavour | None = None
     signing_key: Path | None = None
     land_at_end: bool = False
+    require_fence: bool = True  # a vehicle refusing the area geofence stops the run before take-off
     setpoint_rate_hz: float = DEFAULT_SETPOINT_RATE_HZ
     heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S
     lost_timeout_s: float = DEFAULT_LOST_TIMEOUT_S
@@ -523,6 +524,7 @@ class Controller:
                     self.recorder.event(
                         "connected", vehicle=j, name=link.name, home_xyz_m=frame.origin_xyz_m
                     )
+                self._install_fences()
                 self._take_off()
                 self._bar = tqdm(
                     total=self.n_instants, unit="instant", disable=not cfg.live, dynamic_ncols=True
@@ -550,6 +552,26 @@ class Controller:
         if error is not None:
             raise error
         return RunResult(self.recorder.out_dir, summary)
+
+    def _install_fences(self) -> None:
+        """Each vehicle's own geofence: the area and altitude band (uavctl/mavlink/mission.py)."""
+        from uavctl.mavlink.mission import install_area_fence
+
+        refused = []
+        for v in self.vehicles:
+            home_height_m = v.frame.origin_xyz_m[2]
+            band_m = (self.band_m[0] - home_height_m, self.band_m[1] - home_height_m)
+            flavour = Flavour(self.config.flavour or v.link.state().flavour or Flavour.PX4)
+            report = install_area_fence(v.link, self.frame, self.area, band_m, flavour)
+            self.recorder.event("geofence", vehicle=v.index, **report.as_event())
+            if not report.ok:
+                refused.append(f"{v.link.name}: {report.error}")
+        if refused and self.config.require_fence:
+            raise RunAbortedError(
+                "geofence refused, not flown (--fly-unfenced flies anyway): " + "; ".join(refused)
+            )
+        for text in refused:
+            self._note(f"flying without an autopilot geofence: {text}")
 
     def _take_off(self) -> None:
         assert self.streamer is not None

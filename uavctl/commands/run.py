@@ -56,6 +56,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
     parser.add_argument(
+        "--fly-unfenced",
+        action="store_true",
+        help="fly a vehicle that refuses the area geofence (default: report it and stop)",
+    )
+    parser.add_argument(
         "--seed", type=int, default=None, help="walk and fading seed (default: the scenario's)"
     )
     learn = parser.add_argument_group("online learning (dqn:PATH planners)")
@@ -121,6 +126,7 @@ def main(args: argparse.Namespace) -> int:
         flavour=None if args.flavour is None else Flavour(args.flavour),
         signing_key=args.signing_key,
         land_at_end=args.land,
+        require_fence=not args.fly_unfenced,
         setpoint_rate_hz=args.setpoint_rate_hz,
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         lost_timeout_s=args.lost_timeout_s,
