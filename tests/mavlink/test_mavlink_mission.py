@@ -113,3 +113,47 @@ def test_a_vehicle_without_the_mission_protocol_is_reported(make_fake, udp_port:
         assert "fence upload timed out" in (report.error or "")
     finally:
         link.close()
+
+
+def _geofence_events(run_dir) -> list[dict]:
+    import json
+
+    lines = (run_dir / "events.jsonl").read_text().splitlines()
+    return [e for e in map(json.loads, lines) if e["event"] == "geofence"]
+
+
+@needs_flight_sim
+def test_a_controller_run_uploads_and_reads_back_each_vehicles_fence(tmp_path) -> None:
+    from tests.controller.flight_helpers import E2E_SCENARIO, sim
+    from uavctl.controller import RunConfig, run_controller
+
+    out = tmp_path / "run"
+    with sim(tmp_path, airborne_alt_m=120.0) as s:
+        result = run_controller(
+            RunConfig(E2E_SCENARIO, "kmeans", s.urls, out, instants=2, live=False)
+        )
+    assert result.summary["completed"]
+    events = _geofence_events(out)
+    assert [e["vehicle"] for e in events] == [0, 1]
+    for e in events:
+        assert e["ok"] is True and e["error"] is None
+        assert len(e["vertices_deg"]) == 4
+        assert e["alt_max_above_home_m"] > 0
+
+
+def test_a_vehicle_refusing_the_fence_is_reported_and_not_flown(make_fake, tmp_path) -> None:
+    from tests.controller.flight_helpers import E2E_SCENARIO
+    from uavctl.commands.demo import free_consecutive_udp_ports
+    from uavctl.controller import RunAbortedError, RunConfig, run_controller
+
+    base = free_consecutive_udp_ports(2)
+    fakes = [make_fake(base + k, system_id=k + 1) for k in range(2)]
+    urls = [f"udpin:127.0.0.1:{base + k}" for k in range(2)]
+    out = tmp_path / "run"
+    with pytest.raises(RunAbortedError, match="geofence refused, not flown"):
+        run_controller(RunConfig(E2E_SCENARIO, "kmeans", urls, out, instants=2, live=False))
+    events = _geofence_events(out)
+    assert len(events) == 2 and not any(e["ok"] for e in events)
+    for fake in fakes:  # never armed, never told to take off
+        assert fake.commands_named(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM) == []
+        assert fake.commands_named(mavlink2.MAV_CMD_NAV_TAKEOFF) == []
