@@ -284,6 +284,7 @@ class Navigator:
         self._running = True
         self._arrived = False
         self._hold_until_s = None
+        self._takeoff_first = False
         cmd = it.command
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             if math.isfinite(it.param2) and it.param2 > 0:
