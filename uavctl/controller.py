@@ -221,9 +221,12 @@ class Controller:
 
     # --- online learning (--learn): the only place the controller touches uavctl.train ---
     def _make_learner(self, learn: LearnConfig) -> None:
-        bundle = getattr(self.planner, "bundle", None)
-        if bundle is None:
+        from uavctl.planners import PolicyPlanner
+
+        if not isinstance(self.planner, PolicyPlanner):
             raise ValueError("--learn needs a dqn:PATH planner (a policy bundle to learn from)")
+        self.policy_planner = self.planner
+        bundle = self.planner.policy_bundle()
         if learn.every_k_instants < 0:
             raise ValueError(f"--learn-every-k must be ≥ 0, got {learn.every_k_instants}")
         if bundle.path is not None and Path(learn.out_dir).resolve() == bundle.path.resolve():
@@ -243,16 +246,13 @@ class Controller:
 
     def _learn_act(self, start_xy_m: np.ndarray, planned: np.ndarray) -> np.ndarray:
         """ε-greedy over the planner's actions → planned positions (clamped again later)."""
-        actions = self.learner.explore(self.planner.last_actions)
-        self.planner.last_actions = actions
-        return self.context.clamp_to_area(start_xy_m + self.planner.moves_m[actions])
+        actions = self.learner.explore(self.policy_planner.chosen_actions())
+        return self.policy_planner.apply_actions(start_xy_m, actions)
 
     def _learn_observe(self, t: int, start_xyz: np.ndarray, statuses: list[LinkStatus]) -> Any:
-        from uavctl.policy import encode_observation
-
-        return encode_observation(
-            self.planner.bundle.observation, start_xyz[:, :2], self.ue_xy_m[t], t
-        ), np.array([s is LinkStatus.OK for s in statuses])
+        return self.policy_planner.observation(start_xyz[:, :2], self.ue_xy_m[t], t), np.array(
+            [s is LinkStatus.OK for s in statuses]
+        )
 
     def _learn_step(
         self, t: int, prev: dict[str, Any] | None, obs: np.ndarray, ok: np.ndarray
@@ -628,11 +628,11 @@ class Controller:
             if self.learner is not None:
                 learn_obs, learn_ok = self._learn_observe(t, start_xyz, statuses)
                 self._learn_step(t, learn_prev, learn_obs, learn_ok)
-                self.planner.bundle.weights = self.learner.weights()  # act with the latest
+                self.policy_planner.set_weights(self.learner.weights())  # act with the latest
             planned = np.asarray(self.planner.plan(ue, start_xyz[:, :2].copy(), t), dtype=float)
             if self.learner is not None:
                 planned = self._learn_act(start_xyz[:, :2], planned)
-            actions = getattr(self.planner, "last_actions", None)
+            actions = self.planner.chosen_actions()
             commanded = np.empty((len(self.vehicles), 3))
             for v in self.vehicles:
                 j = v.index

@@ -1,17 +1,17 @@
 """Ray for `uavctl eval --workers N [--address]` (and the Ray start-up `uavctl sweep` shares).
 
-Which planners are split over the horizon: `exhaustive`, `local` and `kmeans`. Their expensive
-per-instant part (the joint search / the clustering) depends only on the UE snapshot and the
-instant (K-means is seeded per instant), not on where the UAVs were. Only the cheap last step —
-assigning the chosen positions to the UAVs by minimal travel — needs the previous positions.
-So the workers compute the per-instant decisions for chunks of the horizon, and the driver then
+Which planners are split over the horizon: every `PerInstantPlanner` of the registry
+(`exhaustive`, `local`, `kmeans`, …). Their expensive part, `decide` (the joint search / the
+clustering), depends only on the UE snapshot and the instant, not on where the UAVs were. Only
+the cheap `assign` — matching the chosen positions to the UAVs by minimal travel — needs the
+previous positions. So the workers run `decide` for chunks of the horizon, and the driver then
 runs the ordinary serial loop (`evaluation.run_planner`) with a planner that replays those
-decisions and does the assignment with the same code; sum rates, tracks and serving BSs are
+decisions through the original planner's `assign`; sum rates, tracks and serving BSs are
 bit-identical to the serial run. Decision times are the worker's compute time plus the driver's
 assignment time.
 
-Not split: `dqn:*` (its input is the previous position: a chain) runs as one Ray task per
-planner, in parallel with everything else; `fixed` and `off` cost nothing and run in the driver.
+Not split: every other planner (`dqn:*`: its input is the previous position, a chain; `fixed`,
+`off`) runs whole as one Ray task, in parallel with everything else.
 
 Ray is an optional extra: `pip install 'uavctl[ray]'`. On a cluster (`--address`), every node
 needs uavctl installed and the scenario / bundle paths readable.
@@ -27,10 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import FloatArray, PerInstantPlanner, Planner, PlanningContext
 
 RAY_INSTALL_HINT = "pip install 'uavctl[ray]'"
-SPLIT_PLANNERS = ("exhaustive", "local", "kmeans")
 # workers run one numba thread each: N workers on N cores, not N × cores threads
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -71,7 +70,10 @@ def init_ray(address: str | None = None, num_cpus: int | None = None) -> Any:
 
 
 def is_split(spec: str) -> bool:
-    return spec.split(":")[0] in SPLIT_PLANNERS and not spec.startswith("dqn:")
+    """Whether the horizon of `spec` splits: its planner decides per instant (no history)."""
+    from uavctl.planners.registry import lookup
+
+    return lookup(spec).per_instant
 
 
 def chunk_bounds(n_instants: int, n_chunks: int) -> list[tuple[int, int]]:
@@ -83,58 +85,38 @@ def chunk_bounds(n_instants: int, n_chunks: int) -> list[tuple[int, int]]:
 
 def decide_chunk(
     spec: str, scenario: Any, trajectory: FloatArray, start: int, stop: int
-) -> list[tuple[Any, float]]:
-    """Per-instant decisions of a split planner for instants [start, stop): (payload, seconds).
-
-    Payload: candidate indices (exhaustive, local) or the clamped K-means centres (kmeans).
-    """
-    from uavctl.evaluation import make_eval_planner
-    from uavctl.planners import planning_context
-    from uavctl.planners.simple import KMeansPlanner, kmeans
+) -> list[tuple[FloatArray, float]]:
+    """`decide` of a per-instant planner for instants [start, stop): (targets (M, 2), seconds)."""
+    from uavctl.planners import make_planner, planning_context
 
     context = planning_context(scenario)
-    planner = make_eval_planner(spec, context, scenario)
-    out: list[tuple[Any, float]] = []
-    # the UAV positions only order the result (assignment); the driver redoes that part
-    dummy_uav = np.zeros((context.n_uavs, 2))
+    planner = make_planner(spec, context, scenario)
+    if not isinstance(planner, PerInstantPlanner):
+        raise TypeError(f"planner {spec!r} does not decide per instant; it cannot be split")
+    out: list[tuple[FloatArray, float]] = []
     for t in range(start, stop):
         t0 = time.perf_counter()
-        if isinstance(planner, KMeansPlanner):  # the first two lines of KMeansPlanner.plan
-            rng = np.random.default_rng([planner.seed, t, 0x4B4D])
-            ue = np.asarray(trajectory[t], float)
-            centres = kmeans(ue, context.n_uavs, rng, planner.restarts)
-            payload: Any = context.clamp_to_area(centres)
-        else:
-            planner.plan(trajectory[t], dummy_uav, t)
-            payload = np.asarray(planner.last_indices).copy()  # type: ignore[attr-defined]
-        out.append((payload, time.perf_counter() - t0))
+        targets = np.asarray(planner.decide(trajectory[t], t), dtype=np.float64)
+        out.append((targets, time.perf_counter() - t0))
     return out
 
 
 class ReplayPlanner(Planner):
-    """Replays precomputed per-instant decisions; does the assignment step as the original does."""
+    """Replays precomputed `decide` results; `assign`s them with the original planner's code."""
 
     def __init__(
-        self, original: Planner, context: PlanningContext, decisions: dict[int, Any]
+        self, original: PerInstantPlanner, context: PlanningContext, decisions: dict[int, Any]
     ) -> None:
         super().__init__(context)
         self.original = original
         self.decisions = decisions
-        self.transmits = bool(getattr(original, "transmits", True))
+        self.transmits = original.transmits
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self.original.reset(initial_uav_xy_m)
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
-        from uavctl.planners.exhaustive import assign_min_travel
-        from uavctl.planners.simple import KMeansPlanner, match_to_current
-
-        payload = self.decisions[instant]
-        if isinstance(self.original, KMeansPlanner):  # last line of KMeansPlanner.plan
-            return match_to_current(np.asarray(uav_xy_m, float), payload)
-        # last lines of ExhaustivePlanner.plan / LocalSearchPlanner.plan
-        targets = self.original.candidates_xy_m[payload]  # type: ignore[attr-defined]
-        return targets[assign_min_travel(uav_xy_m, targets)]
+        return self.original.assign(self.decisions[instant], uav_xy_m)
 
 
 def _run_whole(
@@ -158,13 +140,8 @@ def run_evaluation_distributed(
     progress: Callable[[str], None] | None = None,
 ) -> Any:
     """`run_evaluation` with the work spread over `workers` Ray workers; same result."""
-    from uavctl.evaluation import (
-        EvaluationResult,
-        channel_seeds,
-        make_eval_planner,
-        run_planner,
-    )
-    from uavctl.planners import initial_uav_positions, planning_context
+    from uavctl.evaluation import EvaluationResult, channel_seeds, run_planner
+    from uavctl.planners import initial_uav_positions, make_planner, planning_context
 
     if workers < 1:
         raise ValueError(f"--workers must be ≥ 1, got {workers}")
@@ -175,8 +152,8 @@ def run_evaluation_distributed(
     walk_seed, fading_seed = channel_seeds(scenario, seed)
     trajectory = scenario.ue_trajectory(n_t, walk_seed)
     context = planning_context(scenario)
-    for spec in planner_specs:  # fail on an unknown spec before starting anything remote
-        make_eval_planner(spec, context, scenario)
+    # fail on a bad spec or bundle before starting anything remote
+    planners = {spec: make_planner(spec, context, scenario) for spec in planner_specs}
     initial = initial_uav_positions(context, trajectory[0])
     traj_ref = ray.put(trajectory)
     scen_ref = ray.put(scenario)
@@ -184,7 +161,7 @@ def run_evaluation_distributed(
     decide = ray.remote(num_cpus=1)(decide_chunk)
     whole = ray.remote(num_cpus=1)(_run_whole)
     split_specs = [s for s in planner_specs if is_split(s)]
-    chained_specs = [s for s in planner_specs if s.startswith("dqn:")]
+    chained_specs = [s for s in planner_specs if not is_split(s)]
     # one job list so that chunks of all planners and the chained planners share the workers
     jobs: list[tuple[Any, tuple]] = []
     for spec in chained_specs:
@@ -205,9 +182,6 @@ def run_evaluation_distributed(
         if spec in chained:
             traces.append(chained[spec])
             continue
-        if not is_split(spec):  # fixed / off: free, serial here
-            traces.append(run_planner(spec, scenario, context, trajectory, initial, fading_seed))
-            continue
         k = split_specs.index(spec)
         decisions: dict[int, Any] = {}
         worker_s = np.zeros(n_t)
@@ -217,7 +191,9 @@ def run_evaluation_distributed(
             for i, (payload, secs) in enumerate(part):
                 decisions[a + i] = payload
                 worker_s[a + i] = secs
-        replay = ReplayPlanner(make_eval_planner(spec, context, scenario), context, decisions)
+        original = planners[spec]
+        assert isinstance(original, PerInstantPlanner)  # is_split(spec)
+        replay = ReplayPlanner(original, context, decisions)
         trace = run_planner(
             spec, scenario, context, trajectory, initial, fading_seed, planner=replay
         )

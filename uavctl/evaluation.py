@@ -29,20 +29,17 @@ from uavctl.planners import (
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.scenario import Scenario
 
-
-def make_eval_planner(spec: str, context: PlanningContext, scenario: Scenario) -> Planner:
-    """`make_planner` plus the specs that live beside the exhaustive search (docs/scale.md):
-    `local` (local search from greedy / K-means, the large-fleet reference) and
-    `exhaustive:BACKEND` (e.g. `exhaustive:torch`, the search on torch tensors / a GPU)."""
-    if spec == "local":
-        from uavctl.planners.exhaustive import LocalSearchPlanner
-
-        return LocalSearchPlanner(context)
-    if spec.startswith("exhaustive:"):
-        from uavctl.planners.exhaustive import ExhaustivePlanner
-
-        return ExhaustivePlanner(context, backend=spec.split(":", 1)[1])  # type: ignore[arg-type]
-    return make_planner(spec, context, scenario)
+__all__ = [
+    "EvaluationResult",
+    "PlannerTrace",
+    "channel_seeds",
+    "make_planner",  # the one planner registry (uavctl.planners.registry), re-exported
+    "run_evaluation",
+    "run_planner",
+    "score_positions",
+    "summary_dict",
+    "write_outputs",
+]
 
 
 # The paper's Table I (Intel Core i5-4430, 10 runs averaged), for comparison in table.md.
@@ -107,10 +104,10 @@ def run_planner(
     on_instant: Callable[[], None] | None = None,
     planner: Planner | None = None,
 ) -> PlannerTrace:
-    # `planner`: a ready one (uavctl.distributed replays precomputed decisions through it)
-    planner = planner if planner is not None else make_eval_planner(spec, context, scenario)
+    # `planner`: a ready one (built up front; uavctl.distributed replays decisions through one)
+    planner = planner if planner is not None else make_planner(spec, context, scenario)
     planner.reset(initial_xy_m)
-    transmits = bool(getattr(planner, "transmits", True))
+    transmits = planner.transmits
     n_t = len(trajectory)
     rates = np.empty(n_t)
     decision_s = np.empty(n_t)
@@ -156,20 +153,21 @@ def run_evaluation(
     if n_t < 1:
         raise ValueError(f"--instants must be ≥ 1, got {n_t}")
     walk_seed, fading_seed = channel_seeds(scenario, seed)
-    trajectory = scenario.ue_trajectory(n_t, walk_seed)
     context = planning_context(scenario)
+    # every planner built (bundles loaded and checked) before any work starts
+    planners = [make_planner(spec, context, scenario) for spec in planner_specs]
+    trajectory = scenario.ue_trajectory(n_t, walk_seed)
     initial = initial_uav_positions(context, trajectory[0])
     traces = []
     with tqdm(
         total=n_t * len(planner_specs), disable=not progress, unit="instant", dynamic_ncols=True
     ) as bar:
-        for spec in planner_specs:
+        for spec, planner in zip(planner_specs, planners, strict=True):
             bar.set_description(planner_label(spec))
-            traces.append(
-                run_planner(
-                    spec, scenario, context, trajectory, initial, fading_seed, lambda: bar.update()
-                )
+            trace = run_planner(
+                spec, scenario, context, trajectory, initial, fading_seed, bar.update, planner
             )
+            traces.append(trace)
     return EvaluationResult(scenario, n_t, walk_seed, fading_seed, trajectory, initial, traces)
 
 

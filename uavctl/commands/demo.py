@@ -129,13 +129,18 @@ def stop_process(proc: subprocess.Popen[str]) -> None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     parser.add_argument(
         "--scenario", default=DEFAULT_SCENARIO, help="scenario (default: %(default)s)"
     )
     parser.add_argument(
         "--planner",
         default=None,
-        help=f"planner spec (default: dqn:{DEFAULT_POLICY} if shipped, else kmeans)",
+        metavar="SPEC",
+        help=f"{planner_choices()} (listed below; default: dqn:{DEFAULT_POLICY} if shipped, "
+        "else kmeans)",
     )
     parser.add_argument(
         "--instants", type=int, default=DEFAULT_INSTANTS, help="horizon (default: %(default)s)"

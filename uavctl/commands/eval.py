@@ -8,6 +8,9 @@ from pathlib import Path
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     parser.add_argument(
         "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
     )
@@ -16,8 +19,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="append",
         dest="planners",
         metavar="SPEC",
-        help="planner to run, repeatable: fixed, kmeans, exhaustive, off, dqn:PATH "
-        "(default: off fixed kmeans exhaustive, plus dqn:policies/paper-dqn when shipped)",
+        help=f"planner to run, repeatable: {planner_choices()} (listed below; default: off "
+        "fixed kmeans exhaustive, plus dqn:policies/paper-dqn when shipped)",
     )
     parser.add_argument(
         "--instants", type=int, default=None, help="horizon in instants (default: the scenario's T)"

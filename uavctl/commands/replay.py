@@ -10,6 +10,9 @@ EXIT_NOT_REPRODUCED = 3  # replayed, but recorded values differ from the network
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     parser.add_argument(
         "run_dir", nargs="?", type=Path, default=None, help="run directory written by `uavctl run`"
     )
@@ -19,8 +22,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         dest="planners",
         default=[],
         metavar="SPEC",
-        help="also run this planner offline on the same UEs and fading, repeatable: fixed, "
-        "kmeans, exhaustive, off, dqn:PATH",
+        help="also run this planner offline on the same UEs and fading, repeatable: "
+        f"{planner_choices()} (listed below)",
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     tlog = parser.add_argument_group("replaying a .tlog alone (instead of RUN_DIR)")

@@ -8,6 +8,9 @@ from pathlib import Path
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     parser.add_argument(
         "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
     )
@@ -15,7 +18,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--planner",
         default="kmeans",
         metavar="SPEC",
-        help="fixed, kmeans, exhaustive, off or dqn:PATH (default: %(default)s)",
+        help=f"{planner_choices()} (listed below; default: %(default)s)",
     )
     parser.add_argument(
         "--vehicle",

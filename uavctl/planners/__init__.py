@@ -1,19 +1,37 @@
-"""Planners share one interface (`Planner.plan`: UE snapshot + UAV positions in, positions out).
+"""Planners share one interface (`uavctl.planners.base`) and one registry (`.registry`).
 
-Specs on the command line: `fixed`, `kmeans`, `exhaustive`, `off`, `dqn:PATH` (a policy bundle).
+Specs on the command line: `NAME` or `NAME:ARG`, e.g. `kmeans`, `exhaustive:torch`,
+`dqn:policies/paper-dqn`; `planner_help()` lists every registered planner. How to add one:
+docs/contributing.md.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import (
+    FloatArray,
+    PerInstantPlanner,
+    Planner,
+    PlanningContext,
+    PolicyPlanner,
+    assign_min_travel,
+)
+from uavctl.planners.registry import (
+    PlannerEntry,
+    PlannerSpecError,
+    lookup,
+    make_planner,
+    planner_choices,
+    planner_help,
+    planner_label,
+    register_planner,
+    registered,
+)
 from uavctl.planners.simple import FixedPlanner, KMeansPlanner, OffPlanner
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
-
-PLANNER_NAMES = ("fixed", "kmeans", "exhaustive", "off", "dqn:PATH")
 
 
 def planning_context(scenario: Scenario) -> PlanningContext:
@@ -37,41 +55,24 @@ def initial_uav_positions(context: PlanningContext, ue_xy_m: FloatArray) -> Floa
     )
 
 
-def planner_label(spec: str) -> str:
-    """Column name for a planner spec: `dqn:policies/paper-dqn` → `dqn:paper-dqn`."""
-    if spec.startswith("dqn:"):
-        return "dqn:" + spec[4:].rstrip("/").split("/")[-1]
-    return spec
-
-
-def make_planner(spec: str, context: PlanningContext, scenario: Scenario | None = None) -> Planner:
-    """Build a planner from its command-line spec."""
-    if spec == "fixed":
-        return FixedPlanner(context)
-    if spec == "kmeans":
-        return KMeansPlanner(context)
-    if spec == "off":
-        return OffPlanner(context)
-    if spec == "exhaustive":
-        from uavctl.planners.exhaustive import ExhaustivePlanner
-
-        return ExhaustivePlanner(context)
-    if spec.startswith("dqn:"):
-        from uavctl.planners.dqn import DQNPlanner
-
-        return DQNPlanner.from_bundle(spec[4:], context, scenario)
-    raise ValueError(f"unknown planner {spec!r}; known: {', '.join(PLANNER_NAMES)}")
-
-
 __all__ = [
-    "PLANNER_NAMES",
     "FixedPlanner",
     "KMeansPlanner",
     "OffPlanner",
+    "PerInstantPlanner",
     "Planner",
+    "PlannerEntry",
+    "PlannerSpecError",
     "PlanningContext",
+    "PolicyPlanner",
+    "assign_min_travel",
     "initial_uav_positions",
+    "lookup",
     "make_planner",
+    "planner_choices",
+    "planner_help",
     "planner_label",
     "planning_context",
+    "register_planner",
+    "registered",
 ]

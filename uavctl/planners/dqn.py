@@ -10,24 +10,38 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import ActionArray, FloatArray, PlanningContext, PolicyPlanner
+from uavctl.planners.registry import register_planner
 from uavctl.policy import BundleError, PolicyBundle, encode_observation, load_bundle
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
 
-class DQNPlanner(Planner):
+@register_planner(
+    "dqn",
+    "a policy bundle (folder with policy.json) moves each UAV one step per instant",
+    argument="PATH",
+    argument_required=True,
+)
+class DQNPlanner(PolicyPlanner):
     name = "dqn"
 
     def __init__(self, context: PlanningContext, bundle: PolicyBundle) -> None:
         super().__init__(context)
         bundle.check_compatible(context.n_uavs)
         self.bundle = bundle
-        self.spec = bundle.observation
-        self.moves_m = bundle.moves * bundle.step_m  # (5, 2) displacement per action
-        self.last_actions: np.ndarray | None = None
+        self._moves_m = bundle.moves * bundle.step_m  # (5, 2) displacement per action
+        self._last_actions: ActionArray | None = None
+
+    @classmethod
+    def from_spec(
+        cls, context: PlanningContext, scenario: Scenario | None, argument: str | None
+    ) -> DQNPlanner:
+        assert argument is not None  # the registry requires PATH
+        return cls.from_bundle(argument, context, scenario)
 
     @classmethod
     def from_bundle(
@@ -40,9 +54,27 @@ class DQNPlanner(Planner):
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        obs = encode_observation(self.spec, uav, ue_xy_m, instant)
-        self.last_actions = self.bundle.act(obs)
-        return self.context.clamp_to_area(uav + self.moves_m[self.last_actions])
+        actions = self.bundle.act(self.observation(uav, ue_xy_m, instant))
+        return self.apply_actions(uav, actions)
+
+    # --- what the controller and the in-loop learner use (PolicyPlanner) ---
+    def chosen_actions(self) -> ActionArray | None:
+        return self._last_actions
+
+    def policy_bundle(self) -> PolicyBundle:
+        return self.bundle
+
+    def observation(self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int) -> FloatArray:
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        return encode_observation(self.bundle.observation, uav, ue_xy_m, instant)
+
+    def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:
+        self._last_actions = np.asarray(actions, dtype=np.int64)
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        return self.context.clamp_to_area(uav + self._moves_m[self._last_actions])
+
+    def set_weights(self, weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]]) -> None:
+        self.bundle.weights = weights
 
 
 def _check_scenario(bundle: PolicyBundle, scenario: Scenario) -> None:

@@ -31,10 +31,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel import _kernels
 from uavctl.netmodel.network import CandidateScorer, Network
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import (
+    FloatArray,
+    PerInstantPlanner,
+    PlanningContext,
+    assign_min_travel,
+)
+from uavctl.planners.registry import register_planner
 
 # "torch": the scorer enumeration on `uavctl.netmodel.torch_eval` (CUDA when present)
 Backend = Literal["auto", "numba", "numpy", "scorer", "torch"]
+BACKENDS: tuple[Backend, ...] = ("auto", "numba", "numpy", "scorer", "torch")
 IntArray = NDArray[np.intp]
 
 # a branch is skipped only if its bound is below the best known value by this relative margin,
@@ -46,6 +53,17 @@ DEFAULT_SCORER_CHUNK = 1 << 16  # scorer backend: combinations per call
 # `optimal_positions` beyond this many combinations (e.g. 16 UAVs on 144 candidates: ~1e20) uses
 # `best_local_search` instead: exact search is infeasible there (see docs/scale.md for its gap)
 EXACT_COMBINATIONS_LIMIT = 10**11
+
+
+__all__ = [
+    "BACKENDS",
+    "ExhaustivePlanner",
+    "LocalSearchPlanner",
+    "assign_min_travel",  # min-travel matching lives in planners.base; re-exported here
+    "best_combination",
+    "best_local_search",
+    "optimal_positions",
+]
 
 
 def _combinations_chunks(n: int, k: int, chunk: int) -> Iterator[IntArray]:
@@ -291,62 +309,18 @@ def optimal_positions(
     return candidates[idx]
 
 
-def assign_min_travel(current_xy_m: ArrayLike, targets_xy_m: ArrayLike) -> IntArray:
-    """perm with UAV j → targets[perm[j]] minimising the total horizontal travel (exact).
-
-    Hungarian algorithm (shortest augmenting paths, O(M³)); no scipy needed.
-    """
-    cur = np.asarray(current_xy_m, dtype=np.float64)[:, :2]
-    tgt = np.asarray(targets_xy_m, dtype=np.float64)[:, :2]
-    n = len(cur)
-    if len(tgt) != n:
-        raise ValueError(f"{n} UAVs but {len(tgt)} targets")
-    cost = np.linalg.norm(cur[:, None, :] - tgt[None, :, :], axis=2)
-    # 1-based potentials u (rows), v (columns); match[col] = row
-    u = np.zeros(n + 1)
-    v = np.zeros(n + 1)
-    match = np.zeros(n + 1, dtype=np.intp)
-    way = np.zeros(n + 1, dtype=np.intp)
-    for i in range(1, n + 1):
-        match[0] = i
-        j0 = 0
-        minv = np.full(n + 1, np.inf)
-        used = np.zeros(n + 1, dtype=bool)
-        while True:
-            used[j0] = True
-            i0 = match[j0]
-            delta, j1 = math.inf, 0
-            for j in range(1, n + 1):
-                if not used[j]:
-                    reduced = cost[i0 - 1, j - 1] - u[i0] - v[j]
-                    if reduced < minv[j]:
-                        minv[j], way[j] = reduced, j0
-                    if minv[j] < delta:
-                        delta, j1 = minv[j], j
-            for j in range(n + 1):
-                if used[j]:
-                    u[match[j]] += delta
-                    v[j] -= delta
-                else:
-                    minv[j] -= delta
-            j0 = j1
-            if match[j0] == 0:
-                break
-        while j0:
-            j1 = way[j0]
-            match[j0] = match[j1]
-            j0 = j1
-    perm = np.empty(n, dtype=np.intp)
-    for j in range(1, n + 1):
-        perm[match[j] - 1] = j - 1
-    return perm
-
-
-class ExhaustivePlanner(Planner):
+@register_planner(
+    "exhaustive",
+    "the exact joint optimum on the G×G grid every instant (the upper bound)",
+    argument="BACKEND",
+    choices=BACKENDS,
+)
+class ExhaustivePlanner(PerInstantPlanner):
     """Moves the UAVs to the jointly optimal grid positions every instant (the upper bound).
 
     The chosen positions go to the UAVs so that total travel is minimal, so a UAV keeps its
     position when it is already optimal. `last_score_bps` / `last_indices` record the decision.
+    `exhaustive:torch` runs the enumeration on torch tensors (CUDA when present).
     """
 
     name = "exhaustive"
@@ -361,12 +335,17 @@ class ExhaustivePlanner(Planner):
         self.last_score_bps = math.nan
         self.last_indices: IntArray | None = None
 
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+    @classmethod
+    def from_spec(
+        cls, context: PlanningContext, scenario: object, argument: str | None
+    ) -> ExhaustivePlanner:
+        return cls(context, backend=argument or "auto")  # type: ignore[arg-type]
+
+    def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
         idx, score = best_combination(scorer, self.context.n_uavs, backend=self.backend)
         self.last_indices, self.last_score_bps = idx, score
-        targets = self.candidates_xy_m[idx]
-        return targets[assign_min_travel(uav_xy_m, targets)]
+        return self.candidates_xy_m[idx]
 
 
 def coordinate_sweeps(
@@ -422,7 +401,11 @@ def best_local_search(
     return k_idx if k_bps > g_bps else g_idx
 
 
-class LocalSearchPlanner(Planner):
+@register_planner(
+    "local",
+    "local search on the grid from greedy and K-means starts (large fleets)",
+)
+class LocalSearchPlanner(PerInstantPlanner):
     """`local`: `best_local_search` on the grid every instant (no optimality guarantee).
 
     Per instant it depends only on the UEs and the instant (K-means seeded per instant), like the
@@ -438,10 +421,9 @@ class LocalSearchPlanner(Planner):
         self.last_score_bps = math.nan
         self.last_indices: IntArray | None = None
 
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+    def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
         idx = best_local_search(scorer, self.context.n_uavs, ue_xy_m, seed=instant)
         self.last_indices = idx
         self.last_score_bps = float(scorer.score(idx[None])[0])
-        targets = self.candidates_xy_m[idx]
-        return targets[assign_min_travel(uav_xy_m, targets)]
+        return self.candidates_xy_m[idx]

@@ -4,9 +4,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import (
+    FloatArray,
+    PerInstantPlanner,
+    Planner,
+    PlanningContext,
+    assign_min_travel,
+)
+from uavctl.planners.registry import register_planner
+
+# salt of the per-instant K-means seed: the clustering at instant t is the same wherever it runs
+KMEANS_SEED_SALT = 0x4B4D
 
 
+@register_planner("off", "UAVs do not transmit: the ground network alone (what the UAVs add)")
+class OffPlanner(Planner):
+    """The UAVs do not transmit: the ground network alone, the reference for what UAVs add."""
+
+    name = "off"
+    transmits = False
+
+    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+        return np.array(uav_xy_m, dtype=np.float64)
+
+
+@register_planner("fixed", "UAVs stay at the positions optimal at t = 0 (the paper's baseline)")
 class FixedPlanner(Planner):
     """The UAVs stay where they started: the positions optimal at t = 0 (the paper's baseline)."""
 
@@ -25,72 +47,64 @@ class FixedPlanner(Planner):
         return self._positions.copy()
 
 
-class OffPlanner(Planner):
-    """The UAVs do not transmit: the ground network alone, the reference for what UAVs add."""
-
-    name = "off"
-    transmits = False
-
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
-        return np.array(uav_xy_m, dtype=np.float64)
+def kmeans_seed(seed: int, instant: int, salt: int = KMEANS_SEED_SALT) -> int:
+    """A 32-bit `random_state` for the clustering at `instant` (independent per instant)."""
+    return int(np.random.default_rng([seed, instant, salt]).integers(2**31 - 1))
 
 
 def kmeans(
-    points: FloatArray, k: int, rng: np.random.Generator, restarts: int = 8, max_iter: int = 100
+    points: FloatArray,
+    k: int,
+    random_state: int | np.random.Generator,
+    restarts: int = 4,
+    max_iter: int = 100,
 ) -> FloatArray:
-    """Lloyd's k-means with k-means++ initialisation; best of `restarts` by inertia → (k, 2)."""
-    n = len(points)
-    if n == 0:
+    """scikit-learn `KMeans` (k-means++ initialisation, best of `restarts` by inertia) → (k, 2).
+
+    `random_state`: an int (fixed seed) or a Generator (one int is drawn from it). Runs on one
+    thread: it is called once per instant inside a busy process, where an OpenMP pool on shared
+    cores costs far more than it gains on a few thousand 2-D points.
+    """
+    from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
+
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) == 0:
         raise ValueError("k-means needs at least one point")
-    best_centres: FloatArray | None = None
-    best_inertia = np.inf
-    for _ in range(restarts):
-        centres = np.empty((k, points.shape[1]))
-        centres[0] = points[rng.integers(n)]
-        d2 = np.sum((points - centres[0]) ** 2, axis=1)
-        for c in range(1, k):
-            total = d2.sum()
-            idx = rng.choice(n, p=d2 / total) if total > 0 else rng.integers(n)
-            centres[c] = points[idx]
-            d2 = np.minimum(d2, np.sum((points - centres[c]) ** 2, axis=1))
-        for _ in range(max_iter):
-            dist = np.sum((points[:, None, :] - centres[None]) ** 2, axis=2)
-            label = np.argmin(dist, axis=1)
-            new = centres.copy()
-            for c in range(k):
-                members = points[label == c]
-                if len(members):
-                    new[c] = members.mean(axis=0)
-            if np.allclose(new, centres):
-                centres = new
-                break
-            centres = new
-        inertia = float(np.min(np.sum((points[:, None, :] - centres[None]) ** 2, axis=2), 1).sum())
-        if inertia < best_inertia:
-            best_inertia, best_centres = inertia, centres
-    assert best_centres is not None
-    return best_centres
+    if isinstance(random_state, np.random.Generator):
+        random_state = int(random_state.integers(2**31 - 1))
+    if len(pts) < k:  # fewer points than clusters: every point is a centre, the rest repeat
+        return pts[np.arange(k) % len(pts)].copy()
+    with threadpool_limits(limits=1, user_api="openmp"):
+        model = KMeans(
+            n_clusters=k, init="k-means++", n_init=restarts, max_iter=max_iter,
+            random_state=random_state, algorithm="lloyd",
+        ).fit(pts)  # fmt: skip
+    return np.asarray(model.cluster_centers_, dtype=np.float64)
 
 
 def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> FloatArray:
     """Reorder `targets` so that UAV j gets the target that minimises total travel (exact)."""
-    from uavctl.planners.exhaustive import assign_min_travel
-
     targets = np.asarray(targets_xy_m, dtype=np.float64)
     return targets[assign_min_travel(current_xy_m, targets)]
 
 
-class KMeansPlanner(Planner):
-    """k = number of UAVs clustered on the UE positions at every instant (k-means++, restarts)."""
+@register_planner("kmeans", "K-means centres of the UEs every instant (scikit-learn, k-means++)")
+class KMeansPlanner(PerInstantPlanner):
+    """k = number of UAVs clustered on the UE positions at every instant (k-means++, restarts).
+
+    Seeded per instant (`kmeans_seed`), so a decision depends only on the UEs and the instant.
+    """
 
     name = "kmeans"
 
-    def __init__(self, context: PlanningContext, seed: int = 0, restarts: int = 8) -> None:
+    def __init__(self, context: PlanningContext, seed: int = 0, restarts: int = 4) -> None:
         super().__init__(context)
         self.seed = seed
         self.restarts = restarts
+        import sklearn.cluster  # noqa: F401 - import now (~1 s), not inside the first instant
 
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
-        rng = np.random.default_rng([self.seed, instant, 0x4B4D])
-        centres = kmeans(np.asarray(ue_xy_m, float), self.context.n_uavs, rng, self.restarts)
-        return match_to_current(np.asarray(uav_xy_m, float), self.context.clamp_to_area(centres))
+    def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
+        ue = np.asarray(ue_xy_m, dtype=np.float64)
+        centres = kmeans(ue, self.context.n_uavs, kmeans_seed(self.seed, instant), self.restarts)
+        return self.context.clamp_to_area(centres)
