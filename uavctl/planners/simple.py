@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+from typing import Any
+
 import numpy as np
 
 from uavctl.planners.base import (
@@ -52,6 +55,14 @@ def kmeans_seed(seed: int, instant: int, salt: int = KMEANS_SEED_SALT) -> int:
     return int(np.random.default_rng([seed, instant, salt]).integers(2**31 - 1))
 
 
+@functools.cache
+def _threadpools() -> Any:
+    """One `ThreadpoolController` (it inspects the loaded libraries once: ~ms; `.limit` is µs)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def kmeans(
     points: FloatArray,
     k: int,
@@ -66,7 +77,6 @@ def kmeans(
     cores costs far more than it gains on a few thousand 2-D points.
     """
     from sklearn.cluster import KMeans
-    from threadpoolctl import threadpool_limits
 
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) == 0:
@@ -75,7 +85,7 @@ def kmeans(
         random_state = int(random_state.integers(2**31 - 1))
     if len(pts) < k:  # fewer points than clusters: every point is a centre, the rest repeat
         return pts[np.arange(k) % len(pts)].copy()
-    with threadpool_limits(limits=1, user_api="openmp"):
+    with _threadpools().limit(limits=1, user_api="openmp"):
         model = KMeans(
             n_clusters=k, init="k-means++", n_init=restarts, max_iter=max_iter,
             random_state=random_state, algorithm="lloyd",
@@ -103,6 +113,8 @@ class KMeansPlanner(PerInstantPlanner):
         self.seed = seed
         self.restarts = restarts
         import sklearn.cluster  # noqa: F401 - import now (~1 s), not inside the first instant
+
+        _threadpools()
 
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)
