@@ -1,0 +1,226 @@
+"""K-means planner before / after, side by side in one run: decision time and sum rate.
+
+    python bench/kmeans.py                     # timing 4/500 + 16/5000, quality on paper walks
+    python bench/kmeans.py --walks 2 --instants 100 --large-instants 20   # quicker
+
+"before" is the hand-written implementation of base-939a427 (Lloyd's K-means with k-means++,
+8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "after" is
+`uavctl.planners.simple.KMeansPlanner` (scikit-learn `KMeans`, k-means++, several inits,
+fixed `random_state`; `scipy.optimize.linear_sum_assignment`).
+
+Timing: one `plan()` per instant (clustering + min-travel assignment) on the UE snapshots of
+`scenarios/paper.toml` (4 UAVs / 500 UEs) and `scenarios/large.toml` (16 / 5000); median and
+p95 ms, first instant dropped (imports, caches). Quality: mean sum rate (scenario fading) of
+both planners over full-horizon walks with held-out seeds, the same walk and channel for both
+(`uavctl.evaluation.run_planner`), and the mean K-means inertia of the two clusterings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+HELD_OUT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
+
+
+# ---------------------------------------------------------------------------------------------
+# "before": base-939a427 uavctl/planners/simple.py (kmeans, KMeansPlanner.plan) and
+# uavctl/planners/exhaustive.py (assign_min_travel), unchanged but for names
+def old_kmeans(
+    points: np.ndarray, k: int, rng: np.random.Generator, restarts: int = 8, max_iter: int = 100
+) -> np.ndarray:
+    n = len(points)
+    if n == 0:
+        raise ValueError("k-means needs at least one point")
+    best_centres = None
+    best_inertia = np.inf
+    for _ in range(restarts):
+        centres = np.empty((k, points.shape[1]))
+        centres[0] = points[rng.integers(n)]
+        d2 = np.sum((points - centres[0]) ** 2, axis=1)
+        for c in range(1, k):
+            total = d2.sum()
+            idx = rng.choice(n, p=d2 / total) if total > 0 else rng.integers(n)
+            centres[c] = points[idx]
+            d2 = np.minimum(d2, np.sum((points - centres[c]) ** 2, axis=1))
+        for _ in range(max_iter):
+            dist = np.sum((points[:, None, :] - centres[None]) ** 2, axis=2)
+            label = np.argmin(dist, axis=1)
+            new = centres.copy()
+            for c in range(k):
+                members = points[label == c]
+                if len(members):
+                    new[c] = members.mean(axis=0)
+            if np.allclose(new, centres):
+                centres = new
+                break
+            centres = new
+        inertia = float(np.min(np.sum((points[:, None, :] - centres[None]) ** 2, axis=2), 1).sum())
+        if inertia < best_inertia:
+            best_inertia, best_centres = inertia, centres
+    assert best_centres is not None
+    return best_centres
+
+
+def old_assign_min_travel(current_xy_m: np.ndarray, targets_xy_m: np.ndarray) -> np.ndarray:
+    cur = np.asarray(current_xy_m, dtype=np.float64)[:, :2]
+    tgt = np.asarray(targets_xy_m, dtype=np.float64)[:, :2]
+    n = len(cur)
+    cost = np.linalg.norm(cur[:, None, :] - tgt[None, :, :], axis=2)
+    u = np.zeros(n + 1)
+    v = np.zeros(n + 1)
+    match = np.zeros(n + 1, dtype=np.intp)
+    way = np.zeros(n + 1, dtype=np.intp)
+    for i in range(1, n + 1):
+        match[0] = i
+        j0 = 0
+        minv = np.full(n + 1, np.inf)
+        used = np.zeros(n + 1, dtype=bool)
+        while True:
+            used[j0] = True
+            i0 = match[j0]
+            delta, j1 = math.inf, 0
+            for j in range(1, n + 1):
+                if not used[j]:
+                    reduced = cost[i0 - 1, j - 1] - u[i0] - v[j]
+                    if reduced < minv[j]:
+                        minv[j], way[j] = reduced, j0
+                    if minv[j] < delta:
+                        delta, j1 = minv[j], j
+            for j in range(n + 1):
+                if used[j]:
+                    u[match[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if match[j0] == 0:
+                break
+        while j0:
+            j1 = way[j0]
+            match[j0] = match[j1]
+            j0 = j1
+    perm = np.empty(n, dtype=np.intp)
+    for j in range(1, n + 1):
+        perm[match[j] - 1] = j - 1
+    return perm
+
+
+def make_old_planner(context: Any) -> Any:
+    from uavctl.planners.base import Planner
+
+    class OldKMeansPlanner(Planner):
+        name = "kmeans-before"
+
+        def plan(self, ue_xy_m: Any, uav_xy_m: Any, instant: int) -> Any:
+            rng = np.random.default_rng([0, instant, 0x4B4D])
+            centres = old_kmeans(np.asarray(ue_xy_m, float), self.context.n_uavs, rng, 8)
+            targets = self.context.clamp_to_area(centres)
+            return targets[old_assign_min_travel(np.asarray(uav_xy_m, float), targets)]
+
+    return OldKMeansPlanner(context)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def inertia(points: np.ndarray, centres: np.ndarray) -> float:
+    return float(np.min(np.sum((points[:, None, :] - centres[None]) ** 2, axis=2), 1).sum())
+
+
+def time_plans(planner: Any, ue: np.ndarray, uav0: np.ndarray) -> tuple[float, float, float]:
+    """(median ms, p95 ms, mean inertia m²) of plan() over the snapshots (first dropped)."""
+    planner.reset(uav0)
+    uav = uav0.copy()
+    times, inertias = [], []
+    for t in range(len(ue)):
+        start = time.perf_counter()
+        uav = np.asarray(planner.plan(ue[t], uav, t), dtype=np.float64)
+        times.append((time.perf_counter() - start) * 1e3)
+        inertias.append(inertia(ue[t], uav))
+    times = times[1:]
+    return statistics.median(times), float(np.percentile(times, 95)), float(np.mean(inertias))
+
+
+def timing(scenario_path: str, n_instants: int) -> None:
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    context = planning_context(scenario)
+    ue = scenario.ue_trajectory(n_instants + 1, HELD_OUT_SEEDS[0])
+    uav0 = np.random.default_rng(0).uniform(0, scenario.width_m, (scenario.n_uavs, 2))
+    before = time_plans(make_old_planner(context), ue, uav0)
+    after = time_plans(make_planner("kmeans", context, scenario), ue, uav0)
+    print(
+        f"{scenario.name}: {scenario.n_uavs} UAVs / {ue.shape[1]} UEs, {n_instants} instants\n"
+        f"  before: median {before[0]:8.2f} ms  p95 {before[1]:8.2f} ms  "
+        f"inertia {before[2]:.6g} m²\n"
+        f"  after:  median {after[0]:8.2f} ms  p95 {after[1]:8.2f} ms  "
+        f"inertia {after[2]:.6g} m²\n"
+        f"  speed-up (median before / after) {before[0] / after[0]:.2f}×, "
+        f"inertia after / before {after[2] / before[2]:.5f}"
+    )
+
+
+def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
+    from uavctl.evaluation import run_planner
+    from uavctl.planners import initial_uav_positions, make_planner, planning_context
+    from uavctl.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    context = planning_context(scenario)
+    n_t = n_instants or scenario.instants
+    print(f"{scenario.name}: mean sum rate of the K-means planner, {n_t} instants per walk")
+    ratios = []
+    for seed in HELD_OUT_SEEDS[:n_walks]:
+        trajectory = scenario.ue_trajectory(n_t, seed)
+        initial = initial_uav_positions(context, trajectory[0])
+        means = []
+        for planner in (make_old_planner(context), make_planner("kmeans", context, scenario)):
+            trace = run_planner("kmeans", scenario, context, trajectory, initial, seed,
+                                planner=planner)  # fmt: skip
+            means.append(trace.mean_sum_rate_bps)
+        ratios.append(means[1] / means[0])
+        print(
+            f"  walk seed {seed}: before {means[0] / 1e6:9.3f} Mbit/s  "
+            f"after {means[1] / 1e6:9.3f} Mbit/s  after/before {ratios[-1]:.5f}"
+        )
+    print(
+        f"  over {len(ratios)} walks: after/before mean {np.mean(ratios):.5f}, "
+        f"min {np.min(ratios):.5f}, max {np.max(ratios):.5f}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timing-instants", type=int, default=30, help="(default: %(default)s)")
+    parser.add_argument("--walks", type=int, default=5, help="held-out walks (default: 5)")
+    parser.add_argument(
+        "--instants", type=int, default=None, help="per paper walk (default: the scenario's T)"
+    )
+    parser.add_argument(
+        "--large-walks", type=int, default=1, help="walks of large.toml (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--large-instants", type=int, default=50, help="per large walk (default: %(default)s)"
+    )
+    args = parser.parse_args()
+    import os
+
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    timing("scenarios/paper.toml", args.timing_instants)
+    timing("scenarios/large.toml", args.timing_instants)
+    quality("scenarios/paper.toml", args.walks, args.instants)
+    if args.large_walks:
+        quality("scenarios/large.toml", args.large_walks, args.large_instants)
+    print(f"load average at end: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
