@@ -125,7 +125,9 @@ class PolicyPlanner(Planner):
         """The bundle being flown (the learner's starting point)."""
 
     @abstractmethod
-    def observation(self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int) -> FloatArray:
+    def observation(
+        self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
+    ) -> NDArray[np.float32]:
         """(M, obs_dim) observations the policy acts on at `instant`."""
 
     @abstractmethod

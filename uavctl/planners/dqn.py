@@ -64,7 +64,9 @@ class DQNPlanner(PolicyPlanner):
     def policy_bundle(self) -> PolicyBundle:
         return self.bundle
 
-    def observation(self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int) -> FloatArray:
+    def observation(
+        self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
+    ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         return encode_observation(self.bundle.observation, uav, ue_xy_m, instant)
 

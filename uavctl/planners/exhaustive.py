@@ -24,7 +24,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +38,9 @@ from uavctl.planners.base import (
     assign_min_travel,
 )
 from uavctl.planners.registry import register_planner
+
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
 
 # "torch": the scorer enumeration on `uavctl.netmodel.torch_eval` (CUDA when present)
 Backend = Literal["auto", "numba", "numpy", "scorer", "torch"]
@@ -115,7 +118,9 @@ def local_search(scorer: CandidateScorer, n_uavs: int, max_sweeps: int = 20) -> 
     return np.sort(np.array(chosen, dtype=np.intp))
 
 
-def _lex_better(value: float, combo: tuple[int, ...], best: float, best_combo: tuple) -> bool:
+def _lex_better(
+    value: float, combo: tuple[int, ...], best: float, best_combo: tuple[int, ...]
+) -> bool:
     return value > best or (value == best and combo < best_combo)
 
 
@@ -129,7 +134,8 @@ def _search_numba(
     else:  # an infinite bound never prunes
         best_after = np.full((lay.rx.shape[0] + 1, lay.rx.shape[1]), np.inf)
         inc_bits = -np.inf
-    best_val, best_combo = -np.inf, ()
+    best_val = -np.inf
+    best_combo: tuple[int, ...] = ()
     n_tasks = _kernels.default_tasks()
     for prefixes in _combinations_chunks(scorer.n_candidates, n_uavs - 2, chunk):
         pre = np.ascontiguousarray(prefixes, dtype=np.int64)
@@ -189,7 +195,8 @@ def _search_numpy(
     n_cand, L = lay.rx.shape[0], lay.block_len
     best_after = _best_after(lay)
     pairs = np.array(list(itertools.combinations(range(n_cand), 2)), dtype=np.intp)
-    best_val, best_combo = -np.inf, ()
+    best_val = -np.inf
+    best_combo: tuple[int, ...] = ()
     if prune:
         best_val = float(scorer.score(incumbent[None])[0]) / scorer.network.radio.bandwidth_hz
         best_combo = tuple(int(i) for i in incumbent)
@@ -337,7 +344,7 @@ class ExhaustivePlanner(PerInstantPlanner):
 
     @classmethod
     def from_spec(
-        cls, context: PlanningContext, scenario: object, argument: str | None
+        cls, context: PlanningContext, scenario: Scenario | None, argument: str | None
     ) -> ExhaustivePlanner:
         return cls(context, backend=argument or "auto")  # type: ignore[arg-type]
 
