@@ -9,8 +9,9 @@ Registering a planner is one decorator on its class, in any module of `uavctl/pl
         def decide(self, ue_xy_m, instant): ...
 
 A planner that takes an argument (`dqn:PATH`, `exhaustive:BACKEND`) names it with `argument=`
-and builds itself in a `from_spec(context, scenario, argument)` classmethod. A package outside
-uavctl can add planners through the `uavctl.planners` entry-point group (a module to import).
+and builds itself in a `from_spec(context, scenario, argument)` classmethod (or the decorator's
+`factory=`, same signature). A package outside uavctl can add planners through the
+`uavctl.planners` entry-point group (each entry point: a module to import).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ ENTRY_POINT_GROUP = "uavctl.planners"
 _NOT_PLANNER_MODULES = frozenset({"base", "registry"})
 
 PlannerT = TypeVar("PlannerT", bound=type[Planner])
+# (context, scenario or None, the spec's argument or None) → a ready planner
+PlannerFactory = Callable[[PlanningContext, "Scenario | None", "str | None"], Planner]
 
 
 class PlannerSpecError(ValueError):
@@ -49,6 +52,7 @@ class PlannerEntry:
     argument: str | None = None  # metavar of `NAME:ARG`, e.g. "PATH"; None: takes no argument
     argument_required: bool = False
     choices: tuple[str, ...] = ()  # allowed arguments, when a closed set
+    factory: PlannerFactory | None = None  # default: cls.from_spec, else cls(context)
 
     @property
     def usage(self) -> str:
@@ -85,6 +89,7 @@ def register_planner(
     argument: str | None = None,
     argument_required: bool = False,
     choices: Sequence[str] = (),
+    factory: PlannerFactory | None = None,
 ) -> Callable[[PlannerT], PlannerT]:
     """Class decorator: make `cls` buildable as the spec `name` (or `name:ARG`)."""
     if not name or ":" in name or name != name.strip():
@@ -98,7 +103,7 @@ def register_planner(
                 f"{existing.cls.__qualname__} and {cls.__module__}.{cls.__qualname__}"
             )
         _REGISTRY[name] = PlannerEntry(
-            name, summary, cls, argument, argument_required, tuple(choices)
+            name, summary, cls, argument, argument_required, tuple(choices), factory
         )
         return cls
 
@@ -156,6 +161,8 @@ def make_planner(spec: str, context: PlanningContext, scenario: Scenario | None 
     """Build a planner from its spec (`kmeans`, `exhaustive:torch`, `dqn:policies/paper-dqn`)."""
     entry = lookup(spec)
     _, argument = split_spec(spec)
+    if entry.factory is not None:
+        return entry.factory(context, scenario, argument)
     from_spec: Any = getattr(entry.cls, "from_spec", None)
     if from_spec is not None:
         return from_spec(context, scenario, argument)
