@@ -133,18 +133,28 @@ def inertia(points: np.ndarray, centres: np.ndarray) -> float:
     return float(np.min(np.sum((points[:, None, :] - centres[None]) ** 2, axis=2), 1).sum())
 
 
-def time_plans(planner: Any, ue: np.ndarray, uav0: np.ndarray) -> tuple[float, float, float]:
-    """(median ms, p95 ms, mean inertia m²) of plan() over the snapshots (first dropped)."""
+def time_plans(planner: Any, ue: np.ndarray, uav0: np.ndarray) -> tuple[float, float, float, float]:
+    """(median wall ms, p95 wall ms, median CPU ms, mean inertia m²) of plan() (first dropped).
+
+    CPU time (this process, all its threads) is what a call costs; on a shared, oversubscribed
+    machine the wall time also counts the time the process waited for a core.
+    """
     planner.reset(uav0)
     uav = uav0.copy()
-    times, inertias = [], []
+    wall, cpu, inertias = [], [], []
     for t in range(len(ue)):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         uav = np.asarray(planner.plan(ue[t], uav, t), dtype=np.float64)
-        times.append((time.perf_counter() - start) * 1e3)
+        cpu.append((time.process_time() - start_cpu) * 1e3)
+        wall.append((time.perf_counter() - start) * 1e3)
         inertias.append(inertia(ue[t], uav))
-    times = times[1:]
-    return statistics.median(times), float(np.percentile(times, 95)), float(np.mean(inertias))
+    wall, cpu = wall[1:], cpu[1:]
+    return (
+        statistics.median(wall),
+        float(np.percentile(wall, 95)),
+        statistics.median(cpu),
+        float(np.mean(inertias)),
+    )
 
 
 def timing(scenario_path: str, n_instants: int) -> None:
@@ -157,14 +167,15 @@ def timing(scenario_path: str, n_instants: int) -> None:
     uav0 = np.random.default_rng(0).uniform(0, scenario.width_m, (scenario.n_uavs, 2))
     before = time_plans(make_old_planner(context), ue, uav0)
     after = time_plans(make_planner("kmeans", context, scenario), ue, uav0)
+    print(f"{scenario.name}: {scenario.n_uavs} UAVs / {ue.shape[1]} UEs, {n_instants} instants")
+    for label, r in (("before", before), ("after", after)):
+        print(
+            f"  {label:<7} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
+            f"CPU median {r[2]:8.2f} ms  inertia {r[3]:.6g} m²"
+        )
     print(
-        f"{scenario.name}: {scenario.n_uavs} UAVs / {ue.shape[1]} UEs, {n_instants} instants\n"
-        f"  before: median {before[0]:8.2f} ms  p95 {before[1]:8.2f} ms  "
-        f"inertia {before[2]:.6g} m²\n"
-        f"  after:  median {after[0]:8.2f} ms  p95 {after[1]:8.2f} ms  "
-        f"inertia {after[2]:.6g} m²\n"
-        f"  speed-up (median before / after) {before[0] / after[0]:.2f}×, "
-        f"inertia after / before {after[2] / before[2]:.5f}"
+        f"  speed-up before / after: wall {before[0] / after[0]:.2f}×, "
+        f"CPU {before[2] / after[2]:.2f}×; inertia after / before {after[3] / before[3]:.5f}"
     )
 
 
@@ -177,6 +188,8 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
     context = planning_context(scenario)
     n_t = n_instants or scenario.instants
     print(f"{scenario.name}: mean sum rate of the K-means planner, {n_t} instants per walk")
+    if n_walks < 1:
+        return
     ratios = []
     for seed in HELD_OUT_SEEDS[:n_walks]:
         trajectory = scenario.ue_trajectory(n_t, seed)
