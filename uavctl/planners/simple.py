@@ -18,6 +18,9 @@ from uavctl.planners.registry import register_planner
 
 # salt of the per-instant K-means seed: the clustering at instant t is the same wherever it runs
 KMEANS_SEED_SALT = 0x4B4D
+# KMeans convergence tolerance: scikit-learn's default (1e-4) stops ~0.3 % above the inertia
+# that 1e-5 reaches on scenarios/large.toml, for about the same time (bench/kmeans.py)
+KMEANS_TOL = 1e-5
 
 
 @register_planner("off", "UAVs do not transmit: the ground network alone (what the UAVs add)")
@@ -69,10 +72,12 @@ def kmeans(
     random_state: int | np.random.Generator,
     restarts: int = 4,
     max_iter: int = 100,
+    tol: float = KMEANS_TOL,
 ) -> FloatArray:
     """scikit-learn `KMeans` (k-means++ initialisation, best of `restarts` by inertia) → (k, 2).
 
-    `random_state`: an int (fixed seed) or a Generator (one int is drawn from it). Runs on one
+    `random_state`: an int (fixed seed) or a Generator (one int is drawn from it). `tol`:
+    convergence on the centre shift, relative to the points' variance. Runs on one
     thread: it is called once per instant inside a busy process, where an OpenMP pool on shared
     cores costs far more than it gains on a few thousand 2-D points.
     """
@@ -87,7 +92,7 @@ def kmeans(
         return pts[np.arange(k) % len(pts)].copy()
     with _threadpools().limit(limits=1, user_api="openmp"):
         model = KMeans(
-            n_clusters=k, init="k-means++", n_init=restarts, max_iter=max_iter,
+            n_clusters=k, init="k-means++", n_init=restarts, max_iter=max_iter, tol=tol,
             random_state=random_state, algorithm="lloyd",
         ).fit(pts)  # fmt: skip
     return np.asarray(model.cluster_centers_, dtype=np.float64)
