@@ -22,6 +22,8 @@ MISSING_DEPENDENCY = re.compile(
     r"not installed|not available|not importable|could not import|no module named",
     re.IGNORECASE,
 )
+# hardware, not an install: CI machines have no accelerator
+HARDWARE = re.compile(r"\bcuda\b|\bgpu\b|accelerator|\bdevice\b", re.IGNORECASE)
 
 
 def strict_skips() -> bool:
@@ -45,7 +47,7 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Itera
     if hasattr(report, "wasxfail"):  # an expected failure is not a skip for a dependency
         return
     reason = skip_reason(report)
-    if MISSING_DEPENDENCY.search(reason):
+    if MISSING_DEPENDENCY.search(reason) and not HARDWARE.search(reason):
         report.outcome = "failed"
         report.longrepr = (
             f"skipped for a missing dependency in CI ({reason}); install the test extra "

@@ -17,7 +17,7 @@ def test_e2e_flight():
 def test_importorskip():
     pytest.importorskip("surely_not_a_module_uavctl_needs")
 
-@pytest.mark.skipif(True, reason="needs a CUDA device")
+@pytest.mark.skipif(True, reason="CUDA not available")
 def test_cuda():
     pass
 
