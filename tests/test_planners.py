@@ -55,7 +55,7 @@ def test_registry_has_the_baselines_and_their_shapes() -> None:
     [
         ("magic", "unknown planner 'magic'; known: "),
         ("dqn", "needs an argument: dqn:PATH"),
-        ("kmeans:3", "takes no argument"),
+        ("fixed:3", "takes no argument"),
         ("exhaustive:gpu", "BACKEND must be one of auto, numba, numpy, scorer, torch"),
     ],
 )
@@ -69,6 +69,15 @@ def test_every_command_builds_the_same_planners(small, spec: str) -> None:
     scenario, context = small
     planner = make_planner(spec, context, scenario)
     assert isinstance(planner, lookup(spec).cls)
+
+
+def test_kmeans_inits_argument(small) -> None:
+    scenario, context = small
+    assert make_planner("kmeans", context, scenario).restarts == 8
+    assert make_planner("kmeans:3", context, scenario).restarts == 3
+    for bad in ("kmeans:0", "kmeans:x"):
+        with pytest.raises(ValueError, match="INITS must be an integer"):
+            make_planner(bad, context, scenario)
 
 
 def test_exhaustive_backend_argument_reaches_the_planner(small) -> None:

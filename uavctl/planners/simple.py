@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,11 +16,18 @@ from uavctl.planners.base import (
 )
 from uavctl.planners.registry import register_planner
 
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
+
 # salt of the per-instant K-means seed: the clustering at instant t is the same wherever it runs
 KMEANS_SEED_SALT = 0x4B4D
 # KMeans convergence tolerance: scikit-learn's default (1e-4) stops ~0.3 % above the inertia
 # that 1e-5 reaches on scenarios/large.toml, for about the same time (bench/kmeans.py)
 KMEANS_TOL = 1e-5
+# k-means++ initialisations per instant: with 4, the sum rate on scenarios/large.toml (16 UAVs)
+# is ~0.4 % below the hand-written 8-restart K-means it replaces; with 8 it is the same
+# (bench/kmeans.py). `kmeans:4` trades that for half the time.
+KMEANS_INITS = 8
 
 
 @register_planner("off", "UAVs do not transmit: the ground network alone (what the UAVs add)")
@@ -104,22 +111,41 @@ def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> Floa
     return targets[assign_min_travel(current_xy_m, targets)]
 
 
-@register_planner("kmeans", "K-means centres of the UEs every instant (scikit-learn, k-means++)")
+@register_planner(
+    "kmeans",
+    "K-means centres of the UEs every instant (scikit-learn, k-means++; INITS default 8)",
+    argument="INITS",
+)
 class KMeansPlanner(PerInstantPlanner):
     """k = number of UAVs clustered on the UE positions at every instant (k-means++, restarts).
 
     Seeded per instant (`kmeans_seed`), so a decision depends only on the UEs and the instant.
+    `kmeans:INITS` sets the number of k-means++ initialisations (best inertia kept).
     """
 
     name = "kmeans"
 
-    def __init__(self, context: PlanningContext, seed: int = 0, restarts: int = 4) -> None:
+    def __init__(
+        self, context: PlanningContext, seed: int = 0, restarts: int = KMEANS_INITS
+    ) -> None:
         super().__init__(context)
+        if restarts < 1:
+            raise ValueError(f"kmeans: need ≥ 1 initialisation, got {restarts}")
         self.seed = seed
         self.restarts = restarts
         import sklearn.cluster  # noqa: F401 - import now (~1 s), not inside the first instant
 
         _threadpools()
+
+    @classmethod
+    def from_spec(
+        cls, context: PlanningContext, scenario: Scenario | None, argument: str | None
+    ) -> KMeansPlanner:
+        if argument is None:
+            return cls(context)
+        if not (argument.isdigit() and int(argument) >= 1):
+            raise ValueError(f"kmeans:{argument}: INITS must be an integer ≥ 1, e.g. kmeans:4")
+        return cls(context, restarts=int(argument))
 
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)
