@@ -5,8 +5,9 @@
 
 "before" is the hand-written implementation of base-939a427 (Lloyd's K-means with k-means++,
 8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "after" is
-`uavctl.planners.simple.KMeansPlanner` (scikit-learn `KMeans`, k-means++, several inits,
-fixed `random_state`; `scipy.optimize.linear_sum_assignment`).
+`uavctl.planners.simple.KMeansPlanner` (scikit-learn `KMeans`, k-means++, fixed
+`random_state`; `scipy.optimize.linear_sum_assignment`), as `kmeans` (8 inits, the default)
+and `kmeans:4` (4 inits).
 
 Timing: one `plan()` per instant (clustering + min-travel assignment) on the UE snapshots of
 `scenarios/paper.toml` (4 UAVs / 500 UEs) and `scenarios/large.toml` (16 / 5000); median and
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 HELD_OUT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
+AFTER_SPECS = ("kmeans", "kmeans:4")  # the default (8 inits) and the faster 4-init option
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,17 +168,20 @@ def timing(scenario_path: str, n_instants: int) -> None:
     ue = scenario.ue_trajectory(n_instants + 1, HELD_OUT_SEEDS[0])
     uav0 = np.random.default_rng(0).uniform(0, scenario.width_m, (scenario.n_uavs, 2))
     before = time_plans(make_old_planner(context), ue, uav0)
-    after = time_plans(make_planner("kmeans", context, scenario), ue, uav0)
     print(f"{scenario.name}: {scenario.n_uavs} UAVs / {ue.shape[1]} UEs, {n_instants} instants")
-    for label, r in (("before", before), ("after", after)):
+    rows = [("before", before)]
+    for spec in AFTER_SPECS:
+        rows.append((spec, time_plans(make_planner(spec, context, scenario), ue, uav0)))
+    for label, r in rows:
         print(
-            f"  {label:<7} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
+            f"  {label:<9} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
             f"CPU median {r[2]:8.2f} ms  inertia {r[3]:.6g} m²"
         )
-    print(
-        f"  speed-up before / after: wall {before[0] / after[0]:.2f}×, "
-        f"CPU {before[2] / after[2]:.2f}×; inertia after / before {after[3] / before[3]:.5f}"
-    )
+    for label, r in rows[1:]:
+        print(
+            f"  before / {label}: wall {before[0] / r[0]:.2f}×, CPU {before[2] / r[2]:.2f}× "
+            f"faster; inertia {label} / before {r[3] / before[3]:.5f}"
+        )
 
 
 def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
@@ -190,24 +195,28 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
     print(f"{scenario.name}: mean sum rate of the K-means planner, {n_t} instants per walk")
     if n_walks < 1:
         return
-    ratios = []
+    ratios: dict[str, list[float]] = {spec: [] for spec in AFTER_SPECS}
     for seed in HELD_OUT_SEEDS[:n_walks]:
         trajectory = scenario.ue_trajectory(n_t, seed)
         initial = initial_uav_positions(context, trajectory[0])
+        planners = [make_old_planner(context)]
+        planners += [make_planner(spec, context, scenario) for spec in AFTER_SPECS]
         means = []
-        for planner in (make_old_planner(context), make_planner("kmeans", context, scenario)):
-            trace = run_planner("kmeans", scenario, context, trajectory, initial, seed,
-                                planner=planner)  # fmt: skip
+        for planner in planners:
+            trace = run_planner(
+                "kmeans", scenario, context, trajectory, initial, seed, planner=planner
+            )
             means.append(trace.mean_sum_rate_bps)
-        ratios.append(means[1] / means[0])
+        line = f"  walk seed {seed}: before {means[0] / 1e6:9.3f} Mbit/s"
+        for spec, mean in zip(AFTER_SPECS, means[1:], strict=True):
+            ratios[spec].append(mean / means[0])
+            line += f"  {spec} {mean / 1e6:9.3f} ({mean / means[0]:.5f})"
+        print(line)
+    for spec, r in ratios.items():
         print(
-            f"  walk seed {seed}: before {means[0] / 1e6:9.3f} Mbit/s  "
-            f"after {means[1] / 1e6:9.3f} Mbit/s  after/before {ratios[-1]:.5f}"
+            f"  over {len(r)} walks: {spec} / before mean {np.mean(r):.5f}, "
+            f"min {np.min(r):.5f}, max {np.max(r):.5f}"
         )
-    print(
-        f"  over {len(ratios)} walks: after/before mean {np.mean(ratios):.5f}, "
-        f"min {np.min(ratios):.5f}, max {np.max(ratios):.5f}"
-    )
 
 
 def main() -> None:
