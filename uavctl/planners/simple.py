@@ -113,7 +113,7 @@ def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> Floa
 
 @register_planner(
     "kmeans",
-    "K-means centres of the UEs every instant (scikit-learn, k-means++; INITS default 8)",
+    "K-means centres of the UEs every instant (scikit-learn; INITS k-means++ inits, 8)",
     argument="INITS",
 )
 class KMeansPlanner(PerInstantPlanner):
