@@ -153,7 +153,7 @@ class Setpoints:
         if not (use_xy or use_vxy) or not (use_z or use_vz):
             self._reject("each axis needs a position or a velocity")
             return None
-        used = []
+        used: list[float] = []
         if use_xy:
             used += position[:2]
         if use_z:

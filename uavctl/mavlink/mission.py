@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any  # MAVLink messages: pymavlink is untyped
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -70,7 +71,7 @@ class PlanItem:
     frame: int = mavlink2.MAV_FRAME_GLOBAL_INT
     autocontinue: int = 1
 
-    def encode(self, link: VehicleLink, seq: int, mission_type: int) -> object:
+    def encode(self, link: VehicleLink, seq: int, mission_type: int) -> Any:
         return link.mav.mission_item_int_encode(
             _system_id(link), mavlink2.MAV_COMP_ID_AUTOPILOT1, seq, self.frame, self.command,
             0, self.autocontinue, *self.params, round(self.lat_deg * 1e7),
@@ -90,7 +91,7 @@ def _kind(mission_type: int) -> str:
 
 def _wait_new(
     link: VehicleLink, counts: dict[str, int], types: tuple[str, ...], timeout_s: float
-) -> object | None:
+) -> Any | None:
     """The first message of ``types`` newer than ``counts`` within ``timeout_s`` (else None)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -158,7 +159,7 @@ def download_plan(
     """The vehicle's plan of ``mission_type``; raises MissionTransferError."""
     sid, comp = _system_id(link), mavlink2.MAV_COMP_ID_AUTOPILOT1
 
-    def ask(request: object, reply: str, ok) -> object:
+    def ask(request: object, reply: str, ok) -> Any:
         counts = {
             reply: link.message_count(reply),
             "MISSION_ACK": link.message_count("MISSION_ACK"),
