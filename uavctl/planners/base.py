@@ -101,6 +101,11 @@ class PerInstantPlanner(Planner):
     the horizon be split over workers (`uavctl.distributed`) with bit-identical results.
     """
 
+    def __init__(self, context: PlanningContext) -> None:
+        super().__init__(context)
+        # import scipy now (~0.5 s), not inside the first instant of a flight
+        import scipy.optimize  # noqa: F401
+
     @abstractmethod
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         """(U, 2) UE positions at `instant` → (M, 2) target positions, in no particular order."""

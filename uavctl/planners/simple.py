@@ -133,9 +133,8 @@ class KMeansPlanner(PerInstantPlanner):
             raise ValueError(f"kmeans: need ≥ 1 initialisation, got {restarts}")
         self.seed = seed
         self.restarts = restarts
-        import sklearn.cluster  # noqa: F401 - import now (~1 s), not inside the first instant
-
-        _threadpools()
+        # one-time costs now (imports ~1 s, first fit), not inside the first instant of a flight
+        kmeans(np.array([[0.0, 0.0], [1.0, 1.0]]), 1, 0, restarts=1)
 
     @classmethod
     def from_spec(
