@@ -102,20 +102,7 @@ def local_search(scorer: CandidateScorer, n_uavs: int, max_sweeps: int = 20) -> 
         free = np.setdiff1d(np.arange(n_cand), chosen)
         rows = np.column_stack([np.tile(chosen, (len(free), 1)), free]).astype(np.intp)
         chosen.append(int(free[np.argmax(scorer.score(rows))]))
-    current = float(scorer.score(np.array([chosen]))[0])
-    for _ in range(max_sweeps):
-        improved = False
-        for slot in range(n_uavs):
-            others = chosen[:slot] + chosen[slot + 1 :]
-            free = np.setdiff1d(np.arange(n_cand), others)
-            rows = np.column_stack([np.tile(others, (len(free), 1)), free]).astype(np.intp)
-            scores = scorer.score(rows)
-            k = int(np.argmax(scores))
-            if scores[k] > current * (1.0 + 1e-12):
-                chosen[slot], current, improved = int(free[k]), float(scores[k]), True
-        if not improved:
-            break
-    return np.sort(np.array(chosen, dtype=np.intp))
+    return coordinate_sweeps(scorer, chosen, max_sweeps)[0]
 
 
 def _lex_better(
