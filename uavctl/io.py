@@ -1,12 +1,80 @@
-"""Small file helpers: atomic writes (temp file + rename) so a crash never leaves half a file."""
+"""Small file helpers: atomic writes (temp file + rename) so a crash never leaves half a file, and
+the one rule for output folders: a command never writes into a folder that holds a result.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
+
+DEFAULT_RUNS_DIR = Path("runs")
+
+
+class OutputExistsError(ValueError):
+    """An output folder that already holds something: no command overwrites or mixes results."""
+
+
+def _read_umask() -> int:
+    mask = os.umask(0o022)  # the only way to read it; set back at once (at import: no threads yet)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
+def _normal_mode(path: str | Path) -> None:
+    # mkstemp makes 0600 files; results are ordinary files: 0666 less the user's umask
+    os.chmod(path, 0o666 & ~_UMASK)
+
+
+def check_output_dir(path: str | Path, flag: str = "--out") -> Path:
+    """Refuse (OutputExistsError) a path that is a file or a folder with anything in it."""
+    p = Path(path)
+    if p.is_symlink() or p.exists():
+        if not p.is_dir():
+            raise OutputExistsError(f"{flag} {p}: exists and is not a folder; choose a new name")
+        entries = sorted(e.name for e in p.iterdir())
+        if entries:
+            shown = ", ".join(entries[:3]) + (", …" if len(entries) > 3 else "")
+            what = "entry" if len(entries) == 1 else "entries"
+            raise OutputExistsError(
+                f"{flag} {p}: already holds {len(entries)} {what} ({shown}); results are never "
+                "overwritten or mixed: choose a new folder"
+            )
+    return p
+
+
+def claim_output_dir(path: str | Path, flag: str = "--out") -> Path:
+    """Create an empty output folder for a new result (refuses one that holds anything)."""
+    p = check_output_dir(path, flag)
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def fresh_output_dir(command: str, parent: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """Create and return a new folder `parent/<command>-YYYYmmdd-HHMMSS[-N]` (never an old one)."""
+    base = Path(parent) / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+    Path(parent).mkdir(parents=True, exist_ok=True)
+    for k in range(1, 1000):
+        candidate = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            candidate.mkdir()  # atomic: two commands started in one second get two folders
+        except FileExistsError:
+            continue
+        return candidate
+    raise OutputExistsError(f"{base}: no free name after 999 tries")
+
+
+def output_dir(path: str | Path | None, command: str, flag: str = "--out") -> Path:
+    """The folder a command writes to: `path` if new (or empty), else a fresh default name."""
+    if path is None:
+        return fresh_output_dir(command)
+    return claim_output_dir(path, flag)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -18,6 +86,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        _normal_mode(tmp)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -40,6 +109,7 @@ def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, **kwargs)
+        _normal_mode(tmp)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

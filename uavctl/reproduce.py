@@ -14,7 +14,6 @@ import datetime as dt
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from uavctl import __version__
 from uavctl.evaluation import (
     PAPER_PROCESSING_MS,
     EvaluationResult,
@@ -35,10 +35,12 @@ from uavctl.evaluation import (
 from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
 from uavctl.planners import planner_label
 from uavctl.policy.bundle import TRAINING_SCALARS_FILE
+from uavctl.resources import resolve_policy, resolve_scenario
+from uavctl.revision import NOT_A_CHECKOUT, git_revision
 from uavctl.scenario import Scenario, load_scenario
 
-DEFAULT_SCENARIO = "scenarios/paper.toml"
-DEFAULT_BUNDLES = ("policies/paper-dqn", "policies/dqn-grid")  # the paper's preset, then ours
+DEFAULT_SCENARIO = "paper"  # shipped scenarios and bundles by name (uavctl.resources)
+DEFAULT_BUNDLES = ("paper-dqn", "dqn-grid")  # the paper's preset, then ours
 BASELINES = ("exhaustive", "kmeans", "fixed")
 PAPER_MACHINE = "Intel Core i5-4430 (4 cores, 3.0 GHz), averaged over 10 runs"
 PAPER_INSTANTS = 500
@@ -112,14 +114,11 @@ def machine_info() -> dict[str, Any]:
     return info
 
 
-def git_revision() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
+def revision_text(summary: dict[str, Any]) -> str:
+    """`uavctl 0.1.0 at git revision `abc1234`` or `uavctl 0.1.0 (not a git checkout)`."""
+    version = f"uavctl {summary.get('uavctl_version', __version__)}"
+    rev = summary.get("git_revision")
+    return f"{version} at git revision `{rev}`" if rev else f"{version} ({NOT_A_CHECKOUT})"
 
 
 def training_scalars(bundle: str | Path) -> Path | None:
@@ -141,6 +140,13 @@ def training_scalars(bundle: str | Path) -> Path | None:
 
 def _bundle_meta(bundle: str | Path) -> dict[str, Any]:
     return json.loads((Path(bundle) / "policy.json").read_text())
+
+
+def _resolve_if_present(bundle: str) -> str:
+    try:
+        return str(resolve_policy(bundle))
+    except ValueError:  # --train makes it: the name only picks the preset
+        return str(bundle)
 
 
 def train_bundles(config: ReproduceConfig) -> list[tuple[str, Path]]:
@@ -191,11 +197,20 @@ def warm_up(scenario: Scenario, specs: Sequence[str]) -> None:
 def reproduce(config: ReproduceConfig) -> Reproduction:
     started = time.monotonic()
     out = Path(config.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(config.scenario)
+    config.scenario = resolve_scenario(config.scenario)  # a shipped name → its file
     n_t = config.instants or scenario.instants
     if n_t < 1:
         raise ValueError(f"--instants must be ≥ 1, got {n_t}")
+    # shipped bundles by name (`paper-dqn`) or folders; checked before any work or output
+    config.bundles = [_resolve_if_present(b) for b in config.bundles]
+    if not config.train:
+        for b in config.bundles:
+            if not (Path(b) / "policy.json").exists():
+                raise FileNotFoundError(
+                    f"{b}/policy.json: no policy bundle there (pass --train to train one)"
+                )
+    out.mkdir(parents=True, exist_ok=True)
 
     if config.train:
         trained = train_bundles(config)
@@ -203,11 +218,6 @@ def reproduce(config: ReproduceConfig) -> Reproduction:
         scalars = {b: s for b, s in trained}
     else:
         bundles = list(config.bundles)
-        for b in bundles:
-            if not (Path(b) / "policy.json").exists():
-                raise FileNotFoundError(
-                    f"{b}/policy.json: no policy bundle there (pass --train to train one)"
-                )
         scalars = {b: training_scalars(b) for b in bundles}
     specs = [f"dqn:{b}" for b in bundles] + list(BASELINES)
     seeds: list[int | None] = list(config.seeds) if config.seeds else [None]
@@ -237,7 +247,8 @@ def reproduce(config: ReproduceConfig) -> Reproduction:
     summary: dict[str, Any] = {
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "command": config.command,
-        "git_revision": git_revision(),
+        "uavctl_version": __version__,
+        "git_revision": git_revision(),  # None outside a checkout (an installed wheel)
         "scenario": scenario.name,
         "scenario_path": str(config.scenario),
         "scenario_hash": scenario.content_hash,
@@ -410,7 +421,7 @@ def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path
         f"# Reproduction of Zhong et al., scenario `{summary['scenario']}`",
         "",
         f"Generated {summary['created']} by `{' '.join(summary['command']) or 'uavctl reproduce'}`"
-        f" at revision `{summary['git_revision']}` in {summary['wall_s']:.0f} s.",
+        f" with {revision_text(summary)} in {summary['wall_s']:.0f} s.",
         "",
         f"- Horizon: {horizon}; the paper uses T = {PAPER_INSTANTS}.",
         f"- Seeds: {seeds} ({len(summary['seeds'])} run(s); the paper averages 10).",

@@ -221,10 +221,13 @@ _TOP_KEYS = {
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises `ScenarioError` naming file, field and value."""
-    p = Path(path)
-    if not p.exists() and not p.suffix and (SCENARIO_DIR / f"{p}.toml").exists():
-        p = SCENARIO_DIR / f"{p}.toml"  # `paper` → scenarios/paper.toml
-    source = str(path)
+    from uavctl.resources import ResourceError, resolve_scenario
+
+    try:
+        p = resolve_scenario(path)  # a path as given, or a shipped scenario by name (`paper`)
+    except ResourceError as exc:
+        raise ScenarioError(str(exc)) from None
+    source = str(path) if Path(path).exists() else str(p)
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -246,7 +246,12 @@ def load_bundle(
     from safetensors import SafetensorError
     from safetensors.numpy import load_file
 
-    root = Path(path)
+    from uavctl.resources import ResourceError, resolve_policy
+
+    try:
+        root = resolve_policy(path)  # a folder as given, or a shipped bundle by name (`paper-dqn`)
+    except ResourceError as exc:
+        raise BundleError(str(exc)) from None
     pj = root / POLICY_JSON
     where = str(pj)
     if not root.is_dir():

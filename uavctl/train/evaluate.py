@@ -5,7 +5,7 @@ planners decide on the mean channel, sum rates use the scenario's fading; `seed`
 the walk and the fading seed, as `uavctl eval --seed` does. The reference is the exhaustive
 planner when `uavctl.planners.exhaustive` exists and `use_exhaustive` is set, otherwise
 `GridSearchReference` (same grid and objective, iterated best response); reference traces are
-cached in `runs/cache/` per (scenario hash, seed, instants).
+cached in the user cache folder (`uavctl.resources.cache_dir`) per (scenario hash, seed, instants).
 
     python -m uavctl.train.evaluate --scenario scenarios/paper.toml --seeds 1 2 3 \
         --planner dqn:policies/paper-dqn --planner dqn:policies/dqn-grid

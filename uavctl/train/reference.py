@@ -3,26 +3,26 @@
 The paper starts every episode at the positions that are optimal at t = 0 (Section IV-A). The
 exhaustive planner (`uavctl.planners.exhaustive`) computes them; it is slow in pure numpy (~tens
 of seconds to minutes for the paper case), so the answer is cached per scenario content hash in
-this process and on disk (`runs/cache/initial_<hash>.json`), and stored in every bundle's
-`policy.json` so that the runtime never recomputes it.
+this process and on disk (`~/.cache/uavctl/initial_<hash>.json`, `uavctl.resources.cache_dir`),
+and stored in every bundle's `policy.json` so that the runtime never recomputes it.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.netmodel.network import CandidateScorer, Network
+from uavctl.resources import cache_dir
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-CACHE_DIR = Path("runs/cache")
+CACHE_DIR = cache_dir()  # per user, not the working folder (uavctl.resources)
 _memo: dict[str, NDArray[np.float64]] = {}
 
 

@@ -1,0 +1,40 @@
+"""`uavctl policies`: the shipped policy bundles (by bare name: `--planner dqn:paper-dqn`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--paths", action="store_true", help="print only the folder of each (default: a table)"
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from uavctl.resources import shipped_policies
+
+    shipped = shipped_policies()
+    if not shipped:
+        print("uavctl policies: this installation ships no policy bundles", file=sys.stderr)
+        return 1
+    for name, path in shipped.items():
+        if args.paths:
+            print(path)
+            continue
+        try:
+            doc = json.loads((path / "policy.json").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            print(f"{name:<16} INVALID policy.json: {exc}")
+            continue
+        scenario = doc.get("scenario", {})
+        scenario_name = scenario.get("name", "?") if isinstance(scenario, dict) else scenario
+        obs = doc.get("observation", {})
+        print(
+            f"{name:<16} preset {doc.get('preset', '?')}, {doc.get('n_uavs', '?')} UAVs, "
+            f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "
+            f"v{obs.get('version', '?')}  {path}"
+        )
+    return 0
