@@ -3,34 +3,36 @@
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
+
+from uavctl.commands._common import (
+    PLANNER_HELP,
+    InputError,
+    add_instants,
+    add_out,
+    add_scenario,
+    add_seed,
+    check_instants,
+    check_output,
+    check_planners,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
-    )
+    add_scenario(parser)
     parser.add_argument(
         "--planner",
         action="append",
         dest="planners",
         metavar="SPEC",
-        help="planner to run, repeatable: fixed, kmeans, exhaustive, off, dqn:PATH "
-        "(default: off fixed kmeans exhaustive, plus dqn:policies/paper-dqn when shipped)",
+        help=f"planner to run, repeatable: {PLANNER_HELP} (default: off fixed kmeans exhaustive, "
+        "plus the shipped dqn:paper-dqn and dqn:dqn-grid)",
     )
-    parser.add_argument(
-        "--instants", type=int, default=None, help="horizon in instants (default: the scenario's T)"
-    )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        help="walk and fading seed (default: the scenario's seeds)",
-    )
-    parser.add_argument(
-        "--out", default="runs/eval", help="output directory (default: %(default)s)"
-    )
+    add_instants(parser)
+    add_seed(parser)
+    add_out(parser, "eval")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument(
         "--workers",
@@ -57,8 +59,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def default_planners() -> list[str]:
     specs = ["off", "fixed", "kmeans", "exhaustive"]
-    for bundle in ("policies/paper-dqn", "policies/dqn-grid"):
-        if (Path(bundle) / "policy.json").exists():
+    from uavctl.resources import shipped_policy
+
+    for bundle in ("paper-dqn", "dqn-grid"):
+        if shipped_policy(bundle) is not None:
             specs.append(f"dqn:{bundle}")
     return specs
 
@@ -67,16 +71,19 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from uavctl.evaluation import run_evaluation, write_outputs
-    from uavctl.scenario import ScenarioError, load_scenario
 
     try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        print(f"uavctl eval: {exc}", file=sys.stderr)
-        return 2
-    specs = args.planners or default_planners()
-    if getattr(args, "backend", None):
-        specs = [f"exhaustive:{args.backend}" if s == "exhaustive" else s for s in specs]
+        scenario = load_scenario_checked(args.scenario)
+        check_instants(args.instants, scenario)
+        if args.workers < 0:
+            raise InputError(f"--workers {args.workers}: must be ≥ 0 (0: serial, no Ray)")
+        specs = args.planners or default_planners()
+        if getattr(args, "backend", None):
+            specs = [f"exhaustive:{args.backend}" if s == "exhaustive" else s for s in specs]
+        check_planners(specs, scenario)
+        check_output(args.out)
+    except InputError as exc:
+        return refuse("eval", exc)
     try:
         if getattr(args, "workers", 0):
             from uavctl.distributed import RayMissingError, run_evaluation_distributed
@@ -86,16 +93,18 @@ def main(args: argparse.Namespace) -> int:
                     scenario, specs, args.instants, args.seed, args.workers, args.address
                 )
             except RayMissingError as exc:
-                print(f"uavctl eval: {exc}", file=sys.stderr)
-                return 2
+                return refuse("eval", exc)
         else:
             result = run_evaluation(
                 scenario, specs, args.instants, args.seed, progress=not args.no_progress
             )
     except (ValueError, FileNotFoundError) as exc:
-        print(f"uavctl eval: {exc}", file=sys.stderr)
-        return 2
-    paths = write_outputs(result, args.out)
+        return refuse("eval", exc)
+    try:
+        out = make_output(args.out, "eval")
+    except InputError as exc:  # appeared while the evaluation ran
+        return refuse("eval", exc)
+    paths = write_outputs(result, out)
     print(f"scenario {scenario.name} ({scenario.content_hash[:12]}), {result.instants} instants")
     for trace in result.traces:
         median_ms = 1e3 * float(np.median(trace.decision_s))

@@ -1,0 +1,192 @@
+"""What every subcommand shares: the same flags (one vocabulary) and the checks run before any work.
+
+A refused input is one line `uavctl CMD: FLAG VALUE: why` on stderr and exit status 2, with
+nothing written (`InputError`). The flags:
+
+- `--scenario NAME|FILE` — a shipped scenario by name (`uavctl scenarios`) or a file.
+- `--planner SPEC` — `fixed`, `kmeans`, `exhaustive[:BACKEND]`, `local`, `off`, `dqn:NAME|DIR`.
+- `--instants N` — horizon in instants, 1 … the scenario's T (default T).
+- `--seed S` — walk + fading seed (`S …` where a command averages over several).
+- `--out DIR` — a new folder for the result; default a fresh `runs/<command>-<time>`; a folder
+  that holds anything is refused (`uavctl.io.check_output_dir`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
+
+EXIT_USAGE = 2
+PLANNER_HELP = (
+    "fixed, kmeans, exhaustive[:auto|numba|numpy|torch], local (large-fleet local search), off, "
+    "dqn:NAME (a shipped bundle, `uavctl policies`) or dqn:DIR"
+)
+EXHAUSTIVE_BACKENDS = ("auto", "numba", "numpy", "torch")
+
+
+class InputError(ValueError):
+    """Bad input found before any work: the message names the flag or file and the value."""
+
+
+def refuse(command: str, exc: BaseException | str) -> int:
+    """Print the one-line refusal and return exit status 2."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+    print(f"uavctl {command}: {text}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+# --- flags ---------------------------------------------------------------------------------------
+
+
+def add_scenario(parser: argparse.ArgumentParser, default: str | None = "paper") -> None:
+    parser.add_argument(
+        "--scenario",
+        default=default,
+        metavar="NAME|FILE",
+        help="shipped scenario by name (`uavctl scenarios`) or a scenario file"
+        + (f" (default: {default})" if default else ""),
+    )
+
+
+def add_instants(parser: argparse.ArgumentParser | Any) -> None:
+    parser.add_argument(
+        "--instants",
+        type=int,
+        default=None,
+        metavar="N",
+        help="horizon in instants, 1 … T (default: the scenario's T)",
+    )
+
+
+def add_seed(parser: argparse.ArgumentParser, *, several: bool = False) -> None:
+    if several:
+        parser.add_argument(
+            "--seed",
+            "--seeds",  # deprecated spelling (0.1.0), kept as an alias
+            dest="seeds",
+            type=int,
+            nargs="+",
+            default=None,
+            metavar="S",
+            help="walk + fading seeds, one evaluation each, averaged (default: the scenario's)",
+        )
+    else:
+        parser.add_argument(
+            "--seed",
+            type=int,
+            default=None,
+            metavar="S",
+            help="walk + fading seed (default: the scenario's seeds)",
+        )
+
+
+def add_out(parser: argparse.ArgumentParser, command: str, what: str = "output folder") -> None:
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"{what}, must be new or empty (default: a fresh runs/{command}-YYYYmmdd-HHMMSS)",
+    )
+
+
+def add_no_progress(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+# --- checks --------------------------------------------------------------------------------------
+
+
+def load_scenario_checked(name_or_path: str | Path) -> Scenario:
+    from uavctl.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(name_or_path)
+    except ScenarioError as exc:
+        raise InputError(f"--scenario {name_or_path}: {exc}") from None
+
+
+def check_instants(instants: int | None, scenario: Scenario, flag: str = "--instants") -> int:
+    """The horizon: 1 … T (the scenario's mobility and schedule are defined for T instants)."""
+    if instants is None:
+        return scenario.instants
+    if instants < 1:
+        raise InputError(f"{flag} {instants}: must be ≥ 1")
+    if instants > scenario.instants:
+        raise InputError(
+            f"{flag} {instants}: the scenario {scenario.name} has T = {scenario.instants} instants"
+        )
+    return instants
+
+
+def check_positive(value: float | None, flag: str, *, integer: bool = False) -> None:
+    if value is None:
+        return
+    if not value > 0:  # also NaN
+        raise InputError(f"{flag} {value:g}: must be {'an integer ' if integer else ''}> 0")
+
+
+def check_planners(specs: Sequence[str], scenario: Scenario) -> None:
+    """Build every planner once (bundles loaded, names checked) before the first instant."""
+    from uavctl.evaluation import make_eval_planner
+    from uavctl.planners import planning_context
+
+    context = planning_context(scenario)
+    for spec in specs:
+        if spec.startswith("exhaustive:"):
+            backend = spec.split(":", 1)[1]
+            if backend not in EXHAUSTIVE_BACKENDS:
+                raise InputError(
+                    f"--planner {spec}: unknown backend {backend!r}; known: "
+                    f"{', '.join(EXHAUSTIVE_BACKENDS)}"
+                )
+        try:
+            make_eval_planner(spec, context, scenario)
+        except (ValueError, FileNotFoundError, OSError) as exc:
+            raise InputError(f"--planner {spec}: {exc}") from None
+
+
+def check_output(path: Path | None, flag: str = "--out") -> None:
+    """Refuse an existing result before any work (nothing is created here)."""
+    from uavctl.io import OutputExistsError, check_output_dir
+
+    if path is None:
+        return
+    try:
+        check_output_dir(path, flag)
+    except OutputExistsError as exc:
+        raise InputError(str(exc)) from None
+
+
+def make_output(path: Path | None, command: str, flag: str = "--out") -> Path:
+    """Create the output folder once every input is checked: `path`, or a fresh default."""
+    from uavctl.io import OutputExistsError, output_dir
+
+    try:
+        return output_dir(path, command, flag)
+    except OutputExistsError as exc:
+        raise InputError(str(exc)) from None
+
+
+def check_checkpoint(path: str | Path, flag: str = "CHECKPOINT") -> None:
+    """A training checkpoint that loads (torch, weights only) and says it is one of ours."""
+    from uavctl.train.export import load_checkpoint
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{flag} {p}: no such file")
+    try:
+        load_checkpoint(p)
+    except ValueError as exc:
+        raise InputError(f"{flag} {exc}") from None
+    except Exception as exc:  # torch's unpickler raises many kinds for a file that is not one
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise InputError(
+            f"{flag} {p}: not a uavctl training checkpoint (torch.load: {first})"
+        ) from None
