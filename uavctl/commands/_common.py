@@ -190,3 +190,41 @@ def check_checkpoint(path: str | Path, flag: str = "CHECKPOINT") -> None:
         raise InputError(
             f"{flag} {p}: not a uavctl training checkpoint (torch.load: {first})"
         ) from None
+
+
+_NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+
+def check_vehicle_url(text: str, flag: str = "--vehicle") -> None:
+    """A pymavlink URL (`udpin:HOST:PORT`, `tcp:HOST:PORT`, a serial device) with `#SYSID`."""
+    from uavctl.mavlink.connection import VehicleSpec
+
+    try:
+        spec = VehicleSpec.parse(text)
+    except ValueError as exc:
+        raise InputError(f"{flag} {text}: {exc}") from None
+    url = spec.url
+    scheme, sep, rest = url.partition(":")
+    if sep and scheme in _NETWORK_SCHEMES:
+        host, sep2, port_text = rest.rpartition(":")
+        if not sep2 or not host:
+            raise InputError(
+                f"{flag} {text}: expected {scheme}:HOST:PORT, e.g. {scheme}:0.0.0.0:14540"
+            )
+        try:
+            port = int(port_text)
+        except ValueError:
+            raise InputError(f"{flag} {text}: port {port_text!r} is not an integer") from None
+        if not 1 <= port <= 65535:
+            raise InputError(f"{flag} {text}: port {port} is not in 1 … 65535")
+        return
+    device = url.split(",", 1)[0]  # serial: /dev/ttyACM0[,BAUD] or COM3[,BAUD]
+    if device.startswith("/dev/") or device.upper().startswith("COM") or Path(device).exists():
+        baud = url.split(",", 1)[1] if "," in url else "57600"
+        if not baud.isdigit():
+            raise InputError(f"{flag} {text}: baud rate {baud!r} is not an integer")
+        return
+    raise InputError(
+        f"{flag} {text}: not a MAVLink URL; expected udpin:HOST:PORT, udpout:HOST:PORT, "
+        "tcp:HOST:PORT or a serial device (/dev/ttyACM0,57600), optionally #SYSID"
+    )

@@ -1,7 +1,7 @@
 """`uavctl demo`: the main job on embedded defaults.
 
 Starts `python -m flight_sim` with the paper scenario's vehicles at their launch points (homes from
-the scenario origin + launch_xy_m, exact WGS-84), runs the controller with `policies/paper-dqn`
+the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped `paper-dqn`
 (kmeans when no bundle is shipped, saying so) for a short horizon, stops the simulator and prints
 where the run directory and its plots are.
 """
@@ -18,9 +18,26 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-DEFAULT_SCENARIO = "scenarios/paper.toml"
-DEFAULT_POLICY = "policies/paper-dqn"
+from uavctl.commands._common import (
+    PLANNER_HELP,
+    InputError,
+    add_out,
+    add_scenario,
+    check_instants,
+    check_planners,
+    check_positive,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
+
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
+
+DEFAULT_SCENARIO = "paper"  # shipped, found wherever uavctl is installed (uavctl.resources)
+DEFAULT_POLICY = "paper-dqn"
 DEFAULT_INSTANTS = 30
 DEFAULT_SPEED = 20.0  # sim s per wall s: 4 vehicles run ≈ 65× on a loaded 2-core machine
 # Failsafe timeouts are sim seconds: at 20× the 1 Hz wall GCS heartbeat is 20 sim s apart and the
@@ -57,12 +74,12 @@ def free_consecutive_udp_ports(count: int, host: str = "127.0.0.1") -> int:
     raise RuntimeError(f"no {count} consecutive free UDP ports on {host}")
 
 
-def launch_homes(scenario_path: str | Path) -> list[tuple[float, float, float]]:
+def launch_homes(scenario: str | Path | Scenario) -> list[tuple[float, float, float]]:
     """Geodetic (lat_deg, lon_deg, alt_m) of every UAV's launch point (ground, scenario z = 0)."""
     from uavctl.mavlink import ScenarioFrame
-    from uavctl.scenario import load_scenario
+    from uavctl.scenario import Scenario, load_scenario
 
-    s = load_scenario(scenario_path)
+    s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     frame = ScenarioFrame(s.origin.latitude_deg, s.origin.longitude_deg, s.origin.altitude_m)
     return [frame.xy_to_geodetic(float(x), float(y), 0.0) for x, y in s.launch_xy_m]
 
@@ -129,37 +146,53 @@ def stop_process(proc: subprocess.Popen[str]) -> None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--scenario", default=DEFAULT_SCENARIO, help="scenario (default: %(default)s)"
-    )
+    add_scenario(parser, DEFAULT_SCENARIO)
     parser.add_argument(
         "--planner",
         default=None,
-        help=f"planner spec (default: dqn:{DEFAULT_POLICY} if shipped, else kmeans)",
+        metavar="SPEC",
+        help=f"the planner flown: {PLANNER_HELP} (default: dqn:{DEFAULT_POLICY} when this "
+        "installation ships it, else kmeans)",
     )
     parser.add_argument(
-        "--instants", type=int, default=DEFAULT_INSTANTS, help="horizon (default: %(default)s)"
+        "--instants",
+        type=int,
+        default=DEFAULT_INSTANTS,
+        metavar="N",
+        help="horizon in instants, 1 … the scenario's T",
     )
     parser.add_argument(
-        "--speed", type=float, default=DEFAULT_SPEED, help="sim speed factor (default: %(default)s)"
+        "--speed",
+        type=float,
+        default=DEFAULT_SPEED,
+        metavar="X",
+        help="simulation speed, sim seconds per wall-clock second",
     )
-    parser.add_argument("--out", type=Path, default=None, help="run dir (default: runs/demo-TIME)")
+    add_out(parser, "demo", "run directory")
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
 
 
 def main(args: argparse.Namespace) -> int:
     from uavctl.controller import RunConfig, run_controller
     from uavctl.recording import load_run, plot_run
+    from uavctl.resources import shipped_policy
 
     planner = args.planner
-    if planner is None:
-        if (Path(DEFAULT_POLICY) / "policy.json").exists():
-            planner = f"dqn:{DEFAULT_POLICY}"
-        else:
-            planner = "kmeans"
-            print(f"uavctl demo: no policy bundle at {DEFAULT_POLICY}; flying the kmeans planner")
-    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
-    homes = launch_homes(args.scenario)
+    try:
+        scenario = load_scenario_checked(args.scenario)
+        check_instants(args.instants, scenario)
+        check_positive(args.speed, "--speed")
+        if planner is None:
+            if shipped_policy(DEFAULT_POLICY) is not None:
+                planner = f"dqn:{DEFAULT_POLICY}"
+            else:
+                planner = "kmeans"
+                print(f"uavctl demo: no shipped policy {DEFAULT_POLICY}; flying kmeans")
+        check_planners([planner], scenario)
+        out = make_output(args.out, "demo")
+    except InputError as exc:
+        return refuse("demo", exc)
+    homes = launch_homes(scenario)
     base = free_consecutive_udp_ports(len(homes))
     cmd = flight_sim_command(homes, base, speed=args.speed)
     print(
@@ -169,7 +202,7 @@ def main(args: argparse.Namespace) -> int:
     started = time.monotonic()
     with running_flight_sim(cmd, out / "flight_sim.stderr.txt"):
         config = RunConfig(
-            scenario_path=Path(args.scenario),
+            scenario_path=scenario.path if scenario.path is not None else Path(args.scenario),
             planner_spec=planner,
             vehicles=[f"udpin:127.0.0.1:{base + k}" for k in range(len(homes))],
             out_dir=out,

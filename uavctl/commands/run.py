@@ -6,16 +6,33 @@ import argparse
 import sys
 from pathlib import Path
 
+from uavctl.commands._common import (
+    PLANNER_HELP,
+    InputError,
+    add_instants,
+    add_out,
+    add_scenario,
+    add_seed,
+    check_instants,
+    check_output,
+    check_planners,
+    check_positive,
+    check_vehicle_url,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
+
+# defaults of uavctl.controller, repeated here so that --help needs no controller import
+SETPOINT_RATE_HZ = 20.0
+HEARTBEAT_TIMEOUT_S = 15.0
+LOST_TIMEOUT_S = 3.0
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    add_scenario(parser)
     parser.add_argument(
-        "--scenario", default="scenarios/paper.toml", help="scenario file (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--planner",
-        default="kmeans",
-        metavar="SPEC",
-        help="fixed, kmeans, exhaustive, off or dqn:PATH (default: %(default)s)",
+        "--planner", default="kmeans", metavar="SPEC", help=f"the planner flown: {PLANNER_HELP}"
     )
     parser.add_argument(
         "--vehicle",
@@ -26,9 +43,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="pymavlink URL of one vehicle, repeatable, in UAV order: udpin:0.0.0.0:14540, or "
         "URL#SYSID for several vehicles on one URL",
     )
-    parser.add_argument(
-        "--instants", type=int, default=None, help="horizon in instants (default: the scenario's T)"
-    )
+    add_instants(parser)
     parser.add_argument(
         "--flavour",
         choices=["px4", "ardupilot"],
@@ -36,28 +51,38 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="autopilot convention (default: detected from HEARTBEAT.autopilot)",
     )
     parser.add_argument(
-        "--signing-key", type=Path, default=None, help="MAVLink 2 signing key file (64 hex chars)"
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing key file (64 hex chars) (default: unsigned)",
     )
     parser.add_argument(
         "--land", action="store_true", help="land at the end (default: hold in the air)"
     )
-    parser.add_argument("--out", type=Path, required=True, help="run directory, e.g. runs/NAME")
+    add_out(parser, "run", "run directory")
     parser.add_argument(
-        "--setpoint-rate-hz", type=float, default=20.0, help="setpoint stream rate (wall clock)"
+        "--setpoint-rate-hz",
+        type=float,
+        default=SETPOINT_RATE_HZ,
+        metavar="HZ",
+        help="setpoint stream rate per vehicle, Hz of wall-clock time",
     )
     parser.add_argument(
-        "--heartbeat-timeout-s", type=float, default=15.0, help="wait for first heartbeats (wall)"
+        "--heartbeat-timeout-s",
+        type=float,
+        default=HEARTBEAT_TIMEOUT_S,
+        metavar="S",
+        help="wait this long (wall-clock s) for every vehicle's first HEARTBEAT",
     )
     parser.add_argument(
         "--lost-timeout-s",
         type=float,
-        default=3.0,
-        help="a vehicle silent this long (wall) is marked lost (default: %(default)s)",
+        default=LOST_TIMEOUT_S,
+        metavar="S",
+        help="a vehicle silent this long (wall-clock s) is marked lost",
     )
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
-    parser.add_argument(
-        "--seed", type=int, default=None, help="walk and fading seed (default: the scenario's)"
-    )
+    add_seed(parser)
     learn = parser.add_argument_group("online learning (dqn:PATH planners)")
     learn.add_argument(
         "--learn",
@@ -94,24 +119,53 @@ def main(args: argparse.Namespace) -> int:
     from uavctl.mavlink import Flavour, HeartbeatTimeoutError, LinkError
     from uavctl.scenario import ScenarioError
 
+    try:
+        scenario = load_scenario_checked(args.scenario)
+        check_instants(args.instants, scenario)
+        for url in args.vehicles:
+            check_vehicle_url(url)
+        if len(args.vehicles) != scenario.n_uavs:
+            raise InputError(
+                f"--vehicle: {len(args.vehicles)} given, the scenario {scenario.name} has "
+                f"{scenario.n_uavs} UAVs (one --vehicle each, in UAV order)"
+            )
+        check_positive(args.setpoint_rate_hz, "--setpoint-rate-hz")
+        check_positive(args.heartbeat_timeout_s, "--heartbeat-timeout-s")
+        check_positive(args.lost_timeout_s, "--lost-timeout-s")
+        if args.signing_key is not None and not args.signing_key.is_file():
+            raise InputError(f"--signing-key {args.signing_key}: no such file")
+        check_planners([args.planner], scenario)
+        check_output(args.out)
+        if args.learn_out is not None:
+            check_output(args.learn_out, "--learn-out")
+    except InputError as exc:
+        return refuse("run", exc)
     learn: LearnConfig | None = None
-    if args.learn:
-        from uavctl.train.online import parse_overrides  # lazy: only with --learn
+    overrides: dict = {}
+    try:
+        if args.learn:
+            from uavctl.train.online import parse_overrides  # lazy: only with --learn
 
-        try:
-            overrides = parse_overrides(args.learn_set)
-        except ValueError as exc:
-            print(f"uavctl run: {exc}", file=sys.stderr)
-            return 2
+            try:
+                overrides = parse_overrides(args.learn_set)
+            except ValueError as exc:
+                raise InputError(f"--learn-set: {exc}") from None
+            if not args.planner.startswith("dqn:"):
+                raise InputError(f"--learn: needs a dqn:NAME|DIR planner, got {args.planner}")
+            if args.learn_every_k < 0:
+                raise InputError(f"--learn-every-k {args.learn_every_k}: must be ≥ 0")
+        elif args.learn_set or args.learn_out or args.learn_every_k:
+            raise InputError("--learn-set/--learn-out/--learn-every-k: need --learn")
+        args.out = make_output(args.out, "run")
+    except InputError as exc:
+        return refuse("run", exc)
+    if args.learn:
         learn = LearnConfig(
             out_dir=args.learn_out or args.out / "learned-policy",
             every_k_instants=args.learn_every_k,
             overrides=overrides,
             command=["uavctl", *sys.argv[1:]],
         )
-    elif args.learn_set or args.learn_out or args.learn_every_k:
-        print("uavctl run: --learn-* options need --learn", file=sys.stderr)
-        return 2
     config = RunConfig(
         scenario_path=Path(args.scenario),
         planner_spec=args.planner,
