@@ -109,7 +109,7 @@ def load_scenario_checked(name_or_path: str | Path) -> Scenario:
     try:
         return load_scenario(name_or_path)
     except ScenarioError as exc:
-        raise InputError(f"--scenario {name_or_path}: {exc}") from None
+        raise InputError(f"--scenario {exc}") from None  # the message starts with the file
 
 
 def check_instants(instants: int | None, scenario: Scenario, flag: str = "--instants") -> int:
@@ -186,9 +186,9 @@ def check_checkpoint(path: str | Path, flag: str = "CHECKPOINT") -> None:
     except ValueError as exc:
         raise InputError(f"{flag} {exc}") from None
     except Exception as exc:  # torch's unpickler raises many kinds for a file that is not one
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise InputError(
-            f"{flag} {p}: not a uavctl training checkpoint (torch.load: {first})"
+            f"{flag} {p}: not a uavctl training checkpoint (torch.load cannot read it: "
+            f"{type(exc).__name__})"
         ) from None
 
 

@@ -1,19 +1,29 @@
-"""`uavctl export CHECKPOINT --out policies/NAME [--format onnx]`: checkpoint → policy bundle."""
+"""`uavctl export CHECKPOINT [--out DIR] [--format onnx]`: checkpoint → policy bundle."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from uavctl.commands._common import (
+    InputError,
+    add_out,
+    check_checkpoint,
+    check_output,
+    make_output,
+    refuse,
+)
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="training checkpoint (runs/<run>/checkpoint.pt)")
-    parser.add_argument("--out", required=True, help="bundle directory to write (policies/NAME)")
+    add_out(parser, "export", "bundle folder to write, e.g. policies/NAME")
     parser.add_argument(
         "--format",
         choices=["safetensors", "onnx"],
         default="safetensors",
-        help="safetensors weights always; `onnx` adds policy.onnx for controllers without torch",
+        help="safetensors weights always; `onnx` adds policy.onnx for controllers without torch "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--evaluate",
@@ -25,7 +35,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "sum rates in policy.json (no seeds: the scenario's)",
     )
     parser.add_argument(
-        "--instants", type=int, default=None, help="with --evaluate: horizon (default: T)"
+        "--instants",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --evaluate: horizon in instants (default: the scenario's T)",
     )
 
 
@@ -34,8 +48,18 @@ def main(args: argparse.Namespace) -> int:
 
     command = ["uavctl", "export", *sys.argv[2:]]
     try:
+        check_checkpoint(args.checkpoint)
+        if args.instants is not None and args.evaluate is None:
+            raise InputError("--instants: needs --evaluate")
+        if args.instants is not None and args.instants < 1:
+            raise InputError(f"--instants {args.instants}: must be ≥ 1")
+        check_output(args.out)
+        target = make_output(args.out, "export")
+    except InputError as exc:
+        return refuse("export", exc)
+    try:
         out = export_checkpoint(
-            args.checkpoint, args.out, write_onnx=args.format == "onnx", export_command=command
+            args.checkpoint, target, write_onnx=args.format == "onnx", export_command=command
         )
         if args.evaluate is not None:
             from uavctl.train.evaluate import record_results

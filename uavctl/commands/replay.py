@@ -6,6 +6,18 @@ import argparse
 import sys
 from pathlib import Path
 
+from uavctl.commands._common import (
+    PLANNER_HELP,
+    InputError,
+    add_out,
+    add_scenario,
+    check_output,
+    check_planners,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
+
 EXIT_NOT_REPRODUCED = 3  # replayed, but recorded values differ from the network model's
 
 
@@ -19,21 +31,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
         dest="planners",
         default=[],
         metavar="SPEC",
-        help="also run this planner offline on the same UEs and fading, repeatable: fixed, "
-        "kmeans, exhaustive, off, dqn:PATH",
+        help=f"also run this planner offline on the same UEs and fading, repeatable: {PLANNER_HELP}"
+        " (default: none, only the re-scoring)",
     )
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    add_out(parser, "replay")
     tlog = parser.add_argument_group("replaying a .tlog alone (instead of RUN_DIR)")
-    tlog.add_argument("--tlog", type=Path, default=None, help="MAVLink telemetry log")
-    tlog.add_argument("--scenario", type=Path, default=None, help="scenario to score it against")
     tlog.add_argument(
-        "--instants", type=int, default=None, help="instants (default: as many as the log covers)"
+        "--tlog", type=Path, default=None, help="MAVLink telemetry log (default: none, RUN_DIR)"
+    )
+    add_scenario(tlog, None)
+    tlog.add_argument(
+        "--instants",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instants (default: as many as the log covers)",
     )
     tlog.add_argument(
         "--start-s",
         type=float,
         default=None,
-        help="vehicle time (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
+        help="vehicle time, s (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
         "(default: once every vehicle has reported a position)",
     )
     tlog.add_argument(
@@ -57,7 +75,7 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from uavctl.replay import ReplayError, replay_run, replay_tlog, write_replay_outputs
-    from uavctl.scenario import ScenarioError, load_scenario
+    from uavctl.scenario import ScenarioError
 
     if (args.run_dir is None) == (args.tlog is None):
         print("uavctl replay: give either RUN_DIR or --tlog FILE --scenario S", file=sys.stderr)
@@ -65,12 +83,26 @@ def main(args: argparse.Namespace) -> int:
     if args.tlog is not None and args.scenario is None:
         print("uavctl replay: --tlog needs --scenario", file=sys.stderr)
         return 2
+    scenario = None
+    try:
+        if args.run_dir is not None and not args.run_dir.is_dir():
+            raise InputError(f"RUN_DIR {args.run_dir}: no such run directory")
+        if args.tlog is not None:
+            if not args.tlog.is_file():
+                raise InputError(f"--tlog {args.tlog}: no such file")
+            scenario = load_scenario_checked(args.scenario)
+            if args.instants is not None and args.instants < 1:
+                raise InputError(f"--instants {args.instants}: must be ≥ 1")
+            check_planners(args.planners, scenario)
+        check_output(args.out)  # also refuses the run folder itself (it holds the run)
+    except InputError as exc:
+        return refuse("replay", exc)
     bar = tqdm(disable=args.no_progress, unit="instant", dynamic_ncols=True, desc="planners")
     try:
         if args.run_dir is not None:
             result = replay_run(args.run_dir, args.planners, on_instant=bar.update)
         else:
-            scenario = load_scenario(args.scenario)
+            assert scenario is not None
             result = replay_tlog(
                 args.tlog,
                 scenario,
@@ -86,7 +118,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"uavctl replay: refused: {exc}", file=sys.stderr)
         return 2
     bar.close()
-    paths = write_replay_outputs(result, args.out)
+    try:
+        out = make_output(args.out, "replay")
+    except InputError as exc:
+        return refuse("replay", exc)
+    paths = write_replay_outputs(result, out)
     ev = result.evaluation
     print(f"scenario {ev.scenario.name} ({ev.scenario.content_hash[:12]}), {ev.instants} instants")
     for note in result.notes:

@@ -4,34 +4,41 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+
+from uavctl.commands._common import (
+    InputError,
+    add_out,
+    add_scenario,
+    add_seed,
+    check_instants,
+    check_output,
+    check_planners,
+    check_positive,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--scenario", type=Path, default=Path("scenarios/paper.toml"), help="(default: %(default)s)"
-    )
+    add_scenario(parser)
     parser.add_argument(
         "--instants",
         type=int,
         default=None,
-        help="horizon (default: the scenario's T; the exhaustive search takes ~0.5–1 s a decision)",
+        metavar="N",
+        help="horizon, 1 … T (default: the scenario's T; the exhaustive search takes ~0.5–1 s a "
+        "decision)",
     )
-    parser.add_argument(
-        "--seeds",
-        type=int,
-        nargs="+",
-        default=None,
-        metavar="SEED",
-        help="walk + fading seeds, one evaluation each, averaged (default: the scenario's seeds)",
-    )
+    add_seed(parser, several=True)
     parser.add_argument(
         "--bundle",
         action="append",
         dest="bundles",
         default=None,
-        metavar="DIR",
-        help="policy bundles, repeatable (default: policies/paper-dqn policies/dqn-grid)",
+        metavar="NAME|DIR",
+        help="policy bundles, repeatable: shipped names (`uavctl policies`) or folders "
+        "(default: paper-dqn dqn-grid)",
     )
     parser.add_argument(
         "--train",
@@ -42,22 +49,43 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--train-episodes",
         type=int,
         default=None,
+        metavar="N",
         help="episodes per preset with --train (default: as many as the shipped bundle had)",
     )
-    parser.add_argument("--out", type=Path, required=True, help="output folder (report.md there)")
+    add_out(parser, "reproduce", "output folder (report.md there)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
 
 
 def main(args: argparse.Namespace) -> int:
     from uavctl.reproduce import DEFAULT_BUNDLES, ReproduceConfig, reproduce
+    from uavctl.resources import resolve_policy
     from uavctl.scenario import ScenarioError
 
+    try:
+        scenario = load_scenario_checked(args.scenario)
+        check_instants(args.instants, scenario)
+        if args.train_episodes is not None and not args.train:
+            raise InputError("--train-episodes: needs --train")
+        check_positive(args.train_episodes, "--train-episodes", integer=True)
+        bundles = list(args.bundles or DEFAULT_BUNDLES)
+        if not args.train:
+            specs = []
+            for b in bundles:
+                try:
+                    specs.append(f"dqn:{resolve_policy(b)}")
+                except ValueError as exc:
+                    raise InputError(f"--bundle {b}: {exc}") from None
+            check_planners(specs, scenario)
+        check_output(args.out)
+        out = make_output(args.out, "reproduce")
+    except InputError as exc:
+        return refuse("reproduce", exc)
     config = ReproduceConfig(
-        out_dir=args.out,
+        out_dir=out,
         scenario=args.scenario,
         instants=args.instants,
         seeds=args.seeds,
-        bundles=args.bundles or DEFAULT_BUNDLES,
+        bundles=bundles,
         train=args.train,
         train_episodes=args.train_episodes,
         progress=not args.no_progress,

@@ -59,12 +59,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 class Args:
     preset: str = "paper"
     """settings preset: `paper` (the paper's DQN) or `dqn-grid` (observation with users and UAVs)"""
-    scenario: str = "scenarios/paper.toml"
-    """scenario file to train on"""
+    scenario: str = "paper"
+    """scenario to train on: a shipped name (`uavctl scenarios`) or a file"""
     seed: int = 1
     """seed of the network init, exploration, replay sampling and training walks"""
     episodes: int = 256
-    """training episodes (the paper trains 50 000; rounded up to a multiple of n_envs)"""
+    """training episodes, a multiple of n_envs (the paper trains 50 000)"""
     n_envs: int = 8
     """episodes stepped together as arrays (the batched training path)"""
     instants: int = 0
@@ -372,6 +372,10 @@ def train(args: Args) -> TrainResult:
             f"{scenario.name}__{args.preset}__{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
         )
         run_dir = Path(args.out_dir) / name
+        for k in range(2, 1000):  # a default name never reuses a folder (two runs in 1 s)
+            if args.run_name or not run_dir.exists():
+                break
+            run_dir = Path(args.out_dir) / f"{name}-{k}"
         run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
 
