@@ -104,7 +104,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--airborne-alt",
         type=_bounded("--airborne-alt", float, 0.0, 5000.0),
         metavar="M",
-        help="start airborne, armed and holding this many metres above home",
+        help="start airborne, armed and holding this many metres above home (default: on the "
+        "ground, disarmed)",
     )
     add(
         "--wind",
@@ -127,7 +128,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add(
         "--signing-key",
         metavar="FILE",
-        help="MAVLink 2 signing key file: 64 hex characters or 32 raw bytes",
+        help="MAVLink 2 signing key file: 64 hex characters or 32 raw bytes (default: unsigned)",
     )
     add("--target-host", default="127.0.0.1", help="where telemetry goes (default 127.0.0.1)")
     add(
@@ -145,25 +146,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add(
         "--gcs-port",
         type=_bounded("--gcs-port", int, 1, 65535),
-        help="also stream every vehicle to this port (e.g. 14550 for a ground station)",
+        help="also stream every vehicle to this port (e.g. 14550 for a ground station) "
+        "(default: none)",
     )
     add(
         "--fence-origin",
         type=_lat_lon,
         metavar="LAT,LON",
-        help="south-west corner of the geofence box",
+        help="south-west corner of the geofence box (default: no geofence)",
     )
     add(
         "--fence-size-m",
         type=_pair("--fence-size-m", "EAST,NORTH (metres)", positive=True),
         metavar="EAST,NORTH",
-        help="size of the geofence box (with --fence-origin)",
+        help="size of the geofence box (with --fence-origin) (default: none)",
     )
     add(
         "--alt-band",
         type=_pair("--alt-band", "MIN,MAX (metres above home)", ordered=True),
         metavar="MIN,MAX",
-        help="allowed altitude band above home for targets",
+        help="allowed altitude band above home for targets (default: any altitude)",
     )
     add(
         "--duration",

@@ -4,7 +4,7 @@ A sweep config (TOML, see `sweeps/example.toml`):
 
     name = "lr-x-net"
     preset = "dqn-grid"                 # base preset of every trial (`uavctl train --preset`)
-    scenarios = ["scenarios/small.toml"]
+    scenarios = ["small"]               # shipped names, or files (from here or the config's folder)
     seeds = [1, 2]                      # training seeds
     search = "grid"                     # grid: cartesian product of [grid]; random: [random]
     samples = 4                         # random only: settings drawn
@@ -83,6 +83,15 @@ class Trial:
         return f"{self.setting_id}__{Path(self.scenario).stem}__s{self.seed}"
 
 
+def _scenario_path(name: str, config_dir: Path) -> str:
+    """A scenario of a sweep config: a path from the working folder, else from the config's own
+    folder, else a shipped name (`small`, `paper`), which `load_scenario` resolves."""
+    if Path(name).is_absolute() or Path(name).exists():
+        return name
+    beside = config_dir / name
+    return str(beside) if beside.exists() else name
+
+
 def load_config(path: str | Path) -> SweepConfig:
     from uavctl.train.dqn import PRESETS, Args
 
@@ -101,7 +110,7 @@ def load_config(path: str | Path) -> SweepConfig:
     cfg = SweepConfig(
         name=str(data.get("name", Path(path).stem)),
         preset=str(data.get("preset", "paper")),
-        scenarios=[str(s) for s in data.get("scenarios", [])],
+        scenarios=[_scenario_path(str(s), Path(path).parent) for s in data.get("scenarios", [])],
         seeds=[int(s) for s in data.get("seeds", [1])],
         search=str(data.get("search", "grid")),
         samples=int(data.get("samples", 4)),

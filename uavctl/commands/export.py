@@ -32,7 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="SEED",
         default=None,
         help="evaluate the bundle (with fixed and k-means) on these eval seeds and record the "
-        "sum rates in policy.json (no seeds: the scenario's)",
+        "sum rates in policy.json (no seeds: the scenario's) (default: not evaluated)",
     )
     parser.add_argument(
         "--instants",

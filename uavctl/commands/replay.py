@@ -10,7 +10,6 @@ from uavctl.commands._common import (
     PLANNER_HELP,
     InputError,
     add_out,
-    add_scenario,
     check_output,
     check_planners,
     load_scenario_checked,
@@ -39,7 +38,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     tlog.add_argument(
         "--tlog", type=Path, default=None, help="MAVLink telemetry log (default: none, RUN_DIR)"
     )
-    add_scenario(tlog, None)
+    tlog.add_argument(
+        "--scenario",
+        default=None,
+        metavar="NAME|FILE",
+        help="with --tlog: the scenario to score it against, a shipped name or a file "
+        "(default: none; a run directory names its own)",
+    )
     tlog.add_argument(
         "--instants",
         type=int,

@@ -110,7 +110,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="KEY=VALUE",
         help="override a learning setting, repeatable (epsilon, learning_rate, "
-        "updates_per_instant, learning_starts, budget_ms_per_instant, batch_size, …)",
+        "updates_per_instant, learning_starts, budget_ms_per_instant, batch_size, …) "
+        "(default: the bundle's training settings)",
     )
 
 
