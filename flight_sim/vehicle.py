@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import jsbsim
 
@@ -94,7 +95,9 @@ class Vehicle:
         self.home = home
         # The local frame's origin sits at the CG rest height, so down_m is 0 when landed.
         self.frame = LocalFrame(home.lat_deg, home.lon_deg, home.alt_m + CG_HEIGHT_M)
-        fdm = jsbsim.FGFDMExec(None)
+        # the root is jsbsim's own package folder (aircraft/, engine/); JSBSim's default guess
+        # looks only in the environment's site-packages and fails when jsbsim is elsewhere
+        fdm = jsbsim.FGFDMExec(str(Path(jsbsim.__file__).resolve().parent))
         fdm.set_debug_level(0)
         if not fdm.load_model(MODEL_NAME):
             raise RuntimeError(f"JSBSim could not load model {MODEL_NAME!r}")

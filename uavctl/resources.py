@@ -22,13 +22,11 @@ class ResourceError(ValueError):
 
 def _shipped_dir(kind: str) -> Path | None:
     """The folder of shipped `kind` ("scenarios" or "policies"), installed or in a checkout."""
-    try:
-        root = resources.files(f"uavctl._shipped.{kind}")
-        path = Path(str(root))
-        if path.is_dir():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
+    # `uavctl._shipped` is a regular package; its data folders have no __init__.py (they are the
+    # repository's folders), so they are reached through it, not imported
+    root = resources.files("uavctl._shipped") / kind
+    if isinstance(root, Path) and root.is_dir():  # installed from a wheel (on disk, not zipped)
+        return root
     # a source checkout used in place (PYTHONPATH or an editable install): the top-level folder
     checkout = Path(__file__).resolve().parent.parent / kind
     return checkout if checkout.is_dir() else None
