@@ -1,51 +1,37 @@
-"""WGS-84 conversions: geodetic <-> ECEF <-> local NED about a reference point.
+"""WGS-84 conversions: geodetic <-> ECEF <-> local NED about a reference point, on pymap3d.
 
-Plain floats and ``math``: these run every physics step, where small numpy arrays cost more than
-they save.
+pymap3d does the conversions (the same library as the controller side, `uavctl.mavlink.frames`,
+so both sides share one definition; flight_sim imports it itself, never through uavctl). One
+exception, for speed: `LocalFrame.ned_from_geodetic` runs once per vehicle per physics tick
+(120 Hz × vehicles × sim speed, ~10 000 calls/s in `uavctl demo`), where pymap3d's numpy path
+costs ~30 µs a call against ~2 µs for the closed form inlined here. That forward conversion is
+exact (no iteration, no approximation), and tests/flight_sim/test_geodesy.py checks it against
+pymap3d to the micrometre over every scenario area.
 """
 
 from __future__ import annotations
 
 import math
 
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
-WGS84_B_M = WGS84_A_M * (1.0 - WGS84_F)
-_EP2 = (WGS84_A_M**2 - WGS84_B_M**2) / WGS84_B_M**2
+import pymap3d
+
+WGS84 = pymap3d.Ellipsoid.from_name("wgs84")
+WGS84_A_M = float(WGS84.semimajor_axis)
+WGS84_B_M = float(WGS84.semiminor_axis)
+WGS84_F = float(WGS84.flattening)
+WGS84_E2 = float(WGS84.eccentricity) ** 2
 
 
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
     """Geodetic latitude/longitude (deg) and height above the ellipsoid (m) to ECEF (m)."""
-    lat = math.radians(lat_deg)
-    lon = math.radians(lon_deg)
-    sin_lat = math.sin(lat)
-    cos_lat = math.cos(lat)
-    n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-    return (
-        (n_m + alt_m) * cos_lat * math.cos(lon),
-        (n_m + alt_m) * cos_lat * math.sin(lon),
-        (n_m * (1.0 - WGS84_E2) + alt_m) * sin_lat,
-    )
+    x, y, z = pymap3d.geodetic2ecef(lat_deg, lon_deg, alt_m, WGS84)
+    return float(x), float(y), float(z)
 
 
 def ecef_to_geodetic(x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:
-    """ECEF (m) to geodetic (deg, deg, m); Bowring's method, sub-millimetre near the surface."""
-    lon = math.atan2(y_m, x_m)
-    p_m = math.hypot(x_m, y_m)
-    theta = math.atan2(z_m * WGS84_A_M, p_m * WGS84_B_M)
-    sin_t = math.sin(theta)
-    cos_t = math.cos(theta)
-    lat = math.atan2(
-        z_m + _EP2 * WGS84_B_M * sin_t**3,
-        p_m - WGS84_E2 * WGS84_A_M * cos_t**3,
-    )
-    sin_lat = math.sin(lat)
-    n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-    cos_lat = math.cos(lat)
-    # Near the poles p/cos(lat) loses precision; use the polar radius there.
-    alt_m = p_m / cos_lat - n_m if abs(cos_lat) > 1e-9 else abs(z_m) - WGS84_B_M
-    return math.degrees(lat), math.degrees(lon), alt_m
+    """ECEF (m) to geodetic (deg, deg, m) (pymap3d: closed form, sub-millimetre)."""
+    lat, lon, alt = pymap3d.ecef2geodetic(x_m, y_m, z_m, WGS84)
+    return float(lat), float(lon), float(alt)
 
 
 class LocalFrame:
@@ -64,9 +50,8 @@ class LocalFrame:
     def ned_from_geodetic(
         self, lat_deg: float, lon_deg: float, alt_m: float
     ) -> tuple[float, float, float]:
-        """Geodetic point -> (north_m, east_m, down_m) in this frame."""
-        # geodetic_to_ecef() inlined (same operations in the same order, so bit-identical): this
-        # runs once per vehicle per control tick, for the position loop and telemetry alike.
+        """Geodetic point -> (north_m, east_m, down_m) in this frame (the per-tick hot path)."""
+        # geodetic -> ECEF (exact closed form) and the ECEF -> NED rotation, in plain floats
         lat = math.radians(lat_deg)
         lon = math.radians(lon_deg)
         sin_lat = math.sin(lat)
@@ -86,9 +71,7 @@ class LocalFrame:
         self, north_m: float, east_m: float, down_m: float
     ) -> tuple[float, float, float]:
         """(north_m, east_m, down_m) in this frame -> geodetic (lat_deg, lon_deg, alt_m)."""
-        sl, cl, so, co = self._sl, self._cl, self._so, self._co
-        up_m = -down_m
-        dx = -sl * co * north_m - so * east_m + cl * co * up_m
-        dy = -sl * so * north_m + co * east_m + cl * so * up_m
-        dz = cl * north_m + sl * up_m
-        return ecef_to_geodetic(self._x0 + dx, self._y0 + dy, self._z0 + dz)
+        lat, lon, alt = pymap3d.ned2geodetic(
+            north_m, east_m, down_m, self.lat_deg, self.lon_deg, self.alt_m, WGS84
+        )
+        return float(lat), float(lon), float(alt)

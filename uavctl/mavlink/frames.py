@@ -22,53 +22,27 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pymap3d
 
-WGS84_A_M = 6378137.0  # semi-major axis
-WGS84_F = 1.0 / 298.257223563  # flattening
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
-WGS84_B_M = WGS84_A_M * (1.0 - WGS84_F)  # semi-minor axis
-
-_GEODETIC_MAX_ITERATIONS = 10
-_GEODETIC_TOLERANCE_RAD = 1e-13  # ~0.6 µm on the ground
+# pymap3d does the WGS-84 conversions, as on the vehicle side (flight_sim/geodesy.py): one
+# definition for both; tests/mavlink/test_geodesy_agreement.py checks they agree to the mm.
+WGS84 = pymap3d.Ellipsoid.from_name("wgs84")
+WGS84_A_M = float(WGS84.semimajor_axis)  # semi-major axis
+WGS84_B_M = float(WGS84.semiminor_axis)  # semi-minor axis
+WGS84_F = float(WGS84.flattening)  # flattening
+WGS84_E2 = float(WGS84.eccentricity) ** 2  # first eccentricity squared
 
 
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
     """WGS-84 geodetic -> ECEF; returns array (3,) in metres."""
-    lat = math.radians(lat_deg)
-    lon = math.radians(lon_deg)
-    sin_lat = math.sin(lat)
-    n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)  # prime vertical radius
-    return np.array(
-        [
-            (n_m + alt_m) * math.cos(lat) * math.cos(lon),
-            (n_m + alt_m) * math.cos(lat) * math.sin(lon),
-            (n_m * (1.0 - WGS84_E2) + alt_m) * sin_lat,
-        ]
-    )
+    return np.array(pymap3d.geodetic2ecef(lat_deg, lon_deg, alt_m, WGS84), dtype=float)
 
 
 def ecef_to_geodetic(ecef_m: np.ndarray) -> tuple[float, float, float]:
-    """ECEF (3,) in metres -> WGS-84 (lat_deg, lon_deg, alt_m).
-
-    Fixed-point iteration on latitude; the height uses the form that stays well conditioned at the
-    poles (no division by cos(lat)). Converges to sub-micrometre in a few iterations near the
-    surface.
-    """
+    """ECEF (3,) in metres -> WGS-84 (lat_deg, lon_deg, alt_m) (pymap3d, sub-millimetre)."""
     x, y, z = (float(v) for v in ecef_m)
-    lon = math.atan2(y, x)
-    p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    for _ in range(_GEODETIC_MAX_ITERATIONS):
-        sin_lat = math.sin(lat)
-        n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-        new_lat = math.atan2(z + WGS84_E2 * n_m * sin_lat, p)
-        converged = abs(new_lat - lat) < _GEODETIC_TOLERANCE_RAD
-        lat = new_lat
-        if converged:
-            break
-    sin_lat = math.sin(lat)
-    alt = p * math.cos(lat) + z * sin_lat - WGS84_A_M * math.sqrt(1.0 - WGS84_E2 * sin_lat**2)
-    return math.degrees(lat), math.degrees(lon), alt
+    lat, lon, alt = pymap3d.ecef2geodetic(x, y, z, WGS84)
+    return float(lat), float(lon), float(alt)
 
 
 def ecef_to_ned_rotation(lat_deg: float, lon_deg: float) -> np.ndarray:
