@@ -1,4 +1,4 @@
-"""`uavctl sweep`: grid / random search over training settings × scenarios × seeds on Ray.
+"""`uavctl sweep`: grid / random search over training settings × scenarios × seeds on Ray Tune.
 
 A sweep config (TOML, see `sweeps/example.toml`):
 
@@ -19,12 +19,23 @@ A sweep config (TOML, see `sweeps/example.toml`):
     instants = 60                       # 0: the scenario's T
     seeds = [101]                       # walk/fading seeds (unseen by training)
     planners = ["fixed", "kmeans"]      # references evaluated beside the bundle
+    [schedule]                          # early stopping (Ray Tune's ASHA)
+    early_stopping = "asha"             # or "none": every trial trains to the end
+    rungs = 4                           # training is cut into this many equal parts (reports)
+    grace_rungs = 1                     # no trial is stopped before this many
+    reduction_factor = 2                # ASHA keeps the best 1/factor at each rung
 
-Each trial (setting, scenario, seed) runs as one Ray task (1 CPU): `train` → export a normal
-policy bundle (`trials/<id>/bundle`) → `uavctl eval` on it (`trials/<id>/eval_summary.json`).
-A trial whose bundle and summary exist is skipped, so an interrupted sweep resumes. At the end:
-`results.csv` (per trial), `table.md` and `table.csv` (per setting × scenario, mean ± std over
-seeds), `sum_rate.png`, and the best setting's best bundle copied to `best_bundle/`.
+Each trial (setting, scenario, seed) is one Ray Tune trial (1 CPU) of `ray.tune.Tuner`, with
+Tune's variant generator as the search algorithm over the drawn settings and ASHA as the
+scheduler: the trial trains rung by rung (each rung resumes the last one's checkpoint, which is
+bit-identical to one straight run), reporting the greedy sum rate on the scenario's evaluation
+walk after each; ASHA stops the weak ones. A trial that reaches the end exports a normal policy
+bundle (`trials/<id>/bundle`) and runs `uavctl eval` on it (`trials/<id>/eval_summary.json`); a
+stopped one records where it stopped (`trials/<id>/stopped.json`). Tune's experiment state lives
+in `tune/`; `--resume` continues it with `Tuner.restore` (and a trial whose bundle and summary
+exist is never rerun). At the end: `results.csv` (per trial), `table.md` and `table.csv` (per
+setting × scenario, mean ± std over the seeds that finished), `sum_rate.png`, and the best
+setting's best bundle copied to `best_bundle/`.
 """
 
 from __future__ import annotations
@@ -48,6 +59,7 @@ from uavctl.io import atomic_savefig, atomic_write_json, atomic_write_text
 
 BUNDLE = "bundle"
 EVAL_SUMMARY = "eval_summary.json"
+STOPPED = "stopped.json"  # a trial that ASHA stopped: at which rung, after how many episodes
 
 
 class SweepError(ValueError):
@@ -69,6 +81,10 @@ class SweepConfig:
     eval_instants: int = 0
     eval_seeds: list[int] = field(default_factory=lambda: [101])
     eval_planners: list[str] = field(default_factory=lambda: ["fixed", "kmeans"])
+    early_stopping: str = "asha"  # asha | none
+    rungs: int = 4
+    grace_rungs: int = 1
+    reduction_factor: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -86,10 +102,11 @@ class Trial:
 def _scenario_path(name: str, config_dir: Path) -> str:
     """A scenario of a sweep config: a path from the working folder, else from the config's own
     folder, else a shipped name (`small`, `paper`), which `load_scenario` resolves."""
+    # absolute: Tune's workers run in their own folders
     if Path(name).is_absolute() or Path(name).exists():
-        return name
+        return str(Path(name).resolve())
     beside = config_dir / name
-    return str(beside) if beside.exists() else name
+    return str(beside.resolve()) if beside.exists() else name
 
 
 def load_config(path: str | Path) -> SweepConfig:
@@ -101,12 +118,16 @@ def load_config(path: str | Path) -> SweepConfig:
         raise SweepError(f"{path}: {exc}") from None
     known = {
         "name", "preset", "scenarios", "seeds", "search", "samples", "random_seed",
-        "train", "grid", "random", "eval",
+        "train", "grid", "random", "eval", "schedule",
     }  # fmt: skip
     unknown = set(data) - known
     if unknown:
         raise SweepError(f"{path}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
     ev = data.get("eval", {})
+    sched = data.get("schedule", {})
+    unknown_sched = set(sched) - {"early_stopping", "rungs", "grace_rungs", "reduction_factor"}
+    if unknown_sched:
+        raise SweepError(f"{path}: [schedule] unknown keys {sorted(unknown_sched)}")
     cfg = SweepConfig(
         name=str(data.get("name", Path(path).stem)),
         preset=str(data.get("preset", "paper")),
@@ -121,7 +142,19 @@ def load_config(path: str | Path) -> SweepConfig:
         eval_instants=int(ev.get("instants", 0)),
         eval_seeds=[int(s) for s in ev.get("seeds", [101])],
         eval_planners=[str(p) for p in ev.get("planners", ["fixed", "kmeans"])],
+        early_stopping=str(sched.get("early_stopping", "asha")),
+        rungs=int(sched.get("rungs", 4)),
+        grace_rungs=int(sched.get("grace_rungs", 1)),
+        reduction_factor=float(sched.get("reduction_factor", 2.0)),
     )
+    if cfg.early_stopping not in ("asha", "none"):
+        raise SweepError(
+            f"{path}: [schedule] early_stopping = {cfg.early_stopping!r}: must be asha or none"
+        )
+    if cfg.rungs < 1 or cfg.grace_rungs < 1 or cfg.reduction_factor <= 1:
+        raise SweepError(
+            f"{path}: [schedule] rungs and grace_rungs must be ≥ 1 and reduction_factor > 1"
+        )
     if cfg.preset not in PRESETS:
         raise SweepError(f"{path}: unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
     if not cfg.scenarios:
@@ -193,39 +226,90 @@ def trials(cfg: SweepConfig) -> list[Trial]:
     return out
 
 
+def trial_stopped(out_dir: Path, trial: Trial) -> bool:
+    """Stopped early by ASHA (and not finished since)."""
+    d = out_dir / "trials" / trial.trial_id
+    return (d / STOPPED).is_file() and not (d / EVAL_SUMMARY).is_file()
+
+
 def trial_done(out_dir: Path, trial: Trial) -> bool:
     d = out_dir / "trials" / trial.trial_id
     return (d / BUNDLE / "policy.json").is_file() and (d / EVAL_SUMMARY).is_file()
 
 
-def run_trial(cfg: SweepConfig, trial: Trial, out_dir: str) -> dict[str, Any]:
-    """Train → bundle → eval for one trial (runs in a Ray worker); returns the eval record."""
+METRIC = "score_bps"  # greedy sum rate on the scenario's evaluation walk (mean channel)
+TUNE_DIR = "tune"
+# Args.episodes' default: `train(resume=…)` reads an episode target equal to it as "not given"
+_EPISODES_DEFAULT = 256
+
+
+def rung_targets(episodes: int, n_envs: int, rungs: int) -> list[int]:
+    """Episode counts at which a trial reports: `rungs` near-equal parts of whole batches."""
+    batches = max(1, -(-episodes // n_envs))
+    rungs = max(1, min(rungs, batches))
+    targets = [round(batches * r / rungs) * n_envs for r in range(1, rungs)] + [episodes]
+    if any(t == _EPISODES_DEFAULT for t in targets[1:]):
+        return [episodes]  # a resume to exactly 256 would not be understood: one part
+    return targets
+
+
+def trial_args(cfg: SweepConfig, trial: Trial, tdir: Path, **changes: Any) -> Any:
+    from uavctl.train.dqn import make_args
+
+    return make_args(
+        cfg.preset,
+        **{
+            **cfg.train,
+            **trial.setting,
+            "scenario": trial.scenario,
+            "seed": trial.seed,
+            "out_dir": str(tdir),
+            "run_name": "train",
+            "progress": False,
+            "command": ["uavctl", "sweep", cfg.name, trial.trial_id],
+            **changes,
+        },
+    )
+
+
+def train_in_rungs(
+    cfg: SweepConfig, trial: Trial, tdir: Path, report: Any = None
+) -> tuple[Any, float]:
+    """Train a trial rung by rung (resume = one straight run); `report(rung, episodes, result)`
+    after each. Returns the last TrainResult and the training wall time."""
+    from uavctl.train.dqn import train
+
+    start = time.perf_counter()
+    base = trial_args(cfg, trial, tdir)
+    rungs = cfg.rungs if cfg.early_stopping == "asha" else 1
+    targets = rung_targets(base.episodes, base.n_envs, rungs)
+    shutil.rmtree(tdir / "train", ignore_errors=True)  # a trial restarted by Tune starts afresh
+    result = None
+    for rung, target in enumerate(targets, start=1):
+        if result is None:
+            args = trial_args(cfg, trial, tdir, episodes=target)
+        else:
+            args = trial_args(cfg, trial, tdir, episodes=target, resume=str(result.checkpoint))
+        result = train(args)
+        if report is not None and rung < len(targets):
+            report(rung, target, result)
+    assert result is not None
+    return result, time.perf_counter() - start
+
+
+def evaluate_trial(cfg: SweepConfig, trial: Trial, tdir: Path, result: Any, train_s: float,
+                   start: float) -> dict[str, Any]:  # fmt: skip
+    """Export the trial's bundle and evaluate it (the `uavctl eval` protocol)."""
     from uavctl.evaluation import run_evaluation, summary_dict
     from uavctl.scenario import load_scenario
-    from uavctl.train.dqn import make_args, train
     from uavctl.train.export import export_checkpoint
 
-    tdir = Path(out_dir) / "trials" / trial.trial_id
-    tdir.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    args = make_args(
-        cfg.preset,
-        **{**cfg.train, **trial.setting},
-        scenario=trial.scenario,
-        seed=trial.seed,
-        out_dir=str(tdir),
-        run_name="train",
-        progress=False,
-        command=["uavctl", "sweep", cfg.name, trial.trial_id],
-    )
-    result = train(args)
     # export into a temporary name, then rename: a bundle dir that exists is complete
     tmp = tdir / f".{BUNDLE}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     export_checkpoint(result.checkpoint, tmp, export_command=["uavctl", "sweep", cfg.name])
     shutil.rmtree(tdir / BUNDLE, ignore_errors=True)
     tmp.rename(tdir / BUNDLE)
-    train_s = time.perf_counter() - start
     scenario = load_scenario(trial.scenario)
     label = "dqn:bundle"
     per_seed: list[dict[str, Any]] = []
@@ -256,16 +340,101 @@ def run_trial(cfg: SweepConfig, trial: Trial, out_dir: str) -> dict[str, Any]:
     return record
 
 
+def run_trial(cfg: SweepConfig, trial: Trial, out_dir: str, report: Any = None) -> dict[str, Any]:
+    """Train (rung by rung) → bundle → eval for one trial; returns the eval record."""
+    tdir = Path(out_dir) / "trials" / trial.trial_id
+    tdir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    result, train_s = train_in_rungs(cfg, trial, tdir, report)
+    return evaluate_trial(cfg, trial, tdir, result, train_s, start)
+
+
+def _tune_trainable(config: dict[str, Any]) -> None:
+    """One Ray Tune trial: reports the training score per rung; ASHA may stop it between rungs."""
+    from ray import tune
+
+    cfg = SweepConfig(**config["sweep"])
+    trial = all_trials_by_id(cfg)[config["trial_id"]]
+    out = Path(config["out_dir"])
+    tdir = out / "trials" / trial.trial_id
+    if trial_done(out, trial):  # finished before (a resumed sweep): report it, never retrain
+        rec = json.loads((tdir / EVAL_SUMMARY).read_text())
+        tune.report({METRIC: rec["training_eval_sum_rate_bps"], "done_before": True,
+                     "sum_rate_bps": rec["sum_rate_bps"], "episodes": -1})  # fmt: skip
+        return
+
+    def report(rung: int, episodes: int, result: Any) -> None:
+        tune.report({METRIC: result.final_eval_sum_rate_bps, "episodes": episodes, "rung": rung})
+
+    rec = run_trial(cfg, trial, str(out), report)
+    tune.report({METRIC: rec["training_eval_sum_rate_bps"], "sum_rate_bps": rec["sum_rate_bps"],
+                 "episodes": trial_args(cfg, trial, tdir).episodes})  # fmt: skip
+
+
+def all_trials_by_id(cfg: SweepConfig) -> dict[str, Trial]:
+    return {t.trial_id: t for t in trials(cfg)}
+
+
+def _tuner(cfg: SweepConfig, out: Path, todo: list[Trial], num_cpus: int | None) -> Any:
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler, FIFOScheduler
+    from ray.tune.search import BasicVariantGenerator
+
+    def n_parts(t: Trial) -> int:
+        a = trial_args(cfg, t, out)
+        return len(rung_targets(a.episodes, a.n_envs, cfg.rungs))
+
+    n_rungs = max(n_parts(t) for t in todo)
+    if cfg.early_stopping == "asha" and n_rungs > 1:
+        scheduler: Any = ASHAScheduler(
+            time_attr="training_iteration",
+            max_t=n_rungs + 1,  # the rungs' reports, then the final one
+            grace_period=min(cfg.grace_rungs, n_rungs),
+            reduction_factor=cfg.reduction_factor,
+        )
+    else:
+        scheduler = FIFOScheduler()
+    sweep_dict = {**cfg.__dict__}
+    param_space = {
+        "trial_id": tune.grid_search([t.trial_id for t in todo]),
+        "sweep": sweep_dict,
+        "out_dir": str(out.resolve()),
+    }
+    return tune.Tuner(
+        tune.with_resources(_tune_trainable, {"cpu": 1}),
+        param_space=param_space,
+        tune_config=tune.TuneConfig(
+            metric=METRIC,
+            mode="max",
+            search_alg=BasicVariantGenerator(max_concurrent=num_cpus or 0),
+            scheduler=scheduler,
+            trial_dirname_creator=lambda t: str(t.config["trial_id"])[:100],
+        ),
+        run_config=tune.RunConfig(
+            name=TUNE_DIR,
+            storage_path=str(out.resolve()),
+            verbose=0,
+            failure_config=tune.FailureConfig(max_failures=0),
+        ),
+    )
+
+
 def run_sweep(
     cfg: SweepConfig,
     out_dir: str | Path,
     address: str | None = None,
     num_cpus: int | None = 2,
     log: Any = print,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run (or resume) every trial on Ray, then write the table, plot and best bundle."""
-    from uavctl.distributed import init_ray
+    """Run (or resume) every trial on Ray Tune, then write the table, plot and best bundle."""
+    from uavctl.distributed import init_ray, require_ray
 
+    require_ray()
+    try:
+        from ray import tune
+    except ImportError as exc:
+        raise SweepError(f"sweeps need Ray Tune: pip install 'uavctl[ray]' ({exc})") from None
     out = Path(out_dir)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "sweep.json", {**cfg.__dict__})
@@ -274,21 +443,39 @@ def run_sweep(
     log(f"sweep {cfg.name}: {len(all_trials)} trials, {len(all_trials) - len(todo)} done, "
         f"{len(todo)} to run")  # fmt: skip
     if todo:
-        ray = init_ray(address, num_cpus=None if address else num_cpus)
-        remote = ray.remote(num_cpus=1)(run_trial)
-        pending = {remote.remote(cfg, t, str(out)): t for t in todo}
+        init_ray(address, num_cpus=None if address else num_cpus)
+        state = out / TUNE_DIR
+        results: list[Any] = []
+        if resume and tune.Tuner.can_restore(str(state.resolve())):
+            log(f"sweep {cfg.name}: restoring Ray Tune's experiment from {state}")
+            tuner = tune.Tuner.restore(
+                str(state.resolve()),
+                trainable=tune.with_resources(_tune_trainable, {"cpu": 1}),
+                resume_unfinished=True,
+                resume_errored=True,
+            )
+            results += list(tuner.fit())
+        # what Tune did not finish (a fresh sweep, or trials its saved state did not hold)
+        remaining = [t for t in todo if not trial_done(out, t) and not trial_stopped(out, t)]
+        if remaining:
+            shutil.rmtree(state, ignore_errors=True)
+            tuner = _tuner(cfg, out, remaining, None if address else num_cpus)
+            results += list(tuner.fit())
         failures = []
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                t = pending.pop(ref)
-                try:
-                    rec = ray.get(ref)
-                    log(f"  {t.trial_id}: {rec['sum_rate_bps'] / 1e6:.2f} Mbit/s "
-                        f"(train {rec['train_wall_s']:.0f} s)")  # fmt: skip
-                except Exception as exc:  # one failed trial must not lose the others
-                    failures.append((t.trial_id, repr(exc)))
-                    log(f"  {t.trial_id}: FAILED {exc!r}")
+        for r in results:
+            tid = r.config.get("trial_id")
+            metrics = r.metrics or {}
+            if r.error is not None:
+                failures.append((tid, repr(r.error)))
+                log(f"  {tid}: FAILED {r.error!r}")
+            elif "sum_rate_bps" in metrics:
+                log(f"  {tid}: {metrics['sum_rate_bps'] / 1e6:.2f} Mbit/s")
+            elif tid is not None:  # no final report and no error: ASHA stopped it
+                atomic_write_json(out / "trials" / str(tid) / STOPPED, {
+                    "trial_id": tid, "rung": metrics.get("rung"),
+                    "episodes": metrics.get("episodes"), METRIC: metrics.get(METRIC),
+                })  # fmt: skip
+                log(f"  {tid}: stopped early by ASHA after {metrics.get('episodes')} episodes")
         if failures:
             atomic_write_json(out / "failures.json", failures)
     return summarise(cfg, out, all_trials)
@@ -296,10 +483,13 @@ def run_sweep(
 
 def summarise(cfg: SweepConfig, out: Path, all_trials: list[Trial]) -> dict[str, Any]:
     records = []
+    stopped = []
     for t in all_trials:
         p = out / "trials" / t.trial_id / EVAL_SUMMARY
         if p.is_file():
             records.append(json.loads(p.read_text()))
+        elif (out / "trials" / t.trial_id / STOPPED).is_file():
+            stopped.append(json.loads((out / "trials" / t.trial_id / STOPPED).read_text()))
     # per trial
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -377,7 +567,15 @@ def summarise(cfg: SweepConfig, out: Path, all_trials: list[Trial]) -> dict[str,
         atomic_write_json(out / "best.json", best)
     atomic_write_text(out / "table.md", "\n".join(md) + "\n")
     plot(rows, refs, out / "sum_rate.png", cfg.name)
-    return {"trials": len(all_trials), "completed": len(records), "rows": rows, "best": best}
+    if stopped:
+        atomic_write_json(out / "stopped.json", stopped)
+    return {
+        "trials": len(all_trials),
+        "completed": len(records),
+        "stopped": len(stopped),
+        "rows": rows,
+        "best": best,
+    }
 
 
 def plot(rows: list[dict[str, Any]], refs: list[str], path: Path, title: str) -> None:

@@ -90,15 +90,18 @@ def main(args: argparse.Namespace) -> int:
     except InputError as exc:
         return refuse("sweep", exc)
     try:
-        summary = run_sweep(cfg, out, args.address, args.num_cpus)
+        summary = run_sweep(cfg, out, args.address, args.num_cpus, resume=args.resume)
     except RayMissingError as exc:
         print(f"uavctl sweep: {exc}", file=sys.stderr)
         return 2
     except (SweepError, ValueError, FileNotFoundError) as exc:
         print(f"uavctl sweep: {exc}", file=sys.stderr)
         return 2
-    print(f"{summary['completed']}/{summary['trials']} trials complete; table: {out}/table.md")
+    stopped = f", {summary['stopped']} stopped early" if summary.get("stopped") else ""
+    done = f"{summary['completed']}/{summary['trials']} trials complete{stopped}"
+    print(f"{done}; table: {out}/table.md")
     if summary["best"]:
         b = summary["best"]
         print(f"best: {b['setting_id']} ({b['sum_rate_bps'] / 1e6:.2f} Mbit/s) → {b['bundle']}")
-    return 0 if summary["completed"] == summary["trials"] else 1
+    # a trial stopped early by ASHA is a finished trial, not a failure
+    return 0 if summary["completed"] + summary.get("stopped", 0) == summary["trials"] else 1
