@@ -1,4 +1,5 @@
-"""Scale-out: `eval --workers` equals serial, the torch evaluator equals numpy, a 2×2 sweep.
+"""Scale-out: `eval --workers` equals serial, the torch evaluator equals numpy (sweeps:
+tests/test_sweep_tune.py).
 
 The Ray tests need the `ray` extra (`pip install 'uavctl[ray]'`); they share one local Ray
 with 2 CPUs (start-up ~5–10 s).
@@ -6,7 +7,6 @@ with 2 CPUs (start-up ~5–10 s).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -95,28 +95,6 @@ def test_eval_workers_equals_serial(ray_local) -> None:
         np.testing.assert_array_equal(b.sum_rate_bps, a.sum_rate_bps, err_msg=a.label)
         np.testing.assert_array_equal(b.uav_xy_m, a.uav_xy_m, err_msg=a.label)
         np.testing.assert_array_equal(b.serving_bs, a.serving_bs, err_msg=a.label)
-
-
-def test_sweep_2x2_and_resume(ray_local, tmp_path, monkeypatch) -> None:
-    from uavctl.sweep import load_config, run_sweep
-
-    monkeypatch.chdir(ROOT)  # the config names scenario paths relative to the repository
-    cfg = load_config(ROOT / "sweeps/tiny.toml")
-    out = tmp_path / "sweep"
-    summary = run_sweep(cfg, out, log=lambda *_: None)
-    assert summary["trials"] == summary["completed"] == 4
-    for name in ("results.csv", "table.csv", "table.md", "sum_rate.png", "best.json"):
-        assert (out / name).is_file(), name
-    assert (out / "best_bundle" / "policy.json").is_file()
-    assert len((out / "results.csv").read_text().splitlines()) == 1 + 4
-    # resume: nothing re-runs when every bundle and summary is there
-    first = json.loads(next((out / "trials").glob("*/eval_summary.json")).read_text())
-    logged: list[str] = []
-    again = run_sweep(cfg, out, log=logged.append)
-    assert again["completed"] == 4 and "0 to run" in logged[0]
-    assert (
-        json.loads((out / "trials" / first["trial_id"] / "eval_summary.json").read_text()) == first
-    )
 
 
 def test_eval_cli_without_ray_says_how_to_install(monkeypatch, capsys) -> None:
