@@ -121,6 +121,7 @@ reduction_factor = 2
     summary = run_sweep(cfg, out, log=lambda *_: None)
     assert summary["completed"] + summary["stopped"] == summary["trials"] == 8
     assert summary["completed"] >= 1
+    assert summary["stopped"] >= 1  # 8 trials, rungs at 4, 8, 12 episodes: ASHA cuts some
     for d in (out / "trials").iterdir():
         finished = (d / "eval_summary.json").is_file()
         stopped = (d / "stopped.json").is_file()
