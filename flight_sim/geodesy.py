@@ -5,7 +5,7 @@ so both sides share one definition; flight_sim imports it itself, never through 
 exception, for speed: `LocalFrame.ned_from_geodetic` runs once per vehicle per physics tick
 (120 Hz × vehicles × sim speed, ~10 000 calls/s in `uavctl demo`), where pymap3d's numpy path
 costs ~30 µs a call against ~2 µs for the closed form inlined here. That forward conversion is
-exact (no iteration, no approximation), and tests/flight_sim/test_geodesy.py checks it against
+exact (no iteration, no approximation), and tests/test_geodesy_agreement.py checks it against
 pymap3d to the micrometre over every scenario area.
 """
 
