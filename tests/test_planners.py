@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -54,13 +55,13 @@ def test_registry_has_the_baselines_and_their_shapes() -> None:
     ("spec", "message"),
     [
         ("magic", "unknown planner 'magic'; known: "),
-        ("dqn", "needs an argument: dqn:PATH"),
+        ("dqn", "needs an argument: dqn:NAME|DIR"),
         ("fixed:3", "takes no argument"),
         ("exhaustive:gpu", "BACKEND must be one of auto, numba, numpy, scorer, torch"),
     ],
 )
 def test_bad_specs_name_spec_and_choices(spec: str, message: str) -> None:
-    with pytest.raises(PlannerSpecError, match=message.replace("(", r"\(").replace(".", r"\.")):
+    with pytest.raises(PlannerSpecError, match=re.escape(message)):
         lookup(spec)
 
 

@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
 @register_planner(
     "dqn",
-    "a policy bundle (folder with policy.json) moves each UAV one step per instant",
-    argument="PATH",
+    "a policy bundle moves each UAV one step per instant (shipped: `uavctl policies`)",
+    argument="NAME|DIR",
     argument_required=True,
 )
 class DQNPlanner(PolicyPlanner):

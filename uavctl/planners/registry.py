@@ -194,6 +194,12 @@ def planner_choices() -> str:
 
 def add_planner_list(parser: argparse.ArgumentParser) -> None:
     """Append the list of every registered planner to a subcommand's `--help` (as its epilog)."""
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    base: Any = parser.formatter_class
+    if not issubclass(base, argparse.RawDescriptionHelpFormatter):
+        # the command's own formatter (e.g. defaults shown), with the epilog printed as written
+        formatter: Any = type(
+            "PlannerListFormatter", (argparse.RawDescriptionHelpFormatter, base), {}
+        )
+        parser.formatter_class = formatter
     listing = "planners (--planner SPEC):\n" + planner_help()
     parser.epilog = f"{parser.epilog}\n\n{listing}" if parser.epilog else listing
