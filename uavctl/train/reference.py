@@ -6,9 +6,9 @@ of seconds to minutes for the paper case), so the answer is cached per scenario 
 this process and on disk (`<cache dir>/initial_<hash>.json`), and stored in every bundle's
 `policy.json` so that the runtime never recomputes it.
 
-The cache folder is explicit: a `cache_dir` argument, else `default_cache_dir()`, i.e.
-`$UAVCTL_CACHE_DIR`, else `$XDG_CACHE_HOME/uavctl`, else `~/.cache/uavctl` (never a folder
-relative to wherever the process happens to run).
+The cache folder is explicit: a `cache_dir` argument, else the user cache folder
+`uavctl.resources.cache_dir()` (`$UAVCTL_CACHE_DIR`, else `$XDG_CACHE_HOME/uavctl`, else
+`~/.cache/uavctl`), read at each call; never a folder relative to wherever the process runs.
 """
 
 from __future__ import annotations
@@ -24,11 +24,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.netmodel.network import CandidateScorer, Network
+from uavctl.resources import cache_dir as user_cache_dir
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-CACHE_DIR_ENV = "UAVCTL_CACHE_DIR"
+# the user cache folder as it was at import (kept for callers that read it); the functions here
+# ask `user_cache_dir()` at each call, so a changed $UAVCTL_CACHE_DIR is followed
+CACHE_DIR = user_cache_dir()
 _memo: dict[str, NDArray[np.float64]] = {}
 
 
@@ -54,20 +57,6 @@ def exhaustive_grid_optimum(
     return np.asarray(candidates_xy_m, dtype=np.float64)[best_cfg]
 
 
-def default_cache_dir() -> Path:
-    """uavctl's cache folder: $UAVCTL_CACHE_DIR, else $XDG_CACHE_HOME/uavctl, else ~/.cache/uavctl.
-
-    Read at each call, so a process may point it elsewhere at any time. A relative
-    XDG_CACHE_HOME is ignored, as the XDG base-directory specification says.
-    """
-    explicit = os.environ.get(CACHE_DIR_ENV)
-    if explicit:
-        return Path(explicit).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
-    return base / "uavctl"
-
-
 def write_cache_json(path: Path, data: Any) -> None:
     """Write a cache entry atomically (a reader never sees half a file)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -86,12 +75,12 @@ def initial_positions(
 ) -> NDArray[np.float64]:
     """(M, 2) UAV positions optimal at t = 0 for the scenario's UE start (cached).
 
-    `cache_dir`: where the on-disk cache lives (default `default_cache_dir()`).
+    `cache_dir`: where the on-disk cache lives (default: the user cache folder).
     """
     key = scenario.content_hash
     if key in _memo:
         return _memo[key].copy()
-    cache_file = Path(cache_dir or default_cache_dir()) / f"initial_{key[:16]}.json"
+    cache_file = Path(cache_dir or user_cache_dir()) / f"initial_{key[:16]}.json"
     if use_disk_cache and cache_file.is_file():
         data = json.loads(cache_file.read_text())
         if data.get("content_hash") == key:
