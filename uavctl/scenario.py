@@ -42,7 +42,7 @@ from uavctl.netmodel.channel import (
     A2GEnvironment,
     GroundPathLoss,
 )
-from uavctl.netmodel.mobility import Leg, RandomWalkMobility, Rect, UEGroup
+from uavctl.netmodel.mobility import Leg, RandomWalkMobility, Rect, Target, UEGroup
 from uavctl.netmodel.network import Network, RadioConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -445,7 +445,7 @@ def _table_class(kind: Any) -> type | None:
     if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
         for arg in typing.get_args(kind):
             if dataclasses.is_dataclass(arg):
-                return arg
+                return typing.cast(type, arg)
     return None
 
 
@@ -453,7 +453,7 @@ def _array_class(kind: Any) -> type | None:
     if typing.get_origin(kind) is tuple:
         args = typing.get_args(kind)
         if len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
-            return args[0]
+            return typing.cast(type, args[0])
     return None
 
 
@@ -499,11 +499,11 @@ def _cross_checks(w: _Walker, f: ScenarioFile) -> ScenarioFile:
         _check_inside(w, f"uavs.launch_xy_m[{k}]", xy, f.area)
         points.append(xy)
     f = dataclasses.replace(f, uavs=dataclasses.replace(f.uavs, launch_xy_m=points))
-    for k, g in enumerate(f.ues.groups):
-        if g.start != "area":
-            _check_rect_inside(w, f"ues.groups[{k}].start", g.start, f.area)  # type: ignore[arg-type]
+    for k, group in enumerate(f.ues.groups):
+        if group.start != "area":
+            _check_rect_inside(w, f"ues.groups[{k}].start", group.start, f.area)  # type: ignore[arg-type]
         previous = 0.0
-        for j, leg in enumerate(g.legs):
+        for j, leg in enumerate(group.legs):
             lp = f"ues.groups[{k}].legs[{j}]"
             if not previous < leg.until <= 1.0:
                 raise w.fail(
@@ -720,7 +720,12 @@ def scenario_from_file(f: ScenarioFile, path: Path | None = None) -> Scenario:
             n,
             _rect(g.start, area),
             tuple(
-                Leg(leg.until, leg.target if isinstance(leg.target, str) else Rect(*leg.target))
+                Leg(
+                    leg.until,
+                    typing.cast(Target, leg.target)
+                    if isinstance(leg.target, str)
+                    else Rect(*leg.target),
+                )
                 for leg in g.legs
             ),
             g.drift_probability,

@@ -21,24 +21,24 @@ class NumpyNamespace:
     `sum(x, axis=…)`, `concat(arrays, axis=…)`, …, so the numpy path adds no Python layer)."""
 
     name = "numpy"
-    inf = np.inf
-    sqrt = staticmethod(np.sqrt)
-    exp = staticmethod(np.exp)
-    log10 = staticmethod(np.log10)
-    log2 = staticmethod(np.log2)
-    atan2 = staticmethod(np.arctan2)
-    rad2deg = staticmethod(np.degrees)
-    where = staticmethod(np.where)
-    minimum = staticmethod(np.minimum)
-    maximum = staticmethod(np.maximum)
-    isfinite = staticmethod(np.isfinite)
-    power = staticmethod(np.power)
-    concat = staticmethod(np.concatenate)
-    broadcast_to = staticmethod(np.broadcast_to)
-    take_along_axis = staticmethod(np.take_along_axis)
-    argmin = staticmethod(np.argmin)
-    min = staticmethod(np.min)
-    sum = staticmethod(np.sum)
+    inf: float = np.inf
+    sqrt: Any = staticmethod(np.sqrt)
+    exp: Any = staticmethod(np.exp)
+    log10: Any = staticmethod(np.log10)
+    log2: Any = staticmethod(np.log2)
+    atan2: Any = staticmethod(np.arctan2)
+    rad2deg: Any = staticmethod(np.degrees)
+    where: Any = staticmethod(np.where)
+    minimum: Any = staticmethod(np.minimum)
+    maximum: Any = staticmethod(np.maximum)
+    isfinite: Any = staticmethod(np.isfinite)
+    power: Any = staticmethod(np.power)
+    concat: Any = staticmethod(np.concatenate)
+    broadcast_to: Any = staticmethod(np.broadcast_to)
+    take_along_axis: Any = staticmethod(np.take_along_axis)
+    argmin: Any = staticmethod(np.argmin)
+    min: Any = staticmethod(np.min)
+    sum: Any = staticmethod(np.sum)
 
     @staticmethod
     def asarray(x: Any, dtype: Any = None, device: Any = None) -> np.ndarray:
@@ -107,14 +107,14 @@ class TorchNamespace:
 
         self.torch = torch
         self.inf = float("inf")
-        self.sqrt = torch.sqrt
-        self.exp = torch.exp
-        self.log10 = torch.log10
-        self.log2 = torch.log2
-        self.atan2 = torch.atan2
-        self.rad2deg = torch.rad2deg
-        self.isfinite = torch.isfinite
-        self.power = torch.pow
+        self.sqrt: Any = torch.sqrt
+        self.exp: Any = torch.exp
+        self.log10: Any = torch.log10
+        self.log2: Any = torch.log2
+        self.atan2: Any = torch.atan2
+        self.rad2deg: Any = torch.rad2deg
+        self.isfinite: Any = torch.isfinite
+        self.power: Any = torch.pow
 
     def asarray(self, x: Any, dtype: Any = None, device: Any = None) -> Any:
         torch = self.torch

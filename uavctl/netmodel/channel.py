@@ -124,8 +124,8 @@ def a2g_path_loss_db(
     return _fspl_db(distance_m, carrier_hz, xp) + excess_db
 
 
-def dbm_to_mw(power_dbm: ArrayLike, *, xp: Namespace | None = None) -> NDArray[np.float64]:
-    """10^(P/10): dBm → mW."""
+def dbm_to_mw(power_dbm: ArrayLike, *, xp: Namespace | None = None) -> Any:
+    """10^(P/10): dBm → mW (a numpy array, or a tensor when given one)."""
     xp = xp or namespace_of(power_dbm)
     return xp.power(10.0, xp.asarray(power_dbm) / 10.0)
 
@@ -232,8 +232,9 @@ GROUND_PATH_LOSS_PRESETS: dict[str, GroundPathLoss] = {
 
 def ground_path_loss_db(
     horizontal_m: ArrayLike, model: GroundPathLoss, *, xp: Namespace | None = None
-) -> NDArray[np.float64]:
-    """Path loss from a ground base station at horizontal distance r, dB."""
+) -> Any:
+    """Path loss from a ground base station at horizontal distance r, dB (numpy, or torch when
+    given a tensor)."""
     xp = xp or namespace_of(horizontal_m)
     r = xp.maximum(xp.asarray(horizontal_m), model.min_distance_m)
     return model.eta_db + 10.0 * model.alpha * xp.log10(r)
