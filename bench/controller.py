@@ -70,12 +70,12 @@ def setpoint_rates_hz(n_vehicles: int) -> list[float]:
     from pathlib import Path
     from tempfile import TemporaryDirectory
 
-    from uavctl.commands.demo import (
+    from uavctl.mavlink import FleetLink, PositionTarget, SetpointStreamer
+    from uavctl.simlaunch import (
         flight_sim_command,
         free_consecutive_udp_ports,
         running_flight_sim,
     )
-    from uavctl.mavlink import FleetLink, PositionTarget, SetpointStreamer
 
     base = free_consecutive_udp_ports(n_vehicles)
     homes = [(48.4634 + 1e-4 * k, -123.3117, 30.0) for k in range(n_vehicles)]

@@ -16,7 +16,7 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from uavctl.commands.demo import (
+from uavctl.simlaunch import (
     flight_sim_command,
     free_consecutive_udp_ports,
     launch_homes,

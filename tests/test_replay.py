@@ -31,13 +31,13 @@ TELEMETRY_PERIOD_S = 0.1  # the controller asks LOCAL_POSITION_NED at 10 Hz (veh
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One kmeans flight of 4 instants, vehicles already airborne at 120 m (~10 s wall)."""
-    from uavctl.commands.demo import (
+    from uavctl.controller import RunConfig, run_controller
+    from uavctl.simlaunch import (
         flight_sim_command,
         free_consecutive_udp_ports,
         launch_homes,
         running_flight_sim,
     )
-    from uavctl.controller import RunConfig, run_controller
 
     out = tmp_path_factory.mktemp("replay") / "run"
     homes = launch_homes(E2E_SCENARIO)

@@ -19,7 +19,12 @@ A vehicle whose heartbeat is older than `lost_timeout_s` is marked lost: it keep
 reported position in the network model, the planner's move for it is replaced by "stay", and no
 new setpoint is sent. When it answers again (or restarts: `time_boot_ms` went back) its frame is
 rebuilt from the new HOME_POSITION and it is taken off / put in position mode again; once back at
-the working altitude it moves with the others.
+the working altitude it moves with the others. Link supervision, the vehicle clock and the
+mode / progress checks live in `uavctl.fleet`; the run directory in `uavctl.recording`.
+
+A run never ends in a traceback: whatever stops it (a signal, a vehicle out of its mode, a
+stopped clock, an error) becomes one line in `summary.json`'s `reason` (`completed: false`), the
+vehicles that answer hold (or land), and the exception goes to the caller, which prints it.
 """
 
 from __future__ import annotations
@@ -31,64 +36,62 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uavctl.fleet import (
+    SPEED_LIMIT_MARGIN,
+    Fleet,
+    FleetVehicle,
+    LinkStatus,
+    VehicleClock,
+    VehicleStalledError,
+)
 from uavctl.mavlink import (
     AreaBox,
     Flavour,
     FleetLink,
-    LinkError,
-    PositionTarget,
     ScenarioFrame,
     SetpointStreamer,
     SigningConfig,
-    VehicleFrame,
-    VehicleLink,
     VehicleSpec,
     clamp_setpoint,
     hold,
     land,
-    set_parameter,
 )
-from uavctl.mavlink.takeoff import start_take_off, wait_take_off
-from uavctl.recording import TLOG, RunRecorder, row_dict, sha256_file
+from uavctl.mavlink.takeoff import TakeoffPlan, start_take_off
+from uavctl.recording import TLOG, RunRecorder, row_dict, run_metadata
+
+__all__ = [
+    "Controller",
+    "LearnConfig",
+    "LinkStatus",
+    "RunAbortedError",
+    "RunConfig",
+    "RunResult",
+    "VehicleClock",
+    "VehicleStalledError",
+    "run_controller",
+]
 
 DEFAULT_SETPOINT_RATE_HZ = 20.0  # wall; PX4 needs > 2 Hz, the issue asks ≥ 10 Hz
-TELEMETRY_RATE_HZ = 10.0  # LOCAL_POSITION_NED, GLOBAL_POSITION_INT (vehicle time)
-HOME_REQUEST_RATE_HZ = 0.5
 DEFAULT_HEARTBEAT_TIMEOUT_S = 15.0
 DEFAULT_LOST_TIMEOUT_S = 3.0  # wall: the GCS side of a link is wall-clock
 DEFAULT_TAKEOFF_TIMEOUT_S = 180.0
 DEFAULT_TRANSIT_TIMEOUT_S = 300.0  # wall, for the flight to the initial positions
-STALL_TIMEOUT_S = 30.0  # wall: vehicle time did not advance (every vehicle silent) → abort
-HOME_WAIT_S = 10.0
+STALL_TIMEOUT_S = 30.0  # wall, while ticking: vehicle time did not advance (all silent) → abort
 TICK_S = 0.02  # wall period of the control loop (lost checks, clock, live view)
 ARRIVAL_TOLERANCE_M = 5.0  # 3-D distance counting as "at the initial position"
 TAKEOFF_TOLERANCE_M = 2.0
 TRANSIT_LEAD_M = 100.0  # carrot distance during the transit: the clamp's max step there
 MAX_STEP_FACTOR = 1.0  # per-instant max step = factor × scenario step (what 1 instant can fly)
-REJOIN_HEIGHT_TOLERANCE_M = 5.0
 MS_PER_S = 1000.0
-# A UAV must fly one scenario step (e.g. 50 m) within one instant (e.g. 5 s), accelerating and
-# braking included: the vehicle's horizontal speed limit is raised to this multiple of the
-# scenario's mean speed when it is lower (never lowered).
-SPEED_LIMIT_MARGIN = 1.5
-# horizontal speed limit parameter per autopilot convention, and its unit in m/s
-SPEED_LIMIT_PARAM = {Flavour.PX4: ("MPC_XY_VEL_MAX", 1.0), Flavour.ARDUPILOT: ("WPNAV_SPEED", 0.01)}
-
-
-class LinkStatus(StrEnum):
-    OK = "ok"
-    LOST = "lost"
-    REJOINING = "rejoining"  # answered again; climbing / switching mode, not moved by the planner
 
 
 class RunAbortedError(RuntimeError):
-    """The run could not go on (vehicle time stopped, every vehicle lost)."""
+    """The run could not go on (vehicle time stopped, take-off or transit timed out)."""
 
 
 class StopRequested(Exception):  # noqa: N818 - a signal, not an error
@@ -132,44 +135,6 @@ class RunResult:
     summary: dict[str, Any]
 
 
-class VehicleClock:
-    """Elapsed vehicle time (ms) from `time_boot_ms`, monotone across vehicle restarts.
-
-    It follows the first vehicle that is alive and only adds forward steps of one and the same
-    vehicle, so a restarted vehicle (clock back to 0) or a switch of reference adds nothing.
-    """
-
-    def __init__(self) -> None:
-        self.elapsed_ms = 0.0
-        self._ref: int | None = None
-        self._last_ms: int | None = None
-        self.last_advance_monotonic_s = time.monotonic()
-
-    def update(self, boot_times_ms: list[int | None], alive: list[bool]) -> float:
-        ref = next((j for j, a in enumerate(alive) if a and boot_times_ms[j] is not None), None)
-        if ref is None:
-            return self.elapsed_ms
-        now_ms = boot_times_ms[ref]
-        assert now_ms is not None
-        if ref == self._ref and self._last_ms is not None and now_ms > self._last_ms:
-            self.elapsed_ms += now_ms - self._last_ms
-            self.last_advance_monotonic_s = time.monotonic()
-        self._ref, self._last_ms = ref, now_ms
-        return self.elapsed_ms
-
-
-@dataclass
-class _Vehicle:
-    index: int
-    link: VehicleLink
-    frame: VehicleFrame
-    status: LinkStatus = LinkStatus.OK
-    reboot_count: int = 0
-    last_xyz_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-    commanded_xyz_m: tuple[float, float, float] | None = None
-    rejoin_target_height_m: float = math.nan
-
-
 class Controller:
     """Owns the fleet, the streamer and the recorder for one run."""
 
@@ -204,15 +169,16 @@ class Controller:
         )
         self.n_bs = scenario.n_uavs + self.network.n_gbs
         self.recorder = RunRecorder(config.out_dir, scenario.n_uavs, self.n_bs)
-        self.vehicles: list[_Vehicle] = []
-        self.fleet: FleetLink | None = None
+        self.fleet_link: FleetLink | None = None
         self.streamer: SetpointStreamer | None = None
-        self.clock = VehicleClock()
+        self.fleet: Fleet | None = None
         self.instants_completed = 0
         self.sum_rates_bps: list[float] = []
-        self.rates_hz: list[list[float]] = [[] for _ in range(scenario.n_uavs)]
-        self.errors_m: list[list[float]] = [[] for _ in range(scenario.n_uavs)]
-        self.lost_events = 0
+        n = scenario.n_uavs
+        self.rates_hz: list[list[float]] = [[] for _ in range(n)]
+        self.echo_rates_hz: list[list[float]] = [[] for _ in range(n)]
+        self.echo_errors_m: list[list[float]] = [[] for _ in range(n)]
+        self.errors_m: list[list[float]] = [[] for _ in range(n)]
         self._bar: Any = None
         self.initial_source = ""
         self.learner: Any = None  # uavctl.train.online.OnlineLearner with --learn
@@ -305,161 +271,56 @@ class Controller:
         return initial_uav_positions(self.context, self.ue_xy_m[0])
 
     def _write_metadata(self, initial_xy_m: np.ndarray) -> None:
-        s = self.scenario
-        policy_json = self._policy_json()
-        policy: dict[str, Any] | None = None
-        if policy_json is not None and policy_json.exists():
-            policy = {
-                "path": str(policy_json.parent),
-                "policy_json_sha256": sha256_file(policy_json),
-            }
-        run = {
-            "created_unix_s": round(time.time(), 3),
-            "scenario": {
-                "name": s.name,
-                "path": str(self.config.scenario_path),
-                "file_sha256": sha256_file(self.config.scenario_path),
-                "content_hash": s.content_hash,
-                "width_m": s.width_m,
-                "height_m": s.height_m,
-                "instant_s": s.instant_s,
+        cfg = self.config
+        run = run_metadata(
+            scenario=self.scenario,
+            scenario_path=cfg.scenario_path,
+            planner_spec=cfg.planner_spec,
+            planner_label=self.planner_label,
+            policy_json=self._policy_json(),
+            n_bs=self.n_bs,
+            gbs_xy_m=np.asarray(self.network.gbs_xy_m).reshape(-1, 2).tolist(),
+            vehicles=[str(v) for v in self.specs],
+            flavour=None if cfg.flavour is None else str(cfg.flavour),
+            signing=cfg.signing_key is not None,
+            horizon_instants=self.n_instants,
+            walk_seed=self.walk_seed,
+            fading_seed=self.fading_seed,
+            n_ues=int(self.ue_xy_m.shape[1]),
+            altitude_band_m=list(self.band_m),
+            max_step_m=self.max_step_m,
+            altitude_m=self.altitude_m,
+            initial_uav_xy_m=np.asarray(initial_xy_m).tolist(),
+            initial_uav_xy_source=self.initial_source,
+            setpoint_rate_hz=cfg.setpoint_rate_hz,
+            extra={
+                **(
+                    {"learning": {"out": str(self.learner.out_dir), **self.learner.stats()}}
+                    if self.learner is not None
+                    else {}
+                ),
+                **cfg.extra_metadata,
             },
-            "planner": {"spec": self.config.planner_spec, "label": self.planner_label},
-            "policy": policy,
-            "n_uavs": s.n_uavs,
-            "n_bs": self.n_bs,
-            "gbs_xy_m": np.asarray(self.network.gbs_xy_m).reshape(-1, 2).tolist(),
-            "vehicles": [str(v) for v in self.specs],
-            "flavour": None if self.config.flavour is None else str(self.config.flavour),
-            "signing": self.config.signing_key is not None,
-            # what regenerates the UEs exactly: scenario.ue_trajectory(horizon, walk_seed)
-            "ue": {
-                "horizon_instants": self.n_instants,
-                "walk_seed": self.walk_seed,
-                "ue_init_seed": s.seeds.ue_init,
-                "n_ues": int(self.ue_xy_m.shape[1]),
-            },
-            "fading": {"model": s.fading, "seed": self.fading_seed},
-            "limits": {
-                "area_m": [0.0, s.width_m, 0.0, s.height_m],
-                "altitude_band_m": list(self.band_m),
-                "max_step_m": self.max_step_m,
-            },
-            "altitude_m": self.altitude_m,
-            "initial_uav_xy_m": np.asarray(initial_xy_m).tolist(),
-            "initial_uav_xy_source": self.initial_source,
-            "setpoint_rate_hz": self.config.setpoint_rate_hz,
-            **(
-                {"learning": {"out": str(self.learner.out_dir), **self.learner.stats()}}
-                if self.learner is not None
-                else {}
-            ),
-            **self.config.extra_metadata,
-        }
-        self.recorder.write_metadata(run, self.config.scenario_path, policy_json)
-
-    # --- telemetry helpers ---
-    def _reported_xyz(self, v: _Vehicle) -> tuple[float, float, float]:
-        """Scenario (x, y, z) of the latest LOCAL_POSITION_NED; the last known one if lost."""
-        if v.status is not LinkStatus.LOST:
-            s = v.link.state()
-            if s.has_local_position and s.home is not None:
-                v.last_xyz_m = v.frame.ned_to_xyz(s.north_m, s.east_m, s.down_m)
-        return v.last_xyz_m
-
-    def _send(self, v: _Vehicle, xyz_m: tuple[float, float, float]) -> None:
-        assert self.streamer is not None
-        v.commanded_xyz_m = xyz_m
-        self.streamer.set_target(v.link, PositionTarget(*v.frame.xyz_to_ned(*xyz_m)))
-
-    def _setup_link(self, link: VehicleLink) -> VehicleFrame:
-        for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
-            link.request_message_interval(name, TELEMETRY_RATE_HZ)
-        self._raise_speed_limit(link)
-        # A fresh HOME_POSITION: after a restart the old one may still be cached for a moment.
-        homes_before = link.message_count("HOME_POSITION")
-        link.request_message_interval("HOME_POSITION", HOME_REQUEST_RATE_HZ)
-        link.request_message("HOME_POSITION")
-        state = link.wait_for(
-            lambda s: (
-                s.home is not None
-                and s.has_local_position
-                and link.message_count("HOME_POSITION") > homes_before
-            ),
-            HOME_WAIT_S,
-            "HOME_POSITION",
         )
-        assert state.home is not None
-        return self.frame.vehicle_frame(state.home)
+        self.recorder.write_metadata(run, cfg.scenario_path, self._policy_json())
 
-    def _raise_speed_limit(self, link: VehicleLink) -> None:
-        """Let the vehicle fly one scenario step per instant; log (not fail) if it refuses."""
-        flavour = self.config.flavour or link.state().flavour or Flavour.PX4
-        name, m_s_per_unit = SPEED_LIMIT_PARAM[Flavour(flavour)]
-        wanted_m_s = SPEED_LIMIT_MARGIN * self.scenario.uav_step_m / self.scenario.instant_s
-        try:
-            now_m_s = set_parameter(link, name, wanted_m_s / m_s_per_unit) * m_s_per_unit
-        except LinkError as exc:
-            self.recorder.event("speed_limit", name=link.name, param=name, error=str(exc))
-            return
-        self.recorder.event(
-            "speed_limit", name=link.name, param=name, value_m_s=now_m_s, wanted_m_s=wanted_m_s
-        )
-        if now_m_s < wanted_m_s - 1e-3:
-            self._note(f"{link.name}: {name} stays at {now_m_s:g} m/s (< {wanted_m_s:g} wanted)")
+    @property
+    def vehicles(self) -> list[FleetVehicle]:
+        return [] if self.fleet is None else self.fleet.vehicles
 
-    # --- link supervision ---
-    def _supervise(self) -> None:
-        """Mark lost vehicles, start rejoining returned ones, finish rejoins at altitude."""
-        for v in self.vehicles:
-            state = v.link.state()
-            lost = v.link.is_lost(self.config.lost_timeout_s)
-            rebooted = state.reboot_count != v.reboot_count
-            if v.status is not LinkStatus.LOST and lost:
-                v.status = LinkStatus.LOST
-                self.lost_events += 1
-                self.recorder.event("lost", vehicle=v.index, name=v.link.name, xyz_m=v.last_xyz_m)
-                self._note(f"vehicle {v.index} ({v.link.name}) LOST")
-                continue
-            if (v.status is LinkStatus.LOST and not lost) or (rebooted and not lost):
-                v.reboot_count = state.reboot_count
-                self._rejoin(v)
-            elif v.status is LinkStatus.REJOINING:
-                xyz = self._reported_xyz(v)
-                if abs(xyz[2] - v.rejoin_target_height_m) <= REJOIN_HEIGHT_TOLERANCE_M:
-                    v.status = LinkStatus.OK
-                    self.recorder.event("rejoined", vehicle=v.index, xyz_m=xyz)
-                    self._note(f"vehicle {v.index} back in the formation")
+    def _reported_xyz(self, v: FleetVehicle) -> tuple[float, float, float]:
+        assert self.fleet is not None
+        return self.fleet.reported_xyz(v)
 
-    def _rejoin(self, v: _Vehicle) -> None:
-        assert self.streamer is not None
-        self.recorder.event("returned", vehicle=v.index, name=v.link.name)
-        self._note(f"vehicle {v.index} answers again; rejoining")
-        try:
-            v.frame = self._setup_link(v.link)
-            home_height_m = v.frame.origin_xyz_m[2]
-            plan = start_take_off(
-                v.link, self.streamer, self.altitude_m - home_height_m, flavour=self.config.flavour
-            )
-            v.status = LinkStatus.REJOINING
-            v.rejoin_target_height_m = self.altitude_m
-            v.last_xyz_m = self._reported_xyz(v)
-            if not plan.launched:  # already flying: hold where it is at the working altitude
-                x, y, _ = v.last_xyz_m
-                self._send(v, (x, y, self.altitude_m))
-        except (TimeoutError, RuntimeError) as exc:
-            # stays lost-like; retried when it is lost and comes back again, or next reboot
-            v.status = LinkStatus.LOST
-            self.recorder.event("rejoin_failed", vehicle=v.index, error=str(exc))
-            self._note(f"vehicle {v.index}: rejoin failed: {exc}")
+    def _send(self, v: FleetVehicle, xyz_m: tuple[float, float, float]) -> None:
+        assert self.fleet is not None
+        self.fleet.send(v, xyz_m)
 
     def _tick(self) -> float:
-        """One control-loop tick: supervise links, advance the vehicle clock, refresh the view."""
-        self._supervise()
-        states = [v.link.state() for v in self.vehicles]
-        alive = [v.status is not LinkStatus.LOST for v in self.vehicles]
-        elapsed = self.clock.update([s.time_boot_ms for s in states], alive)
-        if time.monotonic() - self.clock.last_advance_monotonic_s > STALL_TIMEOUT_S:
+        """One control-loop tick: supervise links, advance the vehicle clock."""
+        assert self.fleet is not None
+        elapsed = self.fleet.tick()
+        if self.fleet.clock.stalled_s() > STALL_TIMEOUT_S:
             raise RunAbortedError(
                 f"vehicle time has not advanced for {STALL_TIMEOUT_S:.0f} s (every vehicle silent?)"
             )
@@ -481,18 +342,10 @@ class Controller:
         else:
             print(text, file=sys.stderr)
 
-    def _position_errors_m(self) -> list[float]:
-        out = []
-        for v in self.vehicles:
-            cmd = v.commanded_xyz_m
-            xyz = self._reported_xyz(v)
-            out.append(math.nan if cmd is None else math.dist(cmd, xyz))
-        return out
-
     def _refresh_view(self, sum_rate_bps: float | None) -> None:
-        if self._bar is None:
+        if self._bar is None or self.fleet is None:
             return
-        errors = self._position_errors_m()
+        errors = self.fleet.position_errors_m()
         parts = []
         if sum_rate_bps is not None:
             parts.append(f"sum {sum_rate_bps / 1e9:.3f} Gbps")
@@ -512,17 +365,24 @@ class Controller:
         signing = SigningConfig.from_file(cfg.signing_key) if cfg.signing_key else None
         try:
             with _stop_on_sigterm():
-                self.fleet = FleetLink(
+                self.fleet_link = FleetLink(
                     self.specs, signing=signing, tlog_path=self.recorder.out_dir / TLOG
                 )
                 self.streamer = SetpointStreamer(rate_hz=cfg.setpoint_rate_hz)
-                self.fleet.wait_heartbeats(cfg.heartbeat_timeout_s)
-                for j, link in enumerate(self.fleet.vehicles):
-                    frame = self._setup_link(link)
-                    self.vehicles.append(_Vehicle(j, link, frame, reboot_count=0))
-                    self.recorder.event(
-                        "connected", vehicle=j, name=link.name, home_xyz_m=frame.origin_xyz_m
-                    )
+                self.fleet_link.wait_heartbeats(cfg.heartbeat_timeout_s)
+                s = self.scenario
+                self.fleet = Fleet(
+                    self.fleet_link,
+                    self.streamer,
+                    self.recorder,
+                    self.frame,
+                    altitude_m=self.altitude_m,
+                    lost_timeout_s=cfg.lost_timeout_s,
+                    flavour=cfg.flavour,
+                    speed_limit_m_s=SPEED_LIMIT_MARGIN * s.uav_step_m / s.instant_s,
+                    note=self._note,
+                )
+                self.fleet.connect()
                 self._take_off()
                 self._bar = tqdm(
                     total=self.n_instants, unit="instant", disable=not cfg.live, dynamic_ncols=True
@@ -545,41 +405,67 @@ class Controller:
                 self._bar.close()
             if self.streamer is not None:
                 self.streamer.close()
-            if self.fleet is not None:
-                self.fleet.close()
+            if self.fleet_link is not None:
+                self.fleet_link.close()
         if error is not None:
             raise error
         return RunResult(self.recorder.out_dir, summary)
 
     def _take_off(self) -> None:
-        assert self.streamer is not None
-        plans = []
+        assert self.streamer is not None and self.fleet is not None
+        plans: list[tuple[FleetVehicle, TakeoffPlan]] = []
         for v in self.vehicles:
             home_height_m = v.frame.origin_xyz_m[2]
             plan = start_take_off(
-                v.link, self.streamer, self.altitude_m - home_height_m, flavour=self.config.flavour
+                v.link, self.streamer, self.altitude_m - home_height_m, flavour=v.flavour
             )
-            plans.append(plan)
+            plans.append((v, plan))
             self.recorder.event(
                 "take_off", vehicle=v.index, flavour=str(plan.flavour), launched=plan.launched
             )
-        launched = [p for p in plans if p.launched]
+        launched = [(v, p) for v, p in plans if p.launched]
         if launched:
             self._note(f"taking off {len(launched)} vehicle(s) to {self.altitude_m:.0f} m")
-            wait_take_off(
-                launched,
-                self.streamer,
-                timeout_s=self.config.takeoff_timeout_s,
-                tolerance_m=TAKEOFF_TOLERANCE_M,
-            )
+            self._wait_take_off(launched)
+
+    def _wait_take_off(self, plans: list[tuple[FleetVehicle, TakeoffPlan]]) -> None:
+        """Tick the fleet (clock, links, modes) until every vehicle is at its altitude."""
+        assert self.streamer is not None and self.fleet is not None
+        self.fleet.clock.start_stall_timer()
+        deadline = time.monotonic() + self.config.takeoff_timeout_s
+        waiting = dict(enumerate(plans))
+        while waiting:
+            self._tick()
+            for k, (v, plan) in list(waiting.items()):
+                if v.status is LinkStatus.NOT_FOLLOWING:
+                    raise VehicleStalledError(self.fleet.stall_text(v, "stopped its take-off"))
+                s = v.link.state()
+                if s.has_local_position and abs(s.down_m - plan.target.down_m) <= (
+                    TAKEOFF_TOLERANCE_M
+                ):
+                    self.streamer.set_target(v.link, plan.target)  # hold there (ArduPilot too)
+                    del waiting[k]
+            if time.monotonic() > deadline:
+                parts = [
+                    f"{v.label} at {v.link.state().height_m:.1f} m, mode {v.mode_text()}"
+                    for v, _ in waiting.values()
+                ]
+                raise RunAbortedError(
+                    f"take-off to {self.altitude_m:.0f} m not done within "
+                    f"{self.config.takeoff_timeout_s:.0f} s: " + "; ".join(parts)
+                )
+            time.sleep(TICK_S * 5)
 
     def _transit(self, initial_xy_m: np.ndarray) -> None:
         """Fly every vehicle to the initial positions at the scenario altitude (clamped carrot)."""
+        assert self.fleet is not None
         goals = [(float(x), float(y), self.altitude_m) for x, y in initial_xy_m]
         self._note("flying to the initial positions")
+        self.fleet.set_goals(goals)
         deadline = time.monotonic() + self.config.transit_timeout_s
         while True:
             self._tick()
+            self.fleet.check_transit_progress()
             arrived = True
             for v, goal in zip(self.vehicles, goals, strict=True):
                 if v.status is LinkStatus.LOST:
@@ -599,13 +485,17 @@ class Controller:
             if self._bar is not None:
                 self._bar.refresh()
             if arrived:
+                self.fleet.clear_goals()
                 return
             if time.monotonic() > deadline:
+                distances = [
+                    f"{v.label} {math.dist(g, self._reported_xyz(v)):.0f} m ({v.mode_text()})"
+                    for v, g in zip(self.vehicles, goals, strict=True)
+                ]
                 raise RunAbortedError(
                     f"vehicles did not reach the initial positions within "
-                    f"{self.config.transit_timeout_s:.0f} s: errors "
-                    + ", ".join(f"{e:.1f}" for e in self._position_errors_m())
-                    + " m"
+                    f"{self.config.transit_timeout_s:.0f} s (--transit-timeout-s): distance to "
+                    "goal " + ", ".join(distances)
                 )
             time.sleep(TICK_S * 5)
 
@@ -613,7 +503,8 @@ class Controller:
         from uavctl.netmodel import evaluate, fading_gains
         from uavctl.netmodel.reward import sequential_rewards
 
-        assert self.streamer is not None
+        assert self.streamer is not None and self.fleet is not None
+        fleet = self.fleet
         instant_ms = self.scenario.instant_s * MS_PER_S
         start_ms = self._tick()
         self.planner.reset(np.array([self._reported_xyz(v)[:2] for v in self.vehicles]))
@@ -622,7 +513,10 @@ class Controller:
         learn_prev: dict[str, Any] | None = None
         for t in range(self.n_instants):
             t_start_ms = start_ms + t * instant_ms
+            wall_start = time.monotonic()
             start_xyz = np.array([self._reported_xyz(v) for v in self.vehicles])
+            boot_start_s = [fleet.boot_time_s(v) for v in self.vehicles]
+            echoes_start = [fleet.echo_count(v) for v in self.vehicles]
             ue = self.ue_xy_m[t]
             statuses = [v.status for v in self.vehicles]
             if self.learner is not None:
@@ -653,6 +547,7 @@ class Controller:
             end_ms = self._wait_vehicle_time(
                 t_start_ms + instant_ms, lambda s=last_sum: self._refresh_view(s)
             )
+            wall_s = max(time.monotonic() - wall_start, 1e-9)
             end_xyz = np.array([self._reported_xyz(v) for v in self.vehicles])
             # network model on the REPORTED positions (3-D: the real heights count)
             h = fading_gains(self.fading_seed, t, len(ue), self.n_bs, self.scenario.fading)
@@ -671,6 +566,13 @@ class Controller:
                 p = f"uav{j}_"
                 rate = self.streamer.achieved_rate_hz(v.link)
                 error = float(np.linalg.norm(end_xyz[j] - commanded[j]))
+                echo_rate = math.nan
+                echo_error = math.nan
+                if v.echoes:
+                    echo_rate = (fleet.echo_count(v) - echoes_start[j]) / wall_s
+                    echoed = fleet.echoed_xyz(v)
+                    if echoed is not None and statuses[j] is LinkStatus.OK:
+                        echo_error = math.dist(echoed, tuple(commanded[j]))
                 for a, axis in enumerate("xyz"):
                     values[p + f"start_{axis}_m"] = float(start_xyz[j, a])
                     values[p + f"{axis}_m"] = float(end_xyz[j, a])
@@ -682,9 +584,17 @@ class Controller:
                 values[p + "reward"] = float(rewards[j])
                 values[p + "link"] = statuses[j].value
                 values[p + "setpoint_rate_hz"] = rate
+                values[p + "echo_rate_hz"] = echo_rate
+                values[p + "echo_error_m"] = echo_error
+                values[p + "boot_start_s"] = boot_start_s[j]
+                values[p + "boot_end_s"] = fleet.boot_time_s(v)
                 if statuses[j] is LinkStatus.OK:
                     self.rates_hz[j].append(rate)
                     self.errors_m[j].append(error)
+                if v.echoes:
+                    self.echo_rates_hz[j].append(echo_rate)
+                    if math.isfinite(echo_error):
+                        self.echo_errors_m[j].append(echo_error)
             for k in range(self.n_bs):
                 values[f"bs{k}_ues"] = int(ues_per_bs[k])
             self.recorder.write_instant(row_dict(self.recorder.columns, values), ue)
@@ -716,7 +626,7 @@ class Controller:
                 if self.config.land_at_end:
                     land(v.link)
                 else:
-                    hold(v.link, flavour=self.config.flavour)
+                    hold(v.link, flavour=v.flavour)
                 self.recorder.event("land" if self.config.land_at_end else "hold", vehicle=v.index)
             except (RuntimeError, TimeoutError, OSError) as exc:
                 self.recorder.event("stop_command_failed", vehicle=v.index, error=str(exc))
@@ -741,9 +651,14 @@ class Controller:
             "mean_sum_rate_bps": (
                 float(np.mean(self.sum_rates_bps)) if self.sum_rates_bps else None
             ),
+            # sent by the controller (wall Hz) beside what each vehicle echoed back: its
+            # POSITION_TARGET_LOCAL_NED stream rate and the distance of the echoed target from
+            # the commanded one (None: the vehicle does not echo)
             "setpoint_rate_hz": [stats(r) for r in self.rates_hz],
+            "setpoint_echo_rate_hz": [stats(r) for r in self.echo_rates_hz],
+            "setpoint_echo_error_m": [stats(e) for e in self.echo_errors_m],
             "position_error_m": [stats(e) for e in self.errors_m],
-            "lost_events": self.lost_events,
+            "lost_events": 0 if self.fleet is None else self.fleet.lost_events,
             **({"learning": self.learner.stats()} if self.learner is not None else {}),
         }
 

@@ -35,7 +35,8 @@ import numpy as np
 
 from uavctl.io import atomic_savefig, atomic_write_json
 
-RUN_FORMAT_VERSION = 1
+RUN_FORMAT_VERSION = 2  # 2: per-UAV vehicle clock (boot_*_s) and setpoint echo columns
+READABLE_FORMAT_VERSIONS = (1, 2)
 RUN_JSON = "run.json"
 SCENARIO_COPY = "scenario.toml"
 POLICY_COPY = "policy.json"
@@ -54,13 +55,18 @@ def sha256_file(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def csv_columns(n_uavs: int, n_bs: int) -> list[str]:
+def csv_columns(n_uavs: int, n_bs: int, format_version: int = RUN_FORMAT_VERSION) -> list[str]:
     """Column names of instants.csv for M UAVs and M + G base stations.
 
     Per UAV j: `start_*` = reported at the start of the instant (the planner's input), `*` =
     reported at its end (what the network model scores), `cmd_*` = the clamped setpoint,
     `plan_*` = the planner's output before clamping. Positions are scenario x (east), y (north),
-    z (height above the origin), metres.
+    z (height above the origin), metres. `vehicle_time_*_s` is the controller's vehicle clock
+    (elapsed since it started ticking); `boot_start_s` / `boot_end_s` are the vehicle's OWN clock
+    (its `time_boot_ms`) at the start / end, which a third-party tlog of the flight also carries.
+    `setpoint_rate_hz` is what the controller sent (wall Hz); `echo_rate_hz` what the vehicle
+    echoed (POSITION_TARGET_LOCAL_NED messages per wall second, empty when it does not echo) and
+    `echo_error_m` the distance of its last echoed target from the commanded one.
     """
     cols = ["instant", "vehicle_time_start_s", "vehicle_time_end_s", "wall_time_s", "sum_rate_bps"]
     for j in range(n_uavs):
@@ -70,8 +76,79 @@ def csv_columns(n_uavs: int, n_bs: int) -> list[str]:
         cols += [p + f"cmd_{a}_m" for a in XYZ]
         cols += [p + "plan_x_m", p + "plan_y_m"]
         cols += [p + "error_m", p + "action", p + "reward", p + "link", p + "setpoint_rate_hz"]
+        if format_version >= 2:
+            cols += [p + "echo_rate_hz", p + "echo_error_m", p + "boot_start_s", p + "boot_end_s"]
     cols += [f"bs{k}_ues" for k in range(n_bs)]
     return cols
+
+
+def run_metadata(
+    *,
+    scenario: Any,
+    scenario_path: Path,
+    planner_spec: str,
+    planner_label: str,
+    policy_json: Path | None,
+    n_bs: int,
+    gbs_xy_m: list[list[float]],
+    vehicles: list[str],
+    flavour: str | None,
+    signing: bool,
+    horizon_instants: int,
+    walk_seed: int,
+    fading_seed: int,
+    n_ues: int,
+    altitude_band_m: list[float],
+    max_step_m: float,
+    altitude_m: float,
+    initial_uav_xy_m: list[list[float]],
+    initial_uav_xy_source: str,
+    setpoint_rate_hz: float,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """run.json's content (without the format version, which `write_metadata` adds)."""
+    s = scenario
+    policy: dict[str, Any] | None = None
+    if policy_json is not None and policy_json.exists():
+        policy = {"path": str(policy_json.parent), "policy_json_sha256": sha256_file(policy_json)}
+    return {
+        "created_unix_s": round(time.time(), 3),
+        "scenario": {
+            "name": s.name,
+            "path": str(scenario_path),
+            "file_sha256": sha256_file(scenario_path),
+            "content_hash": s.content_hash,
+            "width_m": s.width_m,
+            "height_m": s.height_m,
+            "instant_s": s.instant_s,
+        },
+        "planner": {"spec": planner_spec, "label": planner_label},
+        "policy": policy,
+        "n_uavs": s.n_uavs,
+        "n_bs": n_bs,
+        "gbs_xy_m": gbs_xy_m,
+        "vehicles": vehicles,
+        "flavour": flavour,
+        "signing": signing,
+        # what regenerates the UEs exactly: scenario.ue_trajectory(horizon, walk_seed)
+        "ue": {
+            "horizon_instants": horizon_instants,
+            "walk_seed": walk_seed,
+            "ue_init_seed": s.seeds.ue_init,
+            "n_ues": n_ues,
+        },
+        "fading": {"model": s.fading, "seed": fading_seed},
+        "limits": {
+            "area_m": [0.0, s.width_m, 0.0, s.height_m],
+            "altitude_band_m": altitude_band_m,
+            "max_step_m": max_step_m,
+        },
+        "altitude_m": altitude_m,
+        "initial_uav_xy_m": initial_uav_xy_m,
+        "initial_uav_xy_source": initial_uav_xy_source,
+        "setpoint_rate_hz": setpoint_rate_hz,
+        **extra,
+    }
 
 
 class RunRecorder:

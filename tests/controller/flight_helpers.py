@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from uavctl.commands.demo import (
+from uavctl.simlaunch import (
     flight_sim_command,
     free_consecutive_udp_ports,
     launch_homes,

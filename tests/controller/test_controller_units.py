@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from tests.controller.flight_helpers import E2E_SCENARIO
-from uavctl.commands.demo import launch_homes
 from uavctl.controller import VehicleClock
 from uavctl.mavlink import HomePosition, ScenarioFrame, clamp_setpoint
 from uavctl.mavlink.safety import AreaBox
 from uavctl.recording import INSTANTS_CSV, RunRecorder, csv_columns, load_run, row_dict
 from uavctl.scenario import load_scenario
+from uavctl.simlaunch import launch_homes
 
 
 def test_launch_homes_map_back_to_launch_points() -> None:
@@ -34,10 +34,47 @@ def test_vehicle_clock_survives_restart_and_reference_switch() -> None:
     clock = VehicleClock()
     assert clock.update([1000, 1000], [True, True]) == 0
     assert clock.update([1500, 1500], [True, True]) == 500
-    assert clock.update([20, 1600], [True, True]) == 500  # vehicle 0 restarted: no step
-    assert clock.update([120, 1700], [True, True]) == 600
-    assert clock.update([120, 1800], [False, True]) == 600  # reference switches: no step
-    assert clock.update([120, 1900], [False, True]) == 700
+    # vehicle 0 restarted (its clock is back near 0): no step from it, vehicle 1 carries on
+    assert clock.update([20, 1600], [True, True]) == 600
+    assert clock.update([120, 1700], [True, True]) == 700
+    # vehicle 1 lost: vehicle 0 alone drives the clock, without a jump
+    assert clock.update([220, 1900], [True, False]) == 700
+    assert clock.update([320, 1900], [True, False]) == 800
+    assert clock.update([420, 9000], [True, True]) == 900  # vehicle 1 back: re-joins, no jump
+    assert clock.update([520, 9100], [True, True]) == 1000
+
+
+def test_vehicle_clock_goes_on_when_vehicle_0_falls_silent() -> None:
+    """Issue 14.5: vehicle 0 was the clock reference; while it was silent (not yet marked
+    lost), the instant did not advance although vehicle 1 reported fine."""
+    clock = VehicleClock()
+    assert clock.update([1000, 5000], [True, True]) == 0
+    assert clock.update([1100, 5100], [True, True]) == 100
+    # vehicle 0's last report repeats (it is silent), it is still counted alive
+    assert clock.update([1100, 5200], [True, True]) == 200
+    assert clock.update([1100, 5300], [True, True]) == 300
+
+
+def test_vehicle_clock_stall_timer_starts_when_ticking_starts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Issue 14.0: the stall timer ran from the clock's creation, so the first tick after a
+    climb longer than the stall timeout aborted the run."""
+    import uavctl.fleet as fleet
+
+    now = [1000.0]
+    monkeypatch.setattr(fleet.time, "monotonic", lambda: now[0])
+    clock = VehicleClock()
+    now[0] += 70.0  # a 70 s climb at real time, nobody ticking the clock
+    clock.start_stall_timer()
+    clock.update([65_000, 65_000], [True, True])
+    assert clock.stalled_s() == 0.0
+    now[0] += 0.1
+    assert clock.update([65_100, 65_100], [True, True]) == 100
+    assert clock.stalled_s() == 0.0
+    now[0] += 31.0  # now the vehicles really are silent
+    clock.update([65_100, 65_100], [True, True])
+    assert clock.stalled_s() == pytest.approx(31.0)
 
 
 def test_step_clamp_as_the_controller_uses_it() -> None:

@@ -230,7 +230,7 @@ def test_signing_on_and_an_unsigned_controller_refused(tmp_path: Path) -> None:
 
 def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     """Two simulators (one vehicle each): the second is killed, marked lost, restarted, rejoins."""
-    from uavctl.commands.demo import (
+    from uavctl.simlaunch import (
         flight_sim_command,
         free_consecutive_udp_ports,
         launch_homes,

@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uavctl.mavlink import commands
 from uavctl.mavlink.frames import LocalNedFrame
+from uavctl.mavlink.profiles import profile_for, px4_custom_mode
 from uavctl.mavlink.telemetry import Flavour
 
 PX4 = "px4"
@@ -82,7 +83,7 @@ class FakeVehicle:
     # --- helpers ----------------------------------------------------------------------------------
     def _mode(self, mode: commands.FlightMode) -> int:
         flavour = Flavour.PX4 if self.cfg.flavour == PX4 else Flavour.ARDUPILOT
-        return commands.MODES[flavour][mode].custom_mode
+        return profile_for(flavour).mode(mode).custom_mode
 
     def setpoint_rate_hz(self, window_s: float = 1.0) -> float:
         now = time.monotonic()
@@ -267,7 +268,7 @@ class FakeVehicle:
 
     def _set_mode(self, msg: Any) -> int:
         if self.cfg.flavour == PX4:
-            wanted = commands.px4_custom_mode(int(msg.param2), int(msg.param3))
+            wanted = px4_custom_mode(int(msg.param2), int(msg.param3))
             streaming = self.setpoint_rate_hz() > OFFBOARD_MIN_SETPOINTS_PER_S
             if wanted == self._mode(commands.FlightMode.POSITION) and not streaming:
                 return mavlink2.MAV_RESULT_DENIED

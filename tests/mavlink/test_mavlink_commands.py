@@ -24,7 +24,7 @@ from uavctl.mavlink import (
     set_mode,
     take_off,
 )
-from uavctl.mavlink.commands import MODES, px4_custom_mode
+from uavctl.mavlink.profiles import PROFILES, px4_custom_mode
 from uavctl.mavlink.telemetry import Flavour
 
 
@@ -35,11 +35,11 @@ def _open(port: int) -> VehicleLink:
 
 
 def test_mode_table_values() -> None:
-    assert MODES[Flavour.PX4][FlightMode.POSITION].custom_mode == 6 << 16
-    assert MODES[Flavour.PX4][FlightMode.HOLD].custom_mode == px4_custom_mode(4, 3)
-    assert MODES[Flavour.PX4][FlightMode.LAND].custom_mode == (4 << 16) | (6 << 24)
-    assert MODES[Flavour.ARDUPILOT][FlightMode.POSITION].custom_mode == 4
-    assert MODES[Flavour.ARDUPILOT][FlightMode.BRAKE].custom_mode == 17
+    assert PROFILES[Flavour.PX4].modes[FlightMode.POSITION].custom_mode == 6 << 16
+    assert PROFILES[Flavour.PX4].modes[FlightMode.HOLD].custom_mode == px4_custom_mode(4, 3)
+    assert PROFILES[Flavour.PX4].modes[FlightMode.LAND].custom_mode == (4 << 16) | (6 << 24)
+    assert PROFILES[Flavour.ARDUPILOT].modes[FlightMode.POSITION].custom_mode == 4
+    assert PROFILES[Flavour.ARDUPILOT].modes[FlightMode.BRAKE].custom_mode == 17
     assert mode_name(Flavour.ARDUPILOT, 9) == "LAND"
     assert POSITION_ONLY_MASK == 0b1101_1111_1000  # pymavlink names; the bare value as a check
     assert POSITION_YAW_MASK == POSITION_ONLY_MASK & ~mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE

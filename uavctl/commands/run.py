@@ -6,6 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from uavctl.mavlink.profiles import PROFILES
+
+DEFAULT_TAKEOFF_TIMEOUT_S = 180.0
+DEFAULT_TRANSIT_TIMEOUT_S = 300.0
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -31,7 +36,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--flavour",
-        choices=["px4", "ardupilot"],
+        choices=[str(f) for f in PROFILES],
         default=None,
         help="autopilot convention (default: detected from HEARTBEAT.autopilot)",
     )
@@ -53,6 +58,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=3.0,
         help="a vehicle silent this long (wall) is marked lost (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--takeoff-timeout-s",
+        type=float,
+        default=DEFAULT_TAKEOFF_TIMEOUT_S,
+        help="wall seconds for the climb to the working altitude (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--transit-timeout-s",
+        type=float,
+        default=DEFAULT_TRANSIT_TIMEOUT_S,
+        help="wall seconds for the flight to the initial positions (default: %(default)s); a "
+        "vehicle out of its position mode or not moving is reported within seconds anyway",
     )
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
     parser.add_argument(
@@ -90,8 +108,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from uavctl.controller import LearnConfig, RunAbortedError, RunConfig, run_controller
-    from uavctl.mavlink import Flavour, HeartbeatTimeoutError, LinkError
+    from uavctl.controller import LearnConfig, RunConfig, run_controller
+    from uavctl.mavlink import Flavour
     from uavctl.scenario import ScenarioError
 
     learn: LearnConfig | None = None
@@ -124,6 +142,8 @@ def main(args: argparse.Namespace) -> int:
         setpoint_rate_hz=args.setpoint_rate_hz,
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         lost_timeout_s=args.lost_timeout_s,
+        takeoff_timeout_s=args.takeoff_timeout_s,
+        transit_timeout_s=args.transit_timeout_s,
         live=not args.no_live,
         seed=args.seed,
         learn=learn,
@@ -133,8 +153,11 @@ def main(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"uavctl run: {exc}", file=sys.stderr)
         return 2
-    except (HeartbeatTimeoutError, LinkError, RunAbortedError, TimeoutError) as exc:
-        print(f"uavctl run: {exc}\nrun directory (partial): {args.out}", file=sys.stderr)
+    except Exception as exc:  # one line, never a traceback; summary.json says it is incomplete
+        print(
+            f"uavctl run: {abort_line(exc)}\nrun directory (incomplete): {args.out}",
+            file=sys.stderr,
+        )
         return 1
     s = result.summary
     mean = s["mean_sum_rate_bps"]
@@ -145,3 +168,14 @@ def main(args: argparse.Namespace) -> int:
         f"mean sum rate {mean_text}\nrun directory: {result.out_dir}"
     )
     return 0 if s["completed"] else 130
+
+
+def abort_line(exc: BaseException) -> str:
+    """One line for an aborted run: known failures by their message, others with their type."""
+    from uavctl.controller import RunAbortedError, VehicleStalledError
+    from uavctl.mavlink import LinkError
+
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, RunAbortedError | VehicleStalledError | LinkError | TimeoutError):
+        return f"aborted: {text}"
+    return f"aborted: {type(exc).__name__}: {text}"

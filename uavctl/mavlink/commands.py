@@ -1,42 +1,19 @@
 """Vehicle commands (arm, modes, take-off, land, hold) and position setpoints.
 
 Every command is a COMMAND_LONG that waits for its COMMAND_ACK (`VehicleLink.command_long`:
-timeout, retries, `CommandRefusedError` naming the MAV_RESULT). Modes are named per flavour:
-
-- PX4: HEARTBEAT.custom_mode = main << 16 | sub << 24; MAV_CMD_DO_SET_MODE takes
-  param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main mode, param3 = sub mode.
-- ArduPilot Copter: custom_mode = mode number; DO_SET_MODE param2 = mode number.
+timeout, retries, `CommandRefusedError` naming the MAV_RESULT). Modes come from the flavour's
+profile (`uavctl.mavlink.profiles`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from enum import StrEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uavctl.mavlink.connection import LinkError, VehicleLink
-from uavctl.mavlink.telemetry import Flavour
-
-# --- PX4 custom modes (px4_custom_mode.h) ------------------------------------------------------
-PX4_MAIN_MODE_POSCTL = 3
-PX4_MAIN_MODE_AUTO = 4
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_SUB_MODE_AUTO_TAKEOFF = 2
-PX4_SUB_MODE_AUTO_LOITER = 3
-PX4_SUB_MODE_AUTO_RTL = 5
-PX4_SUB_MODE_AUTO_LAND = 6
-PX4_MAIN_MODE_SHIFT = 16
-PX4_SUB_MODE_SHIFT = 24
-
-# --- ArduPilot Copter modes (mode.h) ------------------------------------------------------------
-ARDUCOPTER_MODE_GUIDED = 4
-ARDUCOPTER_MODE_LOITER = 5
-ARDUCOPTER_MODE_RTL = 6
-ARDUCOPTER_MODE_LAND = 9
-ARDUCOPTER_MODE_BRAKE = 17
+from uavctl.mavlink.profiles import Flavour, FlightMode, ModeSetting, profile_for
 
 # COMPONENT_ARM_DISARM param1 values
 ARM = 1.0
@@ -61,64 +38,11 @@ POSITION_ONLY_MASK = POSITION_YAW_MASK | mavlink2.POSITION_TARGET_TYPEMASK_YAW_I
 """Position only; the vehicle keeps its own heading."""
 
 
-def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
-    """PX4's HEARTBEAT.custom_mode for a main/sub mode pair."""
-    return (main_mode << PX4_MAIN_MODE_SHIFT) | (sub_mode << PX4_SUB_MODE_SHIFT)
-
-
-class FlightMode(StrEnum):
-    """Flavour-independent modes the controller uses."""
-
-    POSITION = "position"  # follow position setpoints: PX4 OFFBOARD, ArduPilot GUIDED
-    HOLD = "hold"  # PX4 AUTO.LOITER (HOLD), ArduPilot LOITER
-    LAND = "land"
-    RTL = "rtl"
-    TAKEOFF = "takeoff"  # PX4 only (ArduPilot takes off in GUIDED with NAV_TAKEOFF)
-    BRAKE = "brake"  # ArduPilot only
-
-
-@dataclass(frozen=True)
-class ModeSetting:
-    """How to request a mode (DO_SET_MODE params) and how the heartbeat reports it."""
-
-    name: str
-    custom_mode: int  # HEARTBEAT.custom_mode when active
-    param2: float
-    param3: float = 0.0
-
-
-def _px4(name: str, main: int, sub: int = 0) -> ModeSetting:
-    return ModeSetting(name, px4_custom_mode(main, sub), float(main), float(sub))
-
-
-def _apm(name: str, number: int) -> ModeSetting:
-    return ModeSetting(name, number, float(number))
-
-
-MODES: dict[Flavour, dict[FlightMode, ModeSetting]] = {
-    Flavour.PX4: {
-        FlightMode.POSITION: _px4("OFFBOARD", PX4_MAIN_MODE_OFFBOARD),
-        FlightMode.HOLD: _px4("HOLD", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER),
-        FlightMode.LAND: _px4("LAND", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND),
-        FlightMode.RTL: _px4("RTL", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL),
-        FlightMode.TAKEOFF: _px4("TAKEOFF", PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF),
-    },
-    Flavour.ARDUPILOT: {
-        FlightMode.POSITION: _apm("GUIDED", ARDUCOPTER_MODE_GUIDED),
-        FlightMode.HOLD: _apm("LOITER", ARDUCOPTER_MODE_LOITER),
-        FlightMode.LAND: _apm("LAND", ARDUCOPTER_MODE_LAND),
-        FlightMode.RTL: _apm("RTL", ARDUCOPTER_MODE_RTL),
-        FlightMode.BRAKE: _apm("BRAKE", ARDUCOPTER_MODE_BRAKE),
-    },
-}
-
-
 def mode_name(flavour: Flavour | None, custom_mode: int) -> str:
     """Human-readable name of a HEARTBEAT custom_mode ("OFFBOARD", "GUIDED", ... or the number)."""
-    for setting in MODES.get(flavour, {}).values() if flavour is not None else ():
-        if setting.custom_mode == custom_mode:
-            return setting.name
-    return f"custom_mode={custom_mode}"
+    if flavour is None:
+        return f"custom_mode={custom_mode}"
+    return profile_for(flavour).mode_name(custom_mode)
 
 
 def vehicle_flavour(link: VehicleLink, flavour: Flavour | None = None) -> Flavour:
@@ -134,10 +58,7 @@ def vehicle_flavour(link: VehicleLink, flavour: Flavour | None = None) -> Flavou
 
 
 def mode_setting(flavour: Flavour, mode: FlightMode) -> ModeSetting:
-    try:
-        return MODES[flavour][mode]
-    except KeyError:
-        raise ValueError(f"mode {mode.value!r} does not exist for {flavour.value}") from None
+    return profile_for(flavour).mode(mode)
 
 
 def in_mode(link: VehicleLink, mode: FlightMode, flavour: Flavour | None = None) -> bool:

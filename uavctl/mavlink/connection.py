@@ -23,6 +23,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uavctl.mavlink.frames import HomePosition
+from uavctl.mavlink.profiles import profile_of_autopilot
 from uavctl.mavlink.signing import SigningConfig
 from uavctl.mavlink.telemetry import Flavour, VehicleState
 from uavctl.mavlink.tlog import TlogWriter
@@ -104,11 +105,8 @@ def message_id(message: int | str) -> int:
 
 
 def flavour_of_autopilot(autopilot: int) -> Flavour | None:
-    if autopilot == mavlink2.MAV_AUTOPILOT_PX4:
-        return Flavour.PX4
-    if autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return Flavour.ARDUPILOT
-    return None
+    profile = profile_of_autopilot(autopilot)
+    return None if profile is None else profile.flavour
 
 
 def is_vehicle_heartbeat(msg: Any) -> bool:

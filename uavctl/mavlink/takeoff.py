@@ -1,9 +1,10 @@
-"""Take-off sequences per flavour, for one vehicle or a whole fleet at once.
+"""Take-off sequences (the flavour profile's `takeoff`), for one vehicle or a whole fleet at once.
 
-- PX4: stream setpoints at the current position (PX4 refuses OFFBOARD unless setpoints already
-  arrive at > 2 Hz), arm, switch to OFFBOARD, then raise the setpoint to the take-off altitude.
-- ArduPilot Copter: GUIDED, arm, MAV_CMD_NAV_TAKEOFF to the altitude, wait to reach it, then
-  stream a position target at that altitude.
+- PX4 (PRESTREAM_THEN_POSITION_MODE): stream setpoints at the current position (PX4 refuses
+  OFFBOARD unless setpoints already arrive at > 2 Hz), arm, switch to OFFBOARD, then raise the
+  setpoint to the take-off altitude.
+- ArduPilot Copter (POSITION_MODE_THEN_NAV_TAKEOFF): GUIDED, arm, MAV_CMD_NAV_TAKEOFF to the
+  altitude, wait to reach it, then stream a position target at that altitude.
 
 A vehicle that is already armed and airborne is not re-armed or re-launched; it is only put in
 the position-following mode with a target at the take-off altitude above where it is.
@@ -26,11 +27,11 @@ from uavctl.mavlink.commands import (
     vehicle_flavour,
 )
 from uavctl.mavlink.connection import VehicleLink
+from uavctl.mavlink.profiles import TakeoffSequence, profile_for
 from uavctl.mavlink.streamer import PositionTarget, SetpointStreamer
 from uavctl.mavlink.telemetry import Flavour, VehicleState
 
 AIRBORNE_MIN_HEIGHT_M = 1.0  # without EXTENDED_SYS_STATE, higher than this above origin = flying
-PX4_PRESTREAM_SETPOINTS = 10  # sent before asking for OFFBOARD (0.5 s at 20 Hz)
 DEFAULT_TAKEOFF_TIMEOUT_S = 60.0
 DEFAULT_ALTITUDE_TOLERANCE_M = 1.0
 POSITION_WAIT_S = 5.0  # for the first LOCAL_POSITION_NED
@@ -73,14 +74,16 @@ def start_take_off(
     state = link.wait_for(lambda s: s.has_local_position, POSITION_WAIT_S, "LOCAL_POSITION_NED")
     up = PositionTarget(state.north_m, state.east_m, -altitude_m)
     airborne = state.armed and is_airborne(state)
-    if flavour is Flavour.PX4:
+    profile = profile_for(flavour)
+    if profile.takeoff is TakeoffSequence.PRESTREAM_THEN_POSITION_MODE:
+        count = profile.prestream_setpoints
         if not airborne:
             streamer.set_target(link, PositionTarget(state.north_m, state.east_m, state.down_m))
-            link_wait_setpoints(streamer, link, PX4_PRESTREAM_SETPOINTS, prestream_timeout_s)
+            link_wait_setpoints(streamer, link, count, prestream_timeout_s)
             arm(link)
         else:
             streamer.set_target(link, up)
-            link_wait_setpoints(streamer, link, PX4_PRESTREAM_SETPOINTS, prestream_timeout_s)
+            link_wait_setpoints(streamer, link, count, prestream_timeout_s)
         if not in_mode(link, FlightMode.POSITION, flavour):
             set_mode(link, FlightMode.POSITION, flavour=flavour)
         streamer.set_target(link, up)

@@ -4,20 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 
 from uavctl.mavlink.frames import HomePosition
+from uavctl.mavlink.profiles import Flavour
 
 __all__ = ["Flavour", "HomePosition", "VehicleState"]
 
 NAN = math.nan
-
-
-class Flavour(StrEnum):
-    """Autopilot convention a vehicle speaks (custom modes, take-off sequence)."""
-
-    PX4 = "px4"
-    ARDUPILOT = "ardupilot"
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,387 @@
+"""Fleet supervision for the controller: the vehicles' links, their state, and the vehicle clock.
+
+- `VehicleClock`: elapsed vehicle time (ms) from `time_boot_ms`, driven by ANY live vehicle, so a
+  vehicle that falls silent (not yet marked lost) does not stall an instant.
+- `Fleet`: one `FleetVehicle` per UAV; marks vehicles lost / rejoining / back, reads their
+  reported positions in the scenario frame, streams their setpoints, and notices a vehicle that
+  left the position-following mode (HOLD, failsafe, …) or does not move towards its goal.
+
+The instant loop itself lives in `uavctl.controller`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from uavctl.mavlink import (
+    FleetLink,
+    HomePosition,
+    LinkError,
+    PositionTarget,
+    ScenarioFrame,
+    SetpointStreamer,
+    VehicleFrame,
+    VehicleLink,
+    set_parameter,
+)
+from uavctl.mavlink.commands import mode_name
+from uavctl.mavlink.profiles import FlightMode, profile_for
+from uavctl.mavlink.takeoff import start_take_off
+from uavctl.mavlink.telemetry import Flavour
+from uavctl.recording import RunRecorder
+
+TELEMETRY_RATE_HZ = 10.0  # LOCAL_POSITION_NED, GLOBAL_POSITION_INT (vehicle time)
+ECHO_RATE_HZ = 10.0  # POSITION_TARGET_LOCAL_NED: the target the vehicle follows (vehicle time)
+HOME_REQUEST_RATE_HZ = 0.5
+HOME_WAIT_S = 10.0
+REJOIN_HEIGHT_TOLERANCE_M = 5.0
+ECHO_MATCH_TOLERANCE_M = 0.5  # an echoed target this close to the commanded one is "the same"
+# A vehicle not in its position-following mode for this long (wall) is reported: a failsafe or
+# an operator took it over. Long enough for a mode switch to show in the next heartbeats.
+MODE_GRACE_S = 3.0
+# In the transit, a vehicle whose distance to its goal has not shrunk by PROGRESS_MIN_M within
+# this long (wall) is reported as not moving.
+NOT_MOVING_S = 15.0
+PROGRESS_MIN_M = 1.0
+MS_PER_S = 1000.0
+# A UAV must fly one scenario step (e.g. 50 m) within one instant (e.g. 5 s), accelerating and
+# braking included: the vehicle's horizontal speed limit is raised to this multiple of the
+# scenario's mean speed when it is lower (never lowered).
+SPEED_LIMIT_MARGIN = 1.5
+
+
+class LinkStatus(StrEnum):
+    OK = "ok"
+    LOST = "lost"
+    REJOINING = "rejoining"  # answered again; climbing / switching mode, not moved by the planner
+    NOT_FOLLOWING = "not_following"  # answers, but left the position mode (HOLD, failsafe, …)
+
+
+class VehicleStalledError(RuntimeError):
+    """A vehicle does not follow its setpoints (wrong mode, or not moving); names it."""
+
+
+class VehicleClock:
+    """Elapsed vehicle time (ms), monotone, driven by any live vehicle.
+
+    Each vehicle's `time_boot_ms` is mapped onto the elapsed time by an offset fixed when the
+    vehicle is first seen (and again after it restarted or came back from lost), so every live
+    vehicle carries the clock on: elapsed = max over live vehicles of their mapped time. A vehicle
+    that falls silent simply stops contributing; a restarted one adds no step.
+
+    `stalled_s()` counts wall seconds since the elapsed time last advanced, from the first
+    `update` after `start_stall_timer()` (the controller calls it when it starts ticking the
+    clock, not when the clock is made: a long take-off is not a stall).
+    """
+
+    REBOOT_BACKSTEP_MS = 1000
+
+    def __init__(self) -> None:
+        self.elapsed_ms = 0.0
+        self._offset_ms: dict[int, float] = {}
+        self._last_ms: dict[int, int] = {}
+        self._was_alive: dict[int, bool] = {}
+        self.last_advance_monotonic_s: float | None = None
+
+    def start_stall_timer(self) -> None:
+        self.last_advance_monotonic_s = None
+
+    def update(self, boot_times_ms: list[int | None], alive: list[bool]) -> float:
+        now_s = time.monotonic()
+        best = self.elapsed_ms
+        for j, (ms, a) in enumerate(zip(boot_times_ms, alive, strict=True)):
+            was_alive = self._was_alive.get(j, False)
+            self._was_alive[j] = a
+            if ms is None or not a:
+                continue
+            last = self._last_ms.get(j)
+            restarted = last is not None and ms + self.REBOOT_BACKSTEP_MS < last
+            if j not in self._offset_ms or restarted or not was_alive:
+                self._offset_ms[j] = ms - self.elapsed_ms  # joins at the current elapsed time
+            self._last_ms[j] = ms
+            best = max(best, ms - self._offset_ms[j])
+        if best > self.elapsed_ms or self.last_advance_monotonic_s is None:
+            self.last_advance_monotonic_s = now_s
+        self.elapsed_ms = best
+        return self.elapsed_ms
+
+    def stalled_s(self) -> float:
+        if self.last_advance_monotonic_s is None:
+            return 0.0
+        return time.monotonic() - self.last_advance_monotonic_s
+
+
+@dataclass
+class FleetVehicle:
+    index: int
+    link: VehicleLink
+    frame: VehicleFrame
+    flavour: Flavour
+    status: LinkStatus = LinkStatus.OK
+    reboot_count: int = 0
+    last_xyz_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    commanded_xyz_m: tuple[float, float, float] | None = None
+    rejoin_target_height_m: float = math.nan
+    echoes: bool = False  # the vehicle streams POSITION_TARGET_LOCAL_NED
+    out_of_mode_since_s: float | None = None  # wall, first heartbeat in another mode
+    goal_xyz_m: tuple[float, float, float] | None = None  # transit goal (progress check)
+    best_goal_distance_m: float = math.inf
+    progress_monotonic_s: float = field(default_factory=time.monotonic)
+
+    @property
+    def label(self) -> str:
+        return f"vehicle {self.index} ({self.link.name})"
+
+    def mode_text(self) -> str:
+        return mode_name(self.flavour, self.link.state().custom_mode)
+
+
+class Fleet:
+    """The vehicles of one run, supervised tick by tick by the controller."""
+
+    def __init__(
+        self,
+        fleet_link: FleetLink,
+        streamer: SetpointStreamer,
+        recorder: RunRecorder,
+        frame: ScenarioFrame,
+        *,
+        altitude_m: float,
+        lost_timeout_s: float,
+        flavour: Flavour | None,
+        speed_limit_m_s: float,
+        note: Callable[[str], None],
+    ) -> None:
+        self.fleet_link = fleet_link
+        self.streamer = streamer
+        self.recorder = recorder
+        self.frame = frame
+        self.altitude_m = altitude_m
+        self.lost_timeout_s = lost_timeout_s
+        self.flavour = flavour
+        self.speed_limit_m_s = speed_limit_m_s
+        self.note = note
+        self.vehicles: list[FleetVehicle] = []
+        self.clock = VehicleClock()
+        self.lost_events = 0
+
+    # --- set-up ---
+    def connect(self) -> None:
+        for j, link in enumerate(self.fleet_link.vehicles):
+            flavour = Flavour(self.flavour or link.state().flavour or Flavour.PX4)
+            echoes = self._setup(j, link, flavour)
+            frame = self.frame.vehicle_frame(self._home(link))
+            v = FleetVehicle(j, link, frame, flavour, echoes=echoes)
+            self.vehicles.append(v)
+            self.recorder.event(
+                "connected",
+                vehicle=j,
+                name=link.name,
+                flavour=str(v.flavour),
+                home_xyz_m=v.frame.origin_xyz_m,
+                setpoint_echo=v.echoes,
+            )
+
+    def _setup(self, index: int, link: VehicleLink, flavour: Flavour) -> bool:
+        """Telemetry streams and the speed limit; returns whether the vehicle echoes targets."""
+        for name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+            link.request_message_interval(name, TELEMETRY_RATE_HZ)
+        self._raise_speed_limit(link, flavour)
+        try:  # optional: not every vehicle streams the target it follows
+            link.request_message_interval("POSITION_TARGET_LOCAL_NED", ECHO_RATE_HZ)
+            return True
+        except (LinkError, TimeoutError) as exc:
+            self.recorder.event("no_setpoint_echo", vehicle=index, error=str(exc))
+            return False
+
+    def _home(self, link: VehicleLink) -> HomePosition:
+        # A fresh HOME_POSITION: after a restart the old one may still be cached for a moment.
+        homes_before = link.message_count("HOME_POSITION")
+        link.request_message_interval("HOME_POSITION", HOME_REQUEST_RATE_HZ)
+        link.request_message("HOME_POSITION")
+        state = link.wait_for(
+            lambda s: (
+                s.home is not None
+                and s.has_local_position
+                and link.message_count("HOME_POSITION") > homes_before
+            ),
+            HOME_WAIT_S,
+            "HOME_POSITION",
+        )
+        assert state.home is not None
+        return state.home
+
+    def _raise_speed_limit(self, link: VehicleLink, flavour: Flavour) -> None:
+        """Let the vehicle fly one scenario step per instant; log (not fail) if it refuses."""
+        param = profile_for(flavour).speed_limit
+        wanted_m_s = self.speed_limit_m_s
+        try:
+            now_m_s = param.to_m_s(set_parameter(link, param.name, param.to_units(wanted_m_s)))
+        except LinkError as exc:
+            self.recorder.event("speed_limit", name=link.name, param=param.name, error=str(exc))
+            return
+        self.recorder.event(
+            "speed_limit",
+            name=link.name,
+            param=param.name,
+            value_m_s=now_m_s,
+            wanted_m_s=wanted_m_s,
+        )
+        if now_m_s < wanted_m_s - 1e-3:
+            self.note(f"{link.name}: {param.name} stays at {now_m_s:g} m/s (< {wanted_m_s:g})")
+
+    # --- telemetry ---
+    def reported_xyz(self, v: FleetVehicle) -> tuple[float, float, float]:
+        """Scenario (x, y, z) of the latest LOCAL_POSITION_NED; the last known one if lost."""
+        if v.status is not LinkStatus.LOST:
+            s = v.link.state()
+            if s.has_local_position and s.home is not None:
+                v.last_xyz_m = v.frame.ned_to_xyz(s.north_m, s.east_m, s.down_m)
+        return v.last_xyz_m
+
+    def echoed_xyz(self, v: FleetVehicle) -> tuple[float, float, float] | None:
+        """The target the vehicle reports following (POSITION_TARGET_LOCAL_NED), scenario frame."""
+        msg = v.link.latest_message("POSITION_TARGET_LOCAL_NED")
+        if msg is None:
+            return None
+        return v.frame.ned_to_xyz(msg.x, msg.y, msg.z)
+
+    def echo_count(self, v: FleetVehicle) -> int:
+        return v.link.message_count("POSITION_TARGET_LOCAL_NED")
+
+    def boot_time_s(self, v: FleetVehicle) -> float:
+        """The vehicle's own clock (time_boot_ms of its latest position message), seconds."""
+        ms = v.link.state().time_boot_ms
+        return math.nan if ms is None else ms / MS_PER_S
+
+    def send(self, v: FleetVehicle, xyz_m: tuple[float, float, float]) -> None:
+        v.commanded_xyz_m = xyz_m
+        self.streamer.set_target(v.link, PositionTarget(*v.frame.xyz_to_ned(*xyz_m)))
+
+    def position_errors_m(self) -> list[float]:
+        out = []
+        for v in self.vehicles:
+            cmd = v.commanded_xyz_m
+            out.append(math.nan if cmd is None else math.dist(cmd, self.reported_xyz(v)))
+        return out
+
+    # --- supervision ---
+    def tick(self) -> float:
+        """Supervise links, advance the vehicle clock; returns elapsed vehicle ms."""
+        self.supervise()
+        states = [v.link.state() for v in self.vehicles]
+        alive = [
+            v.status is not LinkStatus.LOST and not v.link.is_lost(self.lost_timeout_s)
+            for v in self.vehicles
+        ]
+        return self.clock.update([s.time_boot_ms for s in states], alive)
+
+    def supervise(self) -> None:
+        """Mark lost vehicles, start rejoining returned ones, finish rejoins at altitude."""
+        for v in self.vehicles:
+            state = v.link.state()
+            lost = v.link.is_lost(self.lost_timeout_s)
+            rebooted = state.reboot_count != v.reboot_count
+            if v.status is not LinkStatus.LOST and lost:
+                v.status = LinkStatus.LOST
+                v.out_of_mode_since_s = None
+                self.lost_events += 1
+                self.recorder.event("lost", vehicle=v.index, name=v.link.name, xyz_m=v.last_xyz_m)
+                self.note(f"{v.label} LOST")
+                continue
+            if (v.status is LinkStatus.LOST and not lost) or (rebooted and not lost):
+                v.reboot_count = state.reboot_count
+                self._rejoin(v)
+            elif v.status is LinkStatus.REJOINING:
+                xyz = self.reported_xyz(v)
+                if abs(xyz[2] - v.rejoin_target_height_m) <= REJOIN_HEIGHT_TOLERANCE_M:
+                    v.status = LinkStatus.OK
+                    self.recorder.event("rejoined", vehicle=v.index, xyz_m=xyz)
+                    self.note(f"{v.label} back in the formation")
+            self._check_mode(v)
+
+    def _check_mode(self, v: FleetVehicle) -> None:
+        """Notice (within MODE_GRACE_S) a vehicle that left its position-following mode."""
+        if v.status not in (LinkStatus.OK, LinkStatus.NOT_FOLLOWING):
+            return
+        following = profile_for(v.flavour).is_mode(FlightMode.POSITION, v.link.state().custom_mode)
+        now = time.monotonic()
+        if following:
+            v.out_of_mode_since_s = None
+            if v.status is LinkStatus.NOT_FOLLOWING:
+                v.status = LinkStatus.OK
+                self.recorder.event("following_again", vehicle=v.index, mode=v.mode_text())
+                self.note(f"{v.label} follows setpoints again ({v.mode_text()})")
+            return
+        if v.out_of_mode_since_s is None:
+            v.out_of_mode_since_s = now
+        if v.status is LinkStatus.OK and now - v.out_of_mode_since_s >= MODE_GRACE_S:
+            v.status = LinkStatus.NOT_FOLLOWING
+            text = self.stall_text(v, "left the position mode")
+            self.recorder.event(
+                "not_following", vehicle=v.index, mode=v.mode_text(), xyz_m=self.reported_xyz(v)
+            )
+            self.note(text)
+
+    def stall_text(self, v: FleetVehicle, what: str) -> str:
+        """One line naming the vehicle, its mode and its true distance to where it should be."""
+        xyz = self.reported_xyz(v)
+        goal = v.goal_xyz_m or v.commanded_xyz_m
+        where = "" if goal is None else f", {math.dist(goal, xyz):.0f} m from its goal"
+        wanted = profile_for(v.flavour).mode(FlightMode.POSITION).name
+        return f"{v.label} {what}: mode {v.mode_text()} (not {wanted}){where}"
+
+    def check_transit_progress(self) -> None:
+        """Raise `VehicleStalledError` for a vehicle that is out of mode or does not approach."""
+        now = time.monotonic()
+        for v in self.vehicles:
+            if v.status is LinkStatus.NOT_FOLLOWING:
+                raise VehicleStalledError(self.stall_text(v, "stopped following setpoints"))
+            if v.status is not LinkStatus.OK or v.goal_xyz_m is None:
+                continue
+            d = math.dist(v.goal_xyz_m, self.reported_xyz(v))
+            if d < v.best_goal_distance_m - PROGRESS_MIN_M:
+                v.best_goal_distance_m = d
+                v.progress_monotonic_s = now
+            elif now - v.progress_monotonic_s > NOT_MOVING_S:
+                raise VehicleStalledError(
+                    self.stall_text(v, f"has not moved towards its goal for {NOT_MOVING_S:.0f} s")
+                )
+
+    def set_goals(self, goals: list[tuple[float, float, float]]) -> None:
+        now = time.monotonic()
+        for v, goal in zip(self.vehicles, goals, strict=True):
+            v.goal_xyz_m = goal
+            v.best_goal_distance_m = math.inf
+            v.progress_monotonic_s = now
+
+    def clear_goals(self) -> None:
+        for v in self.vehicles:
+            v.goal_xyz_m = None
+
+    def _rejoin(self, v: FleetVehicle) -> None:
+        self.recorder.event("returned", vehicle=v.index, name=v.link.name)
+        self.note(f"{v.label} answers again; rejoining")
+        try:
+            v.echoes = self._setup(v.index, v.link, v.flavour)
+            v.frame = self.frame.vehicle_frame(self._home(v.link))
+            home_height_m = v.frame.origin_xyz_m[2]
+            plan = start_take_off(
+                v.link, self.streamer, self.altitude_m - home_height_m, flavour=v.flavour
+            )
+            v.status = LinkStatus.REJOINING
+            v.out_of_mode_since_s = None
+            v.rejoin_target_height_m = self.altitude_m
+            v.last_xyz_m = self.reported_xyz(v)
+            if not plan.launched:  # already flying: hold where it is at the working altitude
+                x, y, _ = v.last_xyz_m
+                self.send(v, (x, y, self.altitude_m))
+        except (TimeoutError, RuntimeError) as exc:
+            # stays lost-like; retried when it is lost and comes back again, or next reboot
+            v.status = LinkStatus.LOST
+            self.recorder.event("rejoin_failed", vehicle=v.index, error=str(exc))
+            self.note(f"{v.label}: rejoin failed: {exc}")
