@@ -149,9 +149,9 @@ def test_incomplete_truncated_and_foreign_runs_are_refused(run_dir: Path, tmp_pa
     run2 = tmp_path / "v2"
     shutil.copytree(run_dir, run2)
     meta = json.loads((run2 / RUN_JSON).read_text())
-    meta["format_version"] = 2
+    meta["format_version"] = 99
     (run2 / RUN_JSON).write_text(json.dumps(meta))
-    with pytest.raises(ReplayError, match="format_version = 2; this uavctl reads version 1"):
+    with pytest.raises(ReplayError, match="format_version = 99; this uavctl reads versions 1, 2"):
         check_run(run2)
 
 

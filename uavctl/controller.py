@@ -434,6 +434,9 @@ class Controller:
         self.fleet.clock.start_stall_timer()
         deadline = time.monotonic() + self.config.takeoff_timeout_s
         waiting = dict(enumerate(plans))
+        for v, _ in plans:  # for the distance in a stall report
+            x, y, _z = self._reported_xyz(v)
+            v.goal_xyz_m = (x, y, self.altitude_m)
         while waiting:
             self._tick()
             for k, (v, plan) in list(waiting.items()):
@@ -444,6 +447,7 @@ class Controller:
                     TAKEOFF_TOLERANCE_M
                 ):
                     self.streamer.set_target(v.link, plan.target)  # hold there (ArduPilot too)
+                    v.goal_xyz_m = None
                     del waiting[k]
             if time.monotonic() > deadline:
                 parts = [

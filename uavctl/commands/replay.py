@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 EXIT_NOT_REPRODUCED = 3  # replayed, but recorded values differ from the network model's
+EXIT_INCOMPLETE = 4  # replayed what is complete, but the run was cut short (killed, aborted)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -94,6 +95,8 @@ def main(args: argparse.Namespace) -> int:
     for trace in ev.traces:
         print(f"  {trace.label:>22}: mean sum rate {trace.mean_sum_rate_bps / 1e6:9.2f} Mbit/s")
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    if result.incomplete is not None:
+        print(f"uavctl replay: {result.incomplete}", file=sys.stderr)
     if result.differences:
         print(
             f"uavctl replay: {len(result.differences)} recorded value(s) NOT reproduced "
@@ -105,4 +108,11 @@ def main(args: argparse.Namespace) -> int:
         return EXIT_NOT_REPRODUCED
     if result.source == "run":
         print(f"reproduced: all {ev.instants} recorded sum rates match the network model")
+    if result.incomplete is not None:
+        print(
+            f"uavctl replay: INCOMPLETE run: re-scored the {result.incomplete.instants_done} "
+            f"recorded of {result.incomplete.instants_requested} instants",
+            file=sys.stderr,
+        )
+        return EXIT_INCOMPLETE
     return 0

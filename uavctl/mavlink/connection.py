@@ -22,10 +22,9 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from uavctl.mavlink.frames import HomePosition
 from uavctl.mavlink.profiles import profile_of_autopilot
 from uavctl.mavlink.signing import SigningConfig
-from uavctl.mavlink.telemetry import Flavour, VehicleState
+from uavctl.mavlink.telemetry import Flavour, VehicleState, apply_message
 from uavctl.mavlink.tlog import TlogWriter
 
 DEFAULT_DIALECT = "ardupilotmega"  # superset of common: PX4 and ArduPilot messages both decode
@@ -39,12 +38,10 @@ UDP_MAX_DATAGRAM_BYTES = 65535
 UDP_PEER_TIMEOUT_S = 10.0  # forget a UDP peer address not heard from for this long
 ALIVE_HEARTBEAT_AGE_S = 3.0  # wait_heartbeat(): a heartbeat this recent counts as "alive now"
 LINK_GAP_S = 3.0  # a heartbeat after a longer silence counts as a recovery (re-request streams)
-REBOOT_BACKSTEP_MS = 1000  # time_boot_ms going back by more than this means the vehicle restarted
 DEFAULT_ACK_TIMEOUT_S = 1.0
 DEFAULT_COMMAND_ATTEMPTS = 3
 COMMAND_LONG_PARAM_COUNT = 7
 US_PER_S = 1_000_000
-UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when unknown
 # MAVLink 2 signing timestamps are in 10 µs units since 2015-01-01 00:00:00 UTC.
 SIGNING_EPOCH_UNIX_S = 1420070400
 SIGNING_TICKS_PER_S = 100_000
@@ -507,78 +504,23 @@ class VehicleLink:
             self._latest[mtype] = msg
             self._msg_counts[mtype] = self._msg_counts.get(mtype, 0) + 1
             s = self._state
-            if mtype == "HEARTBEAT":
-                if is_vehicle_heartbeat(msg):
-                    last = s.last_heartbeat_monotonic_s
-                    if last is not None and now - last > LINK_GAP_S:
-                        self.recovery_count += 1
-                        self._rerequest_streams = True
-                    s = replace(
-                        s,
-                        armed=bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
-                        base_mode=msg.base_mode,
-                        custom_mode=msg.custom_mode,
-                        system_status=msg.system_status,
-                        mav_type=msg.type,
-                        autopilot=msg.autopilot,
-                        flavour=flavour_of_autopilot(msg.autopilot),
-                        last_heartbeat_monotonic_s=now,
-                        heartbeat_count=s.heartbeat_count + 1,
-                    )
-            elif mtype == "LOCAL_POSITION_NED":
-                s = self._with_boot_time(s, msg.time_boot_ms)
-                s = replace(
-                    s,
-                    north_m=msg.x,
-                    east_m=msg.y,
-                    down_m=msg.z,
-                    vn_m_s=msg.vx,
-                    ve_m_s=msg.vy,
-                    vd_m_s=msg.vz,
-                    local_position_monotonic_s=now,
-                )
-            elif mtype == "GLOBAL_POSITION_INT":
-                s = self._with_boot_time(s, msg.time_boot_ms)
-                s = replace(
-                    s,
-                    lat_deg=msg.lat * 1e-7,
-                    lon_deg=msg.lon * 1e-7,
-                    alt_msl_m=msg.alt * 1e-3,
-                    relative_alt_m=msg.relative_alt * 1e-3,
-                    heading_deg=math.nan if msg.hdg == UINT16_UNKNOWN else msg.hdg * 1e-2,
-                )
-            elif mtype == "ATTITUDE":
-                s = replace(
-                    s,
-                    roll_deg=math.degrees(msg.roll),
-                    pitch_deg=math.degrees(msg.pitch),
-                    yaw_deg=math.degrees(msg.yaw),
-                )
-            elif mtype == "EXTENDED_SYS_STATE":
-                s = replace(s, landed_state=msg.landed_state)
-            elif mtype == "HOME_POSITION":
-                s = replace(
-                    s,
-                    home=HomePosition(
-                        lat_deg=msg.latitude * 1e-7,
-                        lon_deg=msg.longitude * 1e-7,
-                        alt_msl_m=msg.altitude * 1e-3,
-                        x_m=msg.x,
-                        y_m=msg.y,
-                        z_m=msg.z,
-                    ),
-                )
-            elif mtype == "COMMAND_ACK":
+            if mtype == "HEARTBEAT" and not is_vehicle_heartbeat(msg):
+                pass  # a GCS or camera on the same system id: not the vehicle's state
+            elif mtype == "HEARTBEAT":
+                last = s.last_heartbeat_monotonic_s
+                if last is not None and now - last > LINK_GAP_S:
+                    self.recovery_count += 1
+                    self._rerequest_streams = True
+                s = apply_message(s, msg, now)
+            elif mtype != "COMMAND_ACK":
+                s = apply_message(s, msg, now)
+                if s.reboot_count != self._state.reboot_count:
+                    self._rerequest_streams = True
+            if mtype == "COMMAND_ACK":
                 counter = self._acks.get(msg.command, (0, None))[0] + 1
                 self._acks[msg.command] = (counter, msg)
             self._state = s
             self._cond.notify_all()
-
-    def _with_boot_time(self, s: VehicleState, time_boot_ms: int) -> VehicleState:
-        if s.time_boot_ms is not None and time_boot_ms + REBOOT_BACKSTEP_MS < s.time_boot_ms:
-            self._rerequest_streams = True
-            return replace(s, time_boot_ms=time_boot_ms, reboot_count=s.reboot_count + 1, home=None)
-        return replace(s, time_boot_ms=time_boot_ms)
 
     def _tick(self) -> None:
         """Called at 1 Hz by the endpoint thread: after a gap or reboot, re-request streams."""

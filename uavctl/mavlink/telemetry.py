@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 from uavctl.mavlink.frames import HomePosition
 from uavctl.mavlink.profiles import Flavour
@@ -60,3 +61,83 @@ class VehicleState:
     def height_m(self) -> float:
         """Height above the local origin (-down_m)."""
         return -self.down_m
+
+
+REBOOT_BACKSTEP_MS = 1000  # time_boot_ms going back by more than this means the vehicle restarted
+UINT16_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg when unknown
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+def with_boot_time(s: VehicleState, time_boot_ms: int) -> VehicleState:
+    """The vehicle clock rule: a step back of more than a second is a restart (home forgotten)."""
+    if s.time_boot_ms is not None and time_boot_ms + REBOOT_BACKSTEP_MS < s.time_boot_ms:
+        return replace(s, time_boot_ms=time_boot_ms, reboot_count=s.reboot_count + 1, home=None)
+    return replace(s, time_boot_ms=time_boot_ms)
+
+
+def apply_message(s: VehicleState, msg: Any, now_s: float) -> VehicleState:
+    """The one telemetry decoder: `s` updated by one message from the vehicle (received at
+    `now_s`). Used live by `VehicleLink` and offline by the tlog reader of `uavctl replay`, so
+    both see the same positions, homes and restarts. HEARTBEATs of non-vehicles are the
+    caller's to filter; COMMAND_ACK and other messages leave the state as it is."""
+    from uavctl.mavlink.profiles import profile_of_autopilot
+
+    mtype = msg.get_type()
+    if mtype == "HEARTBEAT":
+        profile = profile_of_autopilot(msg.autopilot)
+        return replace(
+            s,
+            armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+            base_mode=msg.base_mode,
+            custom_mode=msg.custom_mode,
+            system_status=msg.system_status,
+            mav_type=msg.type,
+            autopilot=msg.autopilot,
+            flavour=None if profile is None else profile.flavour,
+            last_heartbeat_monotonic_s=now_s,
+            heartbeat_count=s.heartbeat_count + 1,
+        )
+    if mtype == "LOCAL_POSITION_NED":
+        s = with_boot_time(s, msg.time_boot_ms)
+        return replace(
+            s,
+            north_m=msg.x,
+            east_m=msg.y,
+            down_m=msg.z,
+            vn_m_s=msg.vx,
+            ve_m_s=msg.vy,
+            vd_m_s=msg.vz,
+            local_position_monotonic_s=now_s,
+        )
+    if mtype == "GLOBAL_POSITION_INT":
+        s = with_boot_time(s, msg.time_boot_ms)
+        return replace(
+            s,
+            lat_deg=msg.lat * 1e-7,
+            lon_deg=msg.lon * 1e-7,
+            alt_msl_m=msg.alt * 1e-3,
+            relative_alt_m=msg.relative_alt * 1e-3,
+            heading_deg=math.nan if msg.hdg == UINT16_UNKNOWN else msg.hdg * 1e-2,
+        )
+    if mtype == "ATTITUDE":
+        return replace(
+            s,
+            roll_deg=math.degrees(msg.roll),
+            pitch_deg=math.degrees(msg.pitch),
+            yaw_deg=math.degrees(msg.yaw),
+        )
+    if mtype == "EXTENDED_SYS_STATE":
+        return replace(s, landed_state=msg.landed_state)
+    if mtype == "HOME_POSITION":
+        return replace(
+            s,
+            home=HomePosition(
+                lat_deg=msg.latitude * 1e-7,
+                lon_deg=msg.longitude * 1e-7,
+                alt_msl_m=msg.altitude * 1e-3,
+                x_m=msg.x,
+                y_m=msg.y,
+                z_m=msg.z,
+            ),
+        )
+    return s
