@@ -184,6 +184,25 @@ def _instant0_start_s(run_dir: Path) -> float:
     raise AssertionError("instant-0 setpoint not in the tlog")
 
 
+def test_the_tlog_aligns_itself_at_the_first_setpoints_of_instant_0(run_dir: Path) -> None:
+    """Issue 14.4: without --start-s, instant 0 is found from the setpoint stream in the log
+    (not "once every vehicle has a position"), on the vehicle's own clock, which the run also
+    records per instant (uavN_boot_start_s)."""
+    from uavctl.replay import replay_tlog
+
+    record = load_run(run_dir)
+    scenario = load_scenario(run_dir / SCENARIO_COPY)
+    track = track_from_tlog(run_dir / TLOG, scenario, INSTANTS)
+    assert track.alignment.startswith("setpoints"), track.alignment
+    assert abs(track.start_s - _instant0_start_s(run_dir)) <= 2 * TELEMETRY_PERIOD_S * SIM_SPEED
+    own_start_s = float(record.rows[0]["uav0_boot_start_s"])
+    assert abs(track.start_s - own_start_s) <= 2 * TELEMETRY_PERIOD_S * SIM_SPEED
+    result = replay_tlog(run_dir / TLOG, scenario, instants=INSTANTS)
+    flown = result.evaluation.traces[0].mean_sum_rate_bps
+    recorded = float(np.mean(record.column("sum_rate_bps")))
+    assert abs(flown - recorded) / recorded < 0.01, (flown, recorded)
+
+
 def test_the_tlog_alone_gives_the_tables_positions(run_dir: Path, tmp_path: Path) -> None:
     record = load_run(run_dir)
     scenario = load_scenario(run_dir / SCENARIO_COPY)
@@ -218,3 +237,77 @@ def test_the_tlog_alone_gives_the_tables_positions(run_dir: Path, tmp_path: Path
     assert (out / "tracks_density.png").exists() and not (out / "tracking_error.png").exists()
     with pytest.raises(ReplayError, match="the log covers"):
         track_from_tlog(run_dir / TLOG, scenario, 1000, start_s)
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("MAVProxy") is None,
+    reason="MAVProxy is not installed (pip install MAVProxy; it is in the test extra)",
+)
+def test_a_mavproxy_tlog_of_a_run_replays_within_1_percent(tmp_path: Path) -> None:
+    """Issue 14.4: MAVProxy routes the controller's traffic to both vehicles and writes its own
+    tlog; `replay --tlog` finds instant 0 in it without --start-s (on the vehicle's clock, the
+    same time the run records as uav0_boot_start_s) and scores the flight within 1 % of the
+    run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.controller.flight_helpers import run_args
+    from uavctl.simlaunch import (
+        flight_sim_command,
+        free_consecutive_udp_ports,
+        launch_homes,
+        running_flight_sim,
+        stop_process,
+    )
+
+    homes = launch_homes(E2E_SCENARIO)
+    base = free_consecutive_udp_ports(len(homes))
+    gcs_port = free_consecutive_udp_ports(1)
+    tlog = tmp_path / "mavproxy.tlog"
+    out = tmp_path / "run"
+    sim_cmd = flight_sim_command(homes, base, speed=4.0, airborne_alt_m=120.0)
+    with running_flight_sim(sim_cmd, tmp_path / "flight_sim.err"):
+        masters = [f"--master=udpin:127.0.0.1:{base + k}" for k in range(len(homes))]
+        proxy = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "MAVProxy.mavproxy", *masters),
+                *(f"--out=udpout:127.0.0.1:{gcs_port}", f"--logfile={tlog}", "--non-interactive"),
+                *("--daemon", f"--state-basedir={tmp_path}"),
+            ],
+            stdout=open(tmp_path / "mavproxy.out", "w"),  # noqa: SIM115 (child owns it)
+            stderr=subprocess.STDOUT,
+            cwd=tmp_path,
+            env=dict(os.environ, TERM="dumb"),
+        )
+        try:
+            urls = [f"udpin:127.0.0.1:{gcs_port}#{k + 1}" for k in range(len(homes))]
+            run = subprocess.run(
+                run_args(urls, out, instants=INSTANTS), capture_output=True, text=True, timeout=240
+            )
+        finally:
+            proxy.send_signal(signal.SIGINT)  # MAVProxy flushes its log on the way out
+            try:
+                proxy.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                stop_process(proxy)  # type: ignore[arg-type]
+    assert run.returncode == 0, run.stderr[-3000:]
+    record = load_run(out)
+    scenario = load_scenario(out / SCENARIO_COPY)
+    rc = cli_main(
+        [
+            *("replay", "--tlog", str(tlog), "--scenario", str(out / SCENARIO_COPY)),
+            *("--instants", str(INSTANTS), "--out", str(tmp_path / "replay"), "--no-progress"),
+        ]
+    )
+    assert rc == 0
+    summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    flown = summary["planners"]["tlog"]["mean_sum_rate_bps"]
+    recorded = float(np.mean(record.column("sum_rate_bps")))
+    print(
+        f"MAVProxy tlog vs run: {flown:.6g} vs {recorded:.6g} bit/s ({flown / recorded - 1:+.4%})"
+    )
+    assert abs(flown - recorded) / recorded < 0.01
+    track = track_from_tlog(tlog, scenario, INSTANTS)
+    assert abs(track.start_s - float(record.rows[0]["uav0_boot_start_s"])) <= 0.5

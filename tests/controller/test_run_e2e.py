@@ -6,8 +6,10 @@ modest speed factor only shortens the wall time.
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -172,6 +174,20 @@ def test_controller_killed_mid_run_leaves_a_readable_log(tmp_path: Path) -> None
     assert len(record.rows) >= 2
     check_network_model(record)
     assert len(tlog_message_types(out / TLOG)) > 3
+    # issue 14.3: replay re-scores what is complete and says the run was cut short
+    replay = subprocess.run(
+        [sys.executable, "-m", "uavctl", "replay", str(out), "--out", str(tmp_path / "replay")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert replay.returncode == 4, replay.stderr[-2000:]
+    n = len(record.rows)
+    assert f"run incomplete: {n} of 40 instants recorded" in replay.stderr
+    assert f"instants {n}–39" in replay.stderr and "summary.json" in replay.stderr
+    assert f"all {n} recorded sum rates match" in replay.stdout
+    summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    assert summary["replay"]["incomplete"]["instants_done"] == n
 
 
 def test_sigterm_holds_and_closes_the_log(tmp_path: Path) -> None:
@@ -313,8 +329,6 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
 
 
 def test_demo_short(tmp_path: Path) -> None:
-    import sys
-
     out = tmp_path / "demo"
     proc = subprocess.run(
         [sys.executable, "-m", "uavctl", "demo", "--instants", "3", "--out", str(out), "--no-live"],
