@@ -263,9 +263,10 @@ def test_exported_bundle_carries_its_training_curve(trained) -> None:
     run_curve = Path(trained["result"].checkpoint).parent / "scalars.csv"
     assert curve.read_bytes() == run_curve.read_bytes()
     doc = json.loads((bundle / "policy.json").read_text())
-    assert doc["files"]["training_scalars.csv"]["sha256"] == hashlib.sha256(
-        curve.read_bytes()
-    ).hexdigest()
+    assert (
+        doc["files"]["training_scalars.csv"]["sha256"]
+        == hashlib.sha256(curve.read_bytes()).hexdigest()
+    )
 
 
 @pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid"])

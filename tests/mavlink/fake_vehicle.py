@@ -47,6 +47,7 @@ class FakeConfig:
     refuse: dict[int, int] = field(default_factory=dict)  # command -> MAV_RESULT to answer
     ignore_commands: set[int] = field(default_factory=set)  # never ACK these
     in_progress_first: set[int] = field(default_factory=set)  # ACK IN_PROGRESS, then ACCEPTED
+    echo_targets: bool = False  # stream POSITION_TARGET_LOCAL_NED once asked for (else DENIED)
 
 
 class FakeVehicle:
@@ -190,6 +191,14 @@ class FakeVehicle:
         )
         self._send(self.conn.mav.extended_sys_state_encode(0, landed))
         self._send(self._home_msg())
+        echo_id = mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
+        goal = self.goal
+        if self.cfg.echo_targets and self.intervals_us.get(echo_id, -1) > 0 and goal is not None:
+            self._send(
+                self.conn.mav.position_target_local_ned_encode(
+                    t_ms, mavlink2.MAV_FRAME_LOCAL_NED, 0, *goal, *([0.0] * 8)
+                )
+            )
 
     def _move(self, dt_s: float) -> None:
         with self.lock:
@@ -258,7 +267,11 @@ class FakeVehicle:
             else:
                 result = mavlink2.MAV_RESULT_DENIED
         elif cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self.intervals_us[int(msg.param1)] = msg.param2
+            echo_id = mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
+            if int(msg.param1) == echo_id and not self.cfg.echo_targets:
+                result = mavlink2.MAV_RESULT_DENIED
+            else:
+                self.intervals_us[int(msg.param1)] = msg.param2
         elif cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             if int(msg.param1) == mavlink2.MAVLINK_MSG_ID_HOME_POSITION:
                 self._send(self._home_msg())

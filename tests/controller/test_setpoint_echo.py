@@ -1,0 +1,55 @@
+"""Issue 14.6: the setpoint rate figure beside what the vehicle echoes (POSITION_TARGET_LOCAL_NED).
+
+The controller flies two fake vehicles (wall-clock `time_boot_ms`, so one instant is 5 s): one
+echoes the target it follows, one refuses the stream. The echo columns and summary report what
+came back, not what was sent.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from tests.mavlink.conftest import free_udp_port
+from tests.mavlink.fake_vehicle import FakeConfig, FakeVehicle
+from uavctl.controller import RunConfig, run_controller
+from uavctl.recording import load_run
+from uavctl.simlaunch import launch_homes
+
+SCENARIO = Path(__file__).parent / "e2e-low.toml"
+
+
+def test_echoed_setpoints_are_reported_beside_the_sent_rate(tmp_path: Path) -> None:
+    homes = launch_homes(SCENARIO)
+    ports = [free_udp_port() for _ in homes]
+    fakes = [
+        FakeVehicle(port, FakeConfig(system_id=k + 1, home=home, echo_targets=(k == 0)))
+        for k, (port, home) in enumerate(zip(ports, homes, strict=True))
+    ]
+    try:
+        result = run_controller(
+            RunConfig(
+                scenario_path=SCENARIO,
+                planner_spec="kmeans",
+                vehicles=[f"udpin:127.0.0.1:{p}" for p in ports],
+                out_dir=tmp_path / "run",
+                instants=1,
+                live=False,
+            )
+        )
+    finally:
+        for fake in fakes:
+            fake.close()
+    s = result.summary
+    assert s["completed"], s
+    row = load_run(tmp_path / "run").rows[0]
+    sent = float(row["uav0_setpoint_rate_hz"])
+    echoed = float(row["uav0_echo_rate_hz"])
+    assert sent >= 10.0 and 5.0 <= echoed <= 2 * 20.0  # the fake echoes at its 20 Hz position rate
+    assert float(row["uav0_echo_error_m"]) < 0.01  # it follows exactly what was commanded
+    assert row["uav1_echo_rate_hz"] == "" and row["uav1_echo_error_m"] == ""  # refused: unknown
+    assert s["setpoint_echo_rate_hz"][0]["mean"] > 0
+    assert s["setpoint_echo_rate_hz"][1]["mean"] is None
+    assert not math.isnan(s["setpoint_rate_hz"][1]["mean"])
+    events = [e["event"] for e in load_run(tmp_path / "run").events]
+    assert events.count("no_setpoint_echo") == 1
