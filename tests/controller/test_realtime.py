@@ -61,15 +61,7 @@ def test_vehicle_in_hold_is_named_within_seconds(tmp_path: Path) -> None:
     """The simulator's offboard timeout (sim s) is shorter than the setpoint gap at this speed:
     the vehicles fall to HOLD right after OFFBOARD. The run ends at once with one line naming
     the vehicle, its mode and its distance, holds the vehicles and says it is incomplete."""
-    out, proc = _fly(
-        tmp_path,
-        LOW_SCENARIO,
-        8.0,
-        2,
-        "--takeoff-timeout-s",
-        "120",
-        extra=("--offboard-timeout-s", "0.1"),
-    )
+    out, proc = _fly(tmp_path, LOW_SCENARIO, 8.0, 2, extra=("--offboard-timeout-s", "0.1"))
     assert proc.returncode == 1, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     last = proc.stderr.strip().splitlines()[-2]
