@@ -20,7 +20,9 @@ reported position in the network model, the planner's move for it is replaced by
 new setpoint is sent. When it answers again (or restarts: `time_boot_ms` went back) its frame is
 rebuilt from the new HOME_POSITION and it is taken off / put in position mode again; once back at
 the working altitude it moves with the others. Link supervision, the vehicle clock and the
-mode / progress checks live in `uavctl.fleet`; the run directory in `uavctl.recording`.
+mode / progress checks live in `uavctl.fleet`, take-off and transit in `uavctl.flight_phases`,
+the run directory in `uavctl.recording`. (Over 500 lines: the in-loop learning hooks stay here
+until the planner interface of issue 11.3 replaces their pokes at planner internals.)
 
 A run never ends in a traceback: whatever stops it (a signal, a vehicle out of its mode, a
 stopped clock, an error) becomes one line in `summary.json`'s `reason` (`completed: false`), the
@@ -46,9 +48,11 @@ from uavctl.fleet import (
     Fleet,
     FleetVehicle,
     LinkStatus,
+    RunAbortedError,
     VehicleClock,
     VehicleStalledError,
 )
+from uavctl.flight_phases import take_off, transit
 from uavctl.mavlink import (
     AreaBox,
     Flavour,
@@ -61,7 +65,6 @@ from uavctl.mavlink import (
     hold,
     land,
 )
-from uavctl.mavlink.takeoff import TakeoffPlan, start_take_off
 from uavctl.recording import TLOG, RunRecorder, row_dict, run_metadata
 
 __all__ = [
@@ -83,15 +86,8 @@ DEFAULT_TAKEOFF_TIMEOUT_S = 180.0
 DEFAULT_TRANSIT_TIMEOUT_S = 300.0  # wall, for the flight to the initial positions
 STALL_TIMEOUT_S = 30.0  # wall, while ticking: vehicle time did not advance (all silent) → abort
 TICK_S = 0.02  # wall period of the control loop (lost checks, clock, live view)
-ARRIVAL_TOLERANCE_M = 5.0  # 3-D distance counting as "at the initial position"
-TAKEOFF_TOLERANCE_M = 2.0
-TRANSIT_LEAD_M = 100.0  # carrot distance during the transit: the clamp's max step there
 MAX_STEP_FACTOR = 1.0  # per-instant max step = factor × scenario step (what 1 instant can fly)
 MS_PER_S = 1000.0
-
-
-class RunAbortedError(RuntimeError):
-    """The run could not go on (vehicle time stopped, take-off or transit timed out)."""
 
 
 class StopRequested(Exception):  # noqa: N818 - a signal, not an error
@@ -413,95 +409,32 @@ class Controller:
 
     def _take_off(self) -> None:
         assert self.streamer is not None and self.fleet is not None
-        plans: list[tuple[FleetVehicle, TakeoffPlan]] = []
-        for v in self.vehicles:
-            home_height_m = v.frame.origin_xyz_m[2]
-            plan = start_take_off(
-                v.link, self.streamer, self.altitude_m - home_height_m, flavour=v.flavour
-            )
-            plans.append((v, plan))
-            self.recorder.event(
-                "take_off", vehicle=v.index, flavour=str(plan.flavour), launched=plan.launched
-            )
-        launched = [(v, p) for v, p in plans if p.launched]
-        if launched:
-            self._note(f"taking off {len(launched)} vehicle(s) to {self.altitude_m:.0f} m")
-            self._wait_take_off(launched)
-
-    def _wait_take_off(self, plans: list[tuple[FleetVehicle, TakeoffPlan]]) -> None:
-        """Tick the fleet (clock, links, modes) until every vehicle is at its altitude."""
-        assert self.streamer is not None and self.fleet is not None
-        self.fleet.clock.start_stall_timer()
-        deadline = time.monotonic() + self.config.takeoff_timeout_s
-        waiting = dict(enumerate(plans))
-        for v, _ in plans:  # for the distance in a stall report
-            x, y, _z = self._reported_xyz(v)
-            v.goal_xyz_m = (x, y, self.altitude_m)
-        while waiting:
-            self._tick()
-            for k, (v, plan) in list(waiting.items()):
-                if v.status is LinkStatus.NOT_FOLLOWING:
-                    raise VehicleStalledError(self.fleet.stall_text(v, "stopped its take-off"))
-                s = v.link.state()
-                if s.has_local_position and abs(s.down_m - plan.target.down_m) <= (
-                    TAKEOFF_TOLERANCE_M
-                ):
-                    self.streamer.set_target(v.link, plan.target)  # hold there (ArduPilot too)
-                    v.goal_xyz_m = None
-                    del waiting[k]
-            if time.monotonic() > deadline:
-                parts = [
-                    f"{v.label} at {v.link.state().height_m:.1f} m, mode {v.mode_text()}"
-                    for v, _ in waiting.values()
-                ]
-                raise RunAbortedError(
-                    f"take-off to {self.altitude_m:.0f} m not done within "
-                    f"{self.config.takeoff_timeout_s:.0f} s: " + "; ".join(parts)
-                )
-            time.sleep(TICK_S * 5)
+        take_off(
+            self.fleet,
+            self.streamer,
+            self.altitude_m,
+            timeout_s=self.config.takeoff_timeout_s,
+            tick=self._tick,
+        )
 
     def _transit(self, initial_xy_m: np.ndarray) -> None:
         """Fly every vehicle to the initial positions at the scenario altitude (clamped carrot)."""
         assert self.fleet is not None
-        goals = [(float(x), float(y), self.altitude_m) for x, y in initial_xy_m]
-        self._note("flying to the initial positions")
-        self.fleet.set_goals(goals)
-        deadline = time.monotonic() + self.config.transit_timeout_s
-        while True:
-            self._tick()
-            self.fleet.check_transit_progress()
-            arrived = True
-            for v, goal in zip(self.vehicles, goals, strict=True):
-                if v.status is LinkStatus.LOST:
-                    continue
-                current = self._reported_xyz(v)
-                setpoint = clamp_setpoint(
-                    goal,
-                    current,
-                    area=self.area,
-                    height_band_m=self.band_m,
-                    max_step_m=TRANSIT_LEAD_M,
-                )
-                self._send(v, setpoint.xyz_m)
-                if math.dist(goal, current) > ARRIVAL_TOLERANCE_M:
-                    arrived = False
+
+        def on_tick() -> None:
             self._refresh_view(None)
             if self._bar is not None:
                 self._bar.refresh()
-            if arrived:
-                self.fleet.clear_goals()
-                return
-            if time.monotonic() > deadline:
-                distances = [
-                    f"{v.label} {math.dist(g, self._reported_xyz(v)):.0f} m ({v.mode_text()})"
-                    for v, g in zip(self.vehicles, goals, strict=True)
-                ]
-                raise RunAbortedError(
-                    f"vehicles did not reach the initial positions within "
-                    f"{self.config.transit_timeout_s:.0f} s (--transit-timeout-s): distance to "
-                    "goal " + ", ".join(distances)
-                )
-            time.sleep(TICK_S * 5)
+
+        transit(
+            self.fleet,
+            [(float(x), float(y), self.altitude_m) for x, y in initial_xy_m],
+            area=self.area,
+            band_m=self.band_m,
+            timeout_s=self.config.transit_timeout_s,
+            tick=self._tick,
+            on_tick=on_tick,
+        )
 
     def _fly_instants(self) -> None:
         from uavctl.netmodel import evaluate, fading_gains

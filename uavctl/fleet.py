@@ -61,6 +61,10 @@ class LinkStatus(StrEnum):
     NOT_FOLLOWING = "not_following"  # answers, but left the position mode (HOLD, failsafe, …)
 
 
+class RunAbortedError(RuntimeError):
+    """The run could not go on (vehicle time stopped, take-off or transit timed out)."""
+
+
 class VehicleStalledError(RuntimeError):
     """A vehicle does not follow its setpoints (wrong mode, or not moving); names it."""
 

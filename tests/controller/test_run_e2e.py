@@ -245,7 +245,9 @@ def test_signing_on_and_an_unsigned_controller_refused(tmp_path: Path) -> None:
 
 
 def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
-    """Two simulators (one vehicle each): the second is killed, marked lost, restarted, rejoins."""
+    """Two simulators (one vehicle each): vehicle 0 (the first in the clock) is killed, marked
+    lost, restarted, rejoins. Issue 14.5: its loss must not stall an instant — vehicle 1's own
+    clock advances by one instant per instant throughout."""
     from uavctl.simlaunch import (
         flight_sim_command,
         free_consecutive_udp_ports,
@@ -271,9 +273,9 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
             time.sleep(0.1)
         raise AssertionError(f"no {kind!r} event within {timeout_s} s")
 
-    with running_flight_sim(cmds[0], tmp_path / "sim0.err"):
-        second = running_flight_sim(cmds[1], tmp_path / "sim1.err")
-        sim1 = second.__enter__()
+    with running_flight_sim(cmds[1], tmp_path / "sim1.err"):
+        first = running_flight_sim(cmds[0], tmp_path / "sim0.err")
+        sim0 = first.__enter__()
         proc = subprocess.Popen(
             run_args(urls, out, "--lost-timeout-s", "1.5", instants=16),
             stdout=subprocess.DEVNULL,
@@ -288,9 +290,9 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
                 ) >= 3:
                     break
                 time.sleep(0.1)
-            sim1.kill()  # the vehicle dies without a word
-            sim1.wait(timeout=10)
-            second.__exit__(None, None, None)
+            sim0.kill()  # the vehicle dies without a word
+            sim0.wait(timeout=10)
+            first.__exit__(None, None, None)
             wait_for_event("lost", 30)
             # stay dead for two more instants, so that rows record the lost state however
             # loaded the machine is (an instant here is well under a second of wall time)
@@ -302,7 +304,7 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
                 and len((out / INSTANTS_CSV).read_text().splitlines()) < rows_at_loss + 2
             ):
                 time.sleep(0.1)
-            with running_flight_sim(cmds[1], tmp_path / "sim1b.err"):
+            with running_flight_sim(cmds[0], tmp_path / "sim0b.err"):
                 wait_for_event("rejoined", 60)
                 _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
         finally:
@@ -310,11 +312,14 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     assert proc.returncode == 0, err[-3000:]
     record = check_complete(out, 16)
     check_network_model(record)
-    links = [r["uav1_link"] for r in record.rows]
+    links = [r["uav0_link"] for r in record.rows]
     assert "lost" in links
     first_lost = links.index("lost")
     assert "ok" in links[first_lost:], links
-    assert all(r["uav0_link"] == "ok" for r in record.rows)
+    assert all(r["uav1_link"] == "ok" for r in record.rows)
+    own_s = record.column("uav1_boot_end_s") - record.column("uav1_boot_start_s")
+    instant_s = record.run["scenario"]["instant_s"]
+    assert np.all(np.abs(own_s - instant_s) < 1.0), own_s  # no instant stretched by the loss
     kinds = [e["event"] for e in record.events]
     assert {"lost", "returned", "rejoined"} <= set(kinds)
     # while lost, the vehicle stays in the network model at its last reported position. The
@@ -325,7 +330,7 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     last_known = next(e for e in record.events if e["event"] == "lost")["xyz_m"]
     reported = record.positions()
     for i in lost_throughout:
-        np.testing.assert_allclose(reported[i, 1], last_known)
+        np.testing.assert_allclose(reported[i, 0], last_known)
 
 
 def test_demo_short(tmp_path: Path) -> None:

@@ -45,6 +45,34 @@ def test_mode_table_values() -> None:
     assert POSITION_YAW_MASK == POSITION_ONLY_MASK & ~mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
 
+def test_every_flavour_profile_is_complete_and_used_by_the_cli() -> None:
+    """Issue 11.4: a flavour is one profile; what the controller needs is in every profile."""
+    import subprocess
+    import sys
+
+    from uavctl.mavlink.connection import flavour_of_autopilot
+    from uavctl.mavlink.profiles import profile_for, profile_of_autopilot
+
+    for flavour, profile in PROFILES.items():
+        assert profile.flavour is flavour and profile_for(str(flavour)) is profile
+        assert profile_of_autopilot(profile.autopilot) is profile
+        assert flavour_of_autopilot(profile.autopilot) is flavour
+        for mode in (FlightMode.POSITION, FlightMode.HOLD, FlightMode.LAND, FlightMode.RTL):
+            setting = profile.mode(mode)
+            assert profile.is_mode(mode, setting.custom_mode)
+            assert profile.mode_name(setting.custom_mode) == setting.name
+        assert profile.speed_limit.to_m_s(profile.speed_limit.to_units(7.5)) == pytest.approx(7.5)
+    assert PROFILES[Flavour.ARDUPILOT].speed_limit.to_units(10.0) == pytest.approx(1000.0)  # cm/s
+    with pytest.raises(ValueError, match="unknown autopilot flavour 'inav'; known: px4, ardupilot"):
+        profile_for("inav")
+    with pytest.raises(ValueError, match="mode 'brake' does not exist for px4"):
+        PROFILES[Flavour.PX4].mode(FlightMode.BRAKE)
+    helptext = subprocess.run(
+        [sys.executable, "-m", "uavctl", "run", "--help"], capture_output=True, text=True
+    ).stdout
+    assert "{" + ",".join(str(f) for f in PROFILES) + "}" in helptext
+
+
 def test_refused_command_names_result(udp_port: int, make_fake) -> None:
     make_fake(udp_port, refuse={mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: mavlink2.MAV_RESULT_DENIED})
     with _open(udp_port) as link, pytest.raises(CommandRefusedError) as err:
