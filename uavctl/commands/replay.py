@@ -35,7 +35,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         help="vehicle time (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
-        "(default: once every vehicle has reported a position)",
+        "(default: found from the setpoints in the log, else once every vehicle has reported a "
+        "position)",
     )
     tlog.add_argument(
         "--sysid",
