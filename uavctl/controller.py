@@ -168,6 +168,7 @@ class Controller:
         self.fleet_link: FleetLink | None = None
         self.streamer: SetpointStreamer | None = None
         self.fleet: Fleet | None = None
+        self._sigterm = _SigtermGuard()
         self.instants_completed = 0
         self.sum_rates_bps: list[float] = []
         n = scenario.n_uavs
@@ -360,7 +361,7 @@ class Controller:
         self._write_metadata(initial_xy)
         signing = SigningConfig.from_file(cfg.signing_key) if cfg.signing_key else None
         try:
-            with _stop_on_sigterm():
+            with _stop_on_sigterm(self._sigterm):
                 self.fleet_link = FleetLink(
                     self.specs, signing=signing, tlog_path=self.recorder.out_dir / TLOG
                 )
@@ -534,8 +535,10 @@ class Controller:
                         self.echo_errors_m[j].append(echo_error)
             for k in range(self.n_bs):
                 values[f"bs{k}_ues"] = int(ues_per_bs[k])
-            self.recorder.write_instant(row_dict(self.recorder.columns, values), ue)
-            self.instants_completed = t + 1
+            with self._sigterm.atomic():  # row, UEs and the count together, or none of them
+                self.recorder.write_instant(row_dict(self.recorder.columns, values), ue)
+                self.instants_completed = t + 1
+                self.sum_rates_bps.append(snap.sum_rate_bps)
             if self.learner is not None:
                 learn_prev = {
                     "obs": learn_obs,
@@ -544,7 +547,6 @@ class Controller:
                     "ok": learn_ok,
                     "explored": self.learner.last_explored.copy(),
                 }
-            self.sum_rates_bps.append(snap.sum_rate_bps)
             last_sum = snap.sum_rate_bps
             self._refresh_view(last_sum)
             if self._bar is not None:
@@ -600,19 +602,41 @@ class Controller:
         }
 
 
+class _SigtermGuard:
+    """SIGTERM → StopRequested, except inside `atomic()`: there it is held until the block ends,
+    so an instant's row, its UE positions and the completed count are written together."""
+
+    def __init__(self) -> None:
+        self._depth = 0
+        self._pending: str | None = None
+
+    def handler(self, signum: int, _frame: Any) -> None:
+        if self._depth:
+            self._pending = f"signal {signum}"
+            return
+        raise StopRequested(f"signal {signum}")
+
+    @contextmanager
+    def atomic(self) -> Iterator[None]:
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if not self._depth and self._pending is not None:
+            reason, self._pending = self._pending, None
+            raise StopRequested(reason)
+
+
 @contextmanager
-def _stop_on_sigterm() -> Iterator[None]:
+def _stop_on_sigterm(guard: _SigtermGuard) -> Iterator[None]:
     """Turn SIGTERM into StopRequested in the main thread (Ctrl-C already raises)."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def handler(signum: int, _frame: Any) -> None:
-        raise StopRequested(f"signal {signum}")
-
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = signal.signal(signal.SIGTERM, guard.handler)
     try:
         yield
     finally:

@@ -140,3 +140,22 @@ def test_ue_positions_append_in_constant_time_and_survive_a_torn_write(tmp_path:
         fh.write(np.zeros((7, 2)).tobytes()[:40])
     assert np.array_equal(np.load(tmp_path / "ue.npy"), np.stack(rows))
     writer.close()
+
+
+def test_sigterm_inside_an_instant_write_waits_for_the_write() -> None:
+    """A SIGTERM that lands while an instant is being written stops the run after the row, its
+    UE positions and the completed count are all written (the full suite once saw 1 row with
+    instants_completed = 0)."""
+    import signal
+
+    from uavctl.controller import StopRequested, _SigtermGuard
+
+    guard = _SigtermGuard()
+    written = []
+    with pytest.raises(StopRequested), guard.atomic():
+        written.append("row")
+        guard.handler(signal.SIGTERM, None)  # arrives mid-write: held
+        written.append("count")
+    assert written == ["row", "count"]
+    with pytest.raises(StopRequested):
+        guard.handler(signal.SIGTERM, None)  # outside a write: at once
