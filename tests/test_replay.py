@@ -305,9 +305,12 @@ def test_a_mavproxy_tlog_of_a_run_replays_within_1_percent(tmp_path: Path) -> No
     summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
     flown = summary["planners"]["tlog"]["mean_sum_rate_bps"]
     recorded = float(np.mean(record.column("sum_rate_bps")))
+    track = track_from_tlog(tlog, scenario, INSTANTS)
+    own_start_s = float(record.rows[0]["uav0_boot_start_s"])
     print(
-        f"MAVProxy tlog vs run: {flown:.6g} vs {recorded:.6g} bit/s ({flown / recorded - 1:+.4%})"
+        f"MAVProxy tlog: instant 0 at vehicle time {track.start_s:.3f} s ({track.alignment}), "
+        f"run recorded {own_start_s:.3f} s; mean sum rate {flown / 1e6:.3f} vs "
+        f"{recorded / 1e6:.3f} Mbit/s recorded ({flown / recorded - 1:+.4%})"
     )
     assert abs(flown - recorded) / recorded < 0.01
-    track = track_from_tlog(tlog, scenario, INSTANTS)
-    assert abs(track.start_s - float(record.rows[0]["uav0_boot_start_s"])) <= 0.5
+    assert abs(track.start_s - own_start_s) <= 0.5
