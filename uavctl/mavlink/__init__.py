@@ -33,6 +33,7 @@ from uavctl.mavlink.connection import (
     VehicleSpec,
 )
 from uavctl.mavlink.frames import HomePosition, LocalNedFrame, ScenarioFrame, VehicleFrame
+from uavctl.mavlink.profiles import PROFILES, AutopilotProfile, profile_for
 from uavctl.mavlink.safety import AreaBox, ClampedSetpoint, clamp_setpoint
 from uavctl.mavlink.signing import SigningConfig, load_signing_key
 from uavctl.mavlink.streamer import PositionTarget, SetpointStreamer
@@ -43,7 +44,9 @@ from uavctl.mavlink.tlog import TlogWriter
 __all__ = [
     "POSITION_ONLY_MASK",
     "POSITION_YAW_MASK",
+    "PROFILES",
     "AreaBox",
+    "AutopilotProfile",
     "ClampedSetpoint",
     "CommandError",
     "CommandRefusedError",
@@ -72,6 +75,7 @@ __all__ = [
     "land",
     "load_signing_key",
     "mode_name",
+    "profile_for",
     "send_position_target_local_ned",
     "set_mode",
     "set_parameter",
