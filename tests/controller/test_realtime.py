@@ -58,15 +58,57 @@ def test_low_altitude_at_2x_and_5x(tmp_path: Path, speed: float) -> None:
 
 
 def test_vehicle_in_hold_is_named_within_seconds(tmp_path: Path) -> None:
-    """The simulator's offboard timeout (sim s) is shorter than the setpoint gap at this speed:
-    the vehicles fall to HOLD right after OFFBOARD. The run ends at once with one line naming
-    the vehicle, its mode and its distance, holds the vehicles and says it is incomplete."""
-    out, proc = _fly(tmp_path, LOW_SCENARIO, 8.0, 2, extra=("--offboard-timeout-s", "0.1"))
-    assert proc.returncode == 1, proc.stderr[-3000:]
-    assert "Traceback" not in proc.stderr
-    last = proc.stderr.strip().splitlines()[-2]
-    assert "vehicle 0" in last or "vehicle 1" in last, proc.stderr[-2000:]
-    assert "mode HOLD (not OFFBOARD)" in last and " m from its goal" in last, last
+    """Issue 14.7: a vehicle switched to HOLD in the middle of its climb (a failsafe, or another
+    GCS: here a second MAVLink sender on the vehicle's own port) is named within seconds, with
+    its mode and its distance; the run ends at once (not after the 180 s take-off timeout), the
+    vehicles hold and the run directory says it is incomplete."""
+    import time
+
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from uavctl.mavlink.profiles import PX4, FlightMode
+    from uavctl.simlaunch import free_consecutive_udp_ports
+
+    out = tmp_path / "run"
+    bind = free_consecutive_udp_ports(2)  # where the vehicles listen
+    # e2e.toml: a 120 m climb, seconds long at 4×, so the switch lands in the climb
+    with sim(tmp_path, speed=4.0, extra=("--bind-port", str(bind))) as s:
+        proc = subprocess.Popen(
+            run_args(s.urls, out, instants=2), stderr=subprocess.PIPE, text=True
+        )
+        try:
+            events = out / "events.jsonl"
+            deadline = time.monotonic() + RUN_TIMEOUT_S
+            while time.monotonic() < deadline and proc.poll() is None:
+                if events.exists() and events.read_text().count('"take_off"') == 2:
+                    break
+                time.sleep(0.05)
+            other_gcs = mavutil.mavlink_connection(
+                f"udpout:127.0.0.1:{bind}", source_system=200, dialect="ardupilotmega"
+            )
+            hold = PX4.mode(FlightMode.HOLD)
+            for _ in range(3):  # UDP: a few times
+                other_gcs.mav.command_long_send(
+                    1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0,
+                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, hold.param2, hold.param3,
+                    0, 0, 0, 0,
+                )  # fmt: skip
+                time.sleep(0.1)
+            started = time.monotonic()
+            _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+            ended_after_s = time.monotonic() - started
+            other_gcs.close()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 1, err[-3000:]
+    assert "Traceback" not in err
+    assert ended_after_s < 60.0  # seconds, not the 180 s take-off timeout
+    line = err.strip().splitlines()[-2]
+    assert line.startswith("uavctl run: aborted: vehicle 0 (udpin:"), line
+    assert "stopped its take-off: mode HOLD (not OFFBOARD)" in line, line
+    assert " m from its goal" in line, line
     record = load_run(out)
     assert record.summary is not None and record.summary["completed"] is False
     assert "HOLD" in record.summary["reason"]
