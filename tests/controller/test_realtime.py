@@ -67,7 +67,6 @@ def test_vehicle_in_hold_is_named_within_seconds(tmp_path: Path) -> None:
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-    from uavctl.mavlink.profiles import PX4, FlightMode
     from uavctl.simlaunch import free_consecutive_udp_ports
 
     out = tmp_path / "run"
@@ -87,11 +86,11 @@ def test_vehicle_in_hold_is_named_within_seconds(tmp_path: Path) -> None:
             other_gcs = mavutil.mavlink_connection(
                 f"udpout:127.0.0.1:{bind}", source_system=200, dialect="ardupilotmega"
             )
-            hold = PX4.mode(FlightMode.HOLD)
+            px4_auto, px4_loiter = 4.0, 3.0  # PX4 HOLD = AUTO.LOITER (main, sub mode)
             for _ in range(3):  # UDP: a few times
                 other_gcs.mav.command_long_send(
                     1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0,
-                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, hold.param2, hold.param3,
+                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_auto, px4_loiter,
                     0, 0, 0, 0,
                 )  # fmt: skip
                 time.sleep(0.1)
