@@ -1,7 +1,7 @@
 """Fleet supervision for the controller: the vehicles' links, their state, and the vehicle clock.
 
-- `VehicleClock`: elapsed vehicle time (ms) from `time_boot_ms`, driven by ANY live vehicle, so a
-  vehicle that falls silent (not yet marked lost) does not stall an instant.
+- `VehicleClock`: elapsed vehicle time (ms) from `time_boot_ms`; any live vehicle takes over as
+  its reference, so a vehicle that falls silent (not yet marked lost) does not stall an instant.
 - `Fleet`: one `FleetVehicle` per UAV; marks vehicles lost / rejoining / back, reads their
   reported positions in the scenario frame, streams their setpoints, and notices a vehicle that
   left the position-following mode (HOLD, failsafe, …) or does not move towards its goal.
@@ -70,12 +70,16 @@ class VehicleStalledError(RuntimeError):
 
 
 class VehicleClock:
-    """Elapsed vehicle time (ms), monotone, driven by any live vehicle.
+    """Elapsed vehicle time (ms) from `time_boot_ms`: one reference vehicle at a time, which any
+    live vehicle takes over without a stall.
 
-    Each vehicle's `time_boot_ms` is mapped onto the elapsed time by an offset fixed when the
-    vehicle is first seen (and again after it restarted or came back from lost), so every live
-    vehicle carries the clock on: elapsed = max over live vehicles of their mapped time. A vehicle
-    that falls silent simply stops contributing; a restarted one adds no step.
+    The elapsed time adds the forward steps of the reference vehicle only (so instants are timed
+    by one clock, even when vehicles run in separate simulators that drift apart). Every other
+    live vehicle's forward steps since the reference last stepped are kept as a credit: when the
+    reference is lost, or silent for `SWITCH_AFTER_S` of wall time, the live vehicle with the
+    largest credit becomes the reference and its credit is added, so the time the old reference
+    missed is not lost (issue 14.5: losing vehicle 0 stretched that instant to the lost-timeout).
+    A restarted vehicle (clock back by more than a second) or one back from lost adds nothing.
 
     `stalled_s()` counts wall seconds since the elapsed time last advanced, from the first
     `update` after `start_stall_timer()` (the controller calls it when it starts ticking the
@@ -83,12 +87,15 @@ class VehicleClock:
     """
 
     REBOOT_BACKSTEP_MS = 1000
+    SWITCH_AFTER_S = 0.5  # wall: > a few telemetry periods at any sim speed
 
     def __init__(self) -> None:
         self.elapsed_ms = 0.0
-        self._offset_ms: dict[int, float] = {}
+        self.reference: int | None = None
         self._last_ms: dict[int, int] = {}
+        self._credit_ms: dict[int, float] = {}
         self._was_alive: dict[int, bool] = {}
+        self._reference_step_s = time.monotonic()
         self.last_advance_monotonic_s: float | None = None
 
     def start_stall_timer(self) -> None:
@@ -96,22 +103,42 @@ class VehicleClock:
 
     def update(self, boot_times_ms: list[int | None], alive: list[bool]) -> float:
         now_s = time.monotonic()
-        best = self.elapsed_ms
+        live = []
         for j, (ms, a) in enumerate(zip(boot_times_ms, alive, strict=True)):
             was_alive = self._was_alive.get(j, False)
             self._was_alive[j] = a
             if ms is None or not a:
                 continue
+            live.append(j)
             last = self._last_ms.get(j)
             restarted = last is not None and ms + self.REBOOT_BACKSTEP_MS < last
-            if j not in self._offset_ms or restarted or not was_alive:
-                self._offset_ms[j] = ms - self.elapsed_ms  # joins at the current elapsed time
-            self._last_ms[j] = ms
-            best = max(best, ms - self._offset_ms[j])
-        if best > self.elapsed_ms or self.last_advance_monotonic_s is None:
+            if last is None or restarted or not was_alive:
+                self._last_ms[j], self._credit_ms[j] = ms, 0.0  # (re)joins without a step
+            elif ms > last:
+                self._credit_ms[j] += ms - last
+                self._last_ms[j] = ms
+        before = self.elapsed_ms
+        ref = self.reference
+        if ref in live and self._credit_ms[ref] > 0:
+            self._advance(self._credit_ms[ref], now_s)
+        elif ref not in live or now_s - self._reference_step_s > self.SWITCH_AFTER_S:
+            takers = [j for j in live if j != ref and self._credit_ms[j] > 0]
+            if takers:
+                best = max(takers, key=lambda j: self._credit_ms[j])
+                self.reference = best
+                self._advance(self._credit_ms[best], now_s)
+            elif ref not in live and live:
+                self.reference = live[0]
+                self._reference_step_s = now_s
+        if self.elapsed_ms > before or self.last_advance_monotonic_s is None:
             self.last_advance_monotonic_s = now_s
-        self.elapsed_ms = best
         return self.elapsed_ms
+
+    def _advance(self, step_ms: float, now_s: float) -> None:
+        self.elapsed_ms += step_ms
+        for j in self._credit_ms:
+            self._credit_ms[j] = 0.0
+        self._reference_step_s = now_s
 
     def stalled_s(self) -> float:
         if self.last_advance_monotonic_s is None:

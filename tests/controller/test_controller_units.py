@@ -34,25 +34,34 @@ def test_vehicle_clock_survives_restart_and_reference_switch() -> None:
     clock = VehicleClock()
     assert clock.update([1000, 1000], [True, True]) == 0
     assert clock.update([1500, 1500], [True, True]) == 500
-    # vehicle 0 restarted (its clock is back near 0): no step from it, vehicle 1 carries on
-    assert clock.update([20, 1600], [True, True]) == 600
-    assert clock.update([120, 1700], [True, True]) == 700
-    # vehicle 1 lost: vehicle 0 alone drives the clock, without a jump
-    assert clock.update([220, 1900], [True, False]) == 700
-    assert clock.update([320, 1900], [True, False]) == 800
-    assert clock.update([420, 9000], [True, True]) == 900  # vehicle 1 back: re-joins, no jump
-    assert clock.update([520, 9100], [True, True]) == 1000
+    assert clock.update([20, 1600], [True, True]) == 500  # vehicle 0 restarted: no step
+    assert clock.update([120, 1700], [True, True]) == 600
+    # vehicle 0 lost: vehicle 1 takes over at once, credited with its step since the last one
+    assert clock.update([120, 1800], [False, True]) == 700
+    assert clock.update([120, 1900], [False, True]) == 800
+    assert clock.reference == 1
+    assert clock.update([220, 2000], [True, True]) == 900  # vehicle 0 back: rejoins, no jump
+    assert clock.update([5000, 2100], [True, True]) == 1000  # and does not drive the clock
 
 
-def test_vehicle_clock_goes_on_when_vehicle_0_falls_silent() -> None:
+def test_vehicle_clock_goes_on_when_vehicle_0_falls_silent(monkeypatch: pytest.MonkeyPatch) -> None:
     """Issue 14.5: vehicle 0 was the clock reference; while it was silent (not yet marked
-    lost), the instant did not advance although vehicle 1 reported fine."""
+    lost, 3 s), the instant did not advance although vehicle 1 reported fine."""
+    import uavctl.fleet as fleet
+
+    now = [100.0]
+    monkeypatch.setattr(fleet.time, "monotonic", lambda: now[0])
     clock = VehicleClock()
     assert clock.update([1000, 5000], [True, True]) == 0
+    now[0] += 0.1
     assert clock.update([1100, 5100], [True, True]) == 100
-    # vehicle 0's last report repeats (it is silent), it is still counted alive
-    assert clock.update([1100, 5200], [True, True]) == 200
-    assert clock.update([1100, 5300], [True, True]) == 300
+    now[0] += 0.1  # vehicle 0's last report repeats (it is silent), still counted alive
+    assert clock.update([1100, 5200], [True, True]) == 100  # not yet: one late report is normal
+    now[0] += 0.5  # silent for more than SWITCH_AFTER_S of wall time: vehicle 1 takes over
+    assert clock.update([1100, 5300], [True, True]) == 300  # with the time vehicle 0 missed
+    now[0] += 0.1
+    assert clock.update([1100, 5400], [True, True]) == 400
+    assert clock.reference == 1
 
 
 def test_vehicle_clock_stall_timer_starts_when_ticking_starts(
