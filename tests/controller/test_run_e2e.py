@@ -317,9 +317,14 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     first_lost = links.index("lost")
     assert "ok" in links[first_lost:], links
     assert all(r["uav1_link"] == "ok" for r in record.rows)
-    own_s = record.column("uav1_boot_end_s") - record.column("uav1_boot_start_s")
+    # Instants lie on a fixed grid of the controller's vehicle clock, so on vehicle 1's own clock
+    # the 16 instants span 16 × 5 s (an instant that overruns, e.g. during the blocking rejoin,
+    # shortens the next). Had the clock stalled while vehicle 0 was silent but not yet lost
+    # (1.5 s wall = 12 s sim at 8×), that time would be missing from the grid: span + 12 s.
     instant_s = record.run["scenario"]["instant_s"]
-    assert np.all(np.abs(own_s - instant_s) < 1.0), own_s  # no instant stretched by the loss
+    boot_start, boot_end = record.column("uav1_boot_start_s"), record.column("uav1_boot_end_s")
+    span_s = boot_end[-1] - boot_start[0]
+    assert abs(span_s - len(record.rows) * instant_s) < 3.0, (span_s, boot_end - boot_start)
     kinds = [e["event"] for e in record.events]
     assert {"lost", "returned", "rejoined"} <= set(kinds)
     # while lost, the vehicle stays in the network model at its last reported position. The
