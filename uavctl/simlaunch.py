@@ -15,6 +15,10 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
 
 # Failsafe timeouts are sim seconds: at 20× the 1 Hz wall GCS heartbeat is 20 sim s apart and the
 # 20 Hz wall setpoint stream 1 sim s apart, so both are raised well above those gaps.
@@ -50,12 +54,12 @@ def free_consecutive_udp_ports(count: int, host: str = "127.0.0.1") -> int:
     raise RuntimeError(f"no {count} consecutive free UDP ports on {host}")
 
 
-def launch_homes(scenario_path: str | Path) -> list[tuple[float, float, float]]:
+def launch_homes(scenario: str | Path | Scenario) -> list[tuple[float, float, float]]:
     """Geodetic (lat_deg, lon_deg, alt_m) of every UAV's launch point (ground, scenario z = 0)."""
     from uavctl.mavlink import ScenarioFrame
-    from uavctl.scenario import load_scenario
+    from uavctl.scenario import Scenario, load_scenario
 
-    s = load_scenario(scenario_path)
+    s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     frame = ScenarioFrame(s.origin.latitude_deg, s.origin.longitude_deg, s.origin.altitude_m)
     return [frame.xy_to_geodetic(float(x), float(y), 0.0) for x, y in s.launch_xy_m]
 
