@@ -62,6 +62,7 @@ def test_every_flavour_profile_is_complete_and_used_by_the_cli() -> None:
             assert profile.is_mode(mode, setting.custom_mode)
             assert profile.mode_name(setting.custom_mode) == setting.name
         assert profile.speed_limit.to_m_s(profile.speed_limit.to_units(7.5)) == pytest.approx(7.5)
+        assert profile.fence_alt_params[0]  # the geofence needs at least a ceiling parameter
     assert PROFILES[Flavour.ARDUPILOT].speed_limit.to_units(10.0) == pytest.approx(1000.0)  # cm/s
     with pytest.raises(ValueError, match="unknown autopilot flavour 'inav'; known: px4, ardupilot"):
         profile_for("inav")

@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from uavctl.mavlink.commands import set_parameter
 from uavctl.mavlink.connection import LinkError, VehicleLink
 from uavctl.mavlink.frames import ScenarioFrame
+from uavctl.mavlink.profiles import profile_for
 from uavctl.mavlink.safety import AreaBox
 from uavctl.mavlink.telemetry import Flavour
 
@@ -36,10 +37,6 @@ DEFAULT_RETRIES = 5
 FENCE_MARGIN_M = 25.0
 FENCE_ALT_MARGIN_M = 10.0
 # Fence altitude parameters per flavour: (maximum, minimum or None), metres above home.
-FENCE_ALT_PARAMS: dict[Flavour, tuple[str, str | None]] = {
-    Flavour.PX4: ("GF_MAX_VER_DIST", None),
-    Flavour.ARDUPILOT: ("FENCE_ALT_MAX", "FENCE_ALT_MIN"),
-}
 _DEG_E7_TOLERANCE = 1  # 1e-7 degree rounding
 
 
@@ -287,7 +284,7 @@ def install_area_fence(
         if not same:
             report.error = f"read back {len(back)} items that differ from the {len(items)} sent"
             return report
-        max_name, min_name = FENCE_ALT_PARAMS[flavour]
+        max_name, min_name = profile_for(flavour).fence_alt_params
         low_m, high_m = band_above_home_m
         wanted_max = high_m + alt_margin_m
         report.alt_max_m = set_parameter(link, max_name, wanted_max)

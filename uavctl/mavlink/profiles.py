@@ -2,9 +2,10 @@
 
 A profile holds the flavour's HEARTBEAT autopilot id, its mode table (how DO_SET_MODE asks for a
 mode and how HEARTBEAT.custom_mode reports it), its take-off sequence, its horizontal speed
-parameter and how many setpoints it wants before it accepts the position mode. Telemetry,
-connection, commands, take-off, the controller and `uavctl run` read it from here, so a new
-flavour is one more `AutopilotProfile` in `PROFILES` (and its `Flavour` member).
+parameter, its geofence altitude parameters and how many setpoints it wants before it accepts
+the position mode. Telemetry, connection, commands, take-off, the geofence (mission), the
+controller and `uavctl run` read it from here, so a new flavour is one more `AutopilotProfile`
+in `PROFILES` (and its `Flavour` member).
 
 - PX4: HEARTBEAT.custom_mode = main << 16 | sub << 24; MAV_CMD_DO_SET_MODE takes
   param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = main mode, param3 = sub mode.
@@ -78,6 +79,8 @@ class AutopilotProfile:
     modes: Mapping[FlightMode, ModeSetting]
     takeoff: TakeoffSequence
     speed_limit: SpeedParam
+    # geofence altitude parameters (max, min or None), metres above home
+    fence_alt_params: tuple[str, str | None]
     prestream_setpoints: int = 0  # sent before asking for the position mode
 
     def mode(self, mode: FlightMode) -> ModeSetting:
@@ -142,6 +145,7 @@ PX4 = AutopilotProfile(
     },
     takeoff=TakeoffSequence.PRESTREAM_THEN_POSITION_MODE,
     speed_limit=SpeedParam("MPC_XY_VEL_MAX", 1.0),
+    fence_alt_params=("GF_MAX_VER_DIST", None),
     prestream_setpoints=10,  # PX4 wants > 2 Hz before OFFBOARD: 0.5 s at 20 Hz
 )
 
@@ -157,6 +161,7 @@ ARDUPILOT = AutopilotProfile(
     },
     takeoff=TakeoffSequence.POSITION_MODE_THEN_NAV_TAKEOFF,
     speed_limit=SpeedParam("WPNAV_SPEED", 0.01),  # cm/s
+    fence_alt_params=("FENCE_ALT_MAX", "FENCE_ALT_MIN"),
 )
 
 PROFILES: dict[Flavour, AutopilotProfile] = {p.flavour: p for p in (PX4, ARDUPILOT)}
