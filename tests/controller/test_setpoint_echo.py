@@ -35,6 +35,7 @@ def test_echoed_setpoints_are_reported_beside_the_sent_rate(tmp_path: Path) -> N
                 out_dir=tmp_path / "run",
                 instants=1,
                 live=False,
+                require_fence=False,  # the fake vehicle speaks no mission (fence) protocol
             )
         )
     finally:
