@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 from uavctl.commands._common import (
-    PLANNER_HELP,
     InputError,
     add_out,
     check_output,
@@ -22,6 +21,9 @@ EXIT_INCOMPLETE = 4  # replayed what is complete, but the run was cut short (kil
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     parser.add_argument(
         "run_dir", nargs="?", type=Path, default=None, help="run directory written by `uavctl run`"
     )
@@ -31,8 +33,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         dest="planners",
         default=[],
         metavar="SPEC",
-        help=f"also run this planner offline on the same UEs and fading, repeatable: {PLANNER_HELP}"
-        " (default: none, only the re-scoring)",
+        help=f"also run this planner offline on the same UEs and fading, repeatable: "
+        f"{planner_choices()} (listed below; default: none, only the re-scoring)",
     )
     add_out(parser, "replay")
     tlog = parser.add_argument_group("replaying a .tlog alone (instead of RUN_DIR)")
