@@ -100,11 +100,12 @@ def running_flight_sim(cmd: Sequence[str], stderr_path: Path) -> Iterator[subpro
         try:
             deadline = time.monotonic() + READY_TIMEOUT_S
             line = ""
+            stdout = proc.stdout
+            assert stdout is not None  # stdout=PIPE
             while time.monotonic() < deadline and proc.poll() is None:
-                ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+                ready, _, _ = select.select([stdout], [], [], 0.5)
                 if ready:
-                    assert proc.stdout is not None
-                    line = proc.stdout.readline().strip()
+                    line = stdout.readline().strip()
                     break
             if line != "READY":
                 raise RuntimeError(
