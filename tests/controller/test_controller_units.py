@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from tests.controller.flight_helpers import E2E_SCENARIO
-from uavctl.commands.demo import launch_homes
 from uavctl.controller import VehicleClock
 from uavctl.mavlink import HomePosition, ScenarioFrame, clamp_setpoint
 from uavctl.mavlink.safety import AreaBox
 from uavctl.recording import INSTANTS_CSV, RunRecorder, csv_columns, load_run, row_dict
 from uavctl.scenario import load_scenario
+from uavctl.simlaunch import launch_homes
 
 
 def test_launch_homes_map_back_to_launch_points() -> None:
@@ -36,8 +36,54 @@ def test_vehicle_clock_survives_restart_and_reference_switch() -> None:
     assert clock.update([1500, 1500], [True, True]) == 500
     assert clock.update([20, 1600], [True, True]) == 500  # vehicle 0 restarted: no step
     assert clock.update([120, 1700], [True, True]) == 600
-    assert clock.update([120, 1800], [False, True]) == 600  # reference switches: no step
-    assert clock.update([120, 1900], [False, True]) == 700
+    # vehicle 0 lost: vehicle 1 takes over at once, credited with its step since the last one
+    assert clock.update([120, 1800], [False, True]) == 700
+    assert clock.update([120, 1900], [False, True]) == 800
+    assert clock.reference == 1
+    assert clock.update([220, 2000], [True, True]) == 900  # vehicle 0 back: rejoins, no jump
+    assert clock.update([5000, 2100], [True, True]) == 1000  # and does not drive the clock
+
+
+def test_vehicle_clock_goes_on_when_vehicle_0_falls_silent(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 14.5: vehicle 0 was the clock reference; while it was silent (not yet marked
+    lost, 3 s), the instant did not advance although vehicle 1 reported fine."""
+    import uavctl.fleet as fleet
+
+    now = [100.0]
+    monkeypatch.setattr(fleet.time, "monotonic", lambda: now[0])
+    clock = VehicleClock()
+    assert clock.update([1000, 5000], [True, True]) == 0
+    now[0] += 0.1
+    assert clock.update([1100, 5100], [True, True]) == 100
+    now[0] += 0.1  # vehicle 0's last report repeats (it is silent), still counted alive
+    assert clock.update([1100, 5200], [True, True]) == 100  # not yet: one late report is normal
+    now[0] += 0.5  # silent for more than SWITCH_AFTER_S of wall time: vehicle 1 takes over
+    assert clock.update([1100, 5300], [True, True]) == 300  # with the time vehicle 0 missed
+    now[0] += 0.1
+    assert clock.update([1100, 5400], [True, True]) == 400
+    assert clock.reference == 1
+
+
+def test_vehicle_clock_stall_timer_starts_when_ticking_starts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Issue 14.0: the stall timer ran from the clock's creation, so the first tick after a
+    climb longer than the stall timeout aborted the run."""
+    import uavctl.fleet as fleet
+
+    now = [1000.0]
+    monkeypatch.setattr(fleet.time, "monotonic", lambda: now[0])
+    clock = VehicleClock()
+    now[0] += 70.0  # a 70 s climb at real time, nobody ticking the clock
+    clock.start_stall_timer()
+    clock.update([65_000, 65_000], [True, True])
+    assert clock.stalled_s() == 0.0
+    now[0] += 0.1
+    assert clock.update([65_100, 65_100], [True, True]) == 100
+    assert clock.stalled_s() == 0.0
+    now[0] += 31.0  # now the vehicles really are silent
+    clock.update([65_100, 65_100], [True, True])
+    assert clock.stalled_s() == pytest.approx(31.0)
 
 
 def test_step_clamp_as_the_controller_uses_it() -> None:
@@ -103,3 +149,22 @@ def test_ue_positions_append_in_constant_time_and_survive_a_torn_write(tmp_path:
         fh.write(np.zeros((7, 2)).tobytes()[:40])
     assert np.array_equal(np.load(tmp_path / "ue.npy"), np.stack(rows))
     writer.close()
+
+
+def test_sigterm_inside_an_instant_write_waits_for_the_write() -> None:
+    """A SIGTERM that lands while an instant is being written stops the run after the row, its
+    UE positions and the completed count are all written (the full suite once saw 1 row with
+    instants_completed = 0)."""
+    import signal
+
+    from uavctl.controller import StopRequested, _SigtermGuard
+
+    guard = _SigtermGuard()
+    written = []
+    with pytest.raises(StopRequested), guard.atomic():
+        written.append("row")
+        guard.handler(signal.SIGTERM, None)  # arrives mid-write: held
+        written.append("count")
+    assert written == ["row", "count"]
+    with pytest.raises(StopRequested):
+        guard.handler(signal.SIGTERM, None)  # outside a write: at once

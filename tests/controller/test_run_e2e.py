@@ -6,8 +6,10 @@ modest speed factor only shortens the wall time.
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -172,6 +174,20 @@ def test_controller_killed_mid_run_leaves_a_readable_log(tmp_path: Path) -> None
     assert len(record.rows) >= 2
     check_network_model(record)
     assert len(tlog_message_types(out / TLOG)) > 3
+    # issue 14.3: replay re-scores what is complete and says the run was cut short
+    replay = subprocess.run(
+        [sys.executable, "-m", "uavctl", "replay", str(out), "--out", str(tmp_path / "replay")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert replay.returncode == 4, replay.stderr[-2000:]
+    n = len(record.rows)
+    assert f"run incomplete: {n} of 40 instants recorded" in replay.stderr
+    assert f"instants {n}–39" in replay.stderr and "summary.json" in replay.stderr
+    assert f"all {n} recorded sum rates match" in replay.stdout
+    summary = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    assert summary["replay"]["incomplete"]["instants_done"] == n
 
 
 def test_sigterm_holds_and_closes_the_log(tmp_path: Path) -> None:
@@ -229,8 +245,10 @@ def test_signing_on_and_an_unsigned_controller_refused(tmp_path: Path) -> None:
 
 
 def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
-    """Two simulators (one vehicle each): the second is killed, marked lost, restarted, rejoins."""
-    from uavctl.commands.demo import (
+    """Two simulators (one vehicle each): vehicle 0 (the first in the clock) is killed, marked
+    lost, restarted, rejoins. Issue 14.5: its loss must not stall an instant — vehicle 1's own
+    clock advances by one instant per instant throughout."""
+    from uavctl.simlaunch import (
         flight_sim_command,
         free_consecutive_udp_ports,
         launch_homes,
@@ -255,9 +273,9 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
             time.sleep(0.1)
         raise AssertionError(f"no {kind!r} event within {timeout_s} s")
 
-    with running_flight_sim(cmds[0], tmp_path / "sim0.err"):
-        second = running_flight_sim(cmds[1], tmp_path / "sim1.err")
-        sim1 = second.__enter__()
+    with running_flight_sim(cmds[1], tmp_path / "sim1.err"):
+        first = running_flight_sim(cmds[0], tmp_path / "sim0.err")
+        sim0 = first.__enter__()
         proc = subprocess.Popen(
             run_args(urls, out, "--lost-timeout-s", "1.5", instants=16),
             stdout=subprocess.DEVNULL,
@@ -272,9 +290,9 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
                 ) >= 3:
                     break
                 time.sleep(0.1)
-            sim1.kill()  # the vehicle dies without a word
-            sim1.wait(timeout=10)
-            second.__exit__(None, None, None)
+            sim0.kill()  # the vehicle dies without a word
+            sim0.wait(timeout=10)
+            first.__exit__(None, None, None)
             wait_for_event("lost", 30)
             # stay dead for two more instants, so that rows record the lost state however
             # loaded the machine is (an instant here is well under a second of wall time)
@@ -286,7 +304,7 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
                 and len((out / INSTANTS_CSV).read_text().splitlines()) < rows_at_loss + 2
             ):
                 time.sleep(0.1)
-            with running_flight_sim(cmds[1], tmp_path / "sim1b.err"):
+            with running_flight_sim(cmds[0], tmp_path / "sim0b.err"):
                 wait_for_event("rejoined", 60)
                 _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
         finally:
@@ -294,11 +312,19 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     assert proc.returncode == 0, err[-3000:]
     record = check_complete(out, 16)
     check_network_model(record)
-    links = [r["uav1_link"] for r in record.rows]
+    links = [r["uav0_link"] for r in record.rows]
     assert "lost" in links
     first_lost = links.index("lost")
     assert "ok" in links[first_lost:], links
-    assert all(r["uav0_link"] == "ok" for r in record.rows)
+    assert all(r["uav1_link"] == "ok" for r in record.rows)
+    # Instants lie on a fixed grid of the controller's vehicle clock, so on vehicle 1's own clock
+    # the 16 instants span 16 × 5 s (an instant that overruns, e.g. during the blocking rejoin,
+    # shortens the next). Had the clock stalled while vehicle 0 was silent but not yet lost
+    # (1.5 s wall = 12 s sim at 8×), that time would be missing from the grid: span + 12 s.
+    instant_s = record.run["scenario"]["instant_s"]
+    boot_start, boot_end = record.column("uav1_boot_start_s"), record.column("uav1_boot_end_s")
+    span_s = boot_end[-1] - boot_start[0]
+    assert abs(span_s - len(record.rows) * instant_s) < 3.0, (span_s, boot_end - boot_start)
     kinds = [e["event"] for e in record.events]
     assert {"lost", "returned", "rejoined"} <= set(kinds)
     # while lost, the vehicle stays in the network model at its last reported position. The
@@ -309,12 +335,10 @@ def test_vehicle_killed_and_restarted(tmp_path: Path) -> None:
     last_known = next(e for e in record.events if e["event"] == "lost")["xyz_m"]
     reported = record.positions()
     for i in lost_throughout:
-        np.testing.assert_allclose(reported[i, 1], last_known)
+        np.testing.assert_allclose(reported[i, 0], last_known)
 
 
 def test_demo_short(tmp_path: Path) -> None:
-    import sys
-
     out = tmp_path / "demo"
     proc = subprocess.run(
         [sys.executable, "-m", "uavctl", "demo", "--instants", "3", "--out", str(out), "--no-live"],

@@ -21,11 +21,14 @@ from uavctl.commands._common import (
     make_output,
     refuse,
 )
+from uavctl.mavlink.profiles import PROFILES
 
 # defaults of uavctl.controller, repeated here so that --help needs no controller import
 SETPOINT_RATE_HZ = 20.0
 HEARTBEAT_TIMEOUT_S = 15.0
 LOST_TIMEOUT_S = 3.0
+TAKEOFF_TIMEOUT_S = 180.0
+TRANSIT_TIMEOUT_S = 300.0
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_instants(parser)
     parser.add_argument(
         "--flavour",
-        choices=["px4", "ardupilot"],
+        choices=[str(f) for f in PROFILES],
         default=None,
         help="autopilot convention (default: detected from HEARTBEAT.autopilot)",
     )
@@ -85,6 +88,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=LOST_TIMEOUT_S,
         metavar="S",
         help="a vehicle silent this long (wall-clock s) is marked lost",
+    )
+    parser.add_argument(
+        "--takeoff-timeout-s",
+        type=float,
+        default=TAKEOFF_TIMEOUT_S,
+        help="wall seconds for the climb to the working altitude (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--transit-timeout-s",
+        type=float,
+        default=TRANSIT_TIMEOUT_S,
+        help="wall seconds for the flight to the initial positions (default: %(default)s); a "
+        "vehicle out of its position mode or not moving is reported within seconds anyway",
     )
     parser.add_argument("--no-live", action="store_true", help="no live progress view")
     parser.add_argument(
@@ -126,8 +142,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from uavctl.controller import LearnConfig, RunAbortedError, RunConfig, run_controller
-    from uavctl.mavlink import Flavour, HeartbeatTimeoutError, LinkError
+    from uavctl.controller import LearnConfig, RunConfig, run_controller
+    from uavctl.mavlink import Flavour
     from uavctl.scenario import ScenarioError
 
     try:
@@ -143,6 +159,8 @@ def main(args: argparse.Namespace) -> int:
         check_positive(args.setpoint_rate_hz, "--setpoint-rate-hz")
         check_positive(args.heartbeat_timeout_s, "--heartbeat-timeout-s")
         check_positive(args.lost_timeout_s, "--lost-timeout-s")
+        check_positive(args.takeoff_timeout_s, "--takeoff-timeout-s")
+        check_positive(args.transit_timeout_s, "--transit-timeout-s")
         if args.signing_key is not None and not args.signing_key.is_file():
             raise InputError(f"--signing-key {args.signing_key}: no such file")
         check_planners([args.planner], scenario)
@@ -190,6 +208,8 @@ def main(args: argparse.Namespace) -> int:
         setpoint_rate_hz=args.setpoint_rate_hz,
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         lost_timeout_s=args.lost_timeout_s,
+        takeoff_timeout_s=args.takeoff_timeout_s,
+        transit_timeout_s=args.transit_timeout_s,
         live=not args.no_live,
         seed=args.seed,
         learn=learn,
@@ -199,8 +219,11 @@ def main(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"uavctl run: {exc}", file=sys.stderr)
         return 2
-    except (HeartbeatTimeoutError, LinkError, RunAbortedError, TimeoutError) as exc:
-        print(f"uavctl run: {exc}\nrun directory (partial): {args.out}", file=sys.stderr)
+    except Exception as exc:  # one line, never a traceback; summary.json says it is incomplete
+        print(
+            f"uavctl run: {abort_line(exc)}\nrun directory (incomplete): {args.out}",
+            file=sys.stderr,
+        )
         return 1
     s = result.summary
     mean = s["mean_sum_rate_bps"]
@@ -211,3 +234,14 @@ def main(args: argparse.Namespace) -> int:
         f"mean sum rate {mean_text}\nrun directory: {result.out_dir}"
     )
     return 0 if s["completed"] else 130
+
+
+def abort_line(exc: BaseException) -> str:
+    """One line for an aborted run: known failures by their message, others with their type."""
+    from uavctl.controller import RunAbortedError, VehicleStalledError
+    from uavctl.mavlink import LinkError
+
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, RunAbortedError | VehicleStalledError | LinkError | TimeoutError):
+        return f"aborted: {text}"
+    return f"aborted: {type(exc).__name__}: {text}"
