@@ -27,6 +27,7 @@ from uavctl.planners import (
     planning_context,
 )
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.hindsight import give_future_walk, planner_extras
 from uavctl.scenario import Scenario
 
 
@@ -110,6 +111,7 @@ def run_planner(
     # `planner`: a ready one (uavctl.distributed replays precomputed decisions through it)
     planner = planner if planner is not None else make_eval_planner(spec, context, scenario)
     planner.reset(initial_xy_m)
+    give_future_walk(planner, trajectory)  # only hindsight references (route-oracle) take it
     transmits = bool(getattr(planner, "transmits", True))
     n_t = len(trajectory)
     rates = np.empty(n_t)
@@ -128,7 +130,9 @@ def run_planner(
         )
         if on_instant is not None:
             on_instant()
-    return PlannerTrace(planner_label(spec), rates, decision_s, tracks, serving, transmits)
+    trace = PlannerTrace(planner_label(spec), rates, decision_s, tracks, serving, transmits)
+    trace.extra.update(planner_extras(planner))
+    return trace
 
 
 @dataclass

@@ -13,7 +13,10 @@ from uavctl.planners.simple import FixedPlanner, KMeansPlanner, OffPlanner
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-PLANNER_NAMES = ("fixed", "kmeans", "exhaustive", "off", "dqn:PATH")
+PLANNER_NAMES = (
+    "fixed", "kmeans", "exhaustive", "off", "dqn:PATH",
+    "route-oracle", "exhaustive-lattice", "planned-route:WALKS",
+)  # fmt: skip
 
 
 def planning_context(scenario: Scenario) -> PlanningContext:
@@ -60,6 +63,11 @@ def make_planner(spec: str, context: PlanningContext, scenario: Scenario | None 
         from uavctl.planners.dqn import DQNPlanner
 
         return DQNPlanner.from_bundle(spec[4:], context, scenario)
+    from uavctl.planners.references import make_reference_planner
+
+    reference = make_reference_planner(spec, context, scenario)
+    if reference is not None:
+        return reference
     raise ValueError(f"unknown planner {spec!r}; known: {', '.join(PLANNER_NAMES)}")
 
 

@@ -24,6 +24,9 @@ import numpy as np
 
 from uavctl.evaluation import score_positions
 from uavctl.planners import make_planner, planner_label, planning_context
+from uavctl.planners.hindsight import give_future_walk, planner_extras
+from uavctl.planners.reference_trace import exhaustive_trace
+from uavctl.ratios import DEFAULT_WINDOW, mean_window_ratios, window_ratios
 from uavctl.scenario import Scenario, load_scenario
 from uavctl.train.reference import (
     CACHE_DIR,
@@ -45,18 +48,30 @@ def build_planner(spec: str, context: Any, scenario: Scenario) -> Any:
 def run_trace(
     planner: Any, scenario: Scenario, trajectory: np.ndarray, initial: np.ndarray, fading_seed: int
 ) -> dict[str, Any]:
-    """Sum rate per instant (with fading) and decision times of one planner."""
+    """Sum rate per instant (with fading), decision times and UAV positions of one planner.
+
+    A hindsight reference (`route-oracle`) is handed the whole walk first (its solve time is
+    then outside the per-instant decision times, in `extra`).
+    """
     network = scenario.network()
     planner.reset(initial)
+    give_future_walk(planner, trajectory)
     uav = np.array(initial, dtype=np.float64)
     rates = np.empty(len(trajectory))
     decision_s = np.empty(len(trajectory))
+    tracks = np.empty((len(trajectory), *uav.shape))
     for t in range(len(trajectory)):
         start = time.perf_counter()
         uav = np.asarray(planner.plan(trajectory[t], uav, t), dtype=np.float64)
         decision_s[t] = time.perf_counter() - start
+        tracks[t] = uav
         rates[t], _ = score_positions(network, trajectory[t], uav, t, fading_seed, scenario.fading)
-    return {"sum_rate_bps": rates, "decision_s": decision_s}
+    return {
+        "sum_rate_bps": rates,
+        "decision_s": decision_s,
+        "uav_xy_m": tracks,
+        "extra": planner_extras(planner),
+    }
 
 
 def exhaustive_subsample(scenario: Scenario, seed: int, instants: int, stride: int) -> np.ndarray:
@@ -82,25 +97,57 @@ def exhaustive_subsample(scenario: Scenario, seed: int, instants: int, stride: i
 
 
 def reference_trace(
-    scenario: Scenario, seed: int, instants: int, use_exhaustive: bool = False
+    scenario: Scenario,
+    seed: int,
+    instants: int,
+    use_exhaustive: bool = False,
+    cache_dir: str | Path | None = None,
 ) -> tuple[str, np.ndarray]:
-    """(label, sum rate per instant) of the reference planner, cached on disk."""
-    label = "exhaustive" if use_exhaustive else "gridsearch"
-    cache = CACHE_DIR / f"ref_{label}_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
-    if cache.is_file():
-        return label, np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
+    """(label, sum rate per instant) of the reference planner, cached on disk.
+
+    `use_exhaustive`: the grid exhaustive at every instant (`exhaustive_trace`: stored traces in
+    scenarios/references/ first, then `cache_dir`); else `GridSearchReference`.
+    """
+    if use_exhaustive:
+        ref = exhaustive_trace(scenario, seed, seed, instants, cache_dir or CACHE_DIR)
+        return "exhaustive", ref.sum_rate_bps
+    return "gridsearch", gridsearch_trace(scenario, seed, instants, cache_dir)
+
+
+def gridsearch_trace(
+    scenario: Scenario, seed: int, instants: int, cache_dir: str | Path | None = None
+) -> np.ndarray:
+    """`GridSearchReference`'s sum rate per instant (stored / cached like the exhaustive's)."""
+    from uavctl.planners.reference_trace import STORED_DIR
+
+    name = f"ref_gridsearch_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
+    for folder in (STORED_DIR, Path(cache_dir or CACHE_DIR)):
+        if (folder / name).is_file():
+            return np.asarray(json.loads((folder / name).read_text())["sum_rate_bps"])
     context = planning_context(scenario)
     trajectory = scenario.ue_trajectory(instants, seed)
     initial = initial_positions(scenario)
-    planner = (
-        make_planner("exhaustive", context, scenario)
-        if use_exhaustive
-        else (GridSearchReference(context, seed))
-    )
-    trace = run_trace(planner, scenario, trajectory, initial, seed)
+    trace = run_trace(GridSearchReference(context, seed), scenario, trajectory, initial, seed)
+    cache = Path(cache_dir or CACHE_DIR) / name
     cache.parent.mkdir(parents=True, exist_ok=True)
     cache.write_text(json.dumps({"sum_rate_bps": trace["sum_rate_bps"].tolist()}))
-    return label, trace["sum_rate_bps"]
+    return trace["sum_rate_bps"]
+
+
+def _check_causal(specs: list[str], seeds: list[int]) -> None:
+    """A planned route must not be planned on a walk it is evaluated on."""
+    from uavctl.planners.planned_route import DEFAULT_TRAINING_WALKS, parse_walks
+
+    for spec in specs:
+        name, _, arg = spec.partition(":")
+        if name != "planned-route":
+            continue
+        overlap = sorted(set(parse_walks(arg) if arg else DEFAULT_TRAINING_WALKS) & set(seeds))
+        if overlap:
+            raise ValueError(
+                f"{spec}: planned on walk(s) {overlap}, which are also evaluated (--seeds); "
+                "a causal baseline must be planned on other walks"
+            )
 
 
 def compare(
@@ -111,34 +158,69 @@ def compare(
     reference: bool = True,
     use_exhaustive: bool = False,
     exhaustive_stride: int = 0,
+    window: int = DEFAULT_WINDOW,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means."""
+    """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means.
+
+    With the exhaustive reference every planner also gets its per-window ratios
+    (`window_ratios_to_exhaustive`, windows of `window` instants, mean over seeds, and per
+    seed) and the worst window (`min_window_ratio_to_exhaustive`).
+    """
     n_t = instants or scenario.instants
+    _check_causal(specs, seeds)
     context = planning_context(scenario)
     initial = initial_positions(scenario)
     out: dict[str, Any] = {
         "scenario": scenario.name,
+        "scenario_hash": scenario.content_hash,
         "instants": n_t,
         "seeds": seeds,
+        "window": window,
         "planners": {},
     }
     per: dict[str, list[float]] = {}
+    rates_per: dict[str, list[np.ndarray]] = {}
+    extras: dict[str, list[dict[str, float]]] = {}
+    ref_rates: list[np.ndarray] = []
     for seed in seeds:
         trajectory = scenario.ue_trajectory(n_t, seed)
-        for spec in specs:
-            planner = build_planner(spec, context, scenario)
-            trace = run_trace(planner, scenario, trajectory, initial, seed)
-            per.setdefault(planner_label(spec), []).append(float(trace["sum_rate_bps"].mean()))
-            if exhaustive_stride:
-                sub = float(trace["sum_rate_bps"][::exhaustive_stride].mean())
-                per.setdefault(planner_label(spec) + "/sub", []).append(sub)
-            key = planner_label(spec) + "/decision_ms_median"
-            per.setdefault(key, []).append(float(np.median(trace["decision_s"]) * 1e3))
+        grid_positions = None
         if reference:
-            label, ref = reference_trace(scenario, seed, n_t, use_exhaustive)
+            label, ref = reference_trace(scenario, seed, n_t, use_exhaustive, cache_dir)
             per.setdefault(label, []).append(float(ref.mean()))
+            rates_per.setdefault(label, []).append(ref)
+            ref_rates.append(ref)
             if exhaustive_stride:
                 per.setdefault(label + "/sub", []).append(float(ref[::exhaustive_stride].mean()))
+            if use_exhaustive:
+                grid_positions = exhaustive_trace(
+                    scenario, seed, seed, n_t, cache_dir or CACHE_DIR
+                ).uav_xy_m
+        for spec in specs:
+            started = time.perf_counter()
+            planner = build_planner(spec, context, scenario)
+            if grid_positions is not None and hasattr(planner, "grid_starts"):
+                # exhaustive-lattice starts from the grid optimum it would compute anyway
+                planner.grid_starts = dict(enumerate(grid_positions))
+            trace = run_trace(planner, scenario, trajectory, initial, seed)
+            name = planner_label(spec)
+            per.setdefault(name, []).append(float(trace["sum_rate_bps"].mean()))
+            rates_per.setdefault(name, []).append(trace["sum_rate_bps"])
+            extras.setdefault(name, []).append(trace["extra"])
+            if exhaustive_stride:
+                sub = float(trace["sum_rate_bps"][::exhaustive_stride].mean())
+                per.setdefault(name + "/sub", []).append(sub)
+            key = name + "/decision_ms_median"
+            per.setdefault(key, []).append(float(np.median(trace["decision_s"]) * 1e3))
+            if progress:
+                print(
+                    f"  {name} walk {seed}: {per[name][-1] / 1e6:.2f} Mbit/s "
+                    f"({time.perf_counter() - started:.0f} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
         if exhaustive_stride:
             exh = exhaustive_subsample(scenario, seed, n_t, exhaustive_stride)
             per.setdefault("exhaustive_sub", []).append(float(exh.mean()))
@@ -158,15 +240,89 @@ def compare(
                 ratios = [a / b for a, b in zip(values, per[base], strict=True)]
                 entry[f"ratio_to_{base}_per_seed"] = ratios
                 entry[f"ratio_to_{base}"] = float(np.mean(ratios))
+        if ref_label == "exhaustive" and name != "exhaustive":
+            per_seed = [
+                window_ratios(r, ref, window)
+                for r, ref in zip(rates_per[name], ref_rates, strict=True)
+            ]
+            windows = mean_window_ratios(per_seed)
+            entry["window_ratios_to_exhaustive"] = windows
+            entry["window_ratios_to_exhaustive_per_seed"] = per_seed
+            entry["min_window_ratio_to_exhaustive"] = min(w["ratio"] for w in windows)
         if exhaustive_stride and name + "/sub" in per:
             ratios = [a / b for a, b in zip(per[name + "/sub"], per["exhaustive_sub"], strict=True)]
             entry["ratio_to_exhaustive_subsample_per_seed"] = ratios
             entry["ratio_to_exhaustive_subsample"] = float(np.mean(ratios))
+        if extras.get(name) and any(extras[name]):
+            entry["extra_per_seed"] = extras[name]
         out["planners"][name] = entry
     out["reference"] = ref_label
     if exhaustive_stride:
         out["exhaustive_subsample"] = f"instants 0, {exhaustive_stride}, 2·{exhaustive_stride}, …"
     return out
+
+
+def table_markdown(result: dict[str, Any]) -> str:
+    """The full-horizon and worst-window ratios of every planner, one row each (Markdown)."""
+    ref = result["reference"]
+    seeds = result["seeds"]
+    head = (
+        f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean / {ref} "
+        f"| worst {result['window']}-instant window | mean sum rate (Mbit/s) |"
+    )
+    lines = [
+        f"# `{result['scenario']}`, T = {result['instants']}, walks {seeds} "
+        f"(ratios to the {ref} reference, faded rates)",
+        "",
+        head,
+        "|---|" + "---:|" * (len(seeds) + 3),
+    ]
+    for name, e in result["planners"].items():
+        per_seed = e.get(f"ratio_to_{ref}_per_seed") or [1.0] * len(seeds)
+        ratio = e.get(f"ratio_to_{ref}", 1.0)
+        worst = e.get("min_window_ratio_to_exhaustive")
+        lines.append(
+            f"| {name} | {' | '.join(f'{r:.3f}' for r in per_seed)} | {ratio:.3f} | "
+            f"{'' if worst is None else f'{worst:.3f}'} | {e['mean_sum_rate_bps'] / 1e6:.1f} |"
+        )
+    windows = {n: e["window_ratios_to_exhaustive"] for n, e in result["planners"].items()
+               if "window_ratios_to_exhaustive" in e}  # fmt: skip
+    if windows:
+        first = next(iter(windows.values()))
+        lines += [
+            "",
+            f"Per-window ratio to the exhaustive (mean of walks), windows of {result['window']}:",
+            "",
+            "| planner | " + " | ".join(f"{w['start']}–{w['end']}" for w in first) + " |",
+            "|---|" + "---:|" * len(first),
+        ]
+        for name, ws in windows.items():
+            lines.append(f"| {name} | " + " | ".join(f"{w['ratio']:.3f}" for w in ws) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(result: dict[str, Any], out_dir: str | Path) -> dict[str, Path]:
+    """compare.json, table.md and (with the exhaustive reference) window_ratio.png."""
+    from uavctl.io import atomic_write_json, atomic_write_text
+    from uavctl.ratios import plot_window_ratios
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"json": out / "compare.json", "table": out / "table.md"}
+    atomic_write_json(paths["json"], result)
+    atomic_write_text(paths["table"], table_markdown(result))
+    windows = {n: e["window_ratios_to_exhaustive"] for n, e in result["planners"].items()
+               if "window_ratios_to_exhaustive" in e}  # fmt: skip
+    if windows:
+        paths["png"] = out / "window_ratio.png"
+        plot_window_ratios(
+            windows,
+            paths["png"],
+            f"{result['scenario']}: per-{result['window']}-instant ratio to the exhaustive "
+            f"(mean of walks {result['seeds']})",
+            "exhaustive",
+        )
+    return paths
 
 
 def record_results(bundle_dir: str | Path, seeds: list[int] | None, instants: int | None) -> None:
@@ -195,8 +351,12 @@ def record_results(bundle_dir: str | Path, seeds: list[int] | None, instants: in
 
 
 def main(argv: list[str] | None = None) -> int:
+    from uavctl.variants import load_variant
+
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--scenario", default="scenarios/paper.toml")
+    parser.add_argument(
+        "--scenario", default="scenarios/paper.toml", help="a scenario file or variant:INDEX"
+    )
     parser.add_argument("--planner", action="append", dest="planners", default=[])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--instants", type=int, default=None)
@@ -207,23 +367,40 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="also ratio to exhaustive every k-th instant",
     )
-    parser.add_argument("--out", default=None, help="write the JSON result here")
-    ns = parser.parse_args(argv)
-    scenario = load_scenario(ns.scenario)
-    specs = [*ns.planners, "fixed", "kmeans"]
-    result = compare(
-        scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive, ns.exhaustive_stride
+    parser.add_argument(
+        "--window", type=int, default=DEFAULT_WINDOW, help="instants per window (ratios)"
     )
+    parser.add_argument(
+        "--cache-dir", default=str(CACHE_DIR), help="reference traces (default: %(default)s)"
+    )
+    parser.add_argument("--out", default=None, help="write the JSON result here")
+    parser.add_argument(
+        "--report", default=None, metavar="DIR", help="write compare.json, table.md, PNG here"
+    )
+    parser.add_argument("--progress", action="store_true", help="one line per planner and walk")
+    ns = parser.parse_args(argv)
+    scenario = load_variant(ns.scenario)
+    specs = [*ns.planners, "fixed", "kmeans"]
+    specs = list(dict.fromkeys(specs))
+    result = compare(
+        scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive, ns.exhaustive_stride,
+        ns.window, ns.cache_dir, ns.progress,
+    )  # fmt: skip
     text = json.dumps(result, indent=2)
     if ns.out:
         Path(ns.out).write_text(text + "\n")
+    if ns.report:
+        write_report(result, ns.report)
     for name, e in result["planners"].items():
         ratio = e.get(f"ratio_to_{result['reference']}", 1.0)
         sub = e.get("ratio_to_exhaustive_subsample", float("nan"))
+        worst = e.get("min_window_ratio_to_exhaustive", float("nan"))
         print(
             f"{name:>24}: {e['mean_sum_rate_bps'] / 1e6:9.2f} Mbit/s  ratio to ref {ratio:.4f}"
-            f"  to exhaustive (subsample) {sub:.4f}"
+            f"  worst window {worst:.4f}  to exhaustive (subsample) {sub:.4f}"
         )
+    if ns.report:
+        print(table_markdown(result))
     return 0
 
 

@@ -1,0 +1,230 @@
+"""The reference planners: route oracle, lattice-refined exhaustive, planned-route baseline."""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavctl.evaluation import run_planner
+from uavctl.netmodel.network import sum_rate, sum_rate_batch
+from uavctl.planners import lattice as lattice_mod
+from uavctl.planners import make_planner, planning_context
+from uavctl.planners.exhaustive import ExhaustivePlanner
+from uavctl.planners.hindsight import NoFutureWalkError
+from uavctl.planners.lattice import (
+    LATTICE_MOVES,
+    LatticeRefinedPlanner,
+    OneUAVScorer,
+    StepLattice,
+    lattice_for,
+    refine_on_lattice,
+)
+from uavctl.planners.planned_route import PlannedRoutePlanner, parse_walks
+from uavctl.planners.route_oracle import (
+    RouteOracle,
+    RouteOraclePlanner,
+    max_step_m,
+    route_objective,
+)
+from uavctl.ratios import window_bounds, window_ratios
+from uavctl.scenario import parse_scenario
+from uavctl.train.evaluate import compare, run_trace
+from uavctl.train.reference import initial_positions
+
+SMALL = Path(__file__).resolve().parent.parent / "scenarios" / "small.toml"
+
+
+def small_scenario(**changes):
+    tree = tomllib.loads(SMALL.read_text())
+    for dotted, value in changes.items():
+        *parents, key = dotted.split("__")
+        node = tree
+        for p in parents:
+            node = node[p]
+        node[key] = value
+    return parse_scenario(tree, source="small-test")
+
+
+@pytest.fixture(scope="module")
+def small():
+    return small_scenario(time__instants=40)
+
+
+def test_one_uav_scorer_matches_the_exact_sum_rate(small, monkeypatch):
+    ctx = planning_context(small)
+    lat = lattice_for(ctx)
+    scorer = OneUAVScorer(ctx.network, lat, small.width_m, small.height_m)
+    ue = small.ue_trajectory(3, 5)[2]
+    others = np.array([[300.0, 900.0]])
+    cells = np.random.default_rng(0).choice(lat.n_cells, 60, replace=False)
+    configs = np.concatenate(
+        [np.repeat(others[None], len(cells), 0), lat.xy_of(cells)[:, None, :]], axis=1
+    )
+    exact = sum_rate_batch(ctx.network, ue, configs)
+    fast = scorer.score_cells(ue, others)[cells]
+    np.testing.assert_allclose(fast, exact, rtol=1e-6)
+    monkeypatch.setattr(lattice_mod._kernels, "HAVE_NUMBA", False)
+    np.testing.assert_allclose(scorer.score_cells(ue, others)[cells], exact, rtol=1e-6)
+
+
+def test_lattice_through_a_point_and_off_lattice_points():
+    lat = StepLattice.through(np.array([125.0, 375.0]), 50.0, 1500.0, 1500.0)
+    assert (lat.x0_m, lat.y0_m, lat.nx, lat.ny) == (25.0, 25.0, 30, 30)
+    assert np.allclose(lat.xy_of(lat.index_of(np.array([125.0, 375.0]))), [125.0, 375.0])
+    with pytest.raises(ValueError, match="not on the lattice"):
+        lat.index_of(np.array([130.0, 375.0]))
+
+
+def test_route_dp_is_the_exact_optimum_for_one_uav():
+    """With one UAV the coordinate DP is the global optimum: brute force over all 5^T routes."""
+    sc = small_scenario(uavs__count=1, uavs__launch_xy_m=[[700.0, 700.0]], time__instants=4)
+    ctx = planning_context(sc)
+    walk = sc.ue_trajectory(4, 3)
+    start = np.array([[375.0, 375.0]])
+    oracle = RouteOracle(ctx.network, sc.width_m, sc.height_m, sc.uav_step_m, max_passes=1)
+    solution = oracle.solve([walk], start)
+    best = -np.inf
+    step = LATTICE_MOVES * sc.uav_step_m
+    for moves in itertools.product(range(5), repeat=4):
+        route = start[0] + np.cumsum(step[list(moves)], axis=0)
+        best = max(best, route_objective(ctx.network, [walk], route[:, None, :]))
+    assert solution.objective_bps == pytest.approx(best, rel=1e-9)
+
+
+def _check_route(route, initial, step_m):
+    path = np.concatenate([initial[None], route], axis=0)
+    d = np.abs(np.diff(path, axis=0))  # (T, M, 2)
+    moved = d.sum(axis=-1)
+    # every move is a stay or exactly one step along one axis
+    assert np.all(np.isclose(moved, 0.0) | np.isclose(moved, step_m))
+    assert np.all(np.isclose(d.min(axis=-1), 0.0))
+    assert max_step_m(initial, route) <= step_m + 1e-9
+
+
+def test_route_oracle_moves_one_step_at_most_and_never_scores_below_its_start(small):
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(None, 7)
+    oracle = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m)
+    # a deliberately good start: the route the oracle itself found with one pass; and a bad one
+    rng = np.random.default_rng(1)
+    wander = [init]
+    for _ in range(len(walk) - 1):
+        nxt = wander[-1] + LATTICE_MOVES[rng.integers(0, 5, len(init))] * small.uav_step_m
+        wander.append(np.clip(nxt, 25.0, 1475.0))
+    random_start = np.array(wander)
+    one_pass = RouteOracle(
+        ctx.network, small.width_m, small.height_m, small.uav_step_m, max_passes=1
+    ).solve([walk], init)
+    for starts in ({"random": random_start}, {"one-pass": one_pass.route_xy_m}):
+        sol = oracle.solve([walk], init, starts=starts)
+        _check_route(sol.route_xy_m, init, small.uav_step_m)
+        for _name, route in starts.items():
+            assert sol.objective_bps >= route_objective(ctx.network, [walk], route) * (1 - 1e-12)
+        assert sol.objective_bps >= sol.start_objective_bps
+        assert np.all(np.diff(sol.history_bps) >= 0.0)  # monotone, UAV update by UAV update
+        assert sol.objective_bps == pytest.approx(
+            route_objective(ctx.network, [walk], sol.route_xy_m), rel=1e-12
+        )
+    # the oracle beats the planners that only see the present
+    greedy = route_objective(ctx.network, [walk], oracle.greedy_route(walk, init))
+    assert sol.objective_bps > greedy
+
+
+def test_route_oracle_gets_the_walk_from_the_evaluation_and_refuses_without(small, tmp_path):
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(None, 4)
+    planner = RouteOraclePlanner(ctx, cache_dir=tmp_path)
+    planner.reset(init)
+    with pytest.raises(NoFutureWalkError):
+        planner.plan(walk[0], init, 0)
+    trace = run_trace(planner, small, walk, init, 4)
+    _check_route(trace["uav_xy_m"], init, small.uav_step_m)
+    mean_channel = np.mean(
+        [sum_rate(ctx.network, walk[t], trace["uav_xy_m"][t]) for t in range(40)]
+    )
+    assert mean_channel == pytest.approx(planner.solution.objective_bps, rel=1e-12)
+    assert trace["extra"]["oracle_solve_s"] > 0
+    assert list(tmp_path.glob("route_oracle_*.json"))  # cached by content
+    # the uavctl eval path (run_planner) hands it the walk too, through the registry
+    again = run_planner("route-oracle", small, ctx, walk, init, 4)
+    assert again.label == "route-oracle"
+    assert "oracle_objective_mean_channel_bps" in again.extra
+
+
+def test_planned_route_is_causal(small, tmp_path):
+    """It plans only on its training walks and flies the same route whatever walk it is on."""
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    evaluated = {7, 8}
+    requested: list[int] = []
+
+    def walk_source(instants, seed):
+        if seed in evaluated:
+            raise AssertionError(f"the planned route read the evaluated walk {seed}")
+        requested.append(seed)
+        return small.ue_trajectory(instants, seed)
+
+    planner = PlannedRoutePlanner(ctx, small, (101, 102), walk_source, cache_dir=None)
+    tracks = []
+    for seed in sorted(evaluated):
+        walk = small.ue_trajectory(None, seed)
+        tracks.append(run_trace(planner, small, walk, init, seed)["uav_xy_m"])
+    assert requested == [101, 102]  # planned once, on the training walks only
+    np.testing.assert_array_equal(tracks[0], tracks[1])
+    _check_route(tracks[0], init, small.uav_step_m)
+    # it is the oracle's route for the training walks, not for the evaluated one
+    oracle = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m)
+    train = oracle.solve([small.ue_trajectory(None, 101), small.ue_trajectory(None, 102)], init)
+    np.testing.assert_allclose(tracks[0], train.route_xy_m)
+    # a fresh planner given a different evaluated walk plans the very same route
+    other = PlannedRoutePlanner(ctx, small, (101, 102), walk_source, cache_dir=None)
+    walk9 = small.ue_trajectory(None, 9)
+    np.testing.assert_array_equal(run_trace(other, small, walk9, init, 9)["uav_xy_m"], tracks[0])
+
+
+def test_planned_route_specs_and_overlap_refused(small):
+    assert parse_walks("101") == (101,)
+    assert parse_walks("101-103,110") == (101, 102, 103, 110)
+    with pytest.raises(ValueError, match="planned-route:abc"):
+        parse_walks("abc")
+    planner = make_planner("planned-route:101,102", planning_context(small), small)
+    assert planner.training_walks == (101, 102)
+    with pytest.raises(ValueError, match="also evaluated"):
+        compare(small, ["planned-route:3"], [3], reference=False)
+
+
+def test_lattice_refined_exhaustive_is_at_least_the_grid_optimum(small):
+    ctx = planning_context(small)
+    walk = small.ue_trajectory(None, 2)
+    grid = ExhaustivePlanner(ctx)
+    refined = LatticeRefinedPlanner(ctx)
+    gains = []
+    for t in (0, 20, 39):
+        g = grid.plan(walk[t], np.zeros((2, 2)), t)
+        r = refined.plan(walk[t], g, t)
+        lat = refined.lattice
+        for p in r:  # on the lattice
+            lat.index_of(p)
+        gains.append(sum_rate(ctx.network, walk[t], r) / sum_rate(ctx.network, walk[t], g))
+    assert min(gains) >= 1.0
+    assert max(gains) > 1.0  # off the grid there is something to gain
+    # and the coordinate descent never scores below its start, from any start
+    start = np.array([[25.0, 25.0], [1475.0, 1475.0]])
+    _pos, value = refine_on_lattice(ctx.network, refined.scorer, walk[5], start)
+    assert value >= sum_rate(ctx.network, walk[5], start)
+
+
+def test_window_ratios():
+    assert window_bounds(120, 50) == [(0, 50), (50, 100), (100, 120)]
+    ref = np.ones(120)
+    rates = np.concatenate([np.full(50, 0.5), np.ones(70)])
+    w = window_ratios(rates, ref, 50)
+    assert [x["ratio"] for x in w] == [0.5, 1.0, 1.0]
+    with pytest.raises(ValueError):
+        window_ratios(rates, ref[:10], 50)

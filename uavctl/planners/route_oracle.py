@@ -1,0 +1,314 @@
+"""`route-oracle`: the hindsight route optimiser, a reference that knows the whole future walk.
+
+Every UAV's whole route (one position per instant) is solved exactly by dynamic programming over
+its step lattice (`uavctl.planners.lattice.StepLattice`: per instant one step of `step_m` in ±x
+or ±y, or stay; never more), with the other UAVs' routes held fixed; passes over the UAVs repeat
+until a pass gains less than `rel_tol`. The objective is what planners decide on: the sum over
+instants of the mean-channel sum rate (reported numbers re-score the route with the scenario's
+fading, like every other planner's).
+
+Per UAV and pass, the DP needs the sum rate of that UAV at every lattice cell it can reach at
+every instant, the others in place (`OneUAVScorer`: ~10⁴ cells × 500 UEs per instant, compiled);
+the backward recursion V_t(c) = r_t(c) + max over the 5 moves of V_{t+1} is then cheap. A move is
+taken only if the exactly re-scored route is better (`sum_rate`), so the result never scores
+below its start. The start is the better of staying put and a greedy one-step route (each UAV
+in turn takes its best of the five moves at each instant), or routes the caller gives.
+
+It is an oracle: it reads the future, so it is a ceiling for movers, not a flyable planner. The
+evaluation harnesses hand it the walk (`uavctl.planners.hindsight`); a flight controller cannot.
+Solutions are cached by content (walk, start, network, lattice, settings) in `cache_dir`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from uavctl.io import atomic_write_json
+from uavctl.netmodel.network import Network, sum_rate, sum_rate_batch
+from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
+from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
+
+DEFAULT_CACHE_DIR = Path("runs/cache")
+SOLVER_VERSION = 1
+
+
+@dataclass
+class RouteSolution:
+    """A solved route and how it got there."""
+
+    route_xy_m: FloatArray  # (T, M, 2): position of every UAV at every instant
+    objective_bps: float  # mean over instants (and walks) of the mean-channel sum rate
+    start_objective_bps: float
+    start_name: str
+    passes: int
+    solve_s: float
+    history_bps: list[float] = field(default_factory=list)  # objective after each UAV update
+
+
+def route_objective(network: Network, walks: Sequence[FloatArray], route_xy_m: FloatArray) -> float:
+    """Mean over walks and instants of the exact mean-channel sum rate of a route."""
+    total = 0.0
+    for walk in walks:
+        for t in range(len(route_xy_m)):
+            total += sum_rate(network, walk[t], route_xy_m[t])
+    return total / (len(walks) * len(route_xy_m))
+
+
+def max_step_m(initial_xy_m: FloatArray, route_xy_m: FloatArray) -> float:
+    """Largest per-instant move of any UAV along a route, metres (Euclidean)."""
+    path = np.concatenate([np.asarray(initial_xy_m)[None], np.asarray(route_xy_m)], axis=0)
+    return float(np.max(np.linalg.norm(np.diff(path, axis=0), axis=-1), initial=0.0))
+
+
+class RouteOracle:
+    """Coordinate-wise exact DP over whole routes (see the module docstring)."""
+
+    def __init__(
+        self,
+        network: Network,
+        width_m: float,
+        height_m: float,
+        step_m: float,
+        max_passes: int = 4,
+        rel_tol: float = 1e-5,
+        progress: bool = False,
+    ) -> None:
+        self.network = network
+        self.width_m = float(width_m)
+        self.height_m = float(height_m)
+        self.step_m = float(step_m)
+        self.max_passes = int(max_passes)
+        self.rel_tol = float(rel_tol)
+        self.progress = progress
+        self._scorers: dict[StepLattice, OneUAVScorer] = {}
+
+    def lattice(self, point_xy_m: FloatArray) -> StepLattice:
+        return StepLattice.through(point_xy_m, self.step_m, self.width_m, self.height_m)
+
+    def _scorer(self, lattice: StepLattice) -> OneUAVScorer:
+        if lattice not in self._scorers:
+            self._scorers[lattice] = OneUAVScorer(
+                self.network, lattice, self.width_m, self.height_m
+            )
+        return self._scorers[lattice]
+
+    def greedy_route(self, walk: FloatArray, initial_xy_m: FloatArray) -> FloatArray:
+        """Each instant, each UAV in turn takes the best of its five lattice moves (one walk)."""
+        lattices = [self.lattice(p) for p in initial_xy_m]
+        pos = np.array(initial_xy_m, dtype=np.float64)
+        route = np.empty((len(walk), len(pos), 2))
+        for t in range(len(walk)):
+            for j, lat in enumerate(lattices):
+                trial = np.repeat(pos[None], len(LATTICE_MOVES), axis=0)
+                trial[:, j] = pos[j] + LATTICE_MOVES * self.step_m
+                inside = (
+                    (trial[:, j, 0] >= lat.x0_m - 1e-6)
+                    & (trial[:, j, 0] <= lat.x0_m + (lat.nx - 1) * lat.step_m + 1e-6)
+                    & (trial[:, j, 1] >= lat.y0_m - 1e-6)
+                    & (trial[:, j, 1] <= lat.y0_m + (lat.ny - 1) * lat.step_m + 1e-6)
+                )
+                values = np.where(inside, sum_rate_batch(self.network, walk[t], trial), -np.inf)
+                pos = trial[int(np.argmax(values))]
+            route[t] = pos
+        return route
+
+    def _dp_one(
+        self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
+    ) -> FloatArray:
+        """UAV j's best route (T, 2) over its lattice with the others' routes held."""
+        lat = self.lattice(initial_xy_m[j])
+        scorer = self._scorer(lat)
+        start = lat.index_of(initial_xy_m[j])
+        steps = lat.manhattan_from(start)
+        n_t = len(route)
+        others = np.delete(route, j, axis=1)  # (T, M−1, 2)
+        reward = np.empty((n_t, lat.n_cells))
+        for t in range(n_t):
+            active = steps <= t + 1
+            reward[t] = 0.0
+            for walk in walks:
+                reward[t] += scorer.score_cells(walk[t], others[t], active)
+        # backward: value[c] = best total from instant t on, being at c at t
+        value = reward[n_t - 1].reshape(lat.ny, lat.nx)
+        choice = np.empty((n_t, lat.ny, lat.nx), dtype=np.int8)
+        shifted = np.empty((len(LATTICE_MOVES), lat.ny, lat.nx))
+        for t in range(n_t - 2, -2, -1):
+            shifted.fill(-np.inf)
+            for m, (dx, dy) in enumerate(LATTICE_MOVES):
+                # shifted[m][k, i] = value[k + dy, i + dx] where that cell exists
+                src_k = slice(max(dy, 0), lat.ny + min(dy, 0))
+                dst_k = slice(max(-dy, 0), lat.ny + min(-dy, 0))
+                src_i = slice(max(dx, 0), lat.nx + min(dx, 0))
+                dst_i = slice(max(-dx, 0), lat.nx + min(-dx, 0))
+                shifted[m][dst_k, dst_i] = value[src_k, src_i]
+            best = np.argmax(shifted, axis=0)  # first maximum: "stay" wins ties
+            choice[t + 1] = best  # from a cell at t (or the start, t = −1) to t + 1
+            if t >= 0:
+                value = (
+                    reward[t].reshape(lat.ny, lat.nx)
+                    + np.take_along_axis(shifted, best[None], axis=0)[0]
+                )
+        out = np.empty((n_t, 2))
+        k, i = divmod(start, lat.nx)
+        for t in range(n_t):
+            dx, dy = LATTICE_MOVES[choice[t, k, i]]
+            i, k = i + int(dx), k + int(dy)
+            out[t] = lat.xy_of(k * lat.nx + i)
+        return out
+
+    def solve(
+        self,
+        walks: Sequence[FloatArray],
+        initial_xy_m: FloatArray,
+        starts: dict[str, FloatArray] | None = None,
+    ) -> RouteSolution:
+        """Best routes for the walks (one route flown on all of them: the objective is their
+        mean), from `initial_xy_m` (M, 2) on the step lattice."""
+        t0 = time.perf_counter()
+        walks = [np.asarray(w, dtype=np.float64) for w in walks]
+        initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+        n_t = min(len(w) for w in walks)
+        walks = [w[:n_t] for w in walks]
+        for p in initial:  # fail early, with the reason, if a start is off its own lattice
+            self.lattice(p).index_of(p)
+        candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
+        candidates["greedy-step"] = self.greedy_route(walks[0], initial)
+        candidates.update(starts or {})
+        scored = {
+            name: route_objective(self.network, walks, np.asarray(r))
+            for name, r in candidates.items()
+        }
+        start_name = max(scored, key=lambda k: scored[k])
+        route = np.array(candidates[start_name], dtype=np.float64)
+        current = start_value = scored[start_name]
+        history = [current]
+        passes = 0
+        for passes in range(1, self.max_passes + 1):
+            before = current
+            for j in range(len(initial)):
+                trial = route.copy()
+                trial[:, j] = self._dp_one(walks, route, initial, j)
+                value = route_objective(self.network, walks, trial)
+                if value > current * (1.0 + 1e-12):
+                    route, current = trial, value
+                history.append(current)
+                if self.progress:
+                    print(
+                        f"route-oracle pass {passes} UAV {j}: {current / 1e6:.3f} Mbit/s "
+                        f"({time.perf_counter() - t0:.0f} s)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+            if current - before <= self.rel_tol * before:
+                break
+        return RouteSolution(
+            route, current, start_value, start_name, passes, time.perf_counter() - t0, history
+        )
+
+
+def _cache_key(network: Network, walks: Sequence[FloatArray], initial: FloatArray, oracle) -> str:
+    h = hashlib.sha256()
+    h.update(f"v{SOLVER_VERSION};{oracle.step_m};{oracle.width_m};{oracle.height_m};".encode())
+    h.update(f"{oracle.max_passes};{oracle.rel_tol};{network!r}".encode())
+    h.update(np.ascontiguousarray(initial, dtype=np.float64).tobytes())
+    for w in walks:
+        h.update(np.ascontiguousarray(w, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def solve_cached(
+    oracle: RouteOracle,
+    walks: Sequence[FloatArray],
+    initial_xy_m: FloatArray,
+    cache_dir: str | Path | None,
+) -> RouteSolution:
+    """`oracle.solve`, kept in `cache_dir` keyed by the content of everything it depends on."""
+    initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+    n_t = min(len(w) for w in walks)
+    walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
+    path = None
+    if cache_dir is not None:
+        key = _cache_key(oracle.network, walks, initial, oracle)
+        path = Path(cache_dir) / f"route_oracle_{key[:24]}.json"
+        if path.is_file():
+            doc = json.loads(path.read_text())
+            if doc.get("key") == key:
+                return RouteSolution(
+                    np.asarray(doc["route_xy_m"], dtype=np.float64),
+                    doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+                    doc["passes"], doc["solve_s"], doc["history_bps"],
+                )  # fmt: skip
+    sol = oracle.solve(walks, initial)
+    if path is not None:
+        atomic_write_json(
+            path,
+            {
+                "key": key,
+                "route_xy_m": sol.route_xy_m.tolist(),
+                "objective_bps": sol.objective_bps,
+                "start_objective_bps": sol.start_objective_bps,
+                "start_name": sol.start_name,
+                "passes": sol.passes,
+                "solve_s": sol.solve_s,
+                "history_bps": sol.history_bps,
+            },
+        )
+    return sol
+
+
+class RouteOraclePlanner(Planner):
+    """`route-oracle`: flies the route solved on the evaluated walk itself (hindsight)."""
+
+    name = "route-oracle"
+    uses_future_walk = True
+
+    def __init__(
+        self,
+        context: PlanningContext,
+        max_passes: int = 4,
+        cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
+        progress: bool = False,
+    ) -> None:
+        super().__init__(context)
+        self.oracle = RouteOracle(
+            context.network, context.area_width_m, context.area_height_m, context.step_m,
+            max_passes=max_passes, progress=progress,
+        )  # fmt: skip
+        self.cache_dir = cache_dir
+        self._initial: FloatArray | None = None
+        self._route: FloatArray | None = None
+        self.solution: RouteSolution | None = None
+        self.extra_metrics: dict[str, float] = {}
+
+    def reset(self, initial_uav_xy_m: FloatArray) -> None:
+        self._initial = np.array(initial_uav_xy_m, dtype=np.float64)[:, :2]
+        self._route = None
+
+    def prepare(self, walk: FutureWalk) -> None:
+        if self._initial is None:
+            raise RuntimeError("route-oracle: reset(initial positions) before prepare(walk)")
+        self.solution = solve_cached(self.oracle, [walk.ue_xy_m], self._initial, self.cache_dir)
+        self._route = self.solution.route_xy_m
+        self.extra_metrics = {
+            "oracle_objective_mean_channel_bps": self.solution.objective_bps,
+            "oracle_start_objective_mean_channel_bps": self.solution.start_objective_bps,
+            "oracle_passes": float(self.solution.passes),
+            "oracle_solve_s": self.solution.solve_s,
+        }
+
+    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+        if self._route is None:
+            raise NoFutureWalkError(
+                "route-oracle knows the future walk: it runs only where the evaluation hands it "
+                "the walk (uavctl eval / replay / reproduce, uavctl.train.evaluate), not in flight"
+            )
+        return self._route[min(instant, len(self._route) - 1)].copy()
