@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("uavctl.commands.eval", "compare planners on a scenario (no flight simulation)"),
     "train": ("uavctl.commands.train", "train DQN movement policies (presets paper, dqn-grid)"),
     "export": ("uavctl.commands.export", "turn a training checkpoint into a policy bundle"),
+    "bundle": ("uavctl.commands.bundle", "verify / measure a policy bundle's recorded results"),
     "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),
     "run": ("uavctl.commands.run", "fly a planner on MAVLink vehicles, score reported positions"),
     "demo": ("uavctl.commands.demo", "flight_sim + controller on the paper scenario, then plots"),

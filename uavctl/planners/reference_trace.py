@@ -155,6 +155,66 @@ def exhaustive_trace(
     )
 
 
+STORABLE_PLANNERS = ("kmeans", "gridsearch", "fixed")
+
+
+def stored_trace_path(label: str, scenario: Scenario, seed: int, instants: int) -> Path:
+    """Where a planner's shipped trace (walk = fading = seed) lives in scenarios/references/."""
+    return STORED_DIR / f"trace_{label}_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
+
+
+def read_stored_trace(
+    label: str, scenario: Scenario, seed: int, instants: int
+) -> np.ndarray | None:
+    """A shipped planner trace (sum rate per instant with fading), or None if there is none."""
+    path = stored_trace_path(label, scenario, seed, instants)
+    doc = _read(path, {"planner": label, "scenario_hash": scenario.content_hash,
+                       "seed": int(seed), "instants": int(instants)})  # fmt: skip
+    return None if doc is None else np.asarray(doc["sum_rate_bps"], dtype=np.float64)
+
+
+def measure_planner_trace(label: str, scenario: Scenario, seed: int, instants: int) -> np.ndarray:
+    """The planner's sum rate per instant, measured now (`uavctl.train.evaluate` protocol)."""
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.train.evaluate import run_trace
+    from uavctl.train.reference import GridSearchReference, initial_positions
+
+    context = planning_context(scenario)
+    planner = (
+        GridSearchReference(context, seed)
+        if label == "gridsearch"
+        else make_planner(label, context, scenario)
+    )
+    trajectory = scenario.ue_trajectory(instants, seed)
+    return run_trace(planner, scenario, trajectory, initial_positions(scenario), seed)[
+        "sum_rate_bps"
+    ]
+
+
+def store_planner_trace(label: str, scenario: Scenario, seed: int, instants: int) -> Path:
+    if label not in STORABLE_PLANNERS:
+        raise ValueError(f"can store traces of {', '.join(STORABLE_PLANNERS)}, not {label!r}")
+    rates = measure_planner_trace(label, scenario, seed, instants)
+    path = stored_trace_path(label, scenario, seed, instants)
+    atomic_write_json(
+        path,
+        {
+            "planner": label,
+            "scenario": scenario.name,
+            "scenario_hash": scenario.content_hash,
+            "seed": int(seed),
+            "instants": int(instants),
+            "command": [
+                "python", "-m", "uavctl.planners.reference_trace", "--scenario",
+                str(scenario.path), "--walks", str(seed), "--instants", str(instants),
+                "--store", label,
+            ],
+            "sum_rate_bps": rates.tolist(),
+        },
+    )  # fmt: skip
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     from uavctl.scenario import load_scenario
 
@@ -163,10 +223,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--walks", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--instants", type=int, default=None)
     parser.add_argument("--cache-dir", default=str(DEFAULT_CACHE_DIR))
+    parser.add_argument(
+        "--store",
+        action="append",
+        default=[],
+        choices=(*STORABLE_PLANNERS, "exhaustive"),
+        help="write that planner's trace into scenarios/references/ (repeatable)",
+    )
     ns = parser.parse_args(argv)
     for scenario_path in ns.scenario:
         scenario = load_scenario(scenario_path)
+        n_t = ns.instants or scenario.instants
         for walk in ns.walks:
+            for label in ns.store:
+                if label == "exhaustive":
+                    ref = exhaustive_trace(scenario, walk, None, n_t, STORED_DIR, progress=True)
+                    print(f"stored {ref.path}")
+                else:
+                    print(f"stored {store_planner_trace(label, scenario, walk, n_t)}")
+            if ns.store:
+                continue
             ref = exhaustive_trace(scenario, walk, None, ns.instants, ns.cache_dir, progress=True)
             print(
                 f"{scenario.name} walk {walk}: mean {ref.sum_rate_bps.mean() / 1e6:.2f} Mbit/s "

@@ -25,7 +25,7 @@ import numpy as np
 from uavctl.evaluation import score_positions
 from uavctl.planners import make_planner, planner_label, planning_context
 from uavctl.planners.hindsight import give_future_walk, planner_extras
-from uavctl.planners.reference_trace import exhaustive_trace
+from uavctl.planners.reference_trace import exhaustive_trace, read_stored_trace
 from uavctl.ratios import DEFAULT_WINDOW, mean_window_ratios, window_ratios
 from uavctl.scenario import Scenario, load_scenario
 from uavctl.train.reference import (
@@ -118,12 +118,16 @@ def gridsearch_trace(
     scenario: Scenario, seed: int, instants: int, cache_dir: str | Path | None = None
 ) -> np.ndarray:
     """`GridSearchReference`'s sum rate per instant (stored / cached like the exhaustive's)."""
-    from uavctl.planners.reference_trace import STORED_DIR
+    from uavctl.planners.reference_trace import read_stored_trace
 
+    stored = read_stored_trace("gridsearch", scenario, seed, instants)
+    if stored is not None:
+        return stored
     name = f"ref_gridsearch_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
-    for folder in (STORED_DIR, Path(cache_dir or CACHE_DIR)):
-        if (folder / name).is_file():
-            return np.asarray(json.loads((folder / name).read_text())["sum_rate_bps"])
+    if (Path(cache_dir or CACHE_DIR) / name).is_file():
+        return np.asarray(
+            json.loads((Path(cache_dir or CACHE_DIR) / name).read_text())["sum_rate_bps"]
+        )
     context = planning_context(scenario)
     trajectory = scenario.ue_trajectory(instants, seed)
     initial = initial_positions(scenario)
@@ -161,8 +165,12 @@ def compare(
     window: int = DEFAULT_WINDOW,
     cache_dir: str | Path | None = None,
     progress: bool = False,
+    use_stored: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means.
+
+    `use_stored`: baselines (e.g. `kmeans`) whose shipped traces (scenarios/references/) stand
+    in for running them, where such a trace exists (no decision time then).
 
     With the exhaustive reference every planner also gets its per-window ratios
     (`window_ratios_to_exhaustive`, windows of `window` instants, mean over seeds, and per
@@ -200,6 +208,12 @@ def compare(
                 ).uav_xy_m
         for spec in specs:
             started = time.perf_counter()
+            stored = read_stored_trace(spec, scenario, seed, n_t) if spec in use_stored else None
+            if stored is not None:  # a shipped trace of a history-free baseline (verify)
+                per.setdefault(spec, []).append(float(stored.mean()))
+                rates_per.setdefault(spec, []).append(stored)
+                extras.setdefault(spec, []).append({})
+                continue
             planner = build_planner(spec, context, scenario)
             if grid_positions is not None and hasattr(planner, "grid_starts"):
                 # exhaustive-lattice starts from the grid optimum it would compute anyway
@@ -325,29 +339,77 @@ def write_report(result: dict[str, Any], out_dir: str | Path) -> dict[str, Path]
     return paths
 
 
-def record_results(bundle_dir: str | Path, seeds: list[int] | None, instants: int | None) -> None:
-    """Evaluate a bundle beside fixed/k-means/reference and store the numbers in policy.json."""
+RESULTS_PROTOCOL = (
+    "uavctl.train.evaluate.compare: eval walk + fading seed = seed, "
+    "planners on the mean channel, sum rates with the scenario's fading"
+)
+
+
+def measure_results(
+    bundle_dir: str | Path,
+    seeds: list[int] | None,
+    instants: int | None,
+    reference: str = "gridsearch",
+    window: int = DEFAULT_WINDOW,
+    cache_dir: str | Path | None = None,
+    use_stored: tuple[str, ...] = (),
+) -> dict[str, Any]:
+    """The `results` entry of a bundle, measured on it now (what `record_results` stores).
+
+    The bundle beside fixed, k-means and the reference (`gridsearch`, or `exhaustive`: the grid
+    exhaustive at every instant, which adds the per-window ratios), on walks `seeds` (walk and
+    fading seed = seed) over `instants` (default T).
+    """
     from uavctl.policy.bundle import POLICY_JSON
 
+    if reference not in ("gridsearch", "exhaustive"):
+        raise ValueError(f"reference must be gridsearch or exhaustive, got {reference!r}")
     bundle_dir = Path(bundle_dir)
     doc = json.loads((bundle_dir / POLICY_JSON).read_text())
     scenario = load_scenario(doc["scenario"]["path"])
     seeds = seeds or [scenario.seeds.walk]
     spec = f"dqn:{bundle_dir}"
-    result = compare(scenario, [spec, "fixed", "kmeans"], seeds, instants)
+    use_exhaustive = reference == "exhaustive"
+    result = compare(
+        scenario, [spec, "fixed", "kmeans"], seeds, instants, True, use_exhaustive, 0, window,
+        cache_dir, use_stored=use_stored,
+    )  # fmt: skip
     mine = result["planners"][planner_label(spec)]
-    doc["results"] = {
-        "protocol": "uavctl.train.evaluate.compare: eval walk + fading seed = seed, "
-        "planners on the mean channel, sum rates with the scenario's fading",
+    command = ["uavctl", "bundle", "measure", str(bundle_dir), "--seeds", *map(str, seeds)]
+    command += ["--instants", str(result["instants"]), "--reference", reference]
+    if use_exhaustive:
+        command += ["--window", str(window)]
+    return {
+        "protocol": RESULTS_PROTOCOL,
+        "command": command,
+        "scenario_hash": scenario.content_hash,
         "seeds": seeds,
         "instants": result["instants"],
         "reference": result["reference"],
+        **({"window": window} if use_exhaustive else {}),
         **{k: v for k, v in mine.items()},
         "baselines": {k: v for k, v in result["planners"].items() if k != planner_label(spec)},
     }
-    tmp = bundle_dir / (POLICY_JSON + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(bundle_dir / POLICY_JSON)
+
+
+def record_results(
+    bundle_dir: str | Path,
+    seeds: list[int] | None,
+    instants: int | None,
+    reference: str = "gridsearch",
+    window: int = DEFAULT_WINDOW,
+    cache_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Evaluate a bundle beside fixed/k-means/reference and store the numbers in policy.json."""
+    from uavctl.io import atomic_write_text
+    from uavctl.policy.bundle import POLICY_JSON
+
+    bundle_dir = Path(bundle_dir)
+    results = measure_results(bundle_dir, seeds, instants, reference, window, cache_dir)
+    doc = json.loads((bundle_dir / POLICY_JSON).read_text())
+    doc["results"] = results
+    atomic_write_text(bundle_dir / POLICY_JSON, json.dumps(doc, indent=2) + "\n")
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -115,3 +115,110 @@ def export_checkpoint(
     return save_bundle(
         out_dir, network, obs, weights, meta, write_onnx=write_onnx, extra_files=extra
     )
+
+
+# --- verification: a bundle's recorded `results` re-measured ---------------------------------
+
+# timings are not results (they depend on the machine); the rest must reproduce
+UNVERIFIED_KEYS = ("decision_ms_median", "decision_ms_mean", "decision_ms_max", "extra_per_seed")
+VERIFY_RTOL = 1e-6
+
+
+class BundleVerificationError(ValueError):
+    """A bundle's recorded results do not reproduce (or cannot be re-measured)."""
+
+
+def _diff(recorded: Any, measured: Any, path: str, rtol: float, out: list[tuple]) -> int:
+    """Compare recorded against measured, appending (field, recorded, measured); → #checked."""
+    if isinstance(recorded, dict):
+        if not isinstance(measured, dict):
+            out.append((path, recorded, measured))
+            return 1
+        n = 0
+        for key, value in recorded.items():
+            if key in UNVERIFIED_KEYS or key in ("protocol", "command"):
+                continue
+            if key not in measured:
+                out.append((f"{path}.{key}", value, "(not measured by this protocol)"))
+                n += 1
+                continue
+            n += _diff(value, measured[key], f"{path}.{key}", rtol, out)
+        return n
+    if isinstance(recorded, list):
+        if not isinstance(measured, list) or len(recorded) != len(measured):
+            out.append((path, recorded, measured))
+            return 1
+        return sum(
+            _diff(r, m, f"{path}[{i}]", rtol, out)
+            for i, (r, m) in enumerate(zip(recorded, measured, strict=True))
+        )
+    if isinstance(recorded, bool) or not isinstance(recorded, int | float):
+        if recorded != measured:
+            out.append((path, recorded, measured))
+        return 1
+    if not isinstance(measured, int | float) or not np.isclose(
+        float(recorded), float(measured), rtol=rtol, atol=0.0
+    ):
+        out.append((path, recorded, measured))
+    return 1
+
+
+def remeasure_command(bundle_dir: str | Path, results: dict[str, Any]) -> list[str]:
+    """The command that re-measures and rewrites a bundle's results with its own protocol."""
+    if results.get("command"):
+        return [str(c) for c in results["command"]]
+    command = ["uavctl", "bundle", "measure", str(bundle_dir)]
+    if results.get("seeds"):
+        command += ["--seeds", *map(str, results["seeds"])]
+    if results.get("instants"):
+        command += ["--instants", str(results["instants"])]
+    return [*command, "--reference", str(results.get("reference") or "gridsearch")]
+
+
+def verify_bundle(
+    bundle_dir: str | Path,
+    rtol: float = VERIFY_RTOL,
+    cache_dir: str | Path | None = None,
+    use_stored: tuple[str, ...] = ("kmeans",),
+) -> tuple[list[tuple[str, Any, Any]], int]:
+    """Re-measure a bundle's `results` → (mismatches (field, recorded, measured), #checked).
+
+    The bundle's own traces (and fixed) are always re-run; the reference's traces come from
+    scenarios/references/ or the cache (computed if neither has them); `use_stored` baselines
+    from their shipped traces where present (pass () to re-run them too). Raises
+    `BundleVerificationError` when there is nothing to verify or the scenario changed.
+    """
+    from uavctl.policy.bundle import POLICY_JSON
+    from uavctl.scenario import load_scenario
+    from uavctl.train.evaluate import measure_results
+
+    bundle_dir = Path(bundle_dir)
+    doc = json.loads((bundle_dir / POLICY_JSON).read_text())
+    results = doc.get("results") or {}
+    if not results:
+        raise BundleVerificationError(
+            f"{bundle_dir / POLICY_JSON}: results: empty, nothing recorded to verify "
+            f"(measure them: uavctl bundle measure {bundle_dir})"
+        )
+    for key in ("seeds", "instants", "reference"):
+        if key not in results:
+            raise BundleVerificationError(f"{bundle_dir / POLICY_JSON}: results.{key}: missing")
+    scenario = load_scenario(doc["scenario"]["path"])
+    recorded_hash = results.get("scenario_hash") or doc["scenario"].get("content_hash")
+    if recorded_hash != scenario.content_hash:
+        raise BundleVerificationError(
+            f"{bundle_dir / POLICY_JSON}: scenario.content_hash: recorded {recorded_hash}, "
+            f"{doc['scenario']['path']} now has {scenario.content_hash}"
+        )
+    measured = measure_results(
+        bundle_dir,
+        list(results["seeds"]),
+        int(results["instants"]),
+        str(results["reference"]),
+        int(results.get("window", 50)),
+        cache_dir,
+        use_stored=use_stored,
+    )
+    mismatches: list[tuple[str, Any, Any]] = []
+    checked = _diff(results, measured, "results", rtol, mismatches)
+    return mismatches, checked

@@ -59,6 +59,8 @@ STRUCTURAL_FIELDS = (
     "weights",
     "onnx",
 )
+# measured on / done to the parent, so never inherited by a bundle learned from it
+PARENT_ONLY_FIELDS = ("results", "command", "export_command", "training_progress")
 
 
 @dataclass
@@ -275,8 +277,21 @@ def write_learned_bundle(
     weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
     provenance: dict[str, Any],
 ) -> Path:
-    """A bundle with the parent's metadata, new weights and a `provenance` record."""
-    meta = {k: _json_safe(v) for k, v in parent.metadata.items() if k not in STRUCTURAL_FIELDS}
+    """A bundle with the parent's metadata, new weights and a `provenance` record.
+
+    What was measured on or done to the parent (`PARENT_ONLY_FIELDS`: its results, training
+    command, export command, training progress) is not copied: the learned bundle records its
+    own command (the provenance's) and has no `results` until they are measured on it
+    (`uavctl.train.evaluate.record_results`); the parent's stay reachable via its hashes.
+    """
+    meta = {
+        k: _json_safe(v)
+        for k, v in parent.metadata.items()
+        if k not in STRUCTURAL_FIELDS and k not in PARENT_ONLY_FIELDS
+    }
+    meta["results"] = {}
+    meta["command"] = list(provenance.get("command") or [])
+    meta["export_command"] = []
     earlier = parent.metadata.get("provenance")
     prov = {**provenance, "parent": parent_record(parent)}
     if earlier is not None:

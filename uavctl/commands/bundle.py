@@ -1,0 +1,102 @@
+"""`uavctl bundle verify PATH` / `uavctl bundle measure PATH`: honest results in policy.json.
+
+`verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
+reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
+not reproduce, with both values. `measure` measures them on the bundle now and rewrites them
+through the export code path (`uavctl.train.evaluate.record_results`), recording the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="bundle_command", metavar="ACTION", required=True)
+    verify = sub.add_parser(
+        "verify", help="re-measure a bundle's recorded results; 1 if any differ"
+    )
+    verify.add_argument("paths", nargs="+", metavar="PATH", help="bundle directories")
+    verify.add_argument(
+        "--rtol", type=float, default=None, help="relative tolerance (default: 1e-6)"
+    )
+    verify.add_argument(
+        "--rerun-baselines",
+        action="store_true",
+        help="re-run k-means too instead of reading its shipped trace (scenarios/references/)",
+    )
+    verify.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
+    measure = sub.add_parser("measure", help="measure a bundle's results and store them")
+    measure.add_argument("path", metavar="PATH", help="bundle directory")
+    measure.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    measure.add_argument("--instants", type=int, default=None, help="default: the scenario's T")
+    measure.add_argument(
+        "--reference",
+        choices=("exhaustive", "gridsearch"),
+        default="exhaustive",
+        help="exhaustive: the grid exhaustive at every instant, with per-window ratios "
+        "(default); gridsearch: iterated best response on the grid",
+    )
+    measure.add_argument("--window", type=int, default=50, help="instants per window")
+    measure.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
+
+
+def _show(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.10g}"
+    text = repr(value)
+    return text if len(text) < 200 else text[:197] + "..."
+
+
+def main(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from uavctl.train.export import (
+        VERIFY_RTOL,
+        BundleVerificationError,
+        remeasure_command,
+        verify_bundle,
+    )
+
+    if args.bundle_command == "measure":
+        from uavctl.train.evaluate import record_results
+
+        try:
+            results = record_results(
+                args.path, args.seeds, args.instants, args.reference, args.window, args.cache_dir
+            )
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"uavctl bundle measure: {exc}", file=sys.stderr)
+            return 2
+        ratio = results.get(f"ratio_to_{results['reference']}")
+        print(
+            f"{args.path}: {results['mean_sum_rate_bps'] / 1e6:.2f} Mbit/s, "
+            f"{ratio:.4f} of {results['reference']} (walks {results['seeds']}, "
+            f"T = {results['instants']}) → policy.json results"
+        )
+        return 0
+    status = 0
+    for path in args.paths:
+        try:
+            mismatches, checked = verify_bundle(
+                path,
+                rtol=args.rtol or VERIFY_RTOL,
+                cache_dir=args.cache_dir,
+                use_stored=() if args.rerun_baselines else ("kmeans",),
+            )
+        except (BundleVerificationError, FileNotFoundError, KeyError) as exc:
+            print(f"uavctl bundle verify: {exc}", file=sys.stderr)
+            status = max(status, 1)
+            continue
+        if not mismatches:
+            print(f"{path}: OK, {checked} recorded values reproduce")
+            continue
+        status = 1
+        print(f"{path}: {len(mismatches)} of {checked} recorded values do not reproduce:")
+        for field, recorded, measured in mismatches:
+            print(f"  {field}: recorded {_show(recorded)}, measured {_show(measured)}")
+        results = json.loads((Path(path) / "policy.json").read_text()).get("results", {})
+        print(f"  re-measure and rewrite them with: {' '.join(remeasure_command(path, results))}")
+    return status
