@@ -4,8 +4,10 @@
   optimiser; it knows the evaluated walk (`uavctl.planners.route_oracle`).
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
-- `planned-route[:WALKS]`: one route planned by the oracle on training walks (default 101),
-  flown blind (`uavctl.planners.planned_route`).
+- `planned-route[:WALKS][@SCENARIO]`: one route planned by the oracle on training walks
+  (default 101) of the evaluated scenario, or of SCENARIO (a file or `variant:INDEX`: e.g. the
+  paper's schedule flown on a variant), from the evaluated start, flown blind
+  (`uavctl.planners.planned_route`).
 """
 
 from __future__ import annotations
@@ -44,8 +46,19 @@ def make_reference_planner(
             parse_walks,
         )
 
-        if scenario is None:
+        walks_text, _, source = arg.partition("@")
+        if source:  # plan on another scenario's walks (e.g. the paper's, flown on a variant)
+            from uavctl.variants import load_variant
+
+            plan_on = load_variant(source)
+            if (plan_on.width_m, plan_on.height_m, plan_on.n_uavs, plan_on.uav_step_m) != (
+                context.area_width_m, context.area_height_m, context.n_uavs, context.step_m,
+            ):  # fmt: skip
+                raise ValueError(f"{spec}: {source} has another area, fleet or step")
+        elif scenario is None:
             raise ValueError(f"{spec}: needs the scenario (it plans on the scenario's walks)")
-        walks = parse_walks(arg) if arg else DEFAULT_TRAINING_WALKS
-        return PlannedRoutePlanner(context, scenario, walks)
+        else:
+            plan_on = scenario
+        walks = parse_walks(walks_text) if walks_text else DEFAULT_TRAINING_WALKS
+        return PlannedRoutePlanner(context, plan_on, walks)
     return None

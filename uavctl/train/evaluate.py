@@ -146,8 +146,10 @@ def _check_causal(specs: list[str], seeds: list[int]) -> None:
         name, _, arg = spec.partition(":")
         if name != "planned-route":
             continue
-        overlap = sorted(set(parse_walks(arg) if arg else DEFAULT_TRAINING_WALKS) & set(seeds))
-        if overlap:
+        walks_text, _, source = arg.partition("@")
+        planned = parse_walks(walks_text) if walks_text else DEFAULT_TRAINING_WALKS
+        overlap = sorted(set(planned) & set(seeds))
+        if overlap and not source:
             raise ValueError(
                 f"{spec}: planned on walk(s) {overlap}, which are also evaluated (--seeds); "
                 "a causal baseline must be planned on other walks"
