@@ -228,3 +228,22 @@ def test_window_ratios():
     assert [x["ratio"] for x in w] == [0.5, 1.0, 1.0]
     with pytest.raises(ValueError):
         window_ratios(rates, ref[:10], 50)
+
+
+def test_uavctl_eval_reports_full_and_per_window_ratios(small, tmp_path, monkeypatch):
+    from uavctl.evaluation import run_evaluation, write_outputs
+
+    monkeypatch.chdir(tmp_path)  # the oracle's cache (runs/cache) goes here
+    result = run_evaluation(small, ["fixed", "exhaustive", "route-oracle"], 30, 3, progress=False)
+    paths = write_outputs(result, tmp_path / "eval")
+    summary = paths["summary"].read_text()
+    import json
+
+    planners = json.loads(summary)["planners"]
+    oracle = planners["route-oracle"]
+    assert len(oracle["window_ratios_to_exhaustive"]) == 1  # 30 instants: one window of 50
+    assert oracle["min_window_ratio_to_exhaustive"] == pytest.approx(oracle["ratio_to_exhaustive"])
+    assert oracle["ratio_to_exhaustive"] > planners["fixed"]["ratio_to_exhaustive"]
+    assert "window_ratios_to_exhaustive" not in planners["exhaustive"]
+    assert paths["window_ratio_png"].stat().st_size > 1000
+    assert "worst 50-instant window" in paths["table"].read_text()

@@ -28,6 +28,7 @@ from uavctl.planners import (
 )
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.hindsight import give_future_walk, planner_extras
+from uavctl.ratios import DEFAULT_WINDOW, plot_window_ratios, window_ratios
 from uavctl.scenario import Scenario
 
 
@@ -192,6 +193,10 @@ def summary_dict(result: EvaluationResult) -> dict:
         }
         if reference is not None:
             entry["ratio_to_exhaustive"] = trace.mean_sum_rate_bps / reference.mean_sum_rate_bps
+            if trace is not reference:  # and per window: a mean can hide a phase lost
+                windows = window_ratios(trace.sum_rate_bps, reference.sum_rate_bps)
+                entry["window_ratios_to_exhaustive"] = windows  # type: ignore[assignment]
+                entry["min_window_ratio_to_exhaustive"] = min(w["ratio"] for w in windows)
         entry.update(trace.extra)
         planners[trace.label] = entry
     return {
@@ -232,6 +237,19 @@ def write_outputs(result: EvaluationResult, out_dir: str | Path) -> dict[str, Pa
     atomic_write_json(paths["summary"], summary)
     atomic_write_text(paths["table"], table_markdown(summary))
     plot_sum_rate(result, paths["sum_rate_png"])
+    windows = {
+        label: entry["window_ratios_to_exhaustive"]
+        for label, entry in summary["planners"].items()
+        if "window_ratios_to_exhaustive" in entry
+    }
+    if windows:
+        paths["window_ratio_png"] = out / "window_ratio.png"
+        plot_window_ratios(
+            windows,
+            paths["window_ratio_png"],
+            f"Ratio to the exhaustive per {DEFAULT_WINDOW}-instant window — {result.scenario.name}",
+            "exhaustive",
+        )
     plot_snapshot(result, paths["snapshot_png"])
     return paths
 
@@ -244,18 +262,21 @@ def table_markdown(summary: dict) -> str:
         f"Machine: {summary['machine']['platform']} (Python {summary['machine']['python']}).",
         "The paper's Table I was measured on an Intel Core i5-4430, averaged over 10 runs.",
         "",
-        "| method | mean sum rate (Mbit/s) | ratio to exhaustive | decision median (ms) "
+        "| method | mean sum rate (Mbit/s) | ratio to exhaustive "
+        f"| worst {DEFAULT_WINDOW}-instant window | decision median (ms) "
         "| decision max (ms) | paper (ms) |",
-        "|---|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for label, entry in summary["planners"].items():
         base = label.split(":")[0]
         paper = PAPER_PROCESSING_MS.get(base)
         ratio = entry.get("ratio_to_exhaustive")
+        window = entry.get("min_window_ratio_to_exhaustive")
         median, worst = entry["decision_ms_median"], entry["decision_ms_max"]
         lines.append(
             f"| {label} | {entry['mean_sum_rate_bps'] / 1e6:.1f} | "
             f"{'' if ratio is None else f'{ratio:.4f}'} | "
+            f"{'' if window is None else f'{window:.4f}'} | "
             f"{'' if median is None else f'{median:.3f}'} | "
             f"{'' if worst is None else f'{worst:.3f}'} | {'' if paper is None else f'{paper:g}'} |"
         )
