@@ -39,24 +39,39 @@ CHECKPOINT_EVERY = 25
 
 @dataclass(frozen=True)
 class ReferenceTrace:
-    """The grid exhaustive at every instant of one walk."""
+    """The grid exhaustive at every `stride`-th instant of one walk (stride 1: every instant)."""
 
-    sum_rate_bps: np.ndarray  # (T,) with the scenario's fading
-    mean_channel_bps: np.ndarray  # (T,) on the mean channel (the planner's objective)
-    uav_xy_m: np.ndarray  # (T, M, 2) the optimal grid positions (unordered)
+    sum_rate_bps: np.ndarray  # (n,) with the scenario's fading
+    mean_channel_bps: np.ndarray  # (n,) on the mean channel (the planner's objective)
+    uav_xy_m: np.ndarray  # (n, M, 2) the optimal grid positions (unordered)
     path: Path | None = None
+    stride: int = 1
+
+    @property
+    def instants(self) -> np.ndarray:
+        """The instants the entries belong to: 0, stride, 2·stride, …"""
+        return np.arange(len(self.sum_rate_bps)) * self.stride
 
 
 def cache_path(
-    scenario: Scenario, walk_seed: int, fading_seed: int, instants: int, cache_dir: Path
+    scenario: Scenario,
+    walk_seed: int,
+    fading_seed: int,
+    instants: int,
+    cache_dir: Path,
+    stride: int = 1,
 ) -> Path:
+    suffix = "" if stride == 1 else f"_k{stride}"
     return Path(cache_dir) / (
-        f"exhaustive_{scenario.content_hash[:16]}_w{walk_seed}_f{fading_seed}_T{instants}.json"
+        f"exhaustive_{scenario.content_hash[:16]}_w{walk_seed}_f{fading_seed}_T{instants}"
+        f"{suffix}.json"
     )
 
 
-def _keys(scenario: Scenario, walk_seed: int, fading_seed: int, instants: int) -> dict:
-    return {
+def _keys(
+    scenario: Scenario, walk_seed: int, fading_seed: int, instants: int, stride: int = 1
+) -> dict:
+    keys = {
         "format": FORMAT,
         "scenario": scenario.name,
         "scenario_hash": scenario.content_hash,
@@ -65,6 +80,9 @@ def _keys(scenario: Scenario, walk_seed: int, fading_seed: int, instants: int) -
         "instants": int(instants),
         "grid_size": int(scenario.grid_size),
     }
+    if stride != 1:
+        keys["stride"] = int(stride)
+    return keys
 
 
 def _read(path: Path, keys: dict) -> dict | None:
@@ -76,7 +94,19 @@ def _read(path: Path, keys: dict) -> dict | None:
         return None
     if any(doc.get(k) != v for k, v in keys.items()):
         return None
+    if "stride" not in keys and doc.get("stride", 1) != 1:
+        return None
     return doc
+
+
+def _trace(doc: dict, path: Path | None, stride: int, every: int = 1) -> ReferenceTrace:
+    return ReferenceTrace(
+        np.asarray(doc["sum_rate_bps"], dtype=np.float64)[::every],
+        np.asarray(doc["mean_channel_bps"], dtype=np.float64)[::every],
+        np.asarray(doc["uav_xy_m"], dtype=np.float64)[::every],
+        path,
+        stride,
+    )
 
 
 def exhaustive_trace(
@@ -87,9 +117,12 @@ def exhaustive_trace(
     cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
     trajectory: np.ndarray | None = None,
     progress: bool = False,
+    stride: int = 1,
 ) -> ReferenceTrace:
     """The grid exhaustive's trace on a walk (cached in `cache_dir`; None: no cache).
 
+    `stride` k > 1: only instants 0, k, 2k, … (the exhaustive has no history, so a subsample
+    is exact where it is taken; taken from a full trace when one is stored or cached).
     `trajectory`: the walk's UE positions when the caller has them (must be the scenario's walk
     `walk_seed`, it is not regenerated); `fading_seed` defaults to `walk_seed` (the protocol of
     `uavctl.train.evaluate`: a seed replaces both).
@@ -100,20 +133,27 @@ def exhaustive_trace(
     from uavctl.planners.exhaustive import ExhaustivePlanner
 
     n_t = int(instants or scenario.instants)
+    stride = int(stride)
+    if stride < 1:
+        raise ValueError(f"stride must be ≥ 1, got {stride}")
     fading_seed = walk_seed if fading_seed is None else int(fading_seed)
-    keys = _keys(scenario, walk_seed, fading_seed, n_t)
-    path = None if cache_dir is None else cache_path(scenario, walk_seed, fading_seed, n_t,
-                                                      Path(cache_dir))  # fmt: skip
-    stored = cache_path(scenario, walk_seed, fading_seed, n_t, STORED_DIR)
-    for candidate in (stored, path):
-        doc = None if candidate is None else _read(candidate, keys)
+    keys = _keys(scenario, walk_seed, fading_seed, n_t, stride)
+    folders = [STORED_DIR] + ([] if cache_dir is None else [Path(cache_dir)])
+    for folder in folders:  # a full trace holds every subsample
+        full = cache_path(scenario, walk_seed, fading_seed, n_t, folder)
+        doc = _read(full, _keys(scenario, walk_seed, fading_seed, n_t))
         if doc is not None:
-            return ReferenceTrace(
-                np.asarray(doc["sum_rate_bps"], dtype=np.float64),
-                np.asarray(doc["mean_channel_bps"], dtype=np.float64),
-                np.asarray(doc["uav_xy_m"], dtype=np.float64),
-                candidate,
-            )
+            return _trace(doc, full, stride, stride)
+        if stride != 1:
+            sub = cache_path(scenario, walk_seed, fading_seed, n_t, folder, stride)
+            doc = _read(sub, keys)
+            if doc is not None:
+                return _trace(doc, sub, stride)
+    path = (
+        None
+        if cache_dir is None
+        else cache_path(scenario, walk_seed, fading_seed, n_t, Path(cache_dir), stride)
+    )
     partial = None if path is None else path.with_suffix(".partial.json")
     done = (_read(partial, keys) if partial is not None else None) or {
         **keys,
@@ -128,18 +168,20 @@ def exhaustive_trace(
     network = context.network
     planner = ExhaustivePlanner(context)
     start = time.perf_counter()
-    for t in range(len(done["sum_rate_bps"]), n_t):
+    todo = list(range(0, n_t, stride))
+    for k in range(len(done["sum_rate_bps"]), len(todo)):
+        t = todo[k]
         uav = np.asarray(planner.plan(traj[t], np.zeros((scenario.n_uavs, 2)), t))
         faded, _ = score_positions(network, traj[t], uav, t, fading_seed, scenario.fading)
         done["sum_rate_bps"].append(float(faded))
         done["mean_channel_bps"].append(float(sum_rate(network, traj[t], uav)))
         done["uav_xy_m"].append(uav.tolist())
-        if partial is not None and (t + 1) % CHECKPOINT_EVERY == 0 and t + 1 < n_t:
+        if partial is not None and (k + 1) % CHECKPOINT_EVERY == 0 and k + 1 < len(todo):
             atomic_write_json(partial, done)
-        if progress and (t + 1) % CHECKPOINT_EVERY == 0:
+        if progress and (k + 1) % CHECKPOINT_EVERY == 0:
             print(
-                f"exhaustive {scenario.name} walk {walk_seed}: {t + 1}/{n_t} instants "
-                f"({time.perf_counter() - start:.0f} s)",
+                f"exhaustive {scenario.name} walk {walk_seed}: {k + 1}/{len(todo)} decisions "
+                f"(stride {stride}, {time.perf_counter() - start:.0f} s)",
                 file=sys.stderr,
                 flush=True,
             )
@@ -147,12 +189,7 @@ def exhaustive_trace(
         atomic_write_json(path, done)
         if partial is not None:
             partial.unlink(missing_ok=True)
-    return ReferenceTrace(
-        np.asarray(done["sum_rate_bps"], dtype=np.float64),
-        np.asarray(done["mean_channel_bps"], dtype=np.float64),
-        np.asarray(done["uav_xy_m"], dtype=np.float64),
-        path,
-    )
+    return _trace(done, path, stride)
 
 
 STORABLE_PLANNERS = ("kmeans", "gridsearch", "fixed")
@@ -223,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--walks", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--instants", type=int, default=None)
     parser.add_argument("--cache-dir", default=str(DEFAULT_CACHE_DIR))
+    parser.add_argument("--stride", type=int, default=1, help="exhaustive every k-th instant")
     parser.add_argument(
         "--store",
         action="append",
@@ -237,13 +275,17 @@ def main(argv: list[str] | None = None) -> int:
         for walk in ns.walks:
             for label in ns.store:
                 if label == "exhaustive":
-                    ref = exhaustive_trace(scenario, walk, None, n_t, STORED_DIR, progress=True)
+                    ref = exhaustive_trace(
+                        scenario, walk, None, n_t, STORED_DIR, progress=True, stride=ns.stride
+                    )
                     print(f"stored {ref.path}")
                 else:
                     print(f"stored {store_planner_trace(label, scenario, walk, n_t)}")
             if ns.store:
                 continue
-            ref = exhaustive_trace(scenario, walk, None, ns.instants, ns.cache_dir, progress=True)
+            ref = exhaustive_trace(
+                scenario, walk, None, ns.instants, ns.cache_dir, progress=True, stride=ns.stride
+            )
             print(
                 f"{scenario.name} walk {walk}: mean {ref.sum_rate_bps.mean() / 1e6:.2f} Mbit/s "
                 f"(faded), {ref.mean_channel_bps.mean() / 1e6:.2f} (mean channel) → {ref.path}"

@@ -156,6 +156,40 @@ def _check_causal(specs: list[str], seeds: list[int]) -> None:
             )
 
 
+def per_instant_trace(
+    planner: Any, scenario: Scenario, trajectory: np.ndarray, fading_seed: int, stride: int
+) -> dict[str, Any]:
+    """A history-free planner evaluated at instants 0, stride, … only (NaN elsewhere)."""
+    network = scenario.network()
+    rates = np.full(len(trajectory), np.nan)
+    decision_s = np.full(len(trajectory), np.nan)
+    uav = np.zeros((scenario.n_uavs, 2))
+    for t in range(0, len(trajectory), stride):
+        start = time.perf_counter()
+        uav = np.asarray(planner.plan(trajectory[t], uav, t), dtype=np.float64)
+        decision_s[t] = time.perf_counter() - start
+        rates[t], _ = score_positions(network, trajectory[t], uav, t, fading_seed, scenario.fading)
+    timed = decision_s[np.isfinite(decision_s)]
+    return {"sum_rate_bps": rates, "decision_s": timed, "extra": planner_extras(planner)}
+
+
+def _windows_on_stride(
+    rates_sub: np.ndarray, ref_sub: np.ndarray, window: int, stride: int, instants: int
+) -> list[dict[str, float]]:
+    """Window ratios over subsampled traces (entry i = instant i·stride), in instants."""
+    if stride == 1:
+        return window_ratios(rates_sub, ref_sub, window)
+    out = []
+    t = np.arange(len(ref_sub)) * stride
+    for a in range(0, instants, window):
+        b = min(a + window, instants)
+        sel = (t >= a) & (t < b)
+        if sel.any():
+            ratio = float(rates_sub[sel].mean() / ref_sub[sel].mean())
+            out.append({"start": a, "end": b, "ratio": ratio})
+    return out
+
+
 def compare(
     scenario: Scenario,
     specs: list[str],
@@ -168,11 +202,16 @@ def compare(
     cache_dir: str | Path | None = None,
     progress: bool = False,
     use_stored: tuple[str, ...] = (),
+    reference_stride: int = 1,
 ) -> dict[str, Any]:
     """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means.
 
     `use_stored`: baselines (e.g. `kmeans`) whose shipped traces (scenarios/references/) stand
     in for running them, where such a trace exists (no decision time then).
+    `reference_stride` k > 1 (exhaustive reference only): the exhaustive runs at instants 0, k,
+    2k, … and every ratio to it (full horizon and per window) is taken over those instants of
+    the planner's full-horizon trace; a per-instant reference planner (`exhaustive-lattice`)
+    is then also evaluated on those instants only. Mean sum rates stay full-horizon.
 
     With the exhaustive reference every planner also gets its per-window ratios
     (`window_ratios_to_exhaustive`, windows of `window` instants, mean over seeds, and per
@@ -188,8 +227,13 @@ def compare(
         "instants": n_t,
         "seeds": seeds,
         "window": window,
+        "reference_stride": int(reference_stride),
         "planners": {},
     }
+    k = int(reference_stride)
+    if k > 1 and not use_exhaustive:
+        raise ValueError("reference_stride > 1 needs the exhaustive reference")
+    per_ref: dict[str, list[float]] = {}  # means over the reference's instants
     per: dict[str, list[float]] = {}
     rates_per: dict[str, list[np.ndarray]] = {}
     extras: dict[str, list[dict[str, float]]] = {}
@@ -198,32 +242,40 @@ def compare(
         trajectory = scenario.ue_trajectory(n_t, seed)
         grid_positions = None
         if reference:
-            label, ref = reference_trace(scenario, seed, n_t, use_exhaustive, cache_dir)
+            if use_exhaustive:
+                exh = exhaustive_trace(scenario, seed, seed, n_t, cache_dir or CACHE_DIR, stride=k)
+                label, ref = "exhaustive", exh.sum_rate_bps
+                grid_positions = dict(zip(exh.instants.tolist(), exh.uav_xy_m, strict=True))
+            else:
+                label, ref = reference_trace(scenario, seed, n_t, False, cache_dir)
             per.setdefault(label, []).append(float(ref.mean()))
+            per_ref.setdefault(label, []).append(float(ref.mean()))
             rates_per.setdefault(label, []).append(ref)
             ref_rates.append(ref)
             if exhaustive_stride:
                 per.setdefault(label + "/sub", []).append(float(ref[::exhaustive_stride].mean()))
-            if use_exhaustive:
-                grid_positions = exhaustive_trace(
-                    scenario, seed, seed, n_t, cache_dir or CACHE_DIR
-                ).uav_xy_m
         for spec in specs:
             started = time.perf_counter()
             stored = read_stored_trace(spec, scenario, seed, n_t) if spec in use_stored else None
             if stored is not None:  # a shipped trace of a history-free baseline (verify)
                 per.setdefault(spec, []).append(float(stored.mean()))
-                rates_per.setdefault(spec, []).append(stored)
+                per_ref.setdefault(spec, []).append(float(stored[::k].mean()))
+                rates_per.setdefault(spec, []).append(stored[::k])
                 extras.setdefault(spec, []).append({})
                 continue
             planner = build_planner(spec, context, scenario)
             if grid_positions is not None and hasattr(planner, "grid_starts"):
                 # exhaustive-lattice starts from the grid optimum it would compute anyway
-                planner.grid_starts = dict(enumerate(grid_positions))
-            trace = run_trace(planner, scenario, trajectory, initial, seed)
+                planner.grid_starts = grid_positions
             name = planner_label(spec)
-            per.setdefault(name, []).append(float(trace["sum_rate_bps"].mean()))
-            rates_per.setdefault(name, []).append(trace["sum_rate_bps"])
+            if k > 1 and hasattr(planner, "grid_starts"):  # per-instant: only where it counts
+                trace = per_instant_trace(planner, scenario, trajectory, seed, k)
+                per.setdefault(name, []).append(float(trace["sum_rate_bps"][::k].mean()))
+            else:
+                trace = run_trace(planner, scenario, trajectory, initial, seed)
+                per.setdefault(name, []).append(float(trace["sum_rate_bps"].mean()))
+            per_ref.setdefault(name, []).append(float(trace["sum_rate_bps"][::k].mean()))
+            rates_per.setdefault(name, []).append(trace["sum_rate_bps"][::k])
             extras.setdefault(name, []).append(trace["extra"])
             if exhaustive_stride:
                 sub = float(trace["sum_rate_bps"][::exhaustive_stride].mean())
@@ -253,12 +305,13 @@ def compare(
         entry["decision_ms_median"] = float(np.mean(timed)) if timed else None
         for base in (ref_label, "fixed", "kmeans"):
             if base and base in per and base != name:
-                ratios = [a / b for a, b in zip(values, per[base], strict=True)]
+                num = per_ref[name] if base == ref_label else values
+                ratios = [a / b for a, b in zip(num, per[base], strict=True)]
                 entry[f"ratio_to_{base}_per_seed"] = ratios
                 entry[f"ratio_to_{base}"] = float(np.mean(ratios))
         if ref_label == "exhaustive" and name != "exhaustive":
             per_seed = [
-                window_ratios(r, ref, window)
+                _windows_on_stride(r, ref, window, k, n_t)
                 for r, ref in zip(rates_per[name], ref_rates, strict=True)
             ]
             windows = mean_window_ratios(per_seed)
@@ -286,9 +339,11 @@ def table_markdown(result: dict[str, Any]) -> str:
         f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean / {ref} "
         f"| worst {result['window']}-instant window | mean sum rate (Mbit/s) |"
     )
+    stride = result.get("reference_stride", 1)
+    where = "every instant" if stride == 1 else f"instants 0, {stride}, 2·{stride}, …"
     lines = [
         f"# `{result['scenario']}`, T = {result['instants']}, walks {seeds} "
-        f"(ratios to the {ref} reference, faded rates)",
+        f"(ratios to the {ref} reference at {where}, faded rates)",
         "",
         head,
         "|---|" + "---:|" * (len(seeds) + 3),
@@ -435,6 +490,12 @@ def main(argv: list[str] | None = None) -> int:
         "--window", type=int, default=DEFAULT_WINDOW, help="instants per window (ratios)"
     )
     parser.add_argument(
+        "--reference-stride",
+        type=int,
+        default=1,
+        help="with --exhaustive: run it at every k-th instant only, ratios over those instants",
+    )
+    parser.add_argument(
         "--cache-dir", default=str(CACHE_DIR), help="reference traces (default: %(default)s)"
     )
     parser.add_argument("--out", default=None, help="write the JSON result here")
@@ -448,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
     specs = list(dict.fromkeys(specs))
     result = compare(
         scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive, ns.exhaustive_stride,
-        ns.window, ns.cache_dir, ns.progress,
+        ns.window, ns.cache_dir, ns.progress, reference_stride=ns.reference_stride,
     )  # fmt: skip
     text = json.dumps(result, indent=2)
     if ns.out:
