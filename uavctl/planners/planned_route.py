@@ -21,7 +21,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
-from uavctl.planners.route_oracle import DEFAULT_CACHE_DIR, RouteOracle, RouteSolution, solve_cached
+from uavctl.planners.route_oracle import (
+    DEFAULT_CACHE_DIR,
+    DEFAULT_PASSES,
+    RouteOracle,
+    RouteSolution,
+    solve_cached,
+)
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -64,7 +70,7 @@ class PlannedRoutePlanner(Planner):
         training_walks: tuple[int, ...] = DEFAULT_TRAINING_WALKS,
         walk_source: WalkSource | None = None,
         cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
-        max_passes: int = 4,
+        max_passes: int = DEFAULT_PASSES,
     ) -> None:
         super().__init__(context)
         self.training_walks = tuple(int(w) for w in training_walks)

@@ -1,6 +1,6 @@
 """Registration of the reference planners (one place, so the registry needs one hook).
 
-- `route-oracle` (`route-oracle:P`: at most P coordinate passes, default 4): the hindsight route
+- `route-oracle` (`route-oracle:P`: at most P coordinate passes, default 2): the hindsight route
   optimiser; it knows the evaluated walk (`uavctl.planners.route_oracle`).
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
@@ -28,11 +28,11 @@ def make_reference_planner(
     """The reference planner `spec` names, or None if it names none of them."""
     name, _, arg = spec.partition(":")
     if name == "route-oracle":
-        from uavctl.planners.route_oracle import RouteOraclePlanner
+        from uavctl.planners.route_oracle import DEFAULT_PASSES, RouteOraclePlanner
 
         if arg and not (arg.isdigit() and int(arg) >= 1):
             raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. route-oracle:2")
-        return RouteOraclePlanner(context, max_passes=int(arg) if arg else 4)
+        return RouteOraclePlanner(context, max_passes=int(arg) if arg else DEFAULT_PASSES)
     if name == "exhaustive-lattice":
         if arg:
             raise ValueError(f"{spec}: exhaustive-lattice takes no argument")

@@ -3,9 +3,9 @@
 Every UAV's whole route (one position per instant) is solved exactly by dynamic programming over
 its step lattice (`uavctl.planners.lattice.StepLattice`: per instant one step of `step_m` in ±x
 or ±y, or stay; never more), with the other UAVs' routes held fixed; passes over the UAVs repeat
-until a pass gains less than `rel_tol`. The objective is what planners decide on: the sum over
-instants of the mean-channel sum rate (reported numbers re-score the route with the scenario's
-fading, like every other planner's).
+until a pass gains less than `rel_tol` (at most `max_passes`, default 2). The objective is
+what planners decide on: the sum over instants of the mean-channel sum rate (reported numbers
+re-score the route with the scenario's fading, like every other planner's).
 
 Per UAV and pass, the DP needs the sum rate of that UAV at every lattice cell it can reach at
 every instant, the others in place (`OneUAVScorer`: ~10⁴ cells × 500 UEs per instant, compiled);
@@ -39,6 +39,9 @@ from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
 
 DEFAULT_CACHE_DIR = Path("runs/cache")
 SOLVER_VERSION = 1
+# coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
+# more (route-oracle:P) cost another ~T·cells·UEs each
+DEFAULT_PASSES = 2
 
 
 @dataclass
@@ -78,7 +81,7 @@ class RouteOracle:
         width_m: float,
         height_m: float,
         step_m: float,
-        max_passes: int = 4,
+        max_passes: int = DEFAULT_PASSES,
         rel_tol: float = 1e-5,
         progress: bool = False,
     ) -> None:
@@ -274,7 +277,7 @@ class RouteOraclePlanner(Planner):
     def __init__(
         self,
         context: PlanningContext,
-        max_passes: int = 4,
+        max_passes: int = DEFAULT_PASSES,
         cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
         progress: bool = False,
     ) -> None:
