@@ -247,3 +247,29 @@ def test_uavctl_eval_reports_full_and_per_window_ratios(small, tmp_path, monkeyp
     assert "window_ratios_to_exhaustive" not in planners["exhaustive"]
     assert paths["window_ratio_png"].stat().st_size > 1000
     assert "worst 50-instant window" in paths["table"].read_text()
+
+
+def test_ratios_on_an_exhaustive_stride_are_taken_on_those_instants(tmp_path):
+    from uavctl.planners.reference_trace import exhaustive_trace
+
+    sc = small_scenario(time__instants=20)
+    full = compare(sc, ["fixed"], [1], None, True, True, 0, 10, tmp_path)
+    sub = compare(sc, ["fixed"], [1], None, True, True, 0, 10, tmp_path, reference_stride=5)
+    exh = exhaustive_trace(sc, 1, 1, 20, tmp_path)
+    exh5 = exhaustive_trace(sc, 1, 1, 20, tmp_path, stride=5)  # taken from the full trace
+    np.testing.assert_array_equal(exh5.sum_rate_bps, exh.sum_rate_bps[::5])
+    assert list(exh5.instants) == [0, 5, 10, 15]
+    init = initial_positions(sc, use_disk_cache=False)
+    fixed = run_trace(make_planner("fixed", planning_context(sc), sc), sc,
+                      sc.ue_trajectory(20, 1), init, 1)["sum_rate_bps"]  # fmt: skip
+    f_full, f_sub = full["planners"]["fixed"], sub["planners"]["fixed"]
+    assert f_full["ratio_to_exhaustive"] == pytest.approx(fixed.mean() / exh.sum_rate_bps.mean())
+    assert f_sub["ratio_to_exhaustive"] == pytest.approx(
+        fixed[::5].mean() / exh5.sum_rate_bps.mean()
+    )
+    assert f_sub["mean_sum_rate_bps"] == pytest.approx(fixed.mean())  # full horizon
+    windows = f_sub["window_ratios_to_exhaustive"]
+    assert [(w["start"], w["end"]) for w in windows] == [(0, 10), (10, 20)]
+    assert windows[1]["ratio"] == pytest.approx(
+        fixed[[10, 15]].mean() / exh.sum_rate_bps[[10, 15]].mean()
+    )
