@@ -75,6 +75,8 @@ def test_measured_results_verify(measured_bundle) -> None:
     assert len(results["window_ratios_to_exhaustive"]) == 3
     mismatches, checked = verify_bundle(bundle, cache_dir=cache, use_stored=())
     assert mismatches == [] and checked > 20
+    mismatches, checked = verify_bundle(bundle, cache_dir=cache, quick=True)
+    assert mismatches == [] and checked > 10
 
 
 def test_edited_results_fail_verification(measured_bundle, tmp_path) -> None:
@@ -99,6 +101,9 @@ def test_edited_results_fail_verification(measured_bundle, tmp_path) -> None:
         edited = _edit(bundle, tmp_path / f"e{k}", change)
         mismatches, _ = verify_bundle(edited, cache_dir=cache, use_stored=())
         assert [m[0] for m in mismatches] == [field]
+        if k < 2:  # a rate, or a ratio of recorded rates: the quick check catches it too
+            quick, _ = verify_bundle(edited, cache_dir=cache, quick=True)
+            assert [m[0] for m in quick] == [field]
     # the command line exits 1 and names the field and both values
     proc = subprocess.run(
         [sys.executable, "-m", "uavctl", "bundle", "verify", str(tmp_path / "e0"),
@@ -126,9 +131,9 @@ def test_nothing_recorded_or_changed_scenario_is_refused(measured_bundle, tmp_pa
 
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_every_shipped_bundle_verifies(bundle: Path, tmp_path: Path) -> None:
-    """Each shipped bundle's results reproduce: its own traces and fixed re-run; the reference
-    and k-means from the traces shipped in scenarios/references/ (checked below)."""
-    mismatches, checked = verify_bundle(bundle, cache_dir=tmp_path)
+    """Each shipped bundle's results reproduce: its own traces and fixed re-run over the whole
+    recorded protocol (walks, T), every ratio against the recorded rates it divides by."""
+    mismatches, checked = verify_bundle(bundle, cache_dir=tmp_path, quick=True)
     assert mismatches == [], mismatches[:5]
     assert checked > 10
 

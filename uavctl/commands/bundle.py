@@ -26,6 +26,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="re-run k-means too instead of reading its shipped trace (scenarios/references/)",
     )
+    verify.add_argument(
+        "--quick",
+        action="store_true",
+        help="re-run only the bundle and fixed; check every ratio against the recorded rates",
+    )
     verify.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
     measure = sub.add_parser("measure", help="measure a bundle's results and store them")
     measure.add_argument("path", metavar="PATH", help="bundle directory")
@@ -85,6 +90,7 @@ def main(args: argparse.Namespace) -> int:
                 rtol=args.rtol or VERIFY_RTOL,
                 cache_dir=args.cache_dir,
                 use_stored=() if args.rerun_baselines else ("kmeans",),
+                quick=args.quick,
             )
         except (BundleVerificationError, FileNotFoundError, KeyError) as exc:
             print(f"uavctl bundle verify: {exc}", file=sys.stderr)

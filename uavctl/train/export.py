@@ -180,12 +180,15 @@ def verify_bundle(
     rtol: float = VERIFY_RTOL,
     cache_dir: str | Path | None = None,
     use_stored: tuple[str, ...] = ("kmeans",),
+    quick: bool = False,
 ) -> tuple[list[tuple[str, Any, Any]], int]:
     """Re-measure a bundle's `results` → (mismatches (field, recorded, measured), #checked).
 
     The bundle's own traces (and fixed) are always re-run; the reference's traces come from
     scenarios/references/ or the cache (computed if neither has them); `use_stored` baselines
-    from their shipped traces where present (pass () to re-run them too). Raises
+    from their shipped traces where present (pass () to re-run them too). `quick`: re-run only
+    the bundle and fixed, and check every recorded ratio against the recorded sum rates it is
+    a ratio of (k-means and the reference are then not re-run). Raises
     `BundleVerificationError` when there is nothing to verify or the scenario changed.
     """
     from uavctl.policy.bundle import POLICY_JSON
@@ -210,6 +213,8 @@ def verify_bundle(
             f"{bundle_dir / POLICY_JSON}: scenario.content_hash: recorded {recorded_hash}, "
             f"{doc['scenario']['path']} now has {scenario.content_hash}"
         )
+    if quick:
+        return _verify_quick(bundle_dir, results, scenario, rtol)
     measured = measure_results(
         bundle_dir,
         list(results["seeds"]),
@@ -221,4 +226,64 @@ def verify_bundle(
     )
     mismatches: list[tuple[str, Any, Any]] = []
     checked = _diff(results, measured, "results", rtol, mismatches)
+    return mismatches, checked
+
+
+def _verify_quick(
+    bundle_dir: Path, results: dict[str, Any], scenario: Any, rtol: float
+) -> tuple[list[tuple[str, Any, Any]], int]:
+    """The bundle's and fixed's sum rates re-measured; every ratio recomputed from the record."""
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.train.evaluate import run_trace
+    from uavctl.train.reference import initial_positions
+
+    seeds = [int(s) for s in results["seeds"]]
+    n_t = int(results["instants"])
+    context = planning_context(scenario)
+    initial = initial_positions(scenario)
+    mine, fixed = [], []
+    for seed in seeds:
+        walk = scenario.ue_trajectory(n_t, seed)
+        for spec, out in ((f"dqn:{bundle_dir}", mine), ("fixed", fixed)):
+            planner = make_planner(spec, context, scenario)
+            out.append(
+                float(run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"].mean())
+            )
+    measured: dict[str, Any] = {
+        "mean_sum_rate_bps_per_seed": mine,
+        "mean_sum_rate_bps": float(np.mean(mine)),
+        "baselines": {"fixed": {"mean_sum_rate_bps_per_seed": fixed,
+                                "mean_sum_rate_bps": float(np.mean(fixed))}},
+    }  # fmt: skip
+    mismatches: list[tuple[str, Any, Any]] = []
+    checked = 0
+    for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
+        checked += _diff(results.get(key), measured[key], f"results.{key}", rtol, mismatches)
+    rec_fixed = results.get("baselines", {}).get("fixed", {})
+    for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
+        checked += _diff(rec_fixed.get(key), measured["baselines"]["fixed"][key],
+                         f"results.baselines.fixed.{key}", rtol, mismatches)  # fmt: skip
+    # ratios: measured own rates over the recorded rates of what they are a ratio to
+    entries = {
+        "": results,
+        **{f"baselines.{k}.": v for k, v in results.get("baselines", {}).items()},
+    }
+    rates = {k.split(".")[1] if k else "self": v.get("mean_sum_rate_bps_per_seed")
+             for k, v in entries.items()}  # fmt: skip
+    rates["self"] = mine
+    rates["fixed"] = fixed
+    for prefix, entry in entries.items():
+        name = prefix.split(".")[1] if prefix else "self"
+        for key, value in entry.items():
+            if not (key.startswith("ratio_to_") and key.endswith("_per_seed")):
+                continue
+            base = key[len("ratio_to_") : -len("_per_seed")]
+            if base not in rates or rates[base] is None or rates[name] is None:
+                continue
+            expect = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
+            checked += _diff(value, expect, f"results.{prefix}{key}", rtol, mismatches)
+            mean_key = key[: -len("_per_seed")]
+            if mean_key in entry:
+                checked += _diff(entry[mean_key], float(np.mean(expect)),
+                                 f"results.{prefix}{mean_key}", rtol, mismatches)  # fmt: skip
     return mismatches, checked
