@@ -25,7 +25,7 @@ import hashlib
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -173,9 +173,11 @@ class RouteOracle:
         walks: Sequence[FloatArray],
         initial_xy_m: FloatArray,
         starts: dict[str, FloatArray] | None = None,
+        on_pass: Callable[[RouteSolution], None] | None = None,
     ) -> RouteSolution:
         """Best routes for the walks (one route flown on all of them: the objective is their
-        mean), from `initial_xy_m` (M, 2) on the step lattice."""
+        mean), from `initial_xy_m` (M, 2) on the step lattice. `on_pass` sees the solution
+        after every pass but the last (exactly what a run with fewer passes returns)."""
         t0 = time.perf_counter()
         walks = [np.asarray(w, dtype=np.float64) for w in walks]
         initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
@@ -213,19 +215,54 @@ class RouteOracle:
                     )
             if current - before <= self.rel_tol * before:
                 break
+            if on_pass is not None and passes < self.max_passes:
+                on_pass(
+                    RouteSolution(
+                        route.copy(),
+                        current,
+                        start_value,
+                        start_name,
+                        passes,
+                        time.perf_counter() - t0,
+                        list(history),
+                    )
+                )
         return RouteSolution(
             route, current, start_value, start_name, passes, time.perf_counter() - t0, history
         )
 
 
-def _cache_key(network: Network, walks: Sequence[FloatArray], initial: FloatArray, oracle) -> str:
+def _cache_key(
+    network: Network,
+    walks: Sequence[FloatArray],
+    initial: FloatArray,
+    oracle: RouteOracle,
+    max_passes: int | None = None,
+) -> str:
+    passes = oracle.max_passes if max_passes is None else max_passes
     h = hashlib.sha256()
     h.update(f"v{SOLVER_VERSION};{oracle.step_m};{oracle.width_m};{oracle.height_m};".encode())
-    h.update(f"{oracle.max_passes};{oracle.rel_tol};{network!r}".encode())
+    h.update(f"{passes};{oracle.rel_tol};{network!r}".encode())
     h.update(np.ascontiguousarray(initial, dtype=np.float64).tobytes())
     for w in walks:
         h.update(np.ascontiguousarray(w, dtype=np.float64).tobytes())
     return h.hexdigest()
+
+
+def _write_solution(path: Path, key: str, sol: RouteSolution) -> None:
+    atomic_write_json(
+        path,
+        {
+            "key": key,
+            "route_xy_m": sol.route_xy_m.tolist(),
+            "objective_bps": sol.objective_bps,
+            "start_objective_bps": sol.start_objective_bps,
+            "start_name": sol.start_name,
+            "passes": sol.passes,
+            "solve_s": sol.solve_s,
+            "history_bps": sol.history_bps,
+        },
+    )
 
 
 def solve_cached(
@@ -234,37 +271,38 @@ def solve_cached(
     initial_xy_m: FloatArray,
     cache_dir: str | Path | None,
 ) -> RouteSolution:
-    """`oracle.solve`, kept in `cache_dir` keyed by the content of everything it depends on."""
+    """`oracle.solve`, kept in `cache_dir` keyed by the content of everything it depends on.
+
+    The solution after each earlier pass p is kept too, under the key of a p-pass solve (it is
+    exactly what that solve returns: same start, same updates in the same order).
+    """
     initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
     n_t = min(len(w) for w in walks)
     walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
-    path = None
-    if cache_dir is not None:
-        key = _cache_key(oracle.network, walks, initial, oracle)
-        path = Path(cache_dir) / f"route_oracle_{key[:24]}.json"
-        if path.is_file():
-            doc = json.loads(path.read_text())
-            if doc.get("key") == key:
-                return RouteSolution(
-                    np.asarray(doc["route_xy_m"], dtype=np.float64),
-                    doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
-                    doc["passes"], doc["solve_s"], doc["history_bps"],
-                )  # fmt: skip
-    sol = oracle.solve(walks, initial)
-    if path is not None:
-        atomic_write_json(
-            path,
-            {
-                "key": key,
-                "route_xy_m": sol.route_xy_m.tolist(),
-                "objective_bps": sol.objective_bps,
-                "start_objective_bps": sol.start_objective_bps,
-                "start_name": sol.start_name,
-                "passes": sol.passes,
-                "solve_s": sol.solve_s,
-                "history_bps": sol.history_bps,
-            },
-        )
+    if cache_dir is None:
+        return oracle.solve(walks, initial)
+    folder = Path(cache_dir)
+
+    def where(passes: int) -> tuple[str, Path]:
+        key = _cache_key(oracle.network, walks, initial, oracle, passes)
+        return key, folder / f"route_oracle_{key[:24]}.json"
+
+    key, path = where(oracle.max_passes)
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return RouteSolution(
+                np.asarray(doc["route_xy_m"], dtype=np.float64),
+                doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+                doc["passes"], doc["solve_s"], doc["history_bps"],
+            )  # fmt: skip
+
+    def keep(sol: RouteSolution) -> None:
+        earlier_key, earlier_path = where(sol.passes)
+        _write_solution(earlier_path, earlier_key, sol)
+
+    sol = oracle.solve(walks, initial, on_pass=keep)
+    _write_solution(path, key, sol)
     return sol
 
 
