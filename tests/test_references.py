@@ -273,3 +273,20 @@ def test_ratios_on_an_exhaustive_stride_are_taken_on_those_instants(tmp_path):
     assert windows[1]["ratio"] == pytest.approx(
         fixed[[10, 15]].mean() / exh.sum_rate_bps[[10, 15]].mean()
     )
+
+
+def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
+    from uavctl.planners.route_oracle import solve_cached
+
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(20, 5)
+    two = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, 2, rel_tol=0)
+    one = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, 1, rel_tol=0)
+    solve_cached(two, [walk], init, tmp_path)
+    assert len(list(tmp_path.glob("route_oracle_*.json"))) == 2  # after pass 1, and the end
+    cached_one = solve_cached(one, [walk], init, tmp_path)  # read, not solved
+    np.testing.assert_array_equal(cached_one.route_xy_m, one.solve([walk], init).route_xy_m)
+    assert make_planner("route-oracle:3", ctx, small).oracle.max_passes == 3
+    with pytest.raises(ValueError, match="passes"):
+        make_planner("route-oracle:x", ctx, small)
