@@ -4,10 +4,10 @@
   optimiser; it knows the evaluated walk (`uavctl.planners.route_oracle`).
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
-- `planned-route[:WALKS][@SCENARIO]`: one route planned by the oracle on training walks
-  (default 101) of the evaluated scenario, or of SCENARIO (a file or `variant:INDEX`: e.g. the
-  paper's schedule flown on a variant), from the evaluated start, flown blind
-  (`uavctl.planners.planned_route`).
+- `planned-route[:WALKS][@SCENARIO][:P]`: one route planned by the oracle (P passes) on
+  training walks (default 101) of the evaluated scenario, or of SCENARIO (a file or
+  `variant:INDEX`: e.g. the paper's schedule flown on a variant), from the evaluated start,
+  flown blind (`uavctl.planners.planned_route`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,11 @@ from uavctl.planners.base import Planner, PlanningContext
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-REFERENCE_PLANNER_NAMES = ("route-oracle", "exhaustive-lattice", "planned-route:WALKS")
+REFERENCE_PLANNER_NAMES = (
+    "route-oracle[:P]",
+    "exhaustive-lattice",
+    "planned-route:WALKS[@SCENARIO][:P]",
+)
 
 
 def make_reference_planner(
@@ -45,7 +49,14 @@ def make_reference_planner(
             PlannedRoutePlanner,
             parse_walks,
         )
+        from uavctl.planners.route_oracle import DEFAULT_PASSES
 
+        passes = DEFAULT_PASSES
+        head, sep, tail = arg.rpartition(":")
+        if sep and not head.endswith("@variant"):  # a trailing :P: the oracle's passes
+            if not (tail.isdigit() and int(tail) >= 1):
+                raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. planned-route:101:2")
+            arg, passes = head, int(tail)
         walks_text, _, source = arg.partition("@")
         if source:  # plan on another scenario's walks (e.g. the paper's, flown on a variant)
             from uavctl.variants import load_variant
@@ -60,5 +71,5 @@ def make_reference_planner(
         else:
             plan_on = scenario
         walks = parse_walks(walks_text) if walks_text else DEFAULT_TRAINING_WALKS
-        return PlannedRoutePlanner(context, plan_on, walks)
+        return PlannedRoutePlanner(context, plan_on, walks, max_passes=passes)
     return None

@@ -146,6 +146,9 @@ def _check_causal(specs: list[str], seeds: list[int]) -> None:
         name, _, arg = spec.partition(":")
         if name != "planned-route":
             continue
+        head, sep, tail = arg.rpartition(":")
+        if sep and tail.isdigit() and not head.endswith("@variant"):
+            arg = head
         walks_text, _, source = arg.partition("@")
         planned = parse_walks(walks_text) if walks_text else DEFAULT_TRAINING_WALKS
         overlap = sorted(set(planned) & set(seeds))
