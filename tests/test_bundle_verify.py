@@ -180,3 +180,27 @@ def test_learned_bundle_records_its_own_results_not_the_parents(tmp_path: Path) 
     assert meta["provenance"]["parent"]["policy_json_sha256"]
     with pytest.raises(BundleVerificationError, match="results: empty"):
         verify_bundle(out)
+
+
+def test_shipped_exhaustive_traces_reproduce_where_sampled() -> None:
+    """The stored exhaustive traces are the exhaustive's: re-run at three of their instants."""
+    from uavctl.evaluation import score_positions
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.planners.reference_trace import STORED_DIR
+
+    stored = sorted(STORED_DIR.glob("exhaustive_*.json"))
+    assert stored
+    for path in stored:
+        doc = json.loads(path.read_text())
+        scenario = next(
+            s for s in map(load_scenario, sorted((ROOT / "scenarios").rglob("*.toml")))
+            if s.content_hash == doc["scenario_hash"]
+        )  # fmt: skip
+        walk = scenario.ue_trajectory(doc["instants"], doc["walk_seed"])
+        planner = make_planner("exhaustive", planning_context(scenario), scenario)
+        for t in (0, doc["instants"] // 2, doc["instants"] - 1):
+            uav = planner.plan(walk[t], np.zeros((scenario.n_uavs, 2)), t)
+            rate, _ = score_positions(
+                scenario.network(), walk[t], uav, t, doc["fading_seed"], scenario.fading
+            )
+            assert rate == pytest.approx(doc["sum_rate_bps"][t], rel=1e-9)
