@@ -6,6 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from uavctl.commands._common import (
+    PLANNER_HELP,
+    InputError,
+    add_out,
+    check_output,
+    check_planners,
+    load_scenario_checked,
+    make_output,
+    refuse,
+)
+
 EXIT_NOT_REPRODUCED = 3  # replayed, but recorded values differ from the network model's
 
 
@@ -19,21 +30,33 @@ def configure(parser: argparse.ArgumentParser) -> None:
         dest="planners",
         default=[],
         metavar="SPEC",
-        help="also run this planner offline on the same UEs and fading, repeatable: fixed, "
-        "kmeans, exhaustive, off, dqn:PATH",
+        help=f"also run this planner offline on the same UEs and fading, repeatable: {PLANNER_HELP}"
+        " (default: none, only the re-scoring)",
     )
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    add_out(parser, "replay")
     tlog = parser.add_argument_group("replaying a .tlog alone (instead of RUN_DIR)")
-    tlog.add_argument("--tlog", type=Path, default=None, help="MAVLink telemetry log")
-    tlog.add_argument("--scenario", type=Path, default=None, help="scenario to score it against")
     tlog.add_argument(
-        "--instants", type=int, default=None, help="instants (default: as many as the log covers)"
+        "--tlog", type=Path, default=None, help="MAVLink telemetry log (default: none, RUN_DIR)"
+    )
+    tlog.add_argument(
+        "--scenario",
+        default=None,
+        metavar="NAME|FILE",
+        help="with --tlog: the scenario to score it against, a shipped name or a file "
+        "(default: none; a run directory names its own)",
+    )
+    tlog.add_argument(
+        "--instants",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instants (default: as many as the log covers)",
     )
     tlog.add_argument(
         "--start-s",
         type=float,
         default=None,
-        help="vehicle time (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
+        help="vehicle time, s (first vehicle's time_boot_ms / 1000) at which instant 0 starts "
         "(default: once every vehicle has reported a position)",
     )
     tlog.add_argument(
@@ -74,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from uavctl.replay import ReplayError, replay_run, replay_tlog, write_replay_outputs
-    from uavctl.scenario import ScenarioError, load_scenario
+    from uavctl.scenario import ScenarioError
 
     if (args.run_dir is None) == (args.tlog is None):
         print("uavctl replay: give either RUN_DIR or --tlog FILE --scenario S", file=sys.stderr)
@@ -82,12 +105,26 @@ def main(args: argparse.Namespace) -> int:
     if args.tlog is not None and args.scenario is None:
         print("uavctl replay: --tlog needs --scenario", file=sys.stderr)
         return 2
+    scenario = None
+    try:
+        if args.run_dir is not None and not args.run_dir.is_dir():
+            raise InputError(f"RUN_DIR {args.run_dir}: no such run directory")
+        if args.tlog is not None:
+            if not args.tlog.is_file():
+                raise InputError(f"--tlog {args.tlog}: no such file")
+            scenario = load_scenario_checked(args.scenario)
+            if args.instants is not None and args.instants < 1:
+                raise InputError(f"--instants {args.instants}: must be ≥ 1")
+            check_planners(args.planners, scenario)
+        check_output(args.out)  # also refuses the run folder itself (it holds the run)
+    except InputError as exc:
+        return refuse("replay", exc)
     bar = tqdm(disable=args.no_progress, unit="instant", dynamic_ncols=True, desc="planners")
     try:
         if args.run_dir is not None:
             result = replay_run(args.run_dir, args.planners, on_instant=bar.update)
         else:
-            scenario = load_scenario(args.scenario)
+            assert scenario is not None
             result = replay_tlog(
                 args.tlog,
                 scenario,
@@ -103,12 +140,16 @@ def main(args: argparse.Namespace) -> int:
         print(f"uavctl replay: refused: {exc}", file=sys.stderr)
         return 2
     bar.close()
-    paths = write_replay_outputs(result, args.out)
+    try:
+        out = make_output(args.out, "replay")
+    except InputError as exc:
+        return refuse("replay", exc)
+    paths = write_replay_outputs(result, out)
     if args.animate:
         from uavctl.plotting.animation import AnimationError, animate_replay
 
         try:
-            video = animate_replay(result, args.out, args.animate_format, args.animate_fps)
+            video = animate_replay(result, out, args.animate_format, args.animate_fps)
         except (AnimationError, OSError, ValueError) as exc:
             print(f"uavctl replay: animation not written: {exc}", file=sys.stderr)
             return 2
