@@ -31,7 +31,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="re-run only the bundle and fixed; check every ratio against the recorded rates",
     )
-    verify.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
+    verify.add_argument(
+        "--cache-dir", default=None, help="reference traces cache (default: the user cache)"
+    )
     measure = sub.add_parser("measure", help="measure a bundle's results and store them")
     measure.add_argument("path", metavar="PATH", help="bundle directory")
     measure.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -44,7 +46,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(default); gridsearch: iterated best response on the grid",
     )
     measure.add_argument("--window", type=int, default=50, help="instants per window")
-    measure.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
+    measure.add_argument(
+        "--cache-dir", default=None, help="reference traces cache (default: the user cache)"
+    )
 
 
 def _show(value: object) -> str:

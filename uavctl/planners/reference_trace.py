@@ -10,7 +10,7 @@ so an interrupted computation resumes where it stopped. Traces shipped in scenar
 (for the checks that run in CI) are read before the cache.
 
     python -m uavctl.planners.reference_trace --scenario scenarios/paper.toml --walks 1 2 3 \
-        --cache-dir runs/cache
+        --cache-dir ~/.cache/uavctl
 """
 
 from __future__ import annotations
@@ -26,13 +26,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uavctl.io import atomic_write_json
+from uavctl.resources import _shipped_dir, cache_dir
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-DEFAULT_CACHE_DIR = Path("runs/cache")
-# traces shipped with the repository (small JSON; read first, never written by a run)
-STORED_DIR = Path(__file__).resolve().parent.parent.parent / "scenarios" / "references"
+DEFAULT_CACHE_DIR = cache_dir()  # per user (uavctl.resources), `--cache-dir` to choose
+# traces shipped with the scenarios (small JSON; read first, never written by a run)
+STORED_DIR = (
+    _shipped_dir("scenarios") or Path(__file__).resolve().parent.parent.parent / "scenarios"
+) / "references"
 FORMAT = "uavctl-exhaustive-trace-1"
 CHECKPOINT_EVERY = 25
 

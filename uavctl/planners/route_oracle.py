@@ -36,8 +36,8 @@ from uavctl.netmodel.network import Network, sum_rate, sum_rate_batch
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
 from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
+from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
 
-DEFAULT_CACHE_DIR = Path("runs/cache")
 SOLVER_VERSION = 1
 # coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
 # more (route-oracle:P) cost another ~T·cells·UEs each
