@@ -287,6 +287,12 @@ def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
     assert len(list(tmp_path.glob("route_oracle_*.json"))) == 2  # after pass 1, and the end
     cached_one = solve_cached(one, [walk], init, tmp_path)  # read, not solved
     np.testing.assert_array_equal(cached_one.route_xy_m, one.solve([walk], init).route_xy_m)
+    # a 3-pass solve continues the cached 2-pass one: the same as solving from the start
+    three = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, 3, rel_tol=0)
+    resumed = solve_cached(three, [walk], init, tmp_path)
+    fresh = three.solve([walk], init)
+    np.testing.assert_array_equal(resumed.route_xy_m, fresh.route_xy_m)
+    assert resumed.history_bps == pytest.approx(fresh.history_bps, rel=1e-12)
     assert make_planner("route-oracle:3", ctx, small).oracle.max_passes == 3
     with pytest.raises(ValueError, match="passes"):
         make_planner("route-oracle:x", ctx, small)

@@ -174,10 +174,12 @@ class RouteOracle:
         initial_xy_m: FloatArray,
         starts: dict[str, FloatArray] | None = None,
         on_pass: Callable[[RouteSolution], None] | None = None,
+        resume: RouteSolution | None = None,
     ) -> RouteSolution:
         """Best routes for the walks (one route flown on all of them: the objective is their
         mean), from `initial_xy_m` (M, 2) on the step lattice. `on_pass` sees the solution
-        after every pass but the last (exactly what a run with fewer passes returns)."""
+        after every pass but the last (exactly what a run with fewer passes returns); `resume`
+        continues such a solution (same result as solving from the start)."""
         t0 = time.perf_counter()
         walks = [np.asarray(w, dtype=np.float64) for w in walks]
         initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
@@ -185,19 +187,32 @@ class RouteOracle:
         walks = [w[:n_t] for w in walks]
         for p in initial:  # fail early, with the reason, if a start is off its own lattice
             self.lattice(p).index_of(p)
-        candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
-        candidates["greedy-step"] = self.greedy_route(walks[0], initial)
-        candidates.update(starts or {})
-        scored = {
-            name: route_objective(self.network, walks, np.asarray(r))
-            for name, r in candidates.items()
-        }
-        start_name = max(scored, key=lambda k: scored[k])
-        route = np.array(candidates[start_name], dtype=np.float64)
-        current = start_value = scored[start_name]
-        history = [current]
-        passes = 0
-        for passes in range(1, self.max_passes + 1):
+        first_pass = 1
+        if resume is not None and not starts:
+            route = np.array(resume.route_xy_m, dtype=np.float64)
+            current, start_value = resume.objective_bps, resume.start_objective_bps
+            start_name, history = resume.start_name, list(resume.history_bps)
+            first_pass = resume.passes + 1
+            t0 -= resume.solve_s
+        else:
+            candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
+            candidates["greedy-step"] = self.greedy_route(walks[0], initial)
+            candidates.update(starts or {})
+            scored = {
+                name: route_objective(self.network, walks, np.asarray(r))
+                for name, r in candidates.items()
+            }
+            start_name = max(scored, key=lambda k: scored[k])
+            route = np.array(candidates[start_name], dtype=np.float64)
+            current = start_value = scored[start_name]
+            history = [current]
+        passes = first_pass - 1
+        n_uav = len(initial)
+        if first_pass > 1 and len(history) > n_uav:  # did the resumed run's last pass converge?
+            before = history[-1 - n_uav]
+            if current - before <= self.rel_tol * before:
+                first_pass = self.max_passes + 1  # a fresh run would have stopped there too
+        for passes in range(first_pass, self.max_passes + 1):
             before = current
             for j in range(len(initial)):
                 trial = route.copy()
@@ -301,7 +316,26 @@ def solve_cached(
         earlier_key, earlier_path = where(sol.passes)
         _write_solution(earlier_path, earlier_key, sol)
 
-    sol = oracle.solve(walks, initial, on_pass=keep)
+    def read(key: str, path: Path) -> RouteSolution | None:
+        if not path.is_file():
+            return None
+        doc = json.loads(path.read_text())
+        if doc.get("key") != key:
+            return None
+        return RouteSolution(
+            np.asarray(doc["route_xy_m"], dtype=np.float64),
+            doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+            doc["passes"], doc["solve_s"], doc["history_bps"],
+        )  # fmt: skip
+
+    # the furthest earlier pass already solved (and not converged) is continued, not redone
+    resume = None
+    for p in range(oracle.max_passes - 1, 0, -1):
+        earlier = read(*where(p))
+        if earlier is not None and earlier.passes == p:
+            resume = earlier
+            break
+    sol = oracle.solve(walks, initial, on_pass=keep, resume=resume)
     _write_solution(path, key, sol)
     return sol
 
