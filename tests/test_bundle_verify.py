@@ -151,7 +151,7 @@ def test_shipped_reference_traces_reproduce() -> None:
         key = (doc["planner"], doc["scenario_hash"])
         if key in checked:
             continue
-        scenario = load_scenario(doc["command"][4])
+        scenario = load_scenario(ROOT / doc["command"][4])
         assert scenario.content_hash == doc["scenario_hash"]
         prefix = measure_planner_trace(doc["planner"], scenario, doc["seed"], 12)
         np.testing.assert_allclose(prefix, doc["sum_rate_bps"][:12], rtol=1e-9)
@@ -186,7 +186,7 @@ def test_shipped_exhaustive_traces_reproduce_where_sampled() -> None:
     """The stored exhaustive traces are the exhaustive's: re-run at three of their instants."""
     from uavctl.evaluation import score_positions
     from uavctl.planners import make_planner, planning_context
-    from uavctl.planners.reference_trace import STORED_DIR
+    from uavctl.planners.reference_trace import STORED_DIR, canonical
 
     stored = sorted(STORED_DIR.glob("exhaustive_*.json"))
     assert stored
@@ -199,7 +199,7 @@ def test_shipped_exhaustive_traces_reproduce_where_sampled() -> None:
         walk = scenario.ue_trajectory(doc["instants"], doc["walk_seed"])
         planner = make_planner("exhaustive", planning_context(scenario), scenario)
         for t in (0, doc["instants"] // 2, doc["instants"] - 1):
-            uav = planner.plan(walk[t], np.zeros((scenario.n_uavs, 2)), t)
+            uav = canonical(planner.plan(walk[t], np.zeros((scenario.n_uavs, 2)), t))
             rate, _ = score_positions(
                 scenario.network(), walk[t], uav, t, doc["fading_seed"], scenario.fading
             )

@@ -4,7 +4,7 @@ A refused input is one line `uavctl CMD: FLAG VALUE: why` on stderr and exit sta
 nothing written (`InputError`). The flags:
 
 - `--scenario NAME|FILE` — a shipped scenario by name (`uavctl scenarios`) or a file.
-- `--planner SPEC` — `fixed`, `kmeans`, `exhaustive[:BACKEND]`, `local`, `off`, `dqn:NAME|DIR`.
+- `--planner SPEC` — any planner of the registry (`uavctl.planners.registry`; `--help` lists them).
 - `--instants N` — horizon in instants, 1 … the scenario's T (default T).
 - `--seed S` — walk + fading seed (`S …` where a command averages over several).
 - `--out DIR` — a new folder for the result; default a fresh `runs/<command>-<time>`; a folder
@@ -23,11 +23,6 @@ if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
 EXIT_USAGE = 2
-PLANNER_HELP = (
-    "fixed, kmeans, exhaustive[:auto|numba|numpy|torch], local (large-fleet local search), off, "
-    "dqn:NAME (a shipped bundle, `uavctl policies`) or dqn:DIR"
-)
-EXHAUSTIVE_BACKENDS = ("auto", "numba", "numpy", "torch")
 
 
 class InputError(ValueError):
@@ -134,20 +129,12 @@ def check_positive(value: float | None, flag: str, *, integer: bool = False) -> 
 
 def check_planners(specs: Sequence[str], scenario: Scenario) -> None:
     """Build every planner once (bundles loaded, names checked) before the first instant."""
-    from uavctl.evaluation import make_eval_planner
-    from uavctl.planners import planning_context
+    from uavctl.planners import make_planner, planning_context
 
     context = planning_context(scenario)
     for spec in specs:
-        if spec.startswith("exhaustive:"):
-            backend = spec.split(":", 1)[1]
-            if backend not in EXHAUSTIVE_BACKENDS:
-                raise InputError(
-                    f"--planner {spec}: unknown backend {backend!r}; known: "
-                    f"{', '.join(EXHAUSTIVE_BACKENDS)}"
-                )
-        try:
-            make_eval_planner(spec, context, scenario)
+        try:  # the registry checks names and arguments (e.g. exhaustive:BACKEND) itself
+            make_planner(spec, context, scenario)
         except (ValueError, FileNotFoundError, OSError) as exc:
             raise InputError(f"--planner {spec}: {exc}") from None
 

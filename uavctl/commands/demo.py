@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from uavctl.commands._common import (
-    PLANNER_HELP,
     InputError,
     add_out,
     add_scenario,
@@ -146,13 +145,16 @@ def stop_process(proc: subprocess.Popen[str]) -> None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     add_scenario(parser, DEFAULT_SCENARIO)
     parser.add_argument(
         "--planner",
         default=None,
         metavar="SPEC",
-        help=f"the planner flown: {PLANNER_HELP} (default: dqn:{DEFAULT_POLICY} when this "
-        "installation ships it, else kmeans)",
+        help=f"the planner flown: {planner_choices()} (listed below; default: "
+        f"dqn:{DEFAULT_POLICY} when this installation ships it, else kmeans)",
     )
     parser.add_argument(
         "--instants",

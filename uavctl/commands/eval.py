@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 
 from uavctl.commands._common import (
-    PLANNER_HELP,
     InputError,
     add_instants,
     add_out,
@@ -21,14 +20,17 @@ from uavctl.commands._common import (
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     add_scenario(parser)
     parser.add_argument(
         "--planner",
         action="append",
         dest="planners",
         metavar="SPEC",
-        help=f"planner to run, repeatable: {PLANNER_HELP} (default: off fixed kmeans exhaustive, "
-        "plus the shipped dqn:paper-dqn and dqn:dqn-grid)",
+        help=f"planner to run, repeatable: {planner_choices()} (listed below; default: off "
+        "fixed kmeans exhaustive, plus the shipped dqn:paper-dqn and dqn:dqn-grid)",
     )
     add_instants(parser)
     add_seed(parser)

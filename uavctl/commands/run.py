@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 from uavctl.commands._common import (
-    PLANNER_HELP,
     InputError,
     add_instants,
     add_out,
@@ -30,9 +29,15 @@ LOST_TIMEOUT_S = 3.0
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from uavctl.planners.registry import add_planner_list, planner_choices
+
+    add_planner_list(parser)
     add_scenario(parser)
     parser.add_argument(
-        "--planner", default="kmeans", metavar="SPEC", help=f"the planner flown: {PLANNER_HELP}"
+        "--planner",
+        default="kmeans",
+        metavar="SPEC",
+        help=f"the planner flown: {planner_choices()} (listed below)",
     )
     parser.add_argument(
         "--vehicle",

@@ -24,17 +24,27 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel import _kernels
 from uavctl.netmodel.network import CandidateScorer, Network
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import (
+    FloatArray,
+    PerInstantPlanner,
+    PlanningContext,
+    assign_min_travel,
+)
+from uavctl.planners.registry import register_planner
+
+if TYPE_CHECKING:
+    from uavctl.scenario import Scenario
 
 # "torch": the scorer enumeration on `uavctl.netmodel.torch_eval` (CUDA when present)
 Backend = Literal["auto", "numba", "numpy", "scorer", "torch"]
+BACKENDS: tuple[Backend, ...] = ("auto", "numba", "numpy", "scorer", "torch")
 IntArray = NDArray[np.intp]
 
 # a branch is skipped only if its bound is below the best known value by this relative margin,
@@ -46,6 +56,17 @@ DEFAULT_SCORER_CHUNK = 1 << 16  # scorer backend: combinations per call
 # `optimal_positions` beyond this many combinations (e.g. 16 UAVs on 144 candidates: ~1e20) uses
 # `best_local_search` instead: exact search is infeasible there (see docs/scale.md for its gap)
 EXACT_COMBINATIONS_LIMIT = 10**11
+
+
+__all__ = [
+    "BACKENDS",
+    "ExhaustivePlanner",
+    "LocalSearchPlanner",
+    "assign_min_travel",  # min-travel matching lives in planners.base; re-exported here
+    "best_combination",
+    "best_local_search",
+    "optimal_positions",
+]
 
 
 def _combinations_chunks(n: int, k: int, chunk: int) -> Iterator[IntArray]:
@@ -81,23 +102,12 @@ def local_search(scorer: CandidateScorer, n_uavs: int, max_sweeps: int = 20) -> 
         free = np.setdiff1d(np.arange(n_cand), chosen)
         rows = np.column_stack([np.tile(chosen, (len(free), 1)), free]).astype(np.intp)
         chosen.append(int(free[np.argmax(scorer.score(rows))]))
-    current = float(scorer.score(np.array([chosen]))[0])
-    for _ in range(max_sweeps):
-        improved = False
-        for slot in range(n_uavs):
-            others = chosen[:slot] + chosen[slot + 1 :]
-            free = np.setdiff1d(np.arange(n_cand), others)
-            rows = np.column_stack([np.tile(others, (len(free), 1)), free]).astype(np.intp)
-            scores = scorer.score(rows)
-            k = int(np.argmax(scores))
-            if scores[k] > current * (1.0 + 1e-12):
-                chosen[slot], current, improved = int(free[k]), float(scores[k]), True
-        if not improved:
-            break
-    return np.sort(np.array(chosen, dtype=np.intp))
+    return coordinate_sweeps(scorer, chosen, max_sweeps)[0]
 
 
-def _lex_better(value: float, combo: tuple[int, ...], best: float, best_combo: tuple) -> bool:
+def _lex_better(
+    value: float, combo: tuple[int, ...], best: float, best_combo: tuple[int, ...]
+) -> bool:
     return value > best or (value == best and combo < best_combo)
 
 
@@ -111,7 +121,8 @@ def _search_numba(
     else:  # an infinite bound never prunes
         best_after = np.full((lay.rx.shape[0] + 1, lay.rx.shape[1]), np.inf)
         inc_bits = -np.inf
-    best_val, best_combo = -np.inf, ()
+    best_val = -np.inf
+    best_combo: tuple[int, ...] = ()
     n_tasks = _kernels.default_tasks()
     for prefixes in _combinations_chunks(scorer.n_candidates, n_uavs - 2, chunk):
         pre = np.ascontiguousarray(prefixes, dtype=np.int64)
@@ -171,7 +182,8 @@ def _search_numpy(
     n_cand, L = lay.rx.shape[0], lay.block_len
     best_after = _best_after(lay)
     pairs = np.array(list(itertools.combinations(range(n_cand), 2)), dtype=np.intp)
-    best_val, best_combo = -np.inf, ()
+    best_val = -np.inf
+    best_combo: tuple[int, ...] = ()
     if prune:
         best_val = float(scorer.score(incumbent[None])[0]) / scorer.network.radio.bandwidth_hz
         best_combo = tuple(int(i) for i in incumbent)
@@ -291,62 +303,18 @@ def optimal_positions(
     return candidates[idx]
 
 
-def assign_min_travel(current_xy_m: ArrayLike, targets_xy_m: ArrayLike) -> IntArray:
-    """perm with UAV j → targets[perm[j]] minimising the total horizontal travel (exact).
-
-    Hungarian algorithm (shortest augmenting paths, O(M³)); no scipy needed.
-    """
-    cur = np.asarray(current_xy_m, dtype=np.float64)[:, :2]
-    tgt = np.asarray(targets_xy_m, dtype=np.float64)[:, :2]
-    n = len(cur)
-    if len(tgt) != n:
-        raise ValueError(f"{n} UAVs but {len(tgt)} targets")
-    cost = np.linalg.norm(cur[:, None, :] - tgt[None, :, :], axis=2)
-    # 1-based potentials u (rows), v (columns); match[col] = row
-    u = np.zeros(n + 1)
-    v = np.zeros(n + 1)
-    match = np.zeros(n + 1, dtype=np.intp)
-    way = np.zeros(n + 1, dtype=np.intp)
-    for i in range(1, n + 1):
-        match[0] = i
-        j0 = 0
-        minv = np.full(n + 1, np.inf)
-        used = np.zeros(n + 1, dtype=bool)
-        while True:
-            used[j0] = True
-            i0 = match[j0]
-            delta, j1 = math.inf, 0
-            for j in range(1, n + 1):
-                if not used[j]:
-                    reduced = cost[i0 - 1, j - 1] - u[i0] - v[j]
-                    if reduced < minv[j]:
-                        minv[j], way[j] = reduced, j0
-                    if minv[j] < delta:
-                        delta, j1 = minv[j], j
-            for j in range(n + 1):
-                if used[j]:
-                    u[match[j]] += delta
-                    v[j] -= delta
-                else:
-                    minv[j] -= delta
-            j0 = j1
-            if match[j0] == 0:
-                break
-        while j0:
-            j1 = way[j0]
-            match[j0] = match[j1]
-            j0 = j1
-    perm = np.empty(n, dtype=np.intp)
-    for j in range(1, n + 1):
-        perm[match[j] - 1] = j - 1
-    return perm
-
-
-class ExhaustivePlanner(Planner):
+@register_planner(
+    "exhaustive",
+    "the exact joint optimum on the G×G grid every instant (the upper bound)",
+    argument="BACKEND",
+    choices=BACKENDS,
+)
+class ExhaustivePlanner(PerInstantPlanner):
     """Moves the UAVs to the jointly optimal grid positions every instant (the upper bound).
 
     The chosen positions go to the UAVs so that total travel is minimal, so a UAV keeps its
     position when it is already optimal. `last_score_bps` / `last_indices` record the decision.
+    `exhaustive:torch` runs the enumeration on torch tensors (CUDA when present).
     """
 
     name = "exhaustive"
@@ -361,12 +329,17 @@ class ExhaustivePlanner(Planner):
         self.last_score_bps = math.nan
         self.last_indices: IntArray | None = None
 
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+    @classmethod
+    def from_spec(
+        cls, context: PlanningContext, scenario: Scenario | None, argument: str | None
+    ) -> ExhaustivePlanner:
+        return cls(context, backend=argument or "auto")  # type: ignore[arg-type]
+
+    def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
         idx, score = best_combination(scorer, self.context.n_uavs, backend=self.backend)
         self.last_indices, self.last_score_bps = idx, score
-        targets = self.candidates_xy_m[idx]
-        return targets[assign_min_travel(uav_xy_m, targets)]
+        return self.candidates_xy_m[idx]
 
 
 def coordinate_sweeps(
@@ -422,7 +395,11 @@ def best_local_search(
     return k_idx if k_bps > g_bps else g_idx
 
 
-class LocalSearchPlanner(Planner):
+@register_planner(
+    "local",
+    "local search on the grid from greedy and K-means starts (large fleets)",
+)
+class LocalSearchPlanner(PerInstantPlanner):
     """`local`: `best_local_search` on the grid every instant (no optimality guarantee).
 
     Per instant it depends only on the UEs and the instant (K-means seeded per instant), like the
@@ -438,10 +415,9 @@ class LocalSearchPlanner(Planner):
         self.last_score_bps = math.nan
         self.last_indices: IntArray | None = None
 
-    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+    def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         scorer = CandidateScorer(self.context.network, ue_xy_m, self.candidates_xy_m)
         idx = best_local_search(scorer, self.context.n_uavs, ue_xy_m, seed=instant)
         self.last_indices = idx
         self.last_score_bps = float(scorer.score(idx[None])[0])
-        targets = self.candidates_xy_m[idx]
-        return targets[assign_min_travel(uav_xy_m, targets)]
+        return self.candidates_xy_m[idx]

@@ -39,6 +39,7 @@ from uavctl.netmodel.network import (
     uav_link_tables,
 )
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.registry import register_planner
 
 IntArray = NDArray[np.intp]
 TABLE_SPACING_M = 0.25
@@ -319,6 +320,10 @@ def refine_on_lattice(
     return pos, current
 
 
+@register_planner(
+    "exhaustive-lattice",
+    "per-instant reference: the grid exhaustive refined on the step lattice (off the grid)",
+)
 class LatticeRefinedPlanner(Planner):
     """`exhaustive-lattice`: every instant, the grid exhaustive's optimum refined on the step
     lattice (coordinate descent over every lattice cell per UAV), so the best configuration at

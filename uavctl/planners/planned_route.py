@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.registry import register_planner
 from uavctl.planners.route_oracle import (
     DEFAULT_CACHE_DIR,
     DEFAULT_PASSES,
@@ -58,6 +59,21 @@ def parse_walks(text: str) -> tuple[int, ...]:
     return tuple(dict.fromkeys(walks))
 
 
+def _from_spec(
+    context: PlanningContext, scenario: Scenario | None, argument: str | None
+) -> Planner:
+    from uavctl.planners.references import make_reference_planner
+
+    spec = "planned-route" + ("" if argument is None else f":{argument}")
+    return make_reference_planner(spec, context, scenario)  # type: ignore[return-value]
+
+
+@register_planner(
+    "planned-route",
+    "causal baseline: one route planned by the oracle on training walks (default 101), flown blind",
+    argument="WALKS[@SCENARIO][:P]",
+    factory=_from_spec,
+)
 class PlannedRoutePlanner(Planner):
     """Flies the route the oracle planned on `training_walks` (never the evaluated walk)."""
 

@@ -36,7 +36,7 @@ DEFAULT_CACHE_DIR = cache_dir()  # per user (uavctl.resources), `--cache-dir` to
 STORED_DIR = (
     _shipped_dir("scenarios") or Path(__file__).resolve().parent.parent.parent / "scenarios"
 ) / "references"
-FORMAT = "uavctl-exhaustive-trace-1"
+FORMAT = "uavctl-exhaustive-trace-2"  # 2: positions in canonical order (below)
 CHECKPOINT_EVERY = 25
 
 
@@ -100,6 +100,38 @@ def _read(path: Path, keys: dict) -> dict | None:
     if "stride" not in keys and doc.get("stride", 1) != 1:
         return None
     return doc
+
+
+def canonical(uav_xy_m: np.ndarray) -> np.ndarray:
+    """The optimal positions sorted by (x, y): the faded score depends on which UAV index sits
+    where (fading is drawn per UE and BS index), and the optimum itself is an unordered set, so
+    a fixed order keeps the trace independent of how the planner assigns targets to UAVs."""
+    uav = np.asarray(uav_xy_m, dtype=np.float64)
+    return uav[np.lexsort((uav[:, 1], uav[:, 0]))]
+
+
+def upgrade_v1(path: Path, scenario: Scenario) -> Path:
+    """Re-score a format-1 trace's positions in canonical order (no new exhaustive search)."""
+    from uavctl.evaluation import score_positions
+
+    doc = json.loads(Path(path).read_text())
+    if doc.get("format") != "uavctl-exhaustive-trace-1":
+        raise ValueError(f"{path}: not a format-1 exhaustive trace")
+    if doc["scenario_hash"] != scenario.content_hash:
+        raise ValueError(f"{path}: scenario_hash differs from {scenario.name}")
+    stride = int(doc.get("stride", 1))
+    traj = scenario.ue_trajectory(doc["instants"], doc["walk_seed"])
+    network = scenario.network()
+    positions = [canonical(np.asarray(p)) for p in doc["uav_xy_m"]]
+    doc["uav_xy_m"] = [p.tolist() for p in positions]
+    doc["sum_rate_bps"] = [
+        float(score_positions(network, traj[k * stride], p, k * stride, doc["fading_seed"],
+                              scenario.fading)[0])
+        for k, p in enumerate(positions)
+    ]  # fmt: skip
+    doc["format"] = FORMAT
+    atomic_write_json(path, doc)
+    return Path(path)
 
 
 def _trace(doc: dict, path: Path | None, stride: int, every: int = 1) -> ReferenceTrace:
@@ -174,7 +206,7 @@ def exhaustive_trace(
     todo = list(range(0, n_t, stride))
     for k in range(len(done["sum_rate_bps"]), len(todo)):
         t = todo[k]
-        uav = np.asarray(planner.plan(traj[t], np.zeros((scenario.n_uavs, 2)), t))
+        uav = canonical(np.asarray(planner.plan(traj[t], np.zeros((scenario.n_uavs, 2)), t)))
         faded, _ = score_positions(network, traj[t], uav, t, fading_seed, scenario.fading)
         done["sum_rate_bps"].append(float(faded))
         done["mean_channel_bps"].append(float(sum_rate(network, traj[t], uav)))

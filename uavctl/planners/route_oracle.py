@@ -37,6 +37,7 @@ from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
 from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
 from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
+from uavctl.planners.registry import register_planner
 
 SOLVER_VERSION = 1
 # coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
@@ -340,6 +341,20 @@ def solve_cached(
     return sol
 
 
+def _from_spec(context: PlanningContext, scenario: object, argument: str | None) -> Planner:
+    from uavctl.planners.references import make_reference_planner
+
+    spec = "route-oracle" + ("" if argument is None else f":{argument}")
+    return make_reference_planner(spec, context, scenario)  # type: ignore[arg-type,return-value]
+
+
+@register_planner(
+    "route-oracle",
+    "hindsight reference: every UAV's whole route by exact DP on the step lattice, P passes "
+    "(knows the evaluated walk; not flyable)",
+    argument="P",
+    factory=_from_spec,
+)
 class RouteOraclePlanner(Planner):
     """`route-oracle`: flies the route solved on the evaluated walk itself (hindsight)."""
 
