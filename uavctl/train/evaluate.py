@@ -27,9 +27,9 @@ from uavctl.planners import make_planner, planner_label, planning_context
 from uavctl.planners.hindsight import give_future_walk, planner_extras
 from uavctl.planners.reference_trace import exhaustive_trace, read_stored_trace
 from uavctl.ratios import DEFAULT_WINDOW, mean_window_ratios, window_ratios
+from uavctl.resources import cache_dir as user_cache_dir
 from uavctl.scenario import Scenario, load_scenario
 from uavctl.train.reference import (
-    CACHE_DIR,
     ExhaustiveTrackingPlanner,
     GridSearchReference,
     initial_positions,
@@ -80,7 +80,9 @@ def exhaustive_subsample(scenario: Scenario, seed: int, instants: int, stride: i
     The exhaustive planner needs no history, so instants can be skipped; the ratio of a planner
     is then taken over the same subsample of its own full-horizon trace.
     """
-    cache = CACHE_DIR / f"exh_{scenario.content_hash[:16]}_s{seed}_T{instants}_k{stride}.json"
+    cache = (
+        user_cache_dir() / f"exh_{scenario.content_hash[:16]}_s{seed}_T{instants}_k{stride}.json"
+    )
     if cache.is_file():
         return np.asarray(json.loads(cache.read_text())["sum_rate_bps"])
     context = planning_context(scenario)
@@ -109,7 +111,7 @@ def reference_trace(
     scenarios/references/ first, then `cache_dir`); else `GridSearchReference`.
     """
     if use_exhaustive:
-        ref = exhaustive_trace(scenario, seed, seed, instants, cache_dir or CACHE_DIR)
+        ref = exhaustive_trace(scenario, seed, seed, instants, cache_dir or user_cache_dir())
         return "exhaustive", ref.sum_rate_bps
     return "gridsearch", gridsearch_trace(scenario, seed, instants, cache_dir)
 
@@ -124,15 +126,15 @@ def gridsearch_trace(
     if stored is not None:
         return stored
     name = f"ref_gridsearch_{scenario.content_hash[:16]}_s{seed}_T{instants}.json"
-    if (Path(cache_dir or CACHE_DIR) / name).is_file():
+    if (Path(cache_dir or user_cache_dir()) / name).is_file():
         return np.asarray(
-            json.loads((Path(cache_dir or CACHE_DIR) / name).read_text())["sum_rate_bps"]
+            json.loads((Path(cache_dir or user_cache_dir()) / name).read_text())["sum_rate_bps"]
         )
     context = planning_context(scenario)
     trajectory = scenario.ue_trajectory(instants, seed)
     initial = initial_positions(scenario)
     trace = run_trace(GridSearchReference(context, seed), scenario, trajectory, initial, seed)
-    cache = Path(cache_dir or CACHE_DIR) / name
+    cache = Path(cache_dir or user_cache_dir()) / name
     cache.parent.mkdir(parents=True, exist_ok=True)
     cache.write_text(json.dumps({"sum_rate_bps": trace["sum_rate_bps"].tolist()}))
     return trace["sum_rate_bps"]
@@ -246,7 +248,9 @@ def compare(
         grid_positions = None
         if reference:
             if use_exhaustive:
-                exh = exhaustive_trace(scenario, seed, seed, n_t, cache_dir or CACHE_DIR, stride=k)
+                exh = exhaustive_trace(
+                    scenario, seed, seed, n_t, cache_dir or user_cache_dir(), stride=k
+                )
                 label, ref = "exhaustive", exh.sum_rate_bps
                 grid_positions = dict(zip(exh.instants.tolist(), exh.uav_xy_m, strict=True))
             else:
@@ -499,7 +503,7 @@ def main(argv: list[str] | None = None) -> int:
         help="with --exhaustive: run it at every k-th instant only, ratios over those instants",
     )
     parser.add_argument(
-        "--cache-dir", default=str(CACHE_DIR), help="reference traces (default: %(default)s)"
+        "--cache-dir", default=None, help="reference traces (default: the user cache folder)"
     )
     parser.add_argument("--out", default=None, help="write the JSON result here")
     parser.add_argument(

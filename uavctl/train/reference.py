@@ -3,26 +3,35 @@
 The paper starts every episode at the positions that are optimal at t = 0 (Section IV-A). The
 exhaustive planner (`uavctl.planners.exhaustive`) computes them; it is slow in pure numpy (~tens
 of seconds to minutes for the paper case), so the answer is cached per scenario content hash in
-this process and on disk (`~/.cache/uavctl/initial_<hash>.json`, `uavctl.resources.cache_dir`),
-and stored in every bundle's `policy.json` so that the runtime never recomputes it.
+this process and on disk (`<cache dir>/initial_<hash>.json`), and stored in every bundle's
+`policy.json` so that the runtime never recomputes it.
+
+The cache folder is explicit: a `cache_dir` argument, else the user cache folder
+`uavctl.resources.cache_dir()` (`$UAVCTL_CACHE_DIR`, else `$XDG_CACHE_HOME/uavctl`, else
+`~/.cache/uavctl`), read at each call; never a folder relative to wherever the process runs.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import os
+import tempfile
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.netmodel.network import CandidateScorer, Network
-from uavctl.resources import cache_dir
+from uavctl.resources import cache_dir as user_cache_dir
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
-CACHE_DIR = cache_dir()  # per user, not the working folder (uavctl.resources)
+# the user cache folder as it was at import (kept for callers that read it); the functions here
+# ask `user_cache_dir()` at each call, so a changed $UAVCTL_CACHE_DIR is followed
+CACHE_DIR = user_cache_dir()
 _memo: dict[str, NDArray[np.float64]] = {}
 
 
@@ -48,12 +57,30 @@ def exhaustive_grid_optimum(
     return np.asarray(candidates_xy_m, dtype=np.float64)[best_cfg]
 
 
-def initial_positions(scenario: Scenario, use_disk_cache: bool = True) -> NDArray[np.float64]:
-    """(M, 2) UAV positions optimal at t = 0 for the scenario's UE start (cached)."""
+def write_cache_json(path: Path, data: Any) -> None:
+    """Write a cache entry atomically (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def initial_positions(
+    scenario: Scenario, use_disk_cache: bool = True, cache_dir: str | Path | None = None
+) -> NDArray[np.float64]:
+    """(M, 2) UAV positions optimal at t = 0 for the scenario's UE start (cached).
+
+    `cache_dir`: where the on-disk cache lives (default: the user cache folder).
+    """
     key = scenario.content_hash
     if key in _memo:
         return _memo[key].copy()
-    cache_file = CACHE_DIR / f"initial_{key[:16]}.json"
+    cache_file = Path(cache_dir or user_cache_dir()) / f"initial_{key[:16]}.json"
     if use_disk_cache and cache_file.is_file():
         data = json.loads(cache_file.read_text())
         if data.get("content_hash") == key:
@@ -73,10 +100,7 @@ def initial_positions(scenario: Scenario, use_disk_cache: bool = True) -> NDArra
         )
     _memo[key] = pos
     if use_disk_cache:
-        cache_file.parent.mkdir(parents=True, exist_ok=True)
-        cache_file.write_text(
-            json.dumps({"content_hash": key, "initial_uav_xy_m": pos.tolist()}, indent=1)
-        )
+        write_cache_json(cache_file, {"content_hash": key, "initial_uav_xy_m": pos.tolist()})
     return pos.copy()
 
 
