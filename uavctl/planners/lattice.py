@@ -30,14 +30,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.netmodel import _kernels
-from uavctl.netmodel.channel import a2g_path_loss_db
-from uavctl.netmodel.network import (
-    Network,
-    dbm_to_mw,
-    ground_link_tables,
-    sum_rate,
-    uav_link_tables,
-)
+from uavctl.netmodel._xp import NUMPY
+from uavctl.netmodel.channel import a2g_path_loss_db, dbm_to_mw
+from uavctl.netmodel.links import ground_tables, uav_links
+from uavctl.netmodel.network import Network, sum_rate
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.registry import register_planner
 
@@ -156,10 +152,12 @@ def ue_state(
     noise = radio.noise_mw
     ue = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
     n_ue = len(ue)
-    gbs_dist, gbs_rx = ground_link_tables(network, ue)
+    gbs_dist, gbs_rx = ground_tables(network, ue)
     gbs_rx = gbs_rx / noise
     if len(others_xy_m):
-        dist, rx, ok = uav_link_tables(network, ue, np.asarray(others_xy_m, dtype=np.float64))
+        others = np.asarray(others_xy_m, dtype=np.float64)
+        heights = np.full(len(others), network.uav_height_m)
+        dist, rx, ok = uav_links(radio, ue, others, heights, NUMPY)
         rx = rx / noise
         eff = np.where(ok, dist, np.inf)
     else:

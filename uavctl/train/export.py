@@ -163,6 +163,19 @@ def _diff(recorded: Any, measured: Any, path: str, rtol: float, out: list[tuple]
     return 1
 
 
+def _legacy_hash(scenario: Any) -> str | None:
+    """The content hash as defined before the typed schema (SHA-256 of the file's raw TOML tree
+    in canonical JSON): bundles exported before record that one for the same file."""
+    import hashlib
+    import tomllib
+
+    if scenario.path is None or not Path(scenario.path).is_file():
+        return None
+    tree = tomllib.loads(Path(scenario.path).read_text(encoding="utf-8"))
+    canonical = json.dumps(tree, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
 def remeasure_command(bundle_dir: str | Path, results: dict[str, Any]) -> list[str]:
     """The command that re-measures and rewrites a bundle's results with its own protocol."""
     if results.get("command"):
@@ -208,7 +221,7 @@ def verify_bundle(
             raise BundleVerificationError(f"{bundle_dir / POLICY_JSON}: results.{key}: missing")
     scenario = load_scenario(doc["scenario"]["path"])
     recorded_hash = results.get("scenario_hash") or doc["scenario"].get("content_hash")
-    if recorded_hash != scenario.content_hash:
+    if recorded_hash not in (scenario.content_hash, _legacy_hash(scenario)):
         raise BundleVerificationError(
             f"{bundle_dir / POLICY_JSON}: scenario.content_hash: recorded {recorded_hash}, "
             f"{doc['scenario']['path']} now has {scenario.content_hash}"
