@@ -1,0 +1,404 @@
+"""`route-oracle`: the hindsight route optimiser, a reference that knows the whole future walk.
+
+Every UAV's whole route (one position per instant) is solved exactly by dynamic programming over
+its step lattice (`uavctl.planners.lattice.StepLattice`: per instant one step of `step_m` in ±x
+or ±y, or stay; never more), with the other UAVs' routes held fixed; passes over the UAVs repeat
+until a pass gains less than `rel_tol` (at most `max_passes`, default 2). The objective is
+what planners decide on: the sum over instants of the mean-channel sum rate (reported numbers
+re-score the route with the scenario's fading, like every other planner's).
+
+Per UAV and pass, the DP needs the sum rate of that UAV at every lattice cell it can reach at
+every instant, the others in place (`OneUAVScorer`: ~10⁴ cells × 500 UEs per instant, compiled);
+the backward recursion V_t(c) = r_t(c) + max over the 5 moves of V_{t+1} is then cheap. A move is
+taken only if the exactly re-scored route is better (`sum_rate`), so the result never scores
+below its start. The start is the better of staying put and a greedy one-step route (each UAV
+in turn takes its best of the five moves at each instant), or routes the caller gives.
+
+It is an oracle: it reads the future, so it is a ceiling for movers, not a flyable planner. The
+evaluation harnesses hand it the walk (`uavctl.planners.hindsight`); a flight controller cannot.
+Solutions are cached by content (walk, start, network, lattice, settings) in `cache_dir`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from uavctl.io import atomic_write_json
+from uavctl.netmodel.network import Network, sum_rate, sum_rate_batch
+from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
+from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
+from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
+from uavctl.planners.registry import register_planner
+
+SOLVER_VERSION = 1
+# coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
+# more (route-oracle:P) cost another ~T·cells·UEs each
+DEFAULT_PASSES = 2
+
+
+@dataclass
+class RouteSolution:
+    """A solved route and how it got there."""
+
+    route_xy_m: FloatArray  # (T, M, 2): position of every UAV at every instant
+    objective_bps: float  # mean over instants (and walks) of the mean-channel sum rate
+    start_objective_bps: float
+    start_name: str
+    passes: int
+    solve_s: float
+    history_bps: list[float] = field(default_factory=list)  # objective after each UAV update
+
+
+def route_objective(network: Network, walks: Sequence[FloatArray], route_xy_m: FloatArray) -> float:
+    """Mean over walks and instants of the exact mean-channel sum rate of a route."""
+    total = 0.0
+    for walk in walks:
+        for t in range(len(route_xy_m)):
+            total += sum_rate(network, walk[t], route_xy_m[t])
+    return total / (len(walks) * len(route_xy_m))
+
+
+def max_step_m(initial_xy_m: FloatArray, route_xy_m: FloatArray) -> float:
+    """Largest per-instant move of any UAV along a route, metres (Euclidean)."""
+    path = np.concatenate([np.asarray(initial_xy_m)[None], np.asarray(route_xy_m)], axis=0)
+    return float(np.max(np.linalg.norm(np.diff(path, axis=0), axis=-1), initial=0.0))
+
+
+class RouteOracle:
+    """Coordinate-wise exact DP over whole routes (see the module docstring)."""
+
+    def __init__(
+        self,
+        network: Network,
+        width_m: float,
+        height_m: float,
+        step_m: float,
+        max_passes: int = DEFAULT_PASSES,
+        rel_tol: float = 1e-5,
+        progress: bool = False,
+    ) -> None:
+        self.network = network
+        self.width_m = float(width_m)
+        self.height_m = float(height_m)
+        self.step_m = float(step_m)
+        self.max_passes = int(max_passes)
+        self.rel_tol = float(rel_tol)
+        self.progress = progress
+        self._scorers: dict[StepLattice, OneUAVScorer] = {}
+
+    def lattice(self, point_xy_m: FloatArray) -> StepLattice:
+        return StepLattice.through(point_xy_m, self.step_m, self.width_m, self.height_m)
+
+    def _scorer(self, lattice: StepLattice) -> OneUAVScorer:
+        if lattice not in self._scorers:
+            self._scorers[lattice] = OneUAVScorer(
+                self.network, lattice, self.width_m, self.height_m
+            )
+        return self._scorers[lattice]
+
+    def greedy_route(self, walk: FloatArray, initial_xy_m: FloatArray) -> FloatArray:
+        """Each instant, each UAV in turn takes the best of its five lattice moves (one walk)."""
+        lattices = [self.lattice(p) for p in initial_xy_m]
+        pos = np.array(initial_xy_m, dtype=np.float64)
+        route = np.empty((len(walk), len(pos), 2))
+        for t in range(len(walk)):
+            for j, lat in enumerate(lattices):
+                trial = np.repeat(pos[None], len(LATTICE_MOVES), axis=0)
+                trial[:, j] = pos[j] + LATTICE_MOVES * self.step_m
+                inside = (
+                    (trial[:, j, 0] >= lat.x0_m - 1e-6)
+                    & (trial[:, j, 0] <= lat.x0_m + (lat.nx - 1) * lat.step_m + 1e-6)
+                    & (trial[:, j, 1] >= lat.y0_m - 1e-6)
+                    & (trial[:, j, 1] <= lat.y0_m + (lat.ny - 1) * lat.step_m + 1e-6)
+                )
+                values = np.where(inside, sum_rate_batch(self.network, walk[t], trial), -np.inf)
+                pos = trial[int(np.argmax(values))]
+            route[t] = pos
+        return route
+
+    def _dp_one(
+        self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
+    ) -> FloatArray:
+        """UAV j's best route (T, 2) over its lattice with the others' routes held."""
+        lat = self.lattice(initial_xy_m[j])
+        scorer = self._scorer(lat)
+        start = lat.index_of(initial_xy_m[j])
+        steps = lat.manhattan_from(start)
+        n_t = len(route)
+        others = np.delete(route, j, axis=1)  # (T, M−1, 2)
+        reward = np.empty((n_t, lat.n_cells))
+        for t in range(n_t):
+            active = steps <= t + 1
+            reward[t] = 0.0
+            for walk in walks:
+                reward[t] += scorer.score_cells(walk[t], others[t], active)
+        # backward: value[c] = best total from instant t on, being at c at t
+        value = reward[n_t - 1].reshape(lat.ny, lat.nx)
+        choice = np.empty((n_t, lat.ny, lat.nx), dtype=np.int8)
+        shifted = np.empty((len(LATTICE_MOVES), lat.ny, lat.nx))
+        for t in range(n_t - 2, -2, -1):
+            shifted.fill(-np.inf)
+            for m, (dx, dy) in enumerate(LATTICE_MOVES):
+                # shifted[m][k, i] = value[k + dy, i + dx] where that cell exists
+                src_k = slice(max(dy, 0), lat.ny + min(dy, 0))
+                dst_k = slice(max(-dy, 0), lat.ny + min(-dy, 0))
+                src_i = slice(max(dx, 0), lat.nx + min(dx, 0))
+                dst_i = slice(max(-dx, 0), lat.nx + min(-dx, 0))
+                shifted[m][dst_k, dst_i] = value[src_k, src_i]
+            best = np.argmax(shifted, axis=0)  # first maximum: "stay" wins ties
+            choice[t + 1] = best  # from a cell at t (or the start, t = −1) to t + 1
+            if t >= 0:
+                value = (
+                    reward[t].reshape(lat.ny, lat.nx)
+                    + np.take_along_axis(shifted, best[None], axis=0)[0]
+                )
+        out = np.empty((n_t, 2))
+        k, i = divmod(start, lat.nx)
+        for t in range(n_t):
+            dx, dy = LATTICE_MOVES[choice[t, k, i]]
+            i, k = i + int(dx), k + int(dy)
+            out[t] = lat.xy_of(k * lat.nx + i)
+        return out
+
+    def solve(
+        self,
+        walks: Sequence[FloatArray],
+        initial_xy_m: FloatArray,
+        starts: dict[str, FloatArray] | None = None,
+        on_pass: Callable[[RouteSolution], None] | None = None,
+        resume: RouteSolution | None = None,
+    ) -> RouteSolution:
+        """Best routes for the walks (one route flown on all of them: the objective is their
+        mean), from `initial_xy_m` (M, 2) on the step lattice. `on_pass` sees the solution
+        after every pass but the last (exactly what a run with fewer passes returns); `resume`
+        continues such a solution (same result as solving from the start)."""
+        t0 = time.perf_counter()
+        walks = [np.asarray(w, dtype=np.float64) for w in walks]
+        initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+        n_t = min(len(w) for w in walks)
+        walks = [w[:n_t] for w in walks]
+        for p in initial:  # fail early, with the reason, if a start is off its own lattice
+            self.lattice(p).index_of(p)
+        first_pass = 1
+        if resume is not None and not starts:
+            route = np.array(resume.route_xy_m, dtype=np.float64)
+            current, start_value = resume.objective_bps, resume.start_objective_bps
+            start_name, history = resume.start_name, list(resume.history_bps)
+            first_pass = resume.passes + 1
+            t0 -= resume.solve_s
+        else:
+            candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
+            candidates["greedy-step"] = self.greedy_route(walks[0], initial)
+            candidates.update(starts or {})
+            scored = {
+                name: route_objective(self.network, walks, np.asarray(r))
+                for name, r in candidates.items()
+            }
+            start_name = max(scored, key=lambda k: scored[k])
+            route = np.array(candidates[start_name], dtype=np.float64)
+            current = start_value = scored[start_name]
+            history = [current]
+        passes = first_pass - 1
+        n_uav = len(initial)
+        if first_pass > 1 and len(history) > n_uav:  # did the resumed run's last pass converge?
+            before = history[-1 - n_uav]
+            if current - before <= self.rel_tol * before:
+                first_pass = self.max_passes + 1  # a fresh run would have stopped there too
+        for passes in range(first_pass, self.max_passes + 1):
+            before = current
+            for j in range(len(initial)):
+                trial = route.copy()
+                trial[:, j] = self._dp_one(walks, route, initial, j)
+                value = route_objective(self.network, walks, trial)
+                if value > current * (1.0 + 1e-12):
+                    route, current = trial, value
+                history.append(current)
+                if self.progress:
+                    print(
+                        f"route-oracle pass {passes} UAV {j}: {current / 1e6:.3f} Mbit/s "
+                        f"({time.perf_counter() - t0:.0f} s)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+            if current - before <= self.rel_tol * before:
+                break
+            if on_pass is not None and passes < self.max_passes:
+                on_pass(
+                    RouteSolution(
+                        route.copy(),
+                        current,
+                        start_value,
+                        start_name,
+                        passes,
+                        time.perf_counter() - t0,
+                        list(history),
+                    )
+                )
+        return RouteSolution(
+            route, current, start_value, start_name, passes, time.perf_counter() - t0, history
+        )
+
+
+def _cache_key(
+    network: Network,
+    walks: Sequence[FloatArray],
+    initial: FloatArray,
+    oracle: RouteOracle,
+    max_passes: int | None = None,
+) -> str:
+    passes = oracle.max_passes if max_passes is None else max_passes
+    h = hashlib.sha256()
+    h.update(f"v{SOLVER_VERSION};{oracle.step_m};{oracle.width_m};{oracle.height_m};".encode())
+    h.update(f"{passes};{oracle.rel_tol};{network!r}".encode())
+    h.update(np.ascontiguousarray(initial, dtype=np.float64).tobytes())
+    for w in walks:
+        h.update(np.ascontiguousarray(w, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _write_solution(path: Path, key: str, sol: RouteSolution) -> None:
+    atomic_write_json(
+        path,
+        {
+            "key": key,
+            "route_xy_m": sol.route_xy_m.tolist(),
+            "objective_bps": sol.objective_bps,
+            "start_objective_bps": sol.start_objective_bps,
+            "start_name": sol.start_name,
+            "passes": sol.passes,
+            "solve_s": sol.solve_s,
+            "history_bps": sol.history_bps,
+        },
+    )
+
+
+def solve_cached(
+    oracle: RouteOracle,
+    walks: Sequence[FloatArray],
+    initial_xy_m: FloatArray,
+    cache_dir: str | Path | None,
+) -> RouteSolution:
+    """`oracle.solve`, kept in `cache_dir` keyed by the content of everything it depends on.
+
+    The solution after each earlier pass p is kept too, under the key of a p-pass solve (it is
+    exactly what that solve returns: same start, same updates in the same order).
+    """
+    initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+    n_t = min(len(w) for w in walks)
+    walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
+    if cache_dir is None:
+        return oracle.solve(walks, initial)
+    folder = Path(cache_dir)
+
+    def where(passes: int) -> tuple[str, Path]:
+        key = _cache_key(oracle.network, walks, initial, oracle, passes)
+        return key, folder / f"route_oracle_{key[:24]}.json"
+
+    key, path = where(oracle.max_passes)
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return RouteSolution(
+                np.asarray(doc["route_xy_m"], dtype=np.float64),
+                doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+                doc["passes"], doc["solve_s"], doc["history_bps"],
+            )  # fmt: skip
+
+    def keep(sol: RouteSolution) -> None:
+        earlier_key, earlier_path = where(sol.passes)
+        _write_solution(earlier_path, earlier_key, sol)
+
+    def read(key: str, path: Path) -> RouteSolution | None:
+        if not path.is_file():
+            return None
+        doc = json.loads(path.read_text())
+        if doc.get("key") != key:
+            return None
+        return RouteSolution(
+            np.asarray(doc["route_xy_m"], dtype=np.float64),
+            doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+            doc["passes"], doc["solve_s"], doc["history_bps"],
+        )  # fmt: skip
+
+    # the furthest earlier pass already solved (and not converged) is continued, not redone
+    resume = None
+    for p in range(oracle.max_passes - 1, 0, -1):
+        earlier = read(*where(p))
+        if earlier is not None and earlier.passes == p:
+            resume = earlier
+            break
+    sol = oracle.solve(walks, initial, on_pass=keep, resume=resume)
+    _write_solution(path, key, sol)
+    return sol
+
+
+def _from_spec(context: PlanningContext, scenario: object, argument: str | None) -> Planner:
+    from uavctl.planners.references import make_reference_planner
+
+    spec = "route-oracle" + ("" if argument is None else f":{argument}")
+    return make_reference_planner(spec, context, scenario)  # type: ignore[arg-type,return-value]
+
+
+@register_planner(
+    "route-oracle",
+    "hindsight reference: every UAV's whole route by exact DP on the step lattice, P passes "
+    "(knows the evaluated walk; not flyable)",
+    argument="P",
+    factory=_from_spec,
+)
+class RouteOraclePlanner(Planner):
+    """`route-oracle`: flies the route solved on the evaluated walk itself (hindsight)."""
+
+    name = "route-oracle"
+    uses_future_walk = True
+
+    def __init__(
+        self,
+        context: PlanningContext,
+        max_passes: int = DEFAULT_PASSES,
+        cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
+        progress: bool = False,
+    ) -> None:
+        super().__init__(context)
+        self.oracle = RouteOracle(
+            context.network, context.area_width_m, context.area_height_m, context.step_m,
+            max_passes=max_passes, progress=progress,
+        )  # fmt: skip
+        self.cache_dir = cache_dir
+        self._initial: FloatArray | None = None
+        self._route: FloatArray | None = None
+        self.solution: RouteSolution | None = None
+        self.extra_metrics: dict[str, float] = {}
+
+    def reset(self, initial_uav_xy_m: FloatArray) -> None:
+        self._initial = np.array(initial_uav_xy_m, dtype=np.float64)[:, :2]
+        self._route = None
+
+    def prepare(self, walk: FutureWalk) -> None:
+        if self._initial is None:
+            raise RuntimeError("route-oracle: reset(initial positions) before prepare(walk)")
+        self.solution = solve_cached(self.oracle, [walk.ue_xy_m], self._initial, self.cache_dir)
+        self._route = self.solution.route_xy_m
+        self.extra_metrics = {
+            "oracle_objective_mean_channel_bps": self.solution.objective_bps,
+            "oracle_start_objective_mean_channel_bps": self.solution.start_objective_bps,
+            "oracle_passes": float(self.solution.passes),
+            "oracle_solve_s": self.solution.solve_s,
+        }
+
+    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+        if self._route is None:
+            raise NoFutureWalkError(
+                "route-oracle knows the future walk: it runs only where the evaluation hands it "
+                "the walk (uavctl eval / replay / reproduce, uavctl.train.evaluate), not in flight"
+            )
+        return self._route[min(instant, len(self._route) - 1)].copy()
