@@ -29,12 +29,32 @@ def paper_reward(
     )
 
 
+RATE_CHANGE_SCALE = 100.0  # a 1 % sum-rate change scores 1.0
+RATE_CHANGE_CLIP = 10.0
+
+
+def rate_change_reward(previous_bps: ArrayLike, current_bps: ArrayLike) -> NDArray[np.float64]:
+    """The size of the change, not its sign: 100 × the relative sum-rate change, clipped to ±10.
+
+    Unlike the paper's ±1, a move that gains 5 % of the sum rate is worth 50 moves gaining
+    0.1 %, so the value function ranks moves by what they gain."""
+    prev = np.asarray(previous_bps, dtype=np.float64)
+    cur = np.asarray(current_bps, dtype=np.float64)
+    change = (cur - prev) / np.maximum(np.abs(prev), 1e-300)
+    return np.clip(RATE_CHANGE_SCALE * change, -RATE_CHANGE_CLIP, RATE_CHANGE_CLIP)
+
+
+# reward name (a bundle's `training.reward`) -> function of (sum rate before, after)
+REWARDS = {"paper": paper_reward, "rate-change": rate_change_reward}
+
+
 def sequential_rewards(
     network: Network,
     ue_xy_m: ArrayLike,
     before_xy_m: ArrayLike,
     after_xy_m: ArrayLike,
     fading: NDArray[np.float64] | None = None,
+    reward: str = "paper",
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-UAV paper rewards when the UAVs move one after another on one UE snapshot.
 
@@ -49,4 +69,4 @@ def sequential_rewards(
     for j in range(n_uav):
         stages[j + 1 :, j] = after[j]
     rates = sum_rate_batch(network, ue_xy_m, stages, fading)
-    return paper_reward(rates[:-1], rates[1:]), rates
+    return REWARDS[reward](rates[:-1], rates[1:]), rates

@@ -103,6 +103,9 @@ class Args:
     """double DQN target: the online net picks a', the target net values it"""
     loss: str = "mse"
     """TD loss: mse (paper) or huber"""
+    reward: str = "paper"
+    """per-agent reward of its own move: `paper` (+1 / −0.2 / −1 by the sign of the sum-rate
+    change) or `rate-change` (100 × the relative change, clipped to ±10: its size, not its sign)"""
     n_step: int = 1
     """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
@@ -231,66 +234,6 @@ def make_agent_mlps(
     return _AgentMLPs()
 
 
-# --- replay memory ----------------------------------------------------------------------------
-
-
-class ReplayMemory:
-    """Per-agent circular replay memory of (s, a, r, s') as torch tensors (A, N, …)."""
-
-    def __init__(self, n_agents: int, capacity: int, obs_dim: int, device: Any) -> None:
-        torch = _torch()
-        self.capacity = capacity
-        self.obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
-        self.next_obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
-        self.actions = torch.zeros((n_agents, capacity), dtype=torch.int64, device=device)
-        self.rewards = torch.zeros((n_agents, capacity), device=device)
-        self.pos = 0
-        self.size = 0
-
-    def add(self, obs: Any, actions: Any, rewards: Any, next_obs: Any) -> None:
-        """Add K transitions per agent: obs (A, K, D), actions (A, K), rewards (A, K)."""
-        k = obs.shape[1]
-        idx = (self.pos + np.arange(k)) % self.capacity
-        self.obs[:, idx] = obs
-        self.next_obs[:, idx] = next_obs
-        self.actions[:, idx] = actions
-        self.rewards[:, idx] = rewards
-        self.pos = int((self.pos + k) % self.capacity)
-        self.size = min(self.size + k, self.capacity)
-
-    def sample(self, batch_size: int, generator: Any) -> tuple[Any, Any, Any, Any]:
-        """Uniform sample, independently per agent → (A, B, …) tensors."""
-        torch = _torch()
-        n_agents = self.obs.shape[0]
-        idx = torch.randint(0, self.size, (n_agents, batch_size), generator=generator)
-        idx = idx.to(self.obs.device)
-        rows = torch.arange(n_agents, device=self.obs.device)[:, None]
-        return (
-            self.obs[rows, idx],
-            self.actions[rows, idx],
-            self.rewards[rows, idx],
-            self.next_obs[rows, idx],
-        )
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "obs": self.obs.cpu(),
-            "next_obs": self.next_obs.cpu(),
-            "actions": self.actions.cpu(),
-            "rewards": self.rewards.cpu(),
-            "pos": self.pos,
-            "size": self.size,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        dev = self.obs.device
-        self.obs = state["obs"].to(dev)
-        self.next_obs = state["next_obs"].to(dev)
-        self.actions = state["actions"].to(dev)
-        self.rewards = state["rewards"].to(dev)
-        self.pos, self.size = int(state["pos"]), int(state["size"])
-
-
 # --- training -----------------------------------------------------------------------------------
 
 
@@ -338,6 +281,7 @@ def train(args: Args) -> TrainResult:
     from uavctl.scenario import load_scenario
     from uavctl.train.env import BatchedMovementEnv, training_walk_seed
     from uavctl.train.reference import initial_positions
+    from uavctl.train.td import NStepWindow, TDLearner
 
     checkpoint_in: dict[str, Any] | None = None
     if args.resume:
@@ -363,7 +307,7 @@ def train(args: Args) -> TrainResult:
     initial = initial_positions(scenario)
     m = scenario.n_uavs
     n_actions = 5
-    env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants)
+    env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants, reward=args.reward)
 
     if args.resume:
         run_dir = Path(args.resume).parent
@@ -378,30 +322,20 @@ def train(args: Args) -> TrainResult:
     # seeding: everything random derives from args.seed
     torch.manual_seed(args.seed)
     rng = np.random.default_rng([args.seed, 0xD01])
-    gen = torch.Generator().manual_seed(args.seed + 7)
 
-    q_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
-    q_net = q_net.to(device)
-    target_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
-    target_net = target_net.to(device)
-    target_net.load_state_dict(q_net.state_dict())
-    optimizer = torch.optim.Adam(q_net.parameters(), lr=args.learning_rate)
-    memory = ReplayMemory(m, args.buffer_size, obs_spec.obs_dim, device)
+    # the one TD learner (uavctl.train.td): nets, target net, Adam, replay, sampling generator
+    learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
+    q_net = learner.q_net
 
-    episode, global_step, update_step, agent_steps = 0, 0, 0, 0
+    episode, global_step, agent_steps = 0, 0, 0
     wall_before = 0.0
     best_state: dict[str, Any] | None = None  # weights with the best validation sum rate
     best_episode, best_val = -1, -np.inf
     if checkpoint_in is not None:
-        q_net.load_state_dict(checkpoint_in["q_net"])
-        target_net.load_state_dict(checkpoint_in["target_net"])
-        optimizer.load_state_dict(checkpoint_in["optimizer"])
-        memory.load_state_dict(checkpoint_in["replay"])
+        learner.load_state_dict(checkpoint_in)
         rng.bit_generator.state = json.loads(checkpoint_in["numpy_rng_json"])
-        gen.set_state(checkpoint_in["torch_generator"])
         episode = int(checkpoint_in["episode"])
         global_step = int(checkpoint_in["global_step"])
-        update_step = int(checkpoint_in["update_step"])
         agent_steps = int(checkpoint_in["agent_steps"])
         wall_before = float(checkpoint_in["wall_s"])
         if "best_q_net" in checkpoint_in:
@@ -450,15 +384,10 @@ def train(args: Args) -> TrainResult:
                 "scenario_name": scenario.name,
                 "scenario_hash": scenario.content_hash,
                 "step_m": scenario.uav_step_m,
-                "q_net": q_net.state_dict(),
-                "target_net": target_net.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "replay": memory.state_dict(),
+                **learner.state_dict(),  # q_net, target_net, optimizer, replay, generator
                 "numpy_rng_json": json.dumps(rng.bit_generator.state),
-                "torch_generator": gen.get_state(),
                 "episode": episode,
                 "global_step": global_step,
-                "update_step": update_step,
                 "agent_steps": agent_steps,
                 "wall_s": wall_before + time.perf_counter() - t0,
                 "last_eval_sum_rate_bps": last_eval,
@@ -497,61 +426,29 @@ def train(args: Args) -> TrainResult:
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False
-        pending: list[tuple[Any, Any, Any]] = []  # n-step window: (obs, actions, rewards)
+        window = NStepWindow(args.n_step, args.gamma)  # n = 1: the plain transition
         while not done:
             obs_t = torch.as_tensor(obs.transpose(1, 0, 2), device=device)  # (M, E, D)
-            with torch.no_grad():
-                greedy = q_net(obs_t).argmax(-1).cpu().numpy().T  # (E, M)
+            greedy = learner.greedy(obs_t).cpu().numpy().T  # (E, M)
             explore = rng.random(greedy.shape) < eps
             actions = np.where(explore, rng.integers(0, n_actions, greedy.shape), greedy)
             next_obs, rewards, sum_rate_bps, done = env.step(actions)
             ep_rates += sum_rate_bps
             ep_rewards += rewards.sum(axis=1)
-            pending.append((obs_t, actions.T, rewards.T))
-            if len(pending) == args.n_step:
-                # n-step return of the oldest instant in the window (n = 1: the plain transition);
-                # the last n − 1 instants of an episode have no full window and are not stored
-                ret = sum(args.gamma**i * p[2] for i, p in enumerate(pending))
-                first = pending.pop(0)
-                memory.add(
-                    first[0],
-                    torch.as_tensor(first[1], device=device),
-                    torch.as_tensor(ret, dtype=torch.float32, device=device),
-                    torch.as_tensor(next_obs.transpose(1, 0, 2), device=device),
-                )
+            next_t = torch.as_tensor(next_obs.transpose(1, 0, 2), device=device)
+            full = window.push(obs_t, actions.T, rewards.T, next_t)
+            if full is not None:
+                learner.memory.add(*full)
             obs = next_obs
             global_step += 1
             agent_steps += args.n_envs * m
-            if memory.size < max(args.learning_starts, args.batch_size):
+            # simulated episodes are long: wait for a full mini-batch too (a flight cannot)
+            if learner.memory.size.min() < max(args.learning_starts, args.batch_size):
                 continue
             for _ in range(args.updates_per_instant):
-                s, a, r, s2 = memory.sample(args.batch_size, gen)
-                with torch.no_grad():
-                    q_next_target = target_net(s2)
-                    if args.double_dqn:
-                        a2 = q_net(s2).argmax(-1, keepdim=True)
-                        q_next = q_next_target.gather(-1, a2).squeeze(-1)
-                    else:
-                        q_next = q_next_target.max(-1).values
-                    # episodes end by a time limit only: always bootstrap
-                    td_target = r + args.gamma**args.n_step * q_next
-                q_sa = q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
-                if args.loss == "huber":
-                    per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
-                else:
-                    per = (q_sa - td_target) ** 2
-                # mean per agent, summed over agents: the agents' nets train independently
-                loss = per.mean(dim=1).sum()
-                optimizer.zero_grad()
-                loss.backward()
-                if args.max_grad_norm > 0:
-                    torch.nn.utils.clip_grad_norm_(q_net.parameters(), args.max_grad_norm)
-                optimizer.step()
-                update_step += 1
-                loss_sum += float(loss.detach()) / m
+                learner.update()
+                loss_sum += learner.last_loss
                 loss_n += 1
-                if update_step % args.target_update_steps == 0:
-                    target_net.load_state_dict(q_net.state_dict())
         # one row per finished episode (E of them per batch)
         for e in range(args.n_envs):
             episode += 1

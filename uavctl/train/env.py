@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from uavctl.netmodel.channel import a2g_path_loss_db, ground_path_loss_db
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
 from uavctl.netmodel.network import _rates_from_tables, dbm_to_mw
-from uavctl.netmodel.reward import paper_reward
+from uavctl.netmodel.reward import REWARDS
 from uavctl.policy.observation import ObservationSpec, encode_batch
 
 if TYPE_CHECKING:
@@ -71,7 +71,11 @@ class BatchedMovementEnv:
         observation: ObservationSpec,
         initial_uav_xy_m: FloatArray,
         instants: int | None = None,
+        reward: str = "paper",
     ) -> None:
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; known: {sorted(REWARDS)}")
+        self.reward_fn = REWARDS[reward]
         self.scenario = scenario
         self.n_envs = int(n_envs)
         self.observation = observation
@@ -160,7 +164,7 @@ class BatchedMovementEnv:
             ok[..., 0],
         )
         self._current_bps = self._sum_rate()
-        return paper_reward(before, self._current_bps)
+        return self.reward_fn(before, self._current_bps)
 
     def finish_instant(self) -> tuple[FloatArray, bool]:
         """Close instant t (all agents moved) → (sum rate (E,) of t, mean channel; truncated)."""

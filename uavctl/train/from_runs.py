@@ -15,7 +15,7 @@ Values are read back bit for bit: the CSV stores floats with `repr`, the UEs in 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from uavctl.policy import PolicyBundle, encode_observation, load_bundle
 from uavctl.recording import RUN_JSON, load_run, sha256_file
-from uavctl.train.online import DQNUpdater, LearnSettings, write_learned_bundle
+from uavctl.train.online import FlownTransitionLearner, LearnSettings, write_learned_bundle
 
 
 class RunTransitionsError(ValueError):
@@ -135,16 +135,21 @@ def train_from_runs(
         raise RunTransitionsError("the runs hold no usable transitions")
     per_agent = np.bincount(data.agent, minlength=bundle.n_uavs)
     # every flown transition fits: the memory is the recorded data, nothing is evicted
-    updater = DQNUpdater(bundle, settings, capacity=max(int(per_agent.max()), 1))
-    for k in range(len(data)):
-        updater.replay.add(
-            int(data.agent[k]),
-            data.obs[k],
-            int(data.action[k]),
-            float(data.reward[k]),
-            data.next_obs[k],
-        )
-    steps = gradient_steps or 10 * settings.updates_per_instant * int(per_agent.max())
+    updater = FlownTransitionLearner(bundle, settings, capacity=max(int(per_agent.max()), 1))
+    # run by run, in (instant, agent) order: each agent's n-step window restarts at every gap
+    for part in per_run:
+        for w in updater.windows:
+            w.reset()
+        for k in range(len(part)):
+            updater.add(
+                int(part.instant[k]),
+                int(part.agent[k]),
+                part.obs[k],
+                int(part.action[k]),
+                float(part.reward[k]),
+                part.next_obs[k],
+            )
+    steps = gradient_steps or 10 * settings.args.updates_per_instant * int(per_agent.max())
     t0 = time.perf_counter()
     losses = []
     for _ in range(steps):
@@ -166,7 +171,7 @@ def train_from_runs(
         "flown_transitions": len(data),
         "flown_transitions_per_agent": per_agent.tolist(),
         "gradient_steps": updater.update_step,
-        "settings": asdict(settings),
+        "settings": settings.to_json(),
         "command": command or [],
         "created_unix_s": round(time.time(), 3),
     }

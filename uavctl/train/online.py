@@ -40,7 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.policy.bundle import POLICY_JSON, WEIGHTS_FILE, PolicyBundle, save_bundle
-from uavctl.train.dqn import args_from_json, make_agent_mlps
+from uavctl.train.dqn import Args, args_from_json, make_args
+from uavctl.train.td import NStepWindow, TDLearner
 
 LEARNING_CSV = "learning.csv"
 TRANSITIONS_NPZ = "transitions.npz"
@@ -48,6 +49,7 @@ TRANSITIONS_NPZ = "transitions.npz"
 # of transitions per agent, so online learning starts after this many unless overridden.
 ONLINE_LEARNING_STARTS = 16
 DEFAULT_BUDGET_MS_PER_INSTANT = 100.0
+PARENT_ONLY_FIELDS = ("results", "command", "export_command", "training_progress", "files")
 STRUCTURAL_FIELDS = (
     "format",
     "format_version",
@@ -61,55 +63,82 @@ STRUCTURAL_FIELDS = (
 )
 
 
+# Args fields that describe the bundle (its observation and network), not how it learns: an
+# override of one of them would not fit the bundle's weights
+STRUCTURAL_ARGS = frozenset(
+    {
+        "preset",
+        "scenario",
+        "instants",
+        "encoding",
+        "encoding_version",
+        "grid_cells",
+        "patch_cells",
+        "patch_cell_m",
+        "hidden_sizes",
+        "activation",
+        "n_envs",
+        "episodes",
+        "out_dir",
+        "run_name",
+        "resume",
+        "command",
+        "resume_commands",
+    }
+)
+
+
 @dataclass
 class LearnSettings:
-    """What online / from-runs learning uses; defaults come from the bundle's training settings."""
+    """What online / from-runs learning uses: the bundle's own training `Args` (so `n_step`,
+    `gamma`, `double_dqn`, … are the ones it was trained with) plus the two settings that only
+    exist in flight. Overrides name an `Args` field or one of those two."""
 
-    buffer_size: int = 2000
-    batch_size: int = 50
-    target_update_steps: int = 200
-    learning_rate: float = 0.01
-    gamma: float = 0.9
-    epsilon: float = 0.1
-    double_dqn: bool = False
-    loss: str = "mse"
-    max_grad_norm: float = 10.0
-    updates_per_instant: int = 1
-    learning_starts: int = ONLINE_LEARNING_STARTS
+    args: Args
+    epsilon: float  # ε of the ε-greedy flight (default: the bundle's final ε)
     budget_ms_per_instant: float = DEFAULT_BUDGET_MS_PER_INSTANT
-    seed: int = 0
 
     @classmethod
     def from_bundle(cls, bundle: PolicyBundle, **overrides: Any) -> LearnSettings:
-        args = args_from_json(bundle.training_settings) if bundle.training_settings else None
-        base: dict[str, Any] = {}
-        if args is not None:
-            base = {
-                "buffer_size": args.buffer_size,
-                "batch_size": args.batch_size,
-                "target_update_steps": args.target_update_steps,
-                "learning_rate": args.learning_rate,
-                "gamma": args.gamma,
-                "epsilon": args.epsilon_end,  # a trained policy explores at its final ε
-                "double_dqn": args.double_dqn,
-                "loss": args.loss,
-                "max_grad_norm": args.max_grad_norm,
-                "updates_per_instant": args.updates_per_instant,
-                "learning_starts": min(args.learning_starts, ONLINE_LEARNING_STARTS),
-                "seed": args.seed,
-            }
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(overrides) - names
+        if bundle.training_settings:
+            args = args_from_json(bundle.training_settings)
+        else:  # a bundle without a training record learns with the paper's settings
+            args = make_args("paper")
+        known = _overridable()
+        unknown = set(overrides) - set(known)
         if unknown:
             raise ValueError(
-                f"unknown learning setting(s) {sorted(unknown)}; known: {sorted(names)}"
+                f"unknown learning setting(s) {sorted(unknown)}; known: {sorted(known)}"
             )
-        return cls(**{**base, **overrides})
+        own = {k: overrides.pop(k) for k in ("epsilon", "budget_ms_per_instant") if k in overrides}
+        # sized for simulated episodes; a flight has tens of transitions per agent
+        overrides.setdefault("learning_starts", min(args.learning_starts, ONLINE_LEARNING_STARTS))
+        args = dataclasses.replace(args, **overrides)
+        return cls(
+            args=args,
+            epsilon=float(own.get("epsilon", args.epsilon_end)),
+            **{k: v for k, v in own.items() if k != "epsilon"},
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """Flat record (provenance, summary): the Args fields and the flight-only settings."""
+        return {
+            **asdict(self.args),
+            "epsilon": self.epsilon,
+            "budget_ms_per_instant": self.budget_ms_per_instant,
+        }
+
+
+def _overridable() -> dict[str, str]:
+    """Setting name → type name of everything `--learn-set KEY=VALUE` may set."""
+    types = {f.name: str(f.type) for f in dataclasses.fields(Args) if f.name not in STRUCTURAL_ARGS}
+    types.update({"epsilon": "float", "budget_ms_per_instant": "float"})
+    return types
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     """`KEY=VALUE` strings (CLI `--learn-set`) → typed LearnSettings overrides."""
-    types = {f.name: f.type for f in dataclasses.fields(LearnSettings)}
+    types = _overridable()
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, value = item.partition("=")
@@ -118,58 +147,25 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
             raise ValueError(
                 f"--learn-set {item!r}: expected KEY=VALUE, KEY one of {sorted(types)}"
             )
-        kind = str(types[key])
-        if kind == "bool":
-            out[key] = value.strip().lower() in ("1", "true", "yes", "on")
-        elif kind == "int":
-            out[key] = int(value)
-        elif kind == "float":
-            out[key] = float(value)
-        else:
-            out[key] = value
+        kind = types[key]
+        try:
+            if kind == "bool":
+                out[key] = value.strip().lower() in ("1", "true", "yes", "on")
+            elif kind == "int":
+                out[key] = int(value)
+            elif kind == "float":
+                out[key] = float(value)
+            elif kind.startswith("tuple"):
+                out[key] = tuple(int(v) for v in value.replace(",", " ").split())
+            else:
+                out[key] = value
+        except ValueError:
+            raise ValueError(f"--learn-set {item!r}: {key} must be of type {kind}") from None
     return out
 
 
-class AgentReplay:
-    """One circular replay memory per agent (numpy), so agents may hold different counts."""
-
-    def __init__(self, n_agents: int, capacity: int, obs_dim: int) -> None:
-        self.capacity = capacity
-        self.obs = np.zeros((n_agents, capacity, obs_dim), np.float32)
-        self.next_obs = np.zeros((n_agents, capacity, obs_dim), np.float32)
-        self.actions = np.zeros((n_agents, capacity), np.int64)
-        self.rewards = np.zeros((n_agents, capacity), np.float32)
-        self.pos = np.zeros(n_agents, np.int64)
-        self.size = np.zeros(n_agents, np.int64)
-
-    def add(
-        self, agent: int, obs: NDArray[Any], action: int, reward: float, next_obs: NDArray[Any]
-    ) -> None:
-        i = int(self.pos[agent])
-        self.obs[agent, i] = obs
-        self.next_obs[agent, i] = next_obs
-        self.actions[agent, i] = action
-        self.rewards[agent, i] = reward
-        self.pos[agent] = (i + 1) % self.capacity
-        self.size[agent] = min(int(self.size[agent]) + 1, self.capacity)
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[NDArray[Any], ...]:
-        """Uniform per agent → (A, B, …) arrays; agents with an empty memory sample slot 0."""
-        n_agents = self.obs.shape[0]
-        idx = (rng.random((n_agents, batch_size)) * np.maximum(self.size, 1)[:, None]).astype(
-            np.int64
-        )
-        rows = np.arange(n_agents)[:, None]
-        return (
-            self.obs[rows, idx],
-            self.actions[rows, idx],
-            self.rewards[rows, idx],
-            self.next_obs[rows, idx],
-        )
-
-
-class DQNUpdater:
-    """Online net, target net (copied every C steps), Adam and the replay memory of all agents."""
+class FlownTransitionLearner:
+    """The TD learner fed one agent's flown transition at a time, n-step windows per agent."""
 
     def __init__(
         self, bundle: PolicyBundle, settings: LearnSettings, capacity: int | None = None
@@ -177,68 +173,36 @@ class DQNUpdater:
         import torch
 
         torch.set_num_threads(1)  # tiny nets; leave the cores to the sim and the controller
-        self.torch = torch
         self.settings = settings
-        net = bundle.network
-        self.n_agents = net.n_agents
-        self.q_net = make_agent_mlps(
-            net.n_agents, net.obs_dim, net.hidden_sizes, net.n_actions, net.activation
-        )
-        with torch.no_grad():
-            for i, (w, b) in enumerate(bundle.weights):
-                getattr(self.q_net, f"w{i}").copy_(torch.as_tensor(w))
-                getattr(self.q_net, f"b{i}").copy_(torch.as_tensor(b))
-        self.target_net = make_agent_mlps(
-            net.n_agents, net.obs_dim, net.hidden_sizes, net.n_actions, net.activation
-        )
-        self.target_net.load_state_dict(self.q_net.state_dict())
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=settings.learning_rate)
-        self.replay = AgentReplay(net.n_agents, capacity or settings.buffer_size, net.obs_dim)
-        self.rng = np.random.default_rng([settings.seed, 0x0417])
-        self.update_step = 0
-        self.last_loss = float("nan")
+        self.td = TDLearner.from_bundle(bundle, settings.args, capacity=capacity)
+        self.windows = [
+            NStepWindow(settings.args.n_step, settings.args.gamma) for _ in range(bundle.n_uavs)
+        ]
 
-    def ready(self) -> NDArray[np.bool_]:
-        return self.replay.size >= max(1, self.settings.learning_starts)
+    def add(
+        self, instant: int, agent: int, obs: Any, action: int, reward: float, next_obs: Any
+    ) -> None:
+        """Agent `agent`'s transition of `instant`; a gap in its instants restarts its window."""
+        full = self.windows[agent].push(obs, int(action), float(reward), next_obs, key=instant)
+        if full is not None:
+            self.td.memory.add_one(agent, *full)
+
+    @property
+    def update_step(self) -> int:
+        return self.td.update_step
+
+    @property
+    def last_loss(self) -> float:
+        return self.td.last_loss
+
+    def replay_size_min(self) -> int:
+        return int(self.td.memory.size.min())
 
     def update(self) -> bool:
-        """One gradient step for every agent whose memory is ready; False if none is."""
-        torch = self.torch
-        mask_np = self.ready()
-        if not mask_np.any():
-            return False
-        s, a, r, s2 = (
-            torch.as_tensor(x) for x in self.replay.sample(self.settings.batch_size, self.rng)
-        )
-        mask = torch.as_tensor(mask_np, dtype=torch.float32)
-        with torch.no_grad():
-            q_next_target = self.target_net(s2)
-            if self.settings.double_dqn:
-                a2 = self.q_net(s2).argmax(-1, keepdim=True)
-                q_next = q_next_target.gather(-1, a2).squeeze(-1)
-            else:
-                q_next = q_next_target.max(-1).values
-            td_target = r + self.settings.gamma * q_next  # time limit only: always bootstrap
-        q_sa = self.q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
-        if self.settings.loss == "huber":
-            per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
-        else:
-            per = (q_sa - td_target) ** 2
-        # agents train independently; an agent not ready yet gets no gradient
-        loss = (per.mean(dim=1) * mask).sum()
-        self.optimizer.zero_grad()
-        loss.backward()
-        if self.settings.max_grad_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.settings.max_grad_norm)
-        self.optimizer.step()
-        self.update_step += 1
-        self.last_loss = float(loss.detach()) / max(1, int(mask_np.sum()))
-        if self.update_step % self.settings.target_update_steps == 0:
-            self.target_net.load_state_dict(self.q_net.state_dict())
-        return True
+        return self.td.update()
 
     def numpy_weights(self) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
-        return self.q_net.numpy_weights()  # type: ignore[no-any-return]
+        return self.td.numpy_weights()
 
 
 def _sha256(path: Path) -> str:
@@ -276,7 +240,13 @@ def write_learned_bundle(
     provenance: dict[str, Any],
 ) -> Path:
     """A bundle with the parent's metadata, new weights and a `provenance` record."""
-    meta = {k: _json_safe(v) for k, v in parent.metadata.items() if k not in STRUCTURAL_FIELDS}
+    # the parent's measured results, its training curve and the commands that made and measured
+    # it describe the parent, not these weights: they stay in `provenance.parent` (by hash)
+    meta = {
+        k: _json_safe(v)
+        for k, v in parent.metadata.items()
+        if k not in STRUCTURAL_FIELDS and k not in PARENT_ONLY_FIELDS
+    }
     earlier = parent.metadata.get("provenance")
     prov = {**provenance, "parent": parent_record(parent)}
     if earlier is not None:
@@ -305,9 +275,9 @@ class OnlineLearner:
         self.run_dir = Path(run_dir)
         self.every_k = every_k_instants
         self.command = command or []
-        self.updater = DQNUpdater(bundle, settings)
+        self.updater = FlownTransitionLearner(bundle, settings)
         self.n_agents = bundle.n_uavs
-        self.explore_rng = np.random.default_rng([settings.seed, 0xE95])
+        self.explore_rng = np.random.default_rng([settings.args.seed, 0xE95])
         self.transitions = 0
         self._log: list[tuple[int, int, NDArray[Any], int, float, NDArray[Any]]] = []
         self._lock = threading.Lock()
@@ -357,7 +327,7 @@ class OnlineLearner:
         with self._wake:
             behind = self._pending > 0
             dropped = self._pending
-            self._pending = self.settings.updates_per_instant
+            self._pending = self.settings.args.updates_per_instant
             window = {
                 "updates_done": self._window_updates,
                 "updates_dropped": dropped,
@@ -373,8 +343,8 @@ class OnlineLearner:
                 for j in range(self.n_agents):
                     if not valid[j]:
                         continue
-                    self.updater.replay.add(
-                        j, obs[j], int(actions[j]), float(rewards[j]), next_obs[j]
+                    self.updater.add(
+                        instant, j, obs[j], int(actions[j]), float(rewards[j]), next_obs[j]
                     )
                     self._log.append(
                         (
@@ -455,7 +425,7 @@ class OnlineLearner:
         row = {
             "instant": instant,
             "transitions": self.transitions,
-            "replay_size_min": int(self.updater.replay.size.min()),
+            "replay_size_min": self.updater.replay_size_min(),
             "gradient_steps": self.updater.update_step,
             **window,
             "td_loss": "" if not np.isfinite(self.updater.last_loss) else self.updater.last_loss,
@@ -477,7 +447,7 @@ class OnlineLearner:
             "learner_busy_s": self.busy_s_total,
             "bundles_written": list(self.bundles_written),
             "out": str(self.out_dir),
-            "settings": asdict(self.settings),
+            "settings": self.settings.to_json(),
         }
 
     def provenance(self, instants_flown: int, final: bool) -> dict[str, Any]:
@@ -488,7 +458,7 @@ class OnlineLearner:
             "instants_flown": instants_flown,
             "gradient_steps": self.updater.update_step,
             "final": final,
-            "settings": asdict(self.settings),
+            "settings": self.settings.to_json(),
             "command": self.command,
             "created_unix_s": round(time.time(), 3),
         }
@@ -525,4 +495,4 @@ class OnlineLearner:
 
 
 def settings_json(settings: LearnSettings) -> str:
-    return json.dumps(asdict(settings), sort_keys=True)
+    return json.dumps(settings.to_json(), sort_keys=True)
