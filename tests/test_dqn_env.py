@@ -26,8 +26,8 @@ def test_parallel_api(small) -> None:
     from pettingzoo.test import parallel_api_test
 
     sc, init = small
-    for encoding in ("xy", "grid"):
-        env = UAVParallelEnv(sc, init, encoding=encoding, grid_cells=4, instants=12)
+    for encoding, params in (("xy", {}), ("grid", {"grid_cells": 4})):
+        env = UAVParallelEnv(sc, init, encoding=encoding, instants=12, **params)
         parallel_api_test(env, num_cycles=40)
 
 
@@ -49,7 +49,7 @@ def test_round_robin_gymnasium_api(small) -> None:
 
 def test_batched_env_matches_network_model(small) -> None:
     sc, init = small
-    spec = ObservationSpec.for_scenario("grid", 1, sc, 4)
+    spec = ObservationSpec.for_scenario("grid", 1, sc, grid_cells=4)
     env = BatchedMovementEnv(sc, 3, spec, init, instants=8)
     env.reset([11, 12, 13])
     rng = np.random.default_rng(0)

@@ -214,3 +214,100 @@ def test_grid_v2_patch_counts_and_v1_still_loads(tmp_path: Path) -> None:
     assert ObservationSpec.from_json(spec.to_json()) == spec
     path, _ = _make(tmp_path, name="v1")
     assert load_bundle(path).observation.version == 1
+
+
+# --- the encoder registry (issue 11 §6) ---------------------------------------------------------
+
+
+def _all_specs() -> list[ObservationSpec]:
+    from uavctl.policy.observation import ENCODERS
+
+    return [ObservationSpec(name, version, M, W_M, H_M, T) for name, version in ENCODERS]
+
+
+def test_every_encoder_stays_within_its_declared_space() -> None:
+    """Each registered encoder's values lie within its components' bounds, also in the worst
+    case (every UE in one cell, UAVs at the corners), and fit its Gymnasium Box."""
+    pytest.importorskip("gymnasium")
+    from uavctl.policy.observation import observation_space
+
+    rng = np.random.default_rng(4)
+    for spec in _all_specs():
+        low, high = spec.bounds()
+        box = observation_space(spec)
+        assert box.shape == (spec.obs_dim,) == low.shape
+        cases = [(rng.uniform(0, W_M, (M, 2)), rng.uniform(0, W_M, (300, 2))) for _ in range(20)]
+        corners = np.array([[0.0, 0.0], [W_M, H_M], [0.0, H_M], [W_M, 0.0]])
+        cases.append((corners, np.full((300, 2), 10.0)))  # all UEs in one cell at a corner UAV
+        for uav, ue in cases:
+            for t in (0, T // 2, T - 1):
+                o = encode_observation(spec, uav, ue, t)
+                assert o.shape == (M, spec.obs_dim)
+                assert np.all(o >= low) and np.all(o <= high), (spec, t)
+                assert all(box.contains(row) for row in o)
+
+
+def test_encoder_parameters_are_the_encoders_own() -> None:
+    from uavctl.policy import ObservationError
+
+    with pytest.raises(ObservationError, match="no parameter"):
+        ObservationSpec("xy", 1, M, W_M, H_M, T, grid_cells=8)  # xy has no grid
+    with pytest.raises(ObservationError, match="must be > 0"):
+        ObservationSpec("grid", 2, M, W_M, H_M, T, patch_cells=0)
+    xy = ObservationSpec("xy", 1, M, W_M, H_M, T)
+    assert set(xy.to_json()) == {"encoding", "version", "n_uavs", "width_m", "height_m", "instants"}
+    # bundles written before the registry put grid_cells into every spec: still read
+    assert ObservationSpec.from_json({**xy.to_json(), "grid_cells": 8}) == xy
+    with pytest.raises(ObservationError, match="not a parameter"):
+        ObservationSpec.from_json({**xy.to_json(), "zoom": 2})
+    with pytest.raises(ObservationError, match="version 9"):
+        ObservationSpec("grid", 9, M, W_M, H_M, T)
+    for name in ("policies/paper-dqn", "policies/dqn-grid"):  # the shipped bundles still load
+        assert load_bundle(name).observation.obs_dim > 0
+
+
+def test_a_new_encoder_is_one_registered_class(tmp_path: Path) -> None:
+    """Registering a class is all it takes: spec, encoding, bounds and a bundle round trip."""
+    from dataclasses import dataclass
+
+    from uavctl.policy.observation import ENCODERS, Component, Encoder, register_encoder
+
+    @dataclass(frozen=True)
+    class CentreParams:
+        scale_m: float = 1000.0
+
+    @register_encoder
+    class DistanceToCentre(Encoder):
+        name = "test-centre"
+        version = 1
+        Params = CentreParams
+        uses_ues = False
+
+        def components(self, spec: ObservationSpec) -> list[Component]:
+            return [Component("distance", 1, 0.0, 10.0)]
+
+        def encode(self, spec, uav_xy_m, ue_xy_m, t):  # type: ignore[no-untyped-def]
+            centre = np.array([spec.width_m, spec.height_m]) / 2
+            d = np.linalg.norm(uav_xy_m - centre, axis=-1, keepdims=True)
+            return d / spec.params.scale_m
+
+    try:
+        spec = ObservationSpec("test-centre", 1, M, W_M, H_M, T, scale_m=500.0)
+        uav = np.array([[2500.0, 2500.0], [3000.0, 2500.0], [0.0, 0.0], [2500.0, 4500.0]])
+        o = encode_observation(spec, uav, np.zeros((0, 2)), 0)
+        np.testing.assert_allclose(o[:, 0], [0.0, 1.0, np.hypot(2500, 2500) / 500, 4.0])
+        net = NetworkSpec(M, spec.obs_dim, (4,))
+        path = save_bundle(tmp_path / "c", net, spec, _random_weights(net), {"step_m": 50.0})
+        assert load_bundle(path).observation == spec
+    finally:
+        del ENCODERS[("test-centre", 1)]
+
+
+def test_reproduce_retrains_from_the_bundles_record_not_its_path(tmp_path: Path) -> None:
+    """A bundle without a `training` record is refused (no guessing a preset from its name)."""
+    from uavctl.reproduce import ReproduceConfig, train_bundles
+
+    path, _ = _make(tmp_path, name="dqn-grid-lookalike")
+    config = ReproduceConfig(bundles=[str(path)], out_dir=tmp_path / "out", train=True)
+    with pytest.raises(BundleError, match="no `training` record"):
+        train_bundles(config)

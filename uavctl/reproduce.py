@@ -145,26 +145,44 @@ def _bundle_meta(bundle: str | Path) -> dict[str, Any]:
 
 def train_bundles(config: ReproduceConfig) -> list[tuple[str, Path]]:
     """Retrain both presets from scratch into OUT/train and export them to OUT/policies."""
-    from uavctl.train.dqn import make_args, train
+    import dataclasses
+
+    from uavctl.policy import BundleError
+    from uavctl.train.dqn import args_from_json, train
     from uavctl.train.export import export_checkpoint
 
     out: list[tuple[str, Path]] = []
     for bundle in config.bundles:
-        meta = _bundle_meta(bundle) if (Path(bundle) / "policy.json").exists() else {}
-        preset = meta.get("preset") or ("dqn-grid" if "grid" in str(bundle) else "paper")
+        policy_json = Path(bundle) / "policy.json"
+        if not policy_json.is_file():
+            raise BundleError(f"{bundle}: no policy.json, nothing to retrain")
+        meta = _bundle_meta(bundle)
+        training = meta.get("training")
+        if not isinstance(training, dict):
+            # no guessing from the bundle's path: only its own record says how it was trained
+            raise BundleError(
+                f"{policy_json}: no `training` record (the settings it was trained with), "
+                "so --train cannot retrain it"
+            )
         episodes = config.train_episodes or int(
-            meta.get("training_progress", {}).get("episodes", 256)
+            meta.get("training_progress", {}).get("episodes", training.get("episodes", 256))
         )
         name = Path(bundle).name
-        _say(f"training preset {preset} for {episodes} episodes → {config.out_dir / 'train'}")
-        args = make_args(
-            preset,
+        # the bundle's own settings (preset, encoder and its parameters, reward, γ, n-step, …)
+        args = dataclasses.replace(
+            args_from_json(training),
             scenario=str(config.scenario),
             episodes=episodes,
             out_dir=str(config.out_dir / "train"),
             run_name=name,
             progress=config.progress,
+            resume="",
             command=["uavctl", "reproduce", "--train"],
+            resume_commands=[],
+        )
+        _say(
+            f"training {name} (preset {args.preset}, {args.encoding} v{args.encoding_version}) "
+            f"for {episodes} episodes → {config.out_dir / 'train'}"
         )
         result = train(args)
         bundle_dir = export_checkpoint(

@@ -6,107 +6,240 @@ in `uavctl.train`. Every encoder maps the same inputs to one row per UAV:
     encode_observation(spec, uav_xy_m (M, 2), ue_xy_m (U, 2), instant) -> (M, obs_dim) float32
 
 and has a batched form over E episodes, `encode_batch(spec, (E, M, 2), (E, U, 2), (E,))`, which the
-batched training environment uses. An encoding is identified by (name, version); a bundle records
-both, and the loader refuses a version it does not know, so that changing an encoder means adding
-a version, never silently re-reading old weights with new inputs.
+batched training environment uses.
+
+Encoders are a registry keyed by (name, version): one class per encoder, holding its own
+parameters (a frozen dataclass, `Params`), its output layout as named components with bounds
+(`components`, which `observation_space` turns into a Gymnasium `Box`), and `encode`. A bundle
+records the name, version and parameters; the loader refuses a (name, version) it does not know,
+so that changing an encoder means adding a version, never silently re-reading old weights with new
+inputs. Adding an encoder is one class here with `@register_encoder` (docs/contributing.md).
 
 Encodings
 ---------
 `xy` v1 (the paper's state s = (x_uav, y_uav)): the UAV's own position, each coordinate mapped
-    from [0, W] (or [0, H]) to [−1, 1].
+    from [0, W] (or [0, H]) to [−1, 1]. No parameters.
 `grid` v1 (preset `dqn-grid`): own position (2), the other UAVs' positions in fleet order
     (2·(M−1)), all mapped to [−1, 1]; a coarse G×G count grid of the UEs over the area as
     log(1 + share·G²) (0 for an empty cell, log 2 for the uniform density; log-scaled so that a
     hot spot holding most UEs stays within a few units); and the instant phase 2·t/(T−1) − 1.
-    obs_dim = 2·M + G² + 1.
+    obs_dim = 2·M + G² + 1. Parameters: `grid_cells` G.
 `grid` v2 (preset `dqn-grid` since v2): v1's values followed by an egocentric P×P UE-count
     patch centred on the UAV (cells of `patch_cell_m`, row-major from the UAV's lower-left, cells
     outside the area count 0), as log(1 + count / expected count of the uniform density). The
     global grid only says where the crowd is; the patch says which of the five moves gains users
-    at the 50 m scale of one step. obs_dim = 2·M + G² + 1 + P².
+    at the 50 m scale of one step. obs_dim = 2·M + G² + 1 + P². Parameters: `grid_cells`,
+    `patch_cells` P, `patch_cell_m`.
+
+Gymnasium is not needed at run time: `components` and `bounds` are numpy; only
+`observation_space` imports `gymnasium.spaces` (the `rl` extra), for RL libraries.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
-# name -> the versions this code can encode
-KNOWN_ENCODINGS: dict[str, tuple[int, ...]] = {"xy": (1,), "grid": (1, 2)}
+# fields older bundles wrote for every encoding (an `xy` bundle carried `grid_cells: 8`): read
+# and dropped when the encoder does not declare them
+_LEGACY_FIELDS = frozenset({"grid_cells", "patch_cells", "patch_cell_m"})
+_COMMON_FIELDS = ("encoding", "version", "n_uavs", "width_m", "height_m", "instants")
 
 
 class ObservationError(ValueError):
-    """Unknown encoding/version or inputs of the wrong shape."""
+    """Unknown encoding/version, bad parameters or inputs of the wrong shape."""
 
 
 @dataclass(frozen=True)
+class Component:
+    """A named slice of the observation vector and the bounds of its values."""
+
+    name: str
+    size: int
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """An encoder without parameters."""
+
+
+class Encoder:
+    """One observation encoding (name, version). Subclasses set `name`, `version`, `Params`."""
+
+    name: ClassVar[str]
+    version: ClassVar[int]
+    Params: ClassVar[type] = NoParams
+    summary: ClassVar[str] = ""
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        raise NotImplementedError
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        """(E, M, 2) UAVs, (E, U, 2) UEs, (E,) instants → (E, M, obs_dim) float64."""
+        raise NotImplementedError
+
+    uses_ues: ClassVar[bool] = True  # whether `encode` reads the UE positions
+
+
+ENCODERS: dict[tuple[str, int], Encoder] = {}
+
+
+def register_encoder(cls: type[Encoder]) -> type[Encoder]:
+    """Class decorator: add an encoder to the registry (one instance per (name, version))."""
+    key = (cls.name, cls.version)
+    if key in ENCODERS:
+        raise ValueError(f"observation encoder {key} registered twice")
+    ENCODERS[key] = cls()
+    return cls
+
+
+def known_encodings() -> dict[str, tuple[int, ...]]:
+    """name → the versions this code can encode."""
+    out: dict[str, list[int]] = {}
+    for name, version in sorted(ENCODERS):
+        out.setdefault(name, []).append(version)
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def get_encoder(encoding: str, version: int) -> Encoder:
+    enc = ENCODERS.get((encoding, int(version)))
+    if enc is not None:
+        return enc
+    known = known_encodings()
+    if encoding not in known:
+        raise ObservationError(f"unknown observation encoding {encoding!r}; known: {sorted(known)}")
+    raise ObservationError(
+        f"observation encoding {encoding!r} version {version} is not known to "
+        f"this uavctl (known versions: {list(known[encoding])})"
+    )
+
+
+def encoder_parameter_names(encoding: str, version: int) -> tuple[str, ...]:
+    """The parameters an encoder declares (training takes exactly these from its `Args`)."""
+    return tuple(f.name for f in dataclasses.fields(get_encoder(encoding, version).Params))
+
+
 class ObservationSpec:
-    """Everything an encoder needs besides positions: the encoding and the scenario's scales."""
+    """The encoding (name, version), the scenario's scales and the encoder's own parameters.
 
-    encoding: str
-    version: int
-    n_uavs: int
-    width_m: float
-    height_m: float
-    instants: int
-    grid_cells: int = 8  # G of the `grid` encoding's UE-count grid (ignored by `xy`)
-    patch_cells: int = 7  # P of `grid` v2's egocentric P×P UE-count patch (ignored otherwise)
-    patch_cell_m: float = 250.0  # cell side of that patch (m)
+    `ObservationSpec("grid", 2, M, W, H, T, grid_cells=8, patch_cells=7, patch_cell_m=250.0)`;
+    a parameter the encoder does not declare is an error, one not given takes its default."""
 
-    def __post_init__(self) -> None:
-        versions = KNOWN_ENCODINGS.get(self.encoding)
-        if versions is None:
+    __slots__ = (
+        "encoder",
+        "encoding",
+        "height_m",
+        "instants",
+        "n_uavs",
+        "params",
+        "version",
+        "width_m",
+    )
+
+    def __init__(
+        self,
+        encoding: str,
+        version: int,
+        n_uavs: int,
+        width_m: float,
+        height_m: float,
+        instants: int,
+        **params: Any,
+    ) -> None:
+        encoder = get_encoder(encoding, version)
+        declared = {f.name: f for f in dataclasses.fields(encoder.Params)}
+        unknown = set(params) - set(declared)
+        if unknown:
             raise ObservationError(
-                f"unknown observation encoding {self.encoding!r}; known: {sorted(KNOWN_ENCODINGS)}"
+                f"observation encoding {encoding!r} v{version} has no parameter(s) "
+                f"{sorted(unknown)}; its parameters: {sorted(declared) or 'none'}"
             )
-        if self.version not in versions:
-            raise ObservationError(
-                f"observation encoding {self.encoding!r} version {self.version} is not known to "
-                f"this uavctl (known versions: {list(versions)})"
-            )
+        typed = {k: type(declared[k].default)(v) for k, v in params.items()}
+        values = encoder.Params(**typed)
+        for f in dataclasses.fields(values):
+            v = getattr(values, f.name)
+            if not v > 0:
+                raise ObservationError(f"observation parameter {f.name} = {v!r} must be > 0")
+        setattr_ = object.__setattr__
+        setattr_(self, "encoder", encoder)
+        setattr_(self, "encoding", str(encoding))
+        setattr_(self, "version", int(version))
+        setattr_(self, "n_uavs", int(n_uavs))
+        setattr_(self, "width_m", float(width_m))
+        setattr_(self, "height_m", float(height_m))
+        setattr_(self, "instants", int(instants))
+        setattr_(self, "params", values)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("ObservationSpec is immutable")
+
+    def _key(self) -> tuple[Any, ...]:
+        return (*(getattr(self, f) for f in _COMMON_FIELDS), self.params)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, ObservationSpec) and self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        common = ", ".join(f"{f}={getattr(self, f)!r}" for f in _COMMON_FIELDS)
+        return f"ObservationSpec({common}, params={self.params!r})"
+
+    @property
+    def components(self) -> list[Component]:
+        return self.encoder.components(self)
 
     @property
     def obs_dim(self) -> int:
-        if self.encoding == "xy":
-            return 2
-        base = 2 * self.n_uavs + self.grid_cells**2 + 1
-        return base + (self.patch_cells**2 if self.version >= 2 else 0)
+        return sum(c.size for c in self.components)
+
+    def bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """(low, high) of every observation value (obs_dim,), numpy only."""
+        comps = self.components
+        low = np.concatenate([np.full(c.size, c.low, np.float32) for c in comps])
+        high = np.concatenate([np.full(c.size, c.high, np.float32) for c in comps])
+        return low, high
 
     def to_json(self) -> dict[str, Any]:
-        out = asdict(self)
-        if self.encoding != "grid" or self.version < 2:  # v1 bundles keep their exact fields
-            out.pop("patch_cells")
-            out.pop("patch_cell_m")
-        return out
+        return {
+            **{f: getattr(self, f) for f in _COMMON_FIELDS},
+            **dataclasses.asdict(self.params),
+        }
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> ObservationSpec:
-        return cls(
-            encoding=str(data["encoding"]),
-            version=int(data["version"]),
-            n_uavs=int(data["n_uavs"]),
-            width_m=float(data["width_m"]),
-            height_m=float(data["height_m"]),
-            instants=int(data["instants"]),
-            grid_cells=int(data.get("grid_cells", 8)),
-            patch_cells=int(data.get("patch_cells", 7)),
-            patch_cell_m=float(data.get("patch_cell_m", 250.0)),
-        )
+        try:
+            encoding, version = str(data["encoding"]), int(data["version"])
+            common = [data[f] for f in _COMMON_FIELDS[2:]]
+        except KeyError as exc:
+            raise ObservationError(f"observation spec: missing field {exc.args[0]!r}") from None
+        declared = set(encoder_parameter_names(encoding, version))
+        params = {}
+        for k, v in data.items():
+            if k in _COMMON_FIELDS:
+                continue
+            if k in declared:
+                params[k] = v
+            elif k not in _LEGACY_FIELDS:
+                raise ObservationError(
+                    f"observation spec: field {k!r} is not a parameter of {encoding!r} v{version}"
+                )
+        return cls(encoding, version, *common, **params)
 
     @classmethod
     def for_scenario(
-        cls,
-        encoding: str,
-        version: int,
-        scenario: Any,
-        grid_cells: int = 8,
-        patch_cells: int = 7,
-        patch_cell_m: float = 250.0,
+        cls, encoding: str, version: int, scenario: Any, **params: Any
     ) -> ObservationSpec:
         """Spec with the normalisation taken from a `Scenario`."""
         return cls(
@@ -116,10 +249,19 @@ class ObservationSpec:
             scenario.width_m,
             scenario.height_m,
             scenario.instants,
-            grid_cells,
-            patch_cells,
-            patch_cell_m,
+            **params,
         )
+
+
+def observation_space(spec: ObservationSpec) -> Any:
+    """The observation as a Gymnasium `Box` with each component's bounds (needs `gymnasium`)."""
+    from gymnasium import spaces
+
+    low, high = spec.bounds()
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+# --- building blocks ---------------------------------------------------------------------------
 
 
 def _scaled_xy(spec: ObservationSpec, xy_m: FloatArray) -> FloatArray:
@@ -127,10 +269,16 @@ def _scaled_xy(spec: ObservationSpec, xy_m: FloatArray) -> FloatArray:
     return 2.0 * xy_m / scale - 1.0
 
 
-def _ue_count_grid(spec: ObservationSpec, ue_xy_m: FloatArray) -> FloatArray:
+def _others(own: FloatArray) -> FloatArray:
+    """(E, M, 2) → (E, M, 2(M−1)): the other UAVs in fleet order, skipping self."""
+    n_env, m = own.shape[:2]
+    idx = np.array([[k for k in range(m) if k != j] for j in range(m)], dtype=np.int64)
+    return own[:, idx, :].reshape(n_env, m, 2 * (m - 1))
+
+
+def _ue_count_grid(g: int, spec: ObservationSpec, ue_xy_m: FloatArray) -> FloatArray:
     """(E, U, 2) UEs → (E, G²) log(1 + share·G²), cells row-major from (0, 0)."""
     n_env, n_ue = ue_xy_m.shape[:2]
-    g = spec.grid_cells
     col = np.clip((ue_xy_m[..., 0] / spec.width_m * g).astype(np.int64), 0, g - 1)
     row = np.clip((ue_xy_m[..., 1] / spec.height_m * g).astype(np.int64), 0, g - 1)
     flat = row * g + col + (np.arange(n_env) * g * g)[:, None]
@@ -138,11 +286,12 @@ def _ue_count_grid(spec: ObservationSpec, ue_xy_m: FloatArray) -> FloatArray:
     return np.log1p(counts * (g * g / max(n_ue, 1)))
 
 
-def _ue_patch(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+def _ue_patch(
+    p: int, c: float, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray
+) -> FloatArray:
     """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, P²) egocentric log-count patch per UAV."""
     n_env, m = uav_xy_m.shape[:2]
     n_ue = ue_xy_m.shape[1]
-    p, c = spec.patch_cells, spec.patch_cell_m
     rel = (ue_xy_m[:, None, :, :] - uav_xy_m[:, :, None, :]) / c + p / 2.0  # (E, M, U, 2)
     cell = np.floor(rel).astype(np.int64)
     inside = np.all((cell >= 0) & (cell < p), axis=-1)
@@ -150,6 +299,99 @@ def _ue_patch(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray) 
     counts = np.bincount(flat[inside], minlength=n_env * m * p * p).reshape(n_env, m, p * p)
     expected = max(n_ue, 1) * c * c / (spec.width_m * spec.height_m)
     return np.log1p(counts / expected)
+
+
+def _phase(spec: ObservationSpec, t: FloatArray) -> FloatArray:
+    return 2.0 * t / max(spec.instants - 1, 1) - 1.0
+
+
+def _bcast(x: FloatArray, m: int) -> FloatArray:
+    """(E, K) fleet-wide values → (E, M, K), the same row for every UAV."""
+    return np.broadcast_to(x[:, None, :], (x.shape[0], m, x.shape[1]))
+
+
+# --- the encoders ------------------------------------------------------------------------------
+
+
+@register_encoder
+class XYEncoder(Encoder):
+    name = "xy"
+    version = 1
+    summary = "own (x, y) scaled to [−1, 1] (the paper's state)"
+    uses_ues = False
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        return [Component("own_xy", 2, -1.0, 1.0)]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        return _scaled_xy(spec, uav_xy_m)
+
+
+@dataclass(frozen=True)
+class GridParams:
+    grid_cells: int = 8  # G of the G×G UE-count grid over the area
+
+
+@register_encoder
+class GridEncoder(Encoder):
+    name = "grid"
+    version = 1
+    Params = GridParams
+    summary = "own and others' (x, y), a G×G UE-count grid, the instant phase"
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        g = spec.params.grid_cells
+        return [
+            Component("own_xy", 2, -1.0, 1.0),
+            Component("others_xy", 2 * (spec.n_uavs - 1), -1.0, 1.0),
+            Component("ue_grid", g * g, 0.0, float(np.log1p(g * g))),  # every UE in one cell
+            Component("phase", 1, -1.0, 1.0),
+        ]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        m = uav_xy_m.shape[1]
+        own = _scaled_xy(spec, uav_xy_m)
+        grid = _ue_count_grid(spec.params.grid_cells, spec, ue_xy_m)
+        return np.concatenate(
+            [own, _others(own), _bcast(grid, m), _bcast(_phase(spec, t)[:, None], m)], axis=-1
+        )
+
+
+@dataclass(frozen=True)
+class GridPatchParams:
+    grid_cells: int = 8  # G of the G×G UE-count grid over the area
+    patch_cells: int = 7  # P of the egocentric P×P UE-count patch
+    patch_cell_m: float = 250.0  # cell side of that patch (m)
+
+
+@register_encoder
+class GridPatchEncoder(GridEncoder):
+    name = "grid"
+    version = 2
+    Params = GridPatchParams
+    summary = "grid v1 + an egocentric P×P UE-count patch around the UAV"
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        p, c = spec.params.patch_cells, spec.params.patch_cell_m
+        every_ue_in_one_cell = spec.width_m * spec.height_m / (c * c)
+        return [
+            *super().components(spec),
+            Component("ue_patch", p * p, 0.0, float(np.log1p(every_ue_in_one_cell))),
+        ]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        p, c = spec.params.patch_cells, spec.params.patch_cell_m
+        patch = _ue_patch(p, c, spec, uav_xy_m, ue_xy_m)
+        return np.concatenate([super().encode(spec, uav_xy_m, ue_xy_m, t), patch], axis=-1)
+
+
+# --- entry points ------------------------------------------------------------------------------
 
 
 def encode_batch(
@@ -161,29 +403,12 @@ def encode_batch(
         raise ObservationError(
             f"UAV positions must be (E, {spec.n_uavs}, 2) for this policy, got {uav.shape}"
         )
-    n_env, m = uav.shape[:2]
-    own = _scaled_xy(spec, uav)  # (E, M, 2)
-    if spec.encoding == "xy":
-        return own.astype(np.float32)
+    n_env = uav.shape[0]
     ue = np.asarray(ue_xy_m, dtype=np.float64)
-    if ue.ndim != 3 or ue.shape[0] != n_env or ue.shape[2] != 2:
+    if spec.encoder.uses_ues and (ue.ndim != 3 or ue.shape[0] != n_env or ue.shape[2] != 2):
         raise ObservationError(f"UE positions must be (E, U, 2), got {ue.shape}")
     t = np.broadcast_to(np.asarray(instant, dtype=np.float64), (n_env,))
-    # others in fleet order, skipping self: row j lists UAVs 0..j−1, j+1..M−1
-    others_idx = np.array([[k for k in range(m) if k != j] for j in range(m)], dtype=np.int64)
-    others = own[:, others_idx, :].reshape(n_env, m, 2 * (m - 1))
-    grid = _ue_count_grid(spec, ue)  # (E, G²)
-    phase = 2.0 * t / max(spec.instants - 1, 1) - 1.0
-    parts = [
-        own,
-        others,
-        np.broadcast_to(grid[:, None, :], (n_env, m, grid.shape[1])),
-        np.broadcast_to(phase[:, None, None], (n_env, m, 1)),
-    ]
-    if spec.version >= 2:
-        parts.append(_ue_patch(spec, uav, ue))
-    out = np.concatenate(parts, axis=-1)
-    return out.astype(np.float32)
+    return spec.encoder.encode(spec, uav, ue, t).astype(np.float32)
 
 
 def encode_observation(
@@ -195,10 +420,21 @@ def encode_observation(
     return encode_batch(spec, uav[None], ue[None], np.array([instant]))[0]
 
 
+# name -> the versions this code can encode (kept for callers of the old constant)
+KNOWN_ENCODINGS: dict[str, tuple[int, ...]] = known_encodings()
+
 __all__ = [
+    "ENCODERS",
     "KNOWN_ENCODINGS",
+    "Component",
+    "Encoder",
     "ObservationError",
     "ObservationSpec",
     "encode_batch",
     "encode_observation",
+    "encoder_parameter_names",
+    "get_encoder",
+    "known_encodings",
+    "observation_space",
+    "register_encoder",
 ]

@@ -173,6 +173,16 @@ def args_from_json(data: dict[str, Any]) -> Args:
     return args
 
 
+def observation_spec_from_args(args: Args, scenario: Any) -> Any:
+    """The encoder named by `args.encoding`/`encoding_version`, with the parameters it declares
+    (and only those) taken from `args`."""
+    from uavctl.policy.observation import ObservationSpec, encoder_parameter_names
+
+    names = encoder_parameter_names(args.encoding, args.encoding_version)
+    params = {name: getattr(args, name) for name in names}
+    return ObservationSpec.for_scenario(args.encoding, args.encoding_version, scenario, **params)
+
+
 def epsilon_at(args: Args, episode: int) -> float:
     if args.epsilon_decay_episodes <= 0:
         return args.epsilon_start
@@ -277,7 +287,6 @@ def train(args: Args) -> TrainResult:
     torch = _torch()
     from tqdm import tqdm
 
-    from uavctl.policy.observation import ObservationSpec
     from uavctl.scenario import load_scenario
     from uavctl.train.env import BatchedMovementEnv, training_walk_seed
     from uavctl.train.reference import initial_positions
@@ -296,14 +305,7 @@ def train(args: Args) -> TrainResult:
     device = resolve_device(args.device)
     scenario = load_scenario(args.scenario)
     instants = args.instants or scenario.instants
-    obs_spec = ObservationSpec.for_scenario(
-        args.encoding,
-        args.encoding_version,
-        scenario,
-        args.grid_cells,
-        args.patch_cells,
-        args.patch_cell_m,
-    )
+    obs_spec = observation_spec_from_args(args, scenario)
     initial = initial_positions(scenario)
     m = scenario.n_uavs
     n_actions = 5

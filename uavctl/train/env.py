@@ -37,7 +37,7 @@ from uavctl.netmodel.channel import a2g_path_loss_db, ground_path_loss_db
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
 from uavctl.netmodel.network import _rates_from_tables, dbm_to_mw
 from uavctl.netmodel.reward import REWARDS
-from uavctl.policy.observation import ObservationSpec, encode_batch
+from uavctl.policy.observation import ObservationSpec, encode_batch, observation_space
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -166,6 +166,22 @@ class BatchedMovementEnv:
         self._current_bps = self._sum_rate()
         return self.reward_fn(before, self._current_bps)
 
+    def sum_rate_if_moved(self, j: int, xy_m: FloatArray) -> FloatArray:
+        """Sum rate (E,) on the current snapshot were UAV j at xy_m (E, 2); nothing changes.
+
+        The demonstrator's look-up (one column recomputed, as a move does)."""
+        saved = self._dist[:, :, j].copy(), self._rx[:, :, j].copy(), self._ok[:, :, j].copy()
+        d, rx, ok = self._uav_columns(self._ue, np.asarray(xy_m, dtype=np.float64)[:, None, :])
+        self._dist[:, :, j], self._rx[:, :, j], self._ok[:, :, j] = (
+            d[..., 0],
+            rx[..., 0],
+            ok[..., 0],
+        )
+        try:
+            return self._sum_rate()
+        finally:
+            self._dist[:, :, j], self._rx[:, :, j], self._ok[:, :, j] = saved
+
     def finish_instant(self) -> tuple[FloatArray, bool]:
         """Close instant t (all agents moved) → (sum rate (E,) of t, mean channel; truncated)."""
         sum_rate_bps = self._sum_rate() if self._current_bps is None else self._current_bps
@@ -193,12 +209,8 @@ class BatchedMovementEnv:
 def _spaces(observation: ObservationSpec) -> tuple[Any, Any]:
     from gymnasium import spaces
 
-    # loose bounds: `xy` is in [−1, 1]; the grid's log-counts stay below log(1 + G²), the
-    # patch's below log(1 + W·H / cell²) (every UE in one cell)
-    patch_max = observation.width_m * observation.height_m / observation.patch_cell_m**2
-    high = float(max(2.0, np.log1p(observation.grid_cells**2) + 1.0, np.log1p(patch_max) + 1.0))
-    obs_space = spaces.Box(-high, high, shape=(observation.obs_dim,), dtype=np.float32)
-    return obs_space, spaces.Discrete(N_ACTIONS)
+    # each component's own bounds, from the encoder (uavctl.policy.observation)
+    return observation_space(observation), spaces.Discrete(N_ACTIONS)
 
 
 class UAVParallelEnv(_ParallelBase):  # type: ignore[misc,valid-type]
@@ -216,10 +228,10 @@ class UAVParallelEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         initial_uav_xy_m: FloatArray,
         encoding: str = "xy",
         version: int = 1,
-        grid_cells: int = 8,
         instants: int | None = None,
+        **encoder_params: Any,
     ) -> None:
-        obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, grid_cells)
+        obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, **encoder_params)
         self.core = BatchedMovementEnv(scenario, 1, obs_spec, initial_uav_xy_m, instants)
         self.possible_agents = [f"uav_{j}" for j in range(scenario.n_uavs)]
         self.agents: list[str] = []
@@ -270,8 +282,8 @@ def make_round_robin_env(
     initial_uav_xy_m: FloatArray,
     encoding: str = "xy",
     version: int = 1,
-    grid_cells: int = 8,
     instants: int | None = None,
+    **encoder_params: Any,
 ) -> Any:
     """Single-agent Gymnasium view (`RoundRobinEnv`), built lazily: gymnasium stays optional."""
     import gymnasium as gym
@@ -289,7 +301,7 @@ def make_round_robin_env(
         metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
         def __init__(self) -> None:
-            obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, grid_cells)
+            obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, **encoder_params)
             self.core = BatchedMovementEnv(scenario, 1, obs_spec, initial_uav_xy_m, instants)
             self.m = scenario.n_uavs
             base, _ = _spaces(obs_spec)
