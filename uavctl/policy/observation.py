@@ -31,6 +31,11 @@ Encodings
     at the 50 m scale of one step. obs_dim = 2·M + G² + 1 + P². Parameters: `grid_cells`,
     `patch_cells` P, `patch_cell_m`.
 
+`ego` v1 (crowd-position invariant): own (x, y) (for the edges), the other UAVs' offsets
+    (dx, dy) / (W, H), a fine P×P and a coarse Q×Q egocentric UE-count patch (cells of
+    `patch_cell_m` and `coarse_cell_m`), the instant phase; no absolute UE grid, so what is
+    learned about a crowd in one place carries to a crowd elsewhere. obs_dim = 2·M + P² + Q² + 1.
+
 Gymnasium is not needed at run time: `components` and `bounds` are numpy; only
 `observation_space` imports `gymnasium.spaces` (the `rl` extra), for RL libraries.
 """
@@ -389,6 +394,58 @@ class GridPatchEncoder(GridEncoder):
         p, c = spec.params.patch_cells, spec.params.patch_cell_m
         patch = _ue_patch(p, c, spec, uav_xy_m, ue_xy_m)
         return np.concatenate([super().encode(spec, uav_xy_m, ue_xy_m, t), patch], axis=-1)
+
+
+@dataclass(frozen=True)
+class EgoParams:
+    patch_cells: int = 7  # P of the fine egocentric P×P UE-count patch
+    patch_cell_m: float = 250.0  # its cell side (m)
+    coarse_cells: int = 5  # Q of the coarse egocentric Q×Q patch (where the crowd is)
+    coarse_cell_m: float = 1000.0  # its cell side (m)
+
+
+@register_encoder
+class EgoEncoder(Encoder):
+    """Everything relative to the UAV, so that what it learns about one crowd position holds
+    for a crowd elsewhere: own (x, y) (for the area edges), the other UAVs' offsets (dx, dy) / W
+    in fleet order, a fine and a coarse egocentric UE-count patch (log(1 + count / expected)),
+    the instant phase. No absolute UE grid."""
+
+    name = "ego"
+    version = 1
+    Params = EgoParams
+    summary = "own (x, y), others' offsets, fine + coarse egocentric UE patches, phase"
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        p = spec.params
+        area = spec.width_m * spec.height_m
+        return [
+            Component("own_xy", 2, -1.0, 1.0),
+            Component("others_offset", 2 * (spec.n_uavs - 1), -1.0, 1.0),
+            Component("ue_patch", p.patch_cells**2, 0.0, float(np.log1p(area / p.patch_cell_m**2))),
+            Component(
+                "ue_coarse", p.coarse_cells**2, 0.0, float(np.log1p(area / p.coarse_cell_m**2))
+            ),
+            Component("phase", 1, -1.0, 1.0),
+        ]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        p = spec.params
+        m = uav_xy_m.shape[1]
+        scale = np.array([spec.width_m, spec.height_m])
+        offsets = (_others(uav_xy_m) - np.tile(uav_xy_m, (1, 1, m - 1))) / np.tile(scale, m - 1)
+        return np.concatenate(
+            [
+                _scaled_xy(spec, uav_xy_m),
+                offsets,
+                _ue_patch(p.patch_cells, p.patch_cell_m, spec, uav_xy_m, ue_xy_m),
+                _ue_patch(p.coarse_cells, p.coarse_cell_m, spec, uav_xy_m, ue_xy_m),
+                _bcast(_phase(spec, t)[:, None], m),
+            ],
+            axis=-1,
+        )
 
 
 # --- entry points ------------------------------------------------------------------------------

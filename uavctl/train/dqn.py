@@ -70,7 +70,8 @@ class Args:
     instants: int = 0
     """instants per episode (0: the scenario's T)"""
     encoding: str = "xy"
-    """observation encoding (`uavctl.policy.observation`): `xy` (paper) or `grid`"""
+    """observation encoding (`uavctl.policy.observation`): `xy` (paper), `grid` or `ego`; the
+    encoder takes the parameters it declares from the fields below"""
     encoding_version: int = 1
     """version of the observation encoding"""
     grid_cells: int = 8
@@ -78,7 +79,11 @@ class Args:
     patch_cells: int = 7
     """P of the `grid` v2 encoding's egocentric P×P UE-count patch"""
     patch_cell_m: float = 250.0
-    """cell side (m) of the `grid` v2 patch"""
+    """cell side (m) of the `grid` v2 / `ego` fine patch"""
+    coarse_cells: int = 5
+    """Q of the `ego` encoding's coarse egocentric Q×Q UE-count patch"""
+    coarse_cell_m: float = 1000.0
+    """cell side (m) of the `ego` coarse patch"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -106,6 +111,14 @@ class Args:
     reward: str = "paper"
     """per-agent reward of its own move: `paper` (+1 / −0.2 / −1 by the sign of the sum-rate
     change) or `rate-change` (100 × the relative change, clipped to ±10: its size, not its sign)"""
+    train_variants: int = 0
+    """train on this many crowd-motion variants of the train split (`uavctl.variants`, indices
+    0..K−1) besides the scenario's own walks (0: the scenario only). Never the held-out split"""
+    variant_share: float = 0.5
+    """share of training episodes that fly a variant (with `train_variants` > 0)"""
+    validation_variants: int = 0
+    """also validate on this many train-split variants that training never flies (indices
+    `train_variants`.., walk = the first validation seed); never the held-out split"""
     n_step: int = 1
     """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
@@ -321,6 +334,23 @@ def train(args: Args) -> TrainResult:
         run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
 
+    # crowd-motion variants (same area, fleet, channel; other crowd motions): the train split only
+    variant_pool: list[Any] = []
+    if args.train_variants > 0:
+        from uavctl.variants import split, variant
+
+        variant_pool = [variant(i) for i in split("train", args.train_variants)]
+    variant_rng = np.random.default_rng([args.seed, 0x7A21])
+
+    def mixed_trajectories(seeds: list[int]) -> np.ndarray:
+        """Per episode: a variant (share `variant_share`) or the scenario's own walk."""
+        out = []
+        for s in seeds:
+            use_variant = variant_rng.random() < args.variant_share
+            sc = variant_pool[int(variant_rng.integers(len(variant_pool)))] if use_variant else None
+            out.append((sc or scenario).ue_trajectory(instants, s))
+        return np.stack(out)
+
     # seeding: everything random derives from args.seed
     torch.manual_seed(args.seed)
     rng = np.random.default_rng([args.seed, 0xD01])
@@ -350,8 +380,15 @@ def train(args: Args) -> TrainResult:
     eval_traj = scenario.ue_trajectory(eval_instants)[None]
     val_seeds = list(args.validation_seeds)
     if val_seeds:
-        val_env = BatchedMovementEnv(scenario, len(val_seeds), obs_spec, initial, eval_instants)
-        val_traj = np.stack([scenario.ue_trajectory(eval_instants, s) for s in val_seeds])
+        val_walks = [scenario.ue_trajectory(eval_instants, s) for s in val_seeds]
+        if args.validation_variants > 0:
+            from uavctl.variants import split, variant
+
+            first = args.train_variants
+            for i in split("train", first + args.validation_variants)[first:]:
+                val_walks.append(variant(i).ue_trajectory(eval_instants, val_seeds[0]))
+        val_env = BatchedMovementEnv(scenario, len(val_walks), obs_spec, initial, eval_instants)
+        val_traj = np.stack(val_walks)
 
     csv_path = run_dir / "scalars.csv"
     new_csv = not csv_path.exists() or checkpoint_in is None
@@ -424,7 +461,7 @@ def train(args: Args) -> TrainResult:
     while episode < total_episodes:
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
-        obs = env.reset(seeds)
+        obs = env.set_trajectories(mixed_trajectories(seeds)) if variant_pool else env.reset(seeds)
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False

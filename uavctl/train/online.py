@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.policy.bundle import POLICY_JSON, WEIGHTS_FILE, PolicyBundle, save_bundle
+from uavctl.policy.observation import ENCODERS
 from uavctl.train.dqn import Args, args_from_json, make_args
 from uavctl.train.td import NStepWindow, TDLearner
 
@@ -72,9 +73,6 @@ STRUCTURAL_ARGS = frozenset(
         "instants",
         "encoding",
         "encoding_version",
-        "grid_cells",
-        "patch_cells",
-        "patch_cell_m",
         "hidden_sizes",
         "activation",
         "n_envs",
@@ -84,6 +82,12 @@ STRUCTURAL_ARGS = frozenset(
         "resume",
         "command",
         "resume_commands",
+    }
+    # every encoder's own parameters (grid_cells, patch_cells, …) shape the observation too
+    | {
+        name
+        for enc in ENCODERS.values()
+        for name in (f.name for f in dataclasses.fields(enc.Params))
     }
 )
 
