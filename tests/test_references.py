@@ -228,3 +228,65 @@ def test_window_ratios():
     assert [x["ratio"] for x in w] == [0.5, 1.0, 1.0]
     with pytest.raises(ValueError):
         window_ratios(rates, ref[:10], 50)
+
+
+def test_uavctl_eval_reports_full_and_per_window_ratios(small, tmp_path, monkeypatch):
+    from uavctl.evaluation import run_evaluation, write_outputs
+
+    monkeypatch.chdir(tmp_path)  # the oracle's cache (runs/cache) goes here
+    result = run_evaluation(small, ["fixed", "exhaustive", "route-oracle"], 30, 3, progress=False)
+    paths = write_outputs(result, tmp_path / "eval")
+    summary = paths["summary"].read_text()
+    import json
+
+    planners = json.loads(summary)["planners"]
+    oracle = planners["route-oracle"]
+    assert len(oracle["window_ratios_to_exhaustive"]) == 1  # 30 instants: one window of 50
+    assert oracle["min_window_ratio_to_exhaustive"] == pytest.approx(oracle["ratio_to_exhaustive"])
+    assert oracle["ratio_to_exhaustive"] > planners["fixed"]["ratio_to_exhaustive"]
+    assert "window_ratios_to_exhaustive" not in planners["exhaustive"]
+    assert paths["window_ratio_png"].stat().st_size > 1000
+    assert "worst 50-instant window" in paths["table"].read_text()
+
+
+def test_ratios_on_an_exhaustive_stride_are_taken_on_those_instants(tmp_path):
+    from uavctl.planners.reference_trace import exhaustive_trace
+
+    sc = small_scenario(time__instants=20)
+    full = compare(sc, ["fixed"], [1], None, True, True, 0, 10, tmp_path)
+    sub = compare(sc, ["fixed"], [1], None, True, True, 0, 10, tmp_path, reference_stride=5)
+    exh = exhaustive_trace(sc, 1, 1, 20, tmp_path)
+    exh5 = exhaustive_trace(sc, 1, 1, 20, tmp_path, stride=5)  # taken from the full trace
+    np.testing.assert_array_equal(exh5.sum_rate_bps, exh.sum_rate_bps[::5])
+    assert list(exh5.instants) == [0, 5, 10, 15]
+    init = initial_positions(sc, use_disk_cache=False)
+    fixed = run_trace(make_planner("fixed", planning_context(sc), sc), sc,
+                      sc.ue_trajectory(20, 1), init, 1)["sum_rate_bps"]  # fmt: skip
+    f_full, f_sub = full["planners"]["fixed"], sub["planners"]["fixed"]
+    assert f_full["ratio_to_exhaustive"] == pytest.approx(fixed.mean() / exh.sum_rate_bps.mean())
+    assert f_sub["ratio_to_exhaustive"] == pytest.approx(
+        fixed[::5].mean() / exh5.sum_rate_bps.mean()
+    )
+    assert f_sub["mean_sum_rate_bps"] == pytest.approx(fixed.mean())  # full horizon
+    windows = f_sub["window_ratios_to_exhaustive"]
+    assert [(w["start"], w["end"]) for w in windows] == [(0, 10), (10, 20)]
+    assert windows[1]["ratio"] == pytest.approx(
+        fixed[[10, 15]].mean() / exh.sum_rate_bps[[10, 15]].mean()
+    )
+
+
+def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
+    from uavctl.planners.route_oracle import solve_cached
+
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(20, 5)
+    two = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, 2, rel_tol=0)
+    one = RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, 1, rel_tol=0)
+    solve_cached(two, [walk], init, tmp_path)
+    assert len(list(tmp_path.glob("route_oracle_*.json"))) == 2  # after pass 1, and the end
+    cached_one = solve_cached(one, [walk], init, tmp_path)  # read, not solved
+    np.testing.assert_array_equal(cached_one.route_xy_m, one.solve([walk], init).route_xy_m)
+    assert make_planner("route-oracle:3", ctx, small).oracle.max_passes == 3
+    with pytest.raises(ValueError, match="passes"):
+        make_planner("route-oracle:x", ctx, small)

@@ -56,26 +56,18 @@ def plot_window_ratios(
     series: dict[str, list[dict[str, float]]], path: str | Path, title: str, reference: str
 ) -> None:
     """One step line per planner: its ratio to the reference in every window (PNG)."""
-    import matplotlib
+    from uavctl.plotting.style import figure_to
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from uavctl.io import atomic_savefig
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    for label, windows in series.items():
-        if not windows:
-            continue
-        edges = [w["start"] for w in windows] + [windows[-1]["end"]]
-        values = [w["ratio"] for w in windows]
-        ax.stairs(values, edges, label=f"{label} (min {min(values):.3f})", linewidth=1.2)
-    ax.axhline(1.0, color="black", linewidth=0.6)
-    ax.set_xlabel("instant")
-    ax.set_ylabel(f"mean sum rate / {reference}")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    atomic_savefig(fig, path)
-    plt.close(fig)
+    with figure_to(path, (8, 4.5)) as (_, ax):
+        for label, windows in series.items():
+            if not windows:
+                continue
+            edges = [w["start"] for w in windows] + [windows[-1]["end"]]
+            values = [w["ratio"] for w in windows]
+            ax.stairs(values, edges, label=f"{label} (min {min(values):.3f})", linewidth=1.2)
+        ax.axhline(1.0, color="black", linewidth=0.6)
+        ax.set_xlabel("instant")
+        ax.set_ylabel(f"mean sum rate / {reference}")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))

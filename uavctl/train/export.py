@@ -115,3 +115,175 @@ def export_checkpoint(
     return save_bundle(
         out_dir, network, obs, weights, meta, write_onnx=write_onnx, extra_files=extra
     )
+
+
+# --- verification: a bundle's recorded `results` re-measured ---------------------------------
+
+# timings are not results (they depend on the machine); the rest must reproduce
+UNVERIFIED_KEYS = ("decision_ms_median", "decision_ms_mean", "decision_ms_max", "extra_per_seed")
+VERIFY_RTOL = 1e-6
+
+
+class BundleVerificationError(ValueError):
+    """A bundle's recorded results do not reproduce (or cannot be re-measured)."""
+
+
+def _diff(recorded: Any, measured: Any, path: str, rtol: float, out: list[tuple]) -> int:
+    """Compare recorded against measured, appending (field, recorded, measured); → #checked."""
+    if isinstance(recorded, dict):
+        if not isinstance(measured, dict):
+            out.append((path, recorded, measured))
+            return 1
+        n = 0
+        for key, value in recorded.items():
+            if key in UNVERIFIED_KEYS or key in ("protocol", "command"):
+                continue
+            if key not in measured:
+                out.append((f"{path}.{key}", value, "(not measured by this protocol)"))
+                n += 1
+                continue
+            n += _diff(value, measured[key], f"{path}.{key}", rtol, out)
+        return n
+    if isinstance(recorded, list):
+        if not isinstance(measured, list) or len(recorded) != len(measured):
+            out.append((path, recorded, measured))
+            return 1
+        return sum(
+            _diff(r, m, f"{path}[{i}]", rtol, out)
+            for i, (r, m) in enumerate(zip(recorded, measured, strict=True))
+        )
+    if isinstance(recorded, bool) or not isinstance(recorded, int | float):
+        if recorded != measured:
+            out.append((path, recorded, measured))
+        return 1
+    if not isinstance(measured, int | float) or not np.isclose(
+        float(recorded), float(measured), rtol=rtol, atol=0.0
+    ):
+        out.append((path, recorded, measured))
+    return 1
+
+
+def remeasure_command(bundle_dir: str | Path, results: dict[str, Any]) -> list[str]:
+    """The command that re-measures and rewrites a bundle's results with its own protocol."""
+    if results.get("command"):
+        return [str(c) for c in results["command"]]
+    command = ["uavctl", "bundle", "measure", str(bundle_dir)]
+    if results.get("seeds"):
+        command += ["--seeds", *map(str, results["seeds"])]
+    if results.get("instants"):
+        command += ["--instants", str(results["instants"])]
+    return [*command, "--reference", str(results.get("reference") or "gridsearch")]
+
+
+def verify_bundle(
+    bundle_dir: str | Path,
+    rtol: float = VERIFY_RTOL,
+    cache_dir: str | Path | None = None,
+    use_stored: tuple[str, ...] = ("kmeans",),
+    quick: bool = False,
+) -> tuple[list[tuple[str, Any, Any]], int]:
+    """Re-measure a bundle's `results` → (mismatches (field, recorded, measured), #checked).
+
+    The bundle's own traces (and fixed) are always re-run; the reference's traces come from
+    scenarios/references/ or the cache (computed if neither has them); `use_stored` baselines
+    from their shipped traces where present (pass () to re-run them too). `quick`: re-run only
+    the bundle and fixed, and check every recorded ratio against the recorded sum rates it is
+    a ratio of (k-means and the reference are then not re-run). Raises
+    `BundleVerificationError` when there is nothing to verify or the scenario changed.
+    """
+    from uavctl.policy.bundle import POLICY_JSON
+    from uavctl.scenario import load_scenario
+    from uavctl.train.evaluate import measure_results
+
+    bundle_dir = Path(bundle_dir)
+    doc = json.loads((bundle_dir / POLICY_JSON).read_text())
+    results = doc.get("results") or {}
+    if not results:
+        raise BundleVerificationError(
+            f"{bundle_dir / POLICY_JSON}: results: empty, nothing recorded to verify "
+            f"(measure them: uavctl bundle measure {bundle_dir})"
+        )
+    for key in ("seeds", "instants", "reference"):
+        if key not in results:
+            raise BundleVerificationError(f"{bundle_dir / POLICY_JSON}: results.{key}: missing")
+    scenario = load_scenario(doc["scenario"]["path"])
+    recorded_hash = results.get("scenario_hash") or doc["scenario"].get("content_hash")
+    if recorded_hash != scenario.content_hash:
+        raise BundleVerificationError(
+            f"{bundle_dir / POLICY_JSON}: scenario.content_hash: recorded {recorded_hash}, "
+            f"{doc['scenario']['path']} now has {scenario.content_hash}"
+        )
+    if quick:
+        return _verify_quick(bundle_dir, results, scenario, rtol)
+    measured = measure_results(
+        bundle_dir,
+        list(results["seeds"]),
+        int(results["instants"]),
+        str(results["reference"]),
+        int(results.get("window", 50)),
+        cache_dir,
+        use_stored=use_stored,
+    )
+    mismatches: list[tuple[str, Any, Any]] = []
+    checked = _diff(results, measured, "results", rtol, mismatches)
+    return mismatches, checked
+
+
+def _verify_quick(
+    bundle_dir: Path, results: dict[str, Any], scenario: Any, rtol: float
+) -> tuple[list[tuple[str, Any, Any]], int]:
+    """The bundle's and fixed's sum rates re-measured; every ratio recomputed from the record."""
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.train.evaluate import run_trace
+    from uavctl.train.reference import initial_positions
+
+    seeds = [int(s) for s in results["seeds"]]
+    n_t = int(results["instants"])
+    context = planning_context(scenario)
+    initial = initial_positions(scenario)
+    mine, fixed = [], []
+    for seed in seeds:
+        walk = scenario.ue_trajectory(n_t, seed)
+        for spec, out in ((f"dqn:{bundle_dir}", mine), ("fixed", fixed)):
+            planner = make_planner(spec, context, scenario)
+            out.append(
+                float(run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"].mean())
+            )
+    measured: dict[str, Any] = {
+        "mean_sum_rate_bps_per_seed": mine,
+        "mean_sum_rate_bps": float(np.mean(mine)),
+        "baselines": {"fixed": {"mean_sum_rate_bps_per_seed": fixed,
+                                "mean_sum_rate_bps": float(np.mean(fixed))}},
+    }  # fmt: skip
+    mismatches: list[tuple[str, Any, Any]] = []
+    checked = 0
+    for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
+        checked += _diff(results.get(key), measured[key], f"results.{key}", rtol, mismatches)
+    rec_fixed = results.get("baselines", {}).get("fixed", {})
+    for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
+        checked += _diff(rec_fixed.get(key), measured["baselines"]["fixed"][key],
+                         f"results.baselines.fixed.{key}", rtol, mismatches)  # fmt: skip
+    # ratios: measured own rates over the recorded rates of what they are a ratio to
+    entries = {
+        "": results,
+        **{f"baselines.{k}.": v for k, v in results.get("baselines", {}).items()},
+    }
+    rates = {k.split(".")[1] if k else "self": v.get("mean_sum_rate_bps_per_seed")
+             for k, v in entries.items()}  # fmt: skip
+    rates["self"] = mine
+    rates["fixed"] = fixed
+    for prefix, entry in entries.items():
+        name = prefix.split(".")[1] if prefix else "self"
+        for key, value in entry.items():
+            if not (key.startswith("ratio_to_") and key.endswith("_per_seed")):
+                continue
+            base = key[len("ratio_to_") : -len("_per_seed")]
+            if base not in rates or rates[base] is None or rates[name] is None:
+                continue
+            expect = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
+            checked += _diff(value, expect, f"results.{prefix}{key}", rtol, mismatches)
+            mean_key = key[: -len("_per_seed")]
+            if mean_key in entry:
+                checked += _diff(entry[mean_key], float(np.mean(expect)),
+                                 f"results.{prefix}{mean_key}", rtol, mismatches)  # fmt: skip
+    return mismatches, checked
