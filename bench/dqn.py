@@ -190,7 +190,7 @@ def main() -> int:
 
     torch.set_num_threads(1)
     report: dict = {"latency": {}}
-    for b in ("policies/paper-dqn", "policies/dqn-grid"):
+    for b in sorted(str(p.parent) for p in Path("policies").glob("*/policy.json")):
         if (Path(b) / "policy.json").is_file():
             report["latency"][b] = latency(b)
             print(b, report["latency"][b], flush=True)

@@ -143,6 +143,35 @@ def _bundle_meta(bundle: str | Path) -> dict[str, Any]:
     return json.loads((Path(bundle) / "policy.json").read_text())
 
 
+def claim_lines(summary: dict[str, Any]) -> list[str]:
+    """Which of the evaluated policies reproduce the paper's claim (the DQN beats K-means and
+    follows the exhaustive closely), from the measured sum rates of this very run."""
+    per_seed = summary.get("per_seed") or []
+    if not per_seed:
+        return []
+
+    def mean(label: str) -> float | None:
+        values = [p[label]["mean_sum_rate_bps"] for p in per_seed if label in p]
+        return float(np.mean(values)) if len(values) == len(per_seed) else None
+
+    kmeans, exhaustive = mean("kmeans"), mean("exhaustive")
+    if kmeans is None:
+        return []
+    lines = ["- The paper's claim (its DQN beats K-means and follows the exhaustive closely), "
+             "measured here over the walks above:"]  # fmt: skip
+    for b, v in summary["bundles"].items():
+        label = planner_label(f"dqn:{b}")
+        rate = mean(label)
+        if rate is None:
+            continue
+        versus = f"{rate / kmeans:.3f} of K-means"
+        if exhaustive:
+            versus += f", {rate / exhaustive:.3f} of the exhaustive"
+        verdict = "beats K-means: reproduces it" if rate > kmeans else "below K-means: does not"
+        lines.append(f"  - `{b}` (preset `{v['preset']}`): {versus} — {verdict}.")
+    return lines
+
+
 def train_bundles(config: ReproduceConfig) -> list[tuple[str, Path]]:
     """Retrain both presets from scratch into OUT/train and export them to OUT/policies."""
     import dataclasses
@@ -401,7 +430,8 @@ def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path
             f"{', trained by this command' if summary['trained_here'] else ''})"
             for b, v in summary["bundles"].items()
         )
-        + ". The first is the paper's DQN, the second our `dqn-grid` preset beside it.",
+        + ".",
+        *claim_lines(summary),
         "",
         "## Table I — processing time per decision",
         "",

@@ -44,6 +44,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(default); gridsearch: iterated best response on the grid",
     )
     measure.add_argument("--window", type=int, default=50, help="instants per window")
+    measure.add_argument(
+        "--reference-stride",
+        type=int,
+        default=1,
+        help="exhaustive at every k-th instant only, ratios over those instants (default 1)",
+    )
     measure.add_argument("--cache-dir", default="runs/cache", help="reference traces cache")
 
 
@@ -70,7 +76,13 @@ def main(args: argparse.Namespace) -> int:
 
         try:
             results = record_results(
-                args.path, args.seeds, args.instants, args.reference, args.window, args.cache_dir
+                args.path,
+                args.seeds,
+                args.instants,
+                args.reference,
+                args.window,
+                args.cache_dir,
+                reference_stride=args.reference_stride,
             )
         except (ValueError, FileNotFoundError) as exc:
             print(f"uavctl bundle measure: {exc}", file=sys.stderr)

@@ -413,8 +413,12 @@ def measure_results(
     window: int = DEFAULT_WINDOW,
     cache_dir: str | Path | None = None,
     use_stored: tuple[str, ...] = (),
+    reference_stride: int = 1,
 ) -> dict[str, Any]:
     """The `results` entry of a bundle, measured on it now (what `record_results` stores).
+
+    `reference_stride` k > 1 (exhaustive only): the exhaustive at every k-th instant, ratios
+    over those instants (`compare`); recorded in the results and their command.
 
     The bundle beside fixed, k-means and the reference (`gridsearch`, or `exhaustive`: the grid
     exhaustive at every instant, which adds the per-window ratios), on walks `seeds` (walk and
@@ -432,13 +436,15 @@ def measure_results(
     use_exhaustive = reference == "exhaustive"
     result = compare(
         scenario, [spec, "fixed", "kmeans"], seeds, instants, True, use_exhaustive, 0, window,
-        cache_dir, use_stored=use_stored,
+        cache_dir, use_stored=use_stored, reference_stride=reference_stride,
     )  # fmt: skip
     mine = result["planners"][planner_label(spec)]
     command = ["uavctl", "bundle", "measure", str(bundle_dir), "--seeds", *map(str, seeds)]
     command += ["--instants", str(result["instants"]), "--reference", reference]
     if use_exhaustive:
         command += ["--window", str(window)]
+    if reference_stride > 1:
+        command += ["--reference-stride", str(reference_stride)]
     return {
         "protocol": RESULTS_PROTOCOL,
         "command": command,
@@ -447,6 +453,7 @@ def measure_results(
         "instants": result["instants"],
         "reference": result["reference"],
         **({"window": window} if use_exhaustive else {}),
+        **({"reference_stride": reference_stride} if reference_stride > 1 else {}),
         **{k: v for k, v in mine.items()},
         "baselines": {k: v for k, v in result["planners"].items() if k != planner_label(spec)},
     }
@@ -459,13 +466,17 @@ def record_results(
     reference: str = "gridsearch",
     window: int = DEFAULT_WINDOW,
     cache_dir: str | Path | None = None,
+    reference_stride: int = 1,
 ) -> dict[str, Any]:
     """Evaluate a bundle beside fixed/k-means/reference and store the numbers in policy.json."""
     from uavctl.io import atomic_write_text
     from uavctl.policy.bundle import POLICY_JSON
 
     bundle_dir = Path(bundle_dir)
-    results = measure_results(bundle_dir, seeds, instants, reference, window, cache_dir)
+    results = measure_results(
+        bundle_dir, seeds, instants, reference, window, cache_dir,
+        reference_stride=reference_stride,
+    )  # fmt: skip
     doc = json.loads((bundle_dir / POLICY_JSON).read_text())
     doc["results"] = results
     atomic_write_text(bundle_dir / POLICY_JSON, json.dumps(doc, indent=2) + "\n")

@@ -223,6 +223,7 @@ def verify_bundle(
         int(results.get("window", 50)),
         cache_dir,
         use_stored=use_stored,
+        reference_stride=int(results.get("reference_stride", 1)),
     )
     mismatches: list[tuple[str, Any, Any]] = []
     checked = _diff(results, measured, "results", rtol, mismatches)
