@@ -1,7 +1,7 @@
 """`uavctl demo`: the main job on embedded defaults.
 
 Starts `python -m flight_sim` with the paper scenario's vehicles at their launch points (homes from
-the scenario origin + launch_xy_m, exact WGS-84), runs the controller with `policies/paper-dqn`
+the scenario origin + launch_xy_m, exact WGS-84), runs the controller with `policies/dqn-crowd`
 (kmeans when no bundle is shipped, saying so) for a short horizon, stops the simulator and prints
 where the run directory and its plots are.
 """
@@ -20,7 +20,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 DEFAULT_SCENARIO = "scenarios/paper.toml"
-DEFAULT_POLICY = "policies/paper-dqn"
+# the best shipped policy on the paper walks and on held-out crowd motions (docs/dqn.md)
+DEFAULT_POLICY = "policies/dqn-crowd"
 DEFAULT_INSTANTS = 30
 DEFAULT_SPEED = 20.0  # sim s per wall s: 4 vehicles run ≈ 65× on a loaded 2-core machine
 # Failsafe timeouts are sim seconds: at 20× the 1 Hz wall GCS heartbeat is 20 sim s apart and the

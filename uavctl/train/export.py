@@ -281,6 +281,10 @@ def _verify_quick(
             base = key[len("ratio_to_") : -len("_per_seed")]
             if base not in rates or rates[base] is None or rates[name] is None:
                 continue
+            if base == results.get("reference") and int(results.get("reference_stride", 1)) > 1:
+                # over the reference's instants only, not a ratio of the full-horizon means: the
+                # full verify re-measures it (the own rates above are checked either way)
+                continue
             expect = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
             checked += _diff(value, expect, f"results.{prefix}{key}", rtol, mismatches)
             mean_key = key[: -len("_per_seed")]
