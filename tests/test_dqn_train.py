@@ -268,7 +268,7 @@ def test_exported_bundle_carries_its_training_curve(trained) -> None:
     ).hexdigest()
 
 
-@pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid"])
+@pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid", "dqn-crowd"])
 def test_shipped_bundles_carry_their_training_curve(name) -> None:
     import hashlib
     import json
