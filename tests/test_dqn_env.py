@@ -84,3 +84,22 @@ def test_stay_scores_same_and_walks_reproduce(small) -> None:
     assert np.array_equal(env.ue_traj_m[0], env.ue_traj_m[1])
     # walk seed w is exactly Scenario.ue_trajectory(walk_seed=w)
     np.testing.assert_array_equal(env.ue_traj_m[0], sc.ue_trajectory(5, 5))
+
+
+def test_rate_change_reward_is_the_size_of_the_own_move_change(small) -> None:
+    from uavctl.netmodel.reward import rate_change_reward
+
+    np.testing.assert_allclose(
+        rate_change_reward([100.0, 100.0, 100.0], [101.0, 99.5, 300.0]), [1.0, -0.5, 10.0]
+    )  # fmt: skip  (1 % → 1.0, clipped at ±10)
+    sc, init = small
+    spec = ObservationSpec.for_scenario("xy", 1, sc)
+    env = BatchedMovementEnv(sc, 2, spec, init, instants=3, reward="rate-change")
+    env.reset([5, 6])
+    before = env._sum_rate()
+    r0 = env.move_agent(0, np.array([0, 4]))  # UAV 0 moves +x in episode 0, stays in 1
+    after = env._sum_rate()
+    np.testing.assert_allclose(r0, np.clip(100 * (after - before) / before, -10, 10))
+    assert r0[1] == 0.0  # staying changes nothing: no ±0.2 sign reward
+    with pytest.raises(ValueError, match="unknown reward"):
+        BatchedMovementEnv(sc, 1, spec, init, instants=3, reward="sign")
