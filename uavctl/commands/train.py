@@ -130,12 +130,27 @@ def check_train_args(targs: Any, explicit: set[str] = frozenset()) -> None:  # t
         raise InputError(f"--max-grad-norm {targs.max_grad_norm:g}: must be ≥ 0 (0: off)")
     if any(h < 1 for h in targs.hidden_sizes):
         raise InputError(f"--hidden-sizes {' '.join(map(str, targs.hidden_sizes))}: each ≥ 1")
+    from uavctl.netmodel.reward import REWARDS
+    from uavctl.policy.observation import known_encodings
+
+    encodings = known_encodings()  # the encoder registry, not a copy of it
     choices = {"loss": ("mse", "huber"), "activation": ("relu", "tanh"),
-               "encoding": ("xy", "grid"), "device": ("auto", "cpu", "cuda")}  # fmt: skip
+               "encoding": tuple(encodings), "reward": tuple(REWARDS),
+               "device": ("auto", "cpu", "cuda")}  # fmt: skip
     for name, allowed in choices.items():
         value = getattr(targs, name)
         if value not in allowed and not (name == "device" and str(value).startswith("cuda:")):
             raise InputError(f"{_flag(name)} {value}: must be one of {', '.join(allowed)}")
+    if targs.encoding_version not in encodings[targs.encoding]:
+        known = ", ".join(map(str, encodings[targs.encoding]))
+        raise InputError(
+            f"--encoding-version {targs.encoding_version}: {targs.encoding} has versions {known}"
+        )
+    if not 0.0 <= targs.variant_share <= 1.0:
+        raise InputError(f"--variant-share {targs.variant_share:g}: must be in [0, 1]")
+    for name in ("train_variants", "validation_variants"):
+        if getattr(targs, name) < 0:
+            raise InputError(f"{_flag(name)} {getattr(targs, name)}: must be ≥ 0")
 
 
 def main_from_runs(args: argparse.Namespace) -> int:
