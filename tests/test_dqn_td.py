@@ -140,3 +140,11 @@ def test_offline_learner_is_seeded() -> None:
             assert td.update()
         runs.append(td.numpy_weights()[0][0])
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_rate_change_bundle_is_not_fine_tuned_on_sign_rewards(tmp_path: Path) -> None:
+    """Flown transitions carry the paper reward: learning a `rate-change` bundle from them
+    would change its objective silently, so the settings refuse it."""
+    bundle = load_bundle(_bundle(tmp_path, reward="rate-change"))
+    with pytest.raises(ValueError, match="rate-change"):
+        LearnSettings.from_bundle(bundle)

@@ -50,6 +50,7 @@ TRANSITIONS_NPZ = "transitions.npz"
 # of transitions per agent, so online learning starts after this many unless overridden.
 ONLINE_LEARNING_STARTS = 16
 DEFAULT_BUDGET_MS_PER_INSTANT = 100.0
+FLOWN_REWARD = "paper"  # what the controller records as `uavN_reward` for every flown instant
 # measured on / done to the parent, so never inherited by a bundle learned from it (`files`:
 # the parent's extra files, e.g. its training curve, are not copied)
 PARENT_ONLY_FIELDS = ("results", "command", "export_command", "training_progress", "files")
@@ -120,6 +121,14 @@ class LearnSettings:
         # sized for simulated episodes; a flight has tens of transitions per agent
         overrides.setdefault("learning_starts", min(args.learning_starts, ONLINE_LEARNING_STARTS))
         args = dataclasses.replace(args, **overrides)
+        if args.reward != FLOWN_REWARD:
+            # the controller and recorded runs score flown moves with the paper's reward; learning
+            # a `rate-change` bundle from them would silently change its objective
+            raise ValueError(
+                f"{bundle.path}: trained with reward {args.reward!r}, but flown transitions carry "
+                f"the {FLOWN_REWARD!r} reward (uavctl.netmodel.reward.sequential_rewards); "
+                "in-loop / from-runs learning of this bundle is not supported yet"
+            )
         return cls(
             args=args,
             epsilon=float(own.get("epsilon", args.epsilon_end)),
