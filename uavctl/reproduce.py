@@ -141,35 +141,89 @@ def _bundle_meta(bundle: str | Path) -> dict[str, Any]:
     return json.loads((Path(bundle) / "policy.json").read_text())
 
 
+def claim_lines(summary: dict[str, Any]) -> list[str]:
+    """Which of the evaluated policies reproduce the paper's claim (the DQN beats K-means and
+    follows the exhaustive closely), from the measured sum rates of this very run."""
+    per_seed = summary.get("per_seed") or []
+    if not per_seed:
+        return []
+
+    def mean(label: str) -> float | None:
+        values = [p[label]["mean_sum_rate_bps"] for p in per_seed if label in p]
+        return float(np.mean(values)) if len(values) == len(per_seed) else None
+
+    kmeans, exhaustive = mean("kmeans"), mean("exhaustive")
+    if kmeans is None:
+        return []
+    lines = ["- The paper's claim (its DQN beats K-means and follows the exhaustive closely), "
+             "measured here over the walks above:"]  # fmt: skip
+    for b, v in summary["bundles"].items():
+        label = planner_label(f"dqn:{b}")
+        rate = mean(label)
+        if rate is None:
+            continue
+        versus = f"{rate / kmeans:.3f} of K-means"
+        if exhaustive:
+            versus += f", {rate / exhaustive:.3f} of the exhaustive"
+        verdict = "beats K-means: reproduces it" if rate > kmeans else "below K-means: does not"
+        lines.append(f"  - `{b}` (preset `{v['preset']}`): {versus} — {verdict}.")
+    return lines
+
+
 def _resolve_if_present(bundle: str) -> str:
     try:
         return str(resolve_policy(bundle))
-    except ValueError:  # --train makes it: the name only picks the preset
+    except ValueError:  # --train makes it: a preset name (train_bundles), never a guess
         return str(bundle)
 
 
 def train_bundles(config: ReproduceConfig) -> list[tuple[str, Path]]:
     """Retrain both presets from scratch into OUT/train and export them to OUT/policies."""
-    from uavctl.train.dqn import make_args, train
+    import dataclasses
+    from dataclasses import asdict
+
+    from uavctl.policy import BundleError
+    from uavctl.train.dqn import PRESETS, args_from_json, make_args, train
     from uavctl.train.export import export_checkpoint
 
     out: list[tuple[str, Path]] = []
     for bundle in config.bundles:
-        meta = _bundle_meta(bundle) if (Path(bundle) / "policy.json").exists() else {}
-        preset = meta.get("preset") or ("dqn-grid" if "grid" in str(bundle) else "paper")
+        policy_json = Path(bundle) / "policy.json"
+        if not policy_json.is_file():
+            if str(bundle) not in PRESETS:
+                raise BundleError(
+                    f"{bundle}: no policy.json and not a preset ({', '.join(PRESETS)}), "
+                    "nothing to retrain"
+                )
+            meta, training = {}, asdict(make_args(str(bundle)))  # a preset named explicitly
+        else:
+            meta = _bundle_meta(bundle)
+            training = meta.get("training")
+        if not isinstance(training, dict):
+            # no guessing from the bundle's path: only its own record says how it was trained
+            raise BundleError(
+                f"{policy_json}: no `training` record (the settings it was trained with), "
+                "so --train cannot retrain it"
+            )
         episodes = config.train_episodes or int(
-            meta.get("training_progress", {}).get("episodes", 256)
+            meta.get("training_progress", {}).get("episodes", training.get("episodes", 256))
         )
         name = Path(bundle).name
-        _say(f"training preset {preset} for {episodes} episodes → {config.out_dir / 'train'}")
-        args = make_args(
-            preset,
+        # the bundle's own settings (preset, encoder and its parameters, reward, γ, n-step, …)
+        args = dataclasses.replace(
+            args_from_json(training),
             scenario=str(config.scenario),
             episodes=episodes,
             out_dir=str(config.out_dir / "train"),
             run_name=name,
             progress=config.progress,
+            resume="",
             command=["uavctl", "reproduce", "--train"],
+            resume_commands=[],
+        )
+        _say(
+            f"training {name} (preset {args.preset}, {args.encoding} v{args.encoding_version}) "
+            f"for {episodes} episodes → {config.out_dir / 'train'}"
         )
         result = train(args)
         bundle_dir = export_checkpoint(
@@ -393,7 +447,8 @@ def report_markdown(summary: dict[str, Any], figures: dict[str, Path], out: Path
             f"{', trained by this command' if summary['trained_here'] else ''})"
             for b, v in summary["bundles"].items()
         )
-        + ". The first is the paper's DQN, the second our `dqn-grid` preset beside it.",
+        + ".",
+        *claim_lines(summary),
         "",
         "## Table I — processing time per decision",
         "",

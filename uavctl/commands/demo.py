@@ -1,7 +1,7 @@
 """`uavctl demo`: the main job on embedded defaults.
 
 Starts `python -m flight_sim` with the paper scenario's vehicles at their launch points (homes from
-the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped `paper-dqn`
+the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped `dqn-crowd`
 (kmeans when no bundle is shipped, saying so) for a short horizon, stops the simulator and prints
 where the run directory and its plots are.
 """
@@ -37,7 +37,8 @@ if TYPE_CHECKING:
     pass
 
 DEFAULT_SCENARIO = "paper"  # shipped, found wherever uavctl is installed (uavctl.resources)
-DEFAULT_POLICY = "paper-dqn"
+# the best shipped policy on the paper walks and on held-out crowd motions (docs/dqn.md)
+DEFAULT_POLICY = "dqn-crowd"
 DEFAULT_INSTANTS = 30
 DEFAULT_SPEED = 20.0  # sim s per wall s: 4 vehicles run ≈ 65× on a loaded 2-core machine
 

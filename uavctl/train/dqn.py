@@ -72,7 +72,8 @@ class Args:
     instants: int = 0
     """instants per episode (0: the scenario's T)"""
     encoding: str = "xy"
-    """observation encoding (`uavctl.policy.observation`): `xy` (paper) or `grid`"""
+    """observation encoding (`uavctl.policy.observation`): `xy` (paper), `grid` or `ego`; the
+    encoder takes the parameters it declares from the fields below"""
     encoding_version: int = 1
     """version of the observation encoding"""
     grid_cells: int = 8
@@ -80,7 +81,11 @@ class Args:
     patch_cells: int = 7
     """P of the `grid` v2 encoding's egocentric P×P UE-count patch"""
     patch_cell_m: float = 250.0
-    """cell side (m) of the `grid` v2 patch"""
+    """cell side (m) of the `grid` v2 / `ego` fine patch"""
+    coarse_cells: int = 5
+    """Q of the `ego` encoding's coarse egocentric Q×Q UE-count patch"""
+    coarse_cell_m: float = 1000.0
+    """cell side (m) of the `ego` coarse patch"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -105,6 +110,17 @@ class Args:
     """double DQN target: the online net picks a', the target net values it"""
     loss: str = "mse"
     """TD loss: mse (paper) or huber"""
+    reward: str = "paper"
+    """per-agent reward of its own move: `paper` (+1 / −0.2 / −1 by the sign of the sum-rate
+    change) or `rate-change` (100 × the relative change, clipped to ±10: its size, not its sign)"""
+    train_variants: int = 0
+    """train on this many crowd-motion variants of the train split (`uavctl.variants`, indices
+    0..K−1) besides the scenario's own walks (0: the scenario only). Never the held-out split"""
+    variant_share: float = 0.5
+    """share of training episodes that fly a variant (with `train_variants` > 0)"""
+    validation_variants: int = 0
+    """also validate on this many train-split variants that training never flies (indices
+    `train_variants`.., walk = the first validation seed); never the held-out split"""
     n_step: int = 1
     """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
@@ -172,6 +188,16 @@ def args_from_json(data: dict[str, Any]) -> Args:
     return args
 
 
+def observation_spec_from_args(args: Args, scenario: Any) -> Any:
+    """The encoder named by `args.encoding`/`encoding_version`, with the parameters it declares
+    (and only those) taken from `args`."""
+    from uavctl.policy.observation import ObservationSpec, encoder_parameter_names
+
+    names = encoder_parameter_names(args.encoding, args.encoding_version)
+    params = {name: getattr(args, name) for name in names}
+    return ObservationSpec.for_scenario(args.encoding, args.encoding_version, scenario, **params)
+
+
 def epsilon_at(args: Args, episode: int) -> float:
     if args.epsilon_decay_episodes <= 0:
         return args.epsilon_start
@@ -233,66 +259,6 @@ def make_agent_mlps(
     return _AgentMLPs()
 
 
-# --- replay memory ----------------------------------------------------------------------------
-
-
-class ReplayMemory:
-    """Per-agent circular replay memory of (s, a, r, s') as torch tensors (A, N, …)."""
-
-    def __init__(self, n_agents: int, capacity: int, obs_dim: int, device: Any) -> None:
-        torch = _torch()
-        self.capacity = capacity
-        self.obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
-        self.next_obs = torch.zeros((n_agents, capacity, obs_dim), device=device)
-        self.actions = torch.zeros((n_agents, capacity), dtype=torch.int64, device=device)
-        self.rewards = torch.zeros((n_agents, capacity), device=device)
-        self.pos = 0
-        self.size = 0
-
-    def add(self, obs: Any, actions: Any, rewards: Any, next_obs: Any) -> None:
-        """Add K transitions per agent: obs (A, K, D), actions (A, K), rewards (A, K)."""
-        k = obs.shape[1]
-        idx = (self.pos + np.arange(k)) % self.capacity
-        self.obs[:, idx] = obs
-        self.next_obs[:, idx] = next_obs
-        self.actions[:, idx] = actions
-        self.rewards[:, idx] = rewards
-        self.pos = int((self.pos + k) % self.capacity)
-        self.size = min(self.size + k, self.capacity)
-
-    def sample(self, batch_size: int, generator: Any) -> tuple[Any, Any, Any, Any]:
-        """Uniform sample, independently per agent → (A, B, …) tensors."""
-        torch = _torch()
-        n_agents = self.obs.shape[0]
-        idx = torch.randint(0, self.size, (n_agents, batch_size), generator=generator)
-        idx = idx.to(self.obs.device)
-        rows = torch.arange(n_agents, device=self.obs.device)[:, None]
-        return (
-            self.obs[rows, idx],
-            self.actions[rows, idx],
-            self.rewards[rows, idx],
-            self.next_obs[rows, idx],
-        )
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "obs": self.obs.cpu(),
-            "next_obs": self.next_obs.cpu(),
-            "actions": self.actions.cpu(),
-            "rewards": self.rewards.cpu(),
-            "pos": self.pos,
-            "size": self.size,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        dev = self.obs.device
-        self.obs = state["obs"].to(dev)
-        self.next_obs = state["next_obs"].to(dev)
-        self.actions = state["actions"].to(dev)
-        self.rewards = state["rewards"].to(dev)
-        self.pos, self.size = int(state["pos"]), int(state["size"])
-
-
 # --- training -----------------------------------------------------------------------------------
 
 
@@ -336,10 +302,10 @@ def train(args: Args) -> TrainResult:
     torch = _torch()
     from tqdm import tqdm
 
-    from uavctl.policy.observation import ObservationSpec
     from uavctl.scenario import load_scenario
     from uavctl.train.env import BatchedMovementEnv, training_walk_seed
     from uavctl.train.reference import initial_positions
+    from uavctl.train.td import NStepWindow, TDLearner
 
     checkpoint_in: dict[str, Any] | None = None
     if args.resume:
@@ -354,18 +320,11 @@ def train(args: Args) -> TrainResult:
     device = resolve_device(args.device)
     scenario = load_scenario(args.scenario)
     instants = args.instants or scenario.instants
-    obs_spec = ObservationSpec.for_scenario(
-        args.encoding,
-        args.encoding_version,
-        scenario,
-        args.grid_cells,
-        args.patch_cells,
-        args.patch_cell_m,
-    )
+    obs_spec = observation_spec_from_args(args, scenario)
     initial = initial_positions(scenario)
     m = scenario.n_uavs
     n_actions = 5
-    env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants)
+    env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants, reward=args.reward)
 
     if args.resume:
         run_dir = Path(args.resume).parent
@@ -381,33 +340,40 @@ def train(args: Args) -> TrainResult:
         run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
 
+    # crowd-motion variants (same area, fleet, channel; other crowd motions): the train split only
+    variant_pool: list[Any] = []
+    if args.train_variants > 0:
+        from uavctl.variants import split, variant
+
+        variant_pool = [variant(i) for i in split("train", args.train_variants)]
+    variant_rng = np.random.default_rng([args.seed, 0x7A21])
+
+    def mixed_trajectories(seeds: list[int]) -> np.ndarray:
+        """Per episode: a variant (share `variant_share`) or the scenario's own walk."""
+        out = []
+        for s in seeds:
+            use_variant = variant_rng.random() < args.variant_share
+            sc = variant_pool[int(variant_rng.integers(len(variant_pool)))] if use_variant else None
+            out.append((sc or scenario).ue_trajectory(instants, s))
+        return np.stack(out)
+
     # seeding: everything random derives from args.seed
     torch.manual_seed(args.seed)
     rng = np.random.default_rng([args.seed, 0xD01])
-    gen = torch.Generator().manual_seed(args.seed + 7)
 
-    q_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
-    q_net = q_net.to(device)
-    target_net = make_agent_mlps(m, obs_spec.obs_dim, args.hidden_sizes, n_actions, args.activation)
-    target_net = target_net.to(device)
-    target_net.load_state_dict(q_net.state_dict())
-    optimizer = torch.optim.Adam(q_net.parameters(), lr=args.learning_rate)
-    memory = ReplayMemory(m, args.buffer_size, obs_spec.obs_dim, device)
+    # the one TD learner (uavctl.train.td): nets, target net, Adam, replay, sampling generator
+    learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
+    q_net = learner.q_net
 
-    episode, global_step, update_step, agent_steps = 0, 0, 0, 0
+    episode, global_step, agent_steps = 0, 0, 0
     wall_before = 0.0
     best_state: dict[str, Any] | None = None  # weights with the best validation sum rate
     best_episode, best_val = -1, -np.inf
     if checkpoint_in is not None:
-        q_net.load_state_dict(checkpoint_in["q_net"])
-        target_net.load_state_dict(checkpoint_in["target_net"])
-        optimizer.load_state_dict(checkpoint_in["optimizer"])
-        memory.load_state_dict(checkpoint_in["replay"])
+        learner.load_state_dict(checkpoint_in)
         rng.bit_generator.state = json.loads(checkpoint_in["numpy_rng_json"])
-        gen.set_state(checkpoint_in["torch_generator"])
         episode = int(checkpoint_in["episode"])
         global_step = int(checkpoint_in["global_step"])
-        update_step = int(checkpoint_in["update_step"])
         agent_steps = int(checkpoint_in["agent_steps"])
         wall_before = float(checkpoint_in["wall_s"])
         if "best_q_net" in checkpoint_in:
@@ -420,8 +386,15 @@ def train(args: Args) -> TrainResult:
     eval_traj = scenario.ue_trajectory(eval_instants)[None]
     val_seeds = list(args.validation_seeds)
     if val_seeds:
-        val_env = BatchedMovementEnv(scenario, len(val_seeds), obs_spec, initial, eval_instants)
-        val_traj = np.stack([scenario.ue_trajectory(eval_instants, s) for s in val_seeds])
+        val_walks = [scenario.ue_trajectory(eval_instants, s) for s in val_seeds]
+        if args.validation_variants > 0:
+            from uavctl.variants import split, variant
+
+            first = args.train_variants
+            for i in split("train", first + args.validation_variants)[first:]:
+                val_walks.append(variant(i).ue_trajectory(eval_instants, val_seeds[0]))
+        val_env = BatchedMovementEnv(scenario, len(val_walks), obs_spec, initial, eval_instants)
+        val_traj = np.stack(val_walks)
 
     csv_path = run_dir / "scalars.csv"
     new_csv = not csv_path.exists() or checkpoint_in is None
@@ -456,15 +429,10 @@ def train(args: Args) -> TrainResult:
                 "scenario_name": scenario.name,
                 "scenario_hash": scenario.content_hash,
                 "step_m": scenario.uav_step_m,
-                "q_net": q_net.state_dict(),
-                "target_net": target_net.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "replay": memory.state_dict(),
+                **learner.state_dict(),  # q_net, target_net, optimizer, replay, generator
                 "numpy_rng_json": json.dumps(rng.bit_generator.state),
-                "torch_generator": gen.get_state(),
                 "episode": episode,
                 "global_step": global_step,
-                "update_step": update_step,
                 "agent_steps": agent_steps,
                 "wall_s": wall_before + time.perf_counter() - t0,
                 "last_eval_sum_rate_bps": last_eval,
@@ -499,65 +467,33 @@ def train(args: Args) -> TrainResult:
     while episode < total_episodes:
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
-        obs = env.reset(seeds)
+        obs = env.set_trajectories(mixed_trajectories(seeds)) if variant_pool else env.reset(seeds)
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False
-        pending: list[tuple[Any, Any, Any]] = []  # n-step window: (obs, actions, rewards)
+        window = NStepWindow(args.n_step, args.gamma)  # n = 1: the plain transition
         while not done:
             obs_t = torch.as_tensor(obs.transpose(1, 0, 2), device=device)  # (M, E, D)
-            with torch.no_grad():
-                greedy = q_net(obs_t).argmax(-1).cpu().numpy().T  # (E, M)
+            greedy = learner.greedy(obs_t).cpu().numpy().T  # (E, M)
             explore = rng.random(greedy.shape) < eps
             actions = np.where(explore, rng.integers(0, n_actions, greedy.shape), greedy)
             next_obs, rewards, sum_rate_bps, done = env.step(actions)
             ep_rates += sum_rate_bps
             ep_rewards += rewards.sum(axis=1)
-            pending.append((obs_t, actions.T, rewards.T))
-            if len(pending) == args.n_step:
-                # n-step return of the oldest instant in the window (n = 1: the plain transition);
-                # the last n − 1 instants of an episode have no full window and are not stored
-                ret = sum(args.gamma**i * p[2] for i, p in enumerate(pending))
-                first = pending.pop(0)
-                memory.add(
-                    first[0],
-                    torch.as_tensor(first[1], device=device),
-                    torch.as_tensor(ret, dtype=torch.float32, device=device),
-                    torch.as_tensor(next_obs.transpose(1, 0, 2), device=device),
-                )
+            next_t = torch.as_tensor(next_obs.transpose(1, 0, 2), device=device)
+            full = window.push(obs_t, actions.T, rewards.T, next_t)
+            if full is not None:
+                learner.memory.add(*full)
             obs = next_obs
             global_step += 1
             agent_steps += args.n_envs * m
-            if memory.size < max(args.learning_starts, args.batch_size):
+            # simulated episodes are long: wait for a full mini-batch too (a flight cannot)
+            if learner.memory.size.min() < max(args.learning_starts, args.batch_size):
                 continue
             for _ in range(args.updates_per_instant):
-                s, a, r, s2 = memory.sample(args.batch_size, gen)
-                with torch.no_grad():
-                    q_next_target = target_net(s2)
-                    if args.double_dqn:
-                        a2 = q_net(s2).argmax(-1, keepdim=True)
-                        q_next = q_next_target.gather(-1, a2).squeeze(-1)
-                    else:
-                        q_next = q_next_target.max(-1).values
-                    # episodes end by a time limit only: always bootstrap
-                    td_target = r + args.gamma**args.n_step * q_next
-                q_sa = q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
-                if args.loss == "huber":
-                    per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
-                else:
-                    per = (q_sa - td_target) ** 2
-                # mean per agent, summed over agents: the agents' nets train independently
-                loss = per.mean(dim=1).sum()
-                optimizer.zero_grad()
-                loss.backward()
-                if args.max_grad_norm > 0:
-                    torch.nn.utils.clip_grad_norm_(q_net.parameters(), args.max_grad_norm)
-                optimizer.step()
-                update_step += 1
-                loss_sum += float(loss.detach()) / m
+                learner.update()
+                loss_sum += learner.last_loss
                 loss_n += 1
-                if update_step % args.target_update_steps == 0:
-                    target_net.load_state_dict(q_net.state_dict())
         # one row per finished episode (E of them per batch)
         for e in range(args.n_envs):
             episode += 1

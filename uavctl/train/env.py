@@ -35,8 +35,8 @@ from numpy.typing import NDArray
 
 from uavctl.netmodel.links import LinkTables
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
-from uavctl.netmodel.reward import paper_reward
-from uavctl.policy.observation import ObservationSpec, encode_batch
+from uavctl.netmodel.reward import REWARDS
+from uavctl.policy.observation import ObservationSpec, encode_batch, observation_space
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -71,7 +71,11 @@ class BatchedMovementEnv:
         observation: ObservationSpec,
         initial_uav_xy_m: FloatArray,
         instants: int | None = None,
+        reward: str = "paper",
     ) -> None:
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; known: {sorted(REWARDS)}")
+        self.reward_fn = REWARDS[reward]
         self.scenario = scenario
         self.n_envs = int(n_envs)
         self.observation = observation
@@ -137,7 +141,7 @@ class BatchedMovementEnv:
         self.uav_xy_m[:, j] = new
         self._links.move_uav(j, new)
         self._current_bps = self._sum_rate()
-        return paper_reward(before, self._current_bps)
+        return self.reward_fn(before, self._current_bps)
 
     def finish_instant(self) -> tuple[FloatArray, bool]:
         """Close instant t (all agents moved) → (sum rate (E,) of t, mean channel; truncated)."""
@@ -166,12 +170,8 @@ class BatchedMovementEnv:
 def _spaces(observation: ObservationSpec) -> tuple[Any, Any]:
     from gymnasium import spaces
 
-    # loose bounds: `xy` is in [−1, 1]; the grid's log-counts stay below log(1 + G²), the
-    # patch's below log(1 + W·H / cell²) (every UE in one cell)
-    patch_max = observation.width_m * observation.height_m / observation.patch_cell_m**2
-    high = float(max(2.0, np.log1p(observation.grid_cells**2) + 1.0, np.log1p(patch_max) + 1.0))
-    obs_space = spaces.Box(-high, high, shape=(observation.obs_dim,), dtype=np.float32)
-    return obs_space, spaces.Discrete(N_ACTIONS)
+    # each component's own bounds, from the encoder (uavctl.policy.observation)
+    return observation_space(observation), spaces.Discrete(N_ACTIONS)
 
 
 class UAVParallelEnv(_ParallelBase):  # type: ignore[misc,valid-type]
@@ -189,10 +189,10 @@ class UAVParallelEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         initial_uav_xy_m: FloatArray,
         encoding: str = "xy",
         version: int = 1,
-        grid_cells: int = 8,
         instants: int | None = None,
+        **encoder_params: Any,
     ) -> None:
-        obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, grid_cells)
+        obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, **encoder_params)
         self.core = BatchedMovementEnv(scenario, 1, obs_spec, initial_uav_xy_m, instants)
         self.possible_agents = [f"uav_{j}" for j in range(scenario.n_uavs)]
         self.agents: list[str] = []
@@ -243,8 +243,8 @@ def make_round_robin_env(
     initial_uav_xy_m: FloatArray,
     encoding: str = "xy",
     version: int = 1,
-    grid_cells: int = 8,
     instants: int | None = None,
+    **encoder_params: Any,
 ) -> Any:
     """Single-agent Gymnasium view (`RoundRobinEnv`), built lazily: gymnasium stays optional."""
     import gymnasium as gym
@@ -262,7 +262,7 @@ def make_round_robin_env(
         metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
         def __init__(self) -> None:
-            obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, grid_cells)
+            obs_spec = ObservationSpec.for_scenario(encoding, version, scenario, **encoder_params)
             self.core = BatchedMovementEnv(scenario, 1, obs_spec, initial_uav_xy_m, instants)
             self.m = scenario.n_uavs
             base, _ = _spaces(obs_spec)

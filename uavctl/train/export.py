@@ -236,6 +236,7 @@ def verify_bundle(
         int(results.get("window", 50)),
         cache_dir,
         use_stored=use_stored,
+        reference_stride=int(results.get("reference_stride", 1)),
     )
     mismatches: list[tuple[str, Any, Any]] = []
     checked = _diff(results, measured, "results", rtol, mismatches)
@@ -254,7 +255,8 @@ def _verify_quick(
     n_t = int(results["instants"])
     context = planning_context(scenario)
     initial = initial_positions(scenario)
-    mine, fixed = [], []
+    mine: list[float] = []
+    fixed: list[float] = []
     for seed in seeds:
         walk = scenario.ue_trajectory(n_t, seed)
         for spec, out in ((f"dqn:{bundle_dir}", mine), ("fixed", fixed)):
@@ -292,6 +294,10 @@ def _verify_quick(
                 continue
             base = key[len("ratio_to_") : -len("_per_seed")]
             if base not in rates or rates[base] is None or rates[name] is None:
+                continue
+            if base == results.get("reference") and int(results.get("reference_stride", 1)) > 1:
+                # over the reference's instants only, not a ratio of the full-horizon means: the
+                # full verify re-measures it (the own rates above are checked either way)
                 continue
             expect = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
             checked += _diff(value, expect, f"results.{prefix}{key}", rtol, mismatches)
