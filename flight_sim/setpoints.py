@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flight_sim.autopilot import Target, wrap_pi
+from flight_sim.autopilot import Phase, Target, wrap_pi
 from flight_sim.modes import TRACKING, Mode
 
 if TYPE_CHECKING:
@@ -65,6 +65,19 @@ class Setpoints:
     def streaming(self) -> bool:
         ep = self._ep
         return ep.sim_time_s - self.last_s <= ep.params.offboard_loss_timeout_s
+
+    def followed(self) -> Target | None:
+        """The external target the autopilot flies now (the POSITION_TARGET_* echo), or None.
+
+        Only in the tracking mode (OFFBOARD / GUIDED) while it tracks: a setpoint stored in HOLD,
+        one a landed GUIDED copter waits on, or one dropped for a failsafe is not being followed,
+        so nothing is reported as if it were. A fence-clamped target is echoed clamped.
+        """
+        ep = self._ep
+        ap = ep.autopilot
+        if ep.failed or ep.mode not in TRACKING or not ap.armed or ap.phase is not Phase.TRACK:
+            return None
+        return ap.target
 
     def _reject(self, why: str) -> None:
         ep = self._ep

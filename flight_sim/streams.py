@@ -34,6 +34,9 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
+# Streams that are off until SET_MESSAGE_INTERVAL asks for them (their default is off):
+# POSITION_TARGET_LOCAL_NED, the target the autopilot follows, sent only while it follows one.
+ON_REQUEST: frozenset[int] = frozenset({M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED})
 # Streams nobody may stop or re-time.
 ESSENTIAL: frozenset[int] = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT})
 # REQUEST_DATA_STREAM's stream ids -> the messages they carry here.
@@ -65,9 +68,10 @@ class Streams:
     def send_message(self, msg_id: int) -> bool:
         """Send one message now (REQUEST_MESSAGE and the streams). False if not available."""
         builder = BUILDERS.get(msg_id)
-        if builder is None:
+        msg = None if builder is None else builder(self._ep)
+        if msg is None:
             return False
-        self._ep.send(builder(self._ep))
+        self._ep.send(msg)
         return True
 
     def send_due(self, now: float) -> None:
@@ -79,7 +83,9 @@ class Streams:
         for msg_id, interval_s in self.intervals_s.items():
             t = due[msg_id]
             if now >= t:
-                send(BUILDERS[msg_id](ep))
+                msg = BUILDERS[msg_id](ep)
+                if msg is not None:  # None: nothing to report now, the schedule runs on
+                    send(msg)
                 # Keep the phase, but do not burst after a pause.
                 t = t + interval_s if now - t < interval_s else now + interval_s
                 due[msg_id] = t
@@ -88,7 +94,8 @@ class Streams:
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: −1 off, 0 default, > 0 µs. Returns the MAV_RESULT."""
-        if msg_id not in DEFAULT_INTERVALS_S or not math.isfinite(interval_us):
+        known = msg_id in DEFAULT_INTERVALS_S or msg_id in ON_REQUEST
+        if not known or not math.isfinite(interval_us):
             return M.MAV_RESULT_DENIED
         if msg_id in ESSENTIAL:
             # Back to the default is harmless; anything else would let one datagram hide the
@@ -97,7 +104,7 @@ class Streams:
                 self._set(msg_id, DEFAULT_INTERVALS_S[msg_id])
                 return M.MAV_RESULT_ACCEPTED
             return self._ep.profile.essential_interval_result
-        if interval_us == -1:
+        if interval_us == -1 or (interval_us == 0 and msg_id in ON_REQUEST):
             self.intervals_s.pop(msg_id, None)
             self._next_due_s.pop(msg_id, None)
         elif interval_us == 0:
@@ -110,7 +117,7 @@ class Streams:
 
     def get_interval_us(self, msg_id: int) -> int:
         """MAV_CMD_GET_MESSAGE_INTERVAL's answer: 0 not available, −1 off, else µs."""
-        if msg_id not in DEFAULT_INTERVALS_S:
+        if msg_id not in DEFAULT_INTERVALS_S and msg_id not in ON_REQUEST:
             return 0
         interval_s = self.intervals_s.get(msg_id)
         return -1 if interval_s is None else int(interval_s * 1e6)

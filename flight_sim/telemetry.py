@@ -144,6 +144,49 @@ def local_position_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
+# POSITION_TARGET_LOCAL_NED type_mask bits: accelerations are never set here (nor accepted).
+_ACC_IGNORE = (
+    M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+)
+
+
+def position_target_local_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message | None:
+    """The target the autopilot follows, local NED (home origin, as LOCAL_POSITION_NED); None
+    while it follows no external setpoint (the stream then stays silent)."""
+    target = ep.setpoints.followed()
+    if target is None:
+        return None
+    mask = _ACC_IGNORE
+    n, e, d = target.north_m, target.east_m, target.down_m
+    if n is None or e is None:
+        mask |= M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    if d is None:
+        mask |= M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    yaw, yaw_rate = target.yaw_rad, target.yaw_rate_rps
+    if yaw is None or not ep.profile.position_target_reports_yaw:
+        mask |= M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    if yaw_rate is None or not ep.profile.position_target_reports_yaw:
+        mask |= M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    return ep.mav_out.position_target_local_ned_encode(
+        time_boot_ms(ep),
+        M.MAV_FRAME_LOCAL_NED,
+        mask,
+        0.0 if n is None else n,
+        0.0 if e is None else e,
+        0.0 if d is None else d,
+        target.v_north_mps,
+        target.v_east_mps,
+        target.v_down_mps,
+        0.0,
+        0.0,
+        0.0,
+        0.0 if yaw is None else yaw,
+        0.0 if yaw_rate is None else yaw_rate,
+    )
+
+
 def extended_sys_state(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     return ep.mav_out.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, ep.landed_state)
 
@@ -190,13 +233,15 @@ def mission_current(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     return ep.missions.mission_current()
 
 
-BUILDERS: dict[int, Callable[[MavlinkVehicle], mavlink2.MAVLink_message]] = {
+# A builder returns None when there is nothing to report now (the message is then not sent).
+BUILDERS: dict[int, Callable[[MavlinkVehicle], mavlink2.MAVLink_message | None]] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
     M.MAVLINK_MSG_ID_ATTITUDE: attitude,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,

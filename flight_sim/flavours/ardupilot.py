@@ -43,6 +43,7 @@ class ArduPilotProfile(FlavourProfile):
     supports_orbit = False
     rejects_unknown_items = False
     mission_seq0_is_home = True
+    position_target_reports_yaw = False  # GCS_MAVLINK_Copter::send_position_target_local_ned
     # FENCE_ACTION: 0 report only, 1 RTL (or land), 2 land, 3 SmartRTL (flown as RTL), 4 brake
     # (flown as hold), 5 SmartRTL or land.
     fence_action_param = "FENCE_ACTION"

@@ -36,6 +36,9 @@ class FlavourProfile:
     mission_seq0_is_home: bool = False
     # COMMAND_ACK result for SET_MESSAGE_INTERVAL on an essential stream (HEARTBEAT).
     essential_interval_result: int = M.MAV_RESULT_DENIED
+    # POSITION_TARGET_LOCAL_NED carries the yaw / yaw-rate target (PX4's position setpoint does;
+    # ArduPilot's GUIDED target report sets YAW_IGNORE | YAW_RATE_IGNORE).
+    position_target_reports_yaw: bool = True
     # Geofence: the parameter that sets the breach action and its values -> logical actions
     # ("none", "hold", "rtl", "land").
     fence_action_param: str = "GF_ACTION"

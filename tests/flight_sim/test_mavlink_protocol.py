@@ -455,3 +455,73 @@ def test_ardupilot_guided_takeoff_and_global_target(client: Client) -> None:
         assert math.dist((s.north_m, s.east_m, s.down_m), (20.0, 10.0, -12.0)) < 0.5
         hb = wait_for(runner, client, "HEARTBEAT")
         assert hb.custom_mode == APM_GUIDED
+
+
+def _echoes(client: Client) -> list:
+    client.drain()
+    out = [m for m in client.received if m.get_type() == "POSITION_TARGET_LOCAL_NED"]
+    client.received.clear()
+    return out
+
+
+def test_position_target_echo_streams_only_the_followed_setpoint(client: Client) -> None:
+    """Issue 14.6: POSITION_TARGET_LOCAL_NED at the asked rate, carrying the target flown in
+    OFFBOARD; silent for a setpoint stored in HOLD; the fence-clamped target, not the sent one."""
+    with make_runner(
+        client,
+        airborne_alt_m=20.0,
+        fence_origin=(47.397742, 8.545594),
+        fence_size_m=(30.0, 40.0),
+        alt_band_m=(5.0, 25.0),
+    ) as runner:
+        vehicle = runner.vehicles[0]
+        addr = vehicle.address
+        interval = (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED)
+        assert command(runner, client, M.MAV_CMD_GET_MESSAGE_INTERVAL, interval[1]) == (
+            M.MAV_RESULT_ACCEPTED
+        )
+        reply = seen(client, "MESSAGE_INTERVAL", lambda m: m.message_id == interval[1])
+        assert reply is not None and reply.interval_us == -1  # off until asked for
+        assert command(runner, client, *interval, 100_000) == M.MAV_RESULT_ACCEPTED  # 10 Hz
+        target = (10.0, 5.0, -22.0)  # inside the fence box
+
+        def stream(sim_s: float, ned: tuple[float, float, float]) -> None:
+            for _ in range(round(sim_s / 0.05)):  # setpoints at 20 Hz
+                client.send(local_setpoint(client, POS_ONLY, *ned), addr)
+                runner.run_for(0.05)
+
+        # HOLD stores the setpoint but does not fly it: nothing is echoed as accepted.
+        stream(0.5, target)
+        assert _echoes(client) == []
+        set_mode = (M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)
+        assert command(runner, client, *set_mode) == M.MAV_RESULT_ACCEPTED
+        _echoes(client)
+        t0_s = runner.sim_time_s
+        stream(4.0, target)
+        echoes = _echoes(client)
+        rate_hz = len(echoes) / (runner.sim_time_s - t0_s)
+        assert 9.0 <= rate_hz <= 11.0, rate_hz
+        last = echoes[-1]
+        assert (last.x, last.y, last.z) == pytest.approx(target, abs=1e-4)
+        assert last.coordinate_frame == M.MAV_FRAME_LOCAL_NED
+        position_bits = (
+            M.POSITION_TARGET_TYPEMASK_X_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+        )
+        assert last.type_mask & position_bits == 0  # a position target
+        assert last.type_mask & M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+        boot_ms = [m.time_boot_ms for m in echoes]
+        assert boot_ms == sorted(boot_ms)
+        assert boot_ms[-1] / 1000 == pytest.approx(runner.vehicles[0].sim_time_s, abs=0.15)
+        # Outside the fence box: the vehicle flies (and echoes) the clamped target.
+        stream(1.0, (100.0, -50.0, -60.0))
+        last = _echoes(client)[-1]
+        assert (last.x, last.y, last.z) == pytest.approx((40.0, 0.0, -25.0), abs=0.05)
+        # Back in HOLD: the stream falls silent, although the controller keeps sending.
+        hold = (M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_AUTO)
+        assert command(runner, client, *hold, PX4_SUB_AUTO_LOITER) == M.MAV_RESULT_ACCEPTED
+        _echoes(client)
+        stream(1.0, target)
+        assert _echoes(client) == []
+        assert command(runner, client, *interval, -1) == M.MAV_RESULT_ACCEPTED
