@@ -8,8 +8,19 @@ came back, not what was sent.
 from __future__ import annotations
 
 import math
+import subprocess
 from pathlib import Path
 
+import numpy as np
+import pytest
+
+from tests.controller.flight_helpers import (
+    RUN_TIMEOUT_S,
+    SIM_SPEED,
+    needs_flight_sim,
+    run_args,
+    sim,
+)
 from tests.mavlink.conftest import free_udp_port
 from tests.mavlink.fake_vehicle import FakeConfig, FakeVehicle
 from uavctl.controller import RunConfig, run_controller
@@ -54,3 +65,32 @@ def test_echoed_setpoints_are_reported_beside_the_sent_rate(tmp_path: Path) -> N
     assert not math.isnan(s["setpoint_rate_hz"][1]["mean"])
     events = [e["event"] for e in load_run(tmp_path / "run").events]
     assert events.count("no_setpoint_echo") == 1
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_real_vehicles_echo_the_target_they_fly(tmp_path: Path) -> None:
+    """flight_sim (PX4, airborne) streams POSITION_TARGET_LOCAL_NED when the controller asks:
+    the echo columns are filled and the echoed target is the commanded one."""
+    out = tmp_path / "run"
+    with sim(tmp_path, airborne_alt_m=120.0) as s:
+        proc = subprocess.run(
+            run_args(s.urls, out, instants=2),
+            capture_output=True,
+            text=True,
+            timeout=RUN_TIMEOUT_S,
+        )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = load_run(out)
+    assert record.summary is not None and record.summary["completed"]
+    assert "no_setpoint_echo" not in [e["event"] for e in record.events]
+    for j in range(record.n_uavs):
+        rates = record.column(f"uav{j}_echo_rate_hz")
+        errors = record.column(f"uav{j}_echo_error_m")
+        print(f"uav{j}: echo rate {rates} Hz (wall), echo error {errors} m")
+        # 10 Hz of vehicle time, per wall second at the simulator's speed factor
+        assert np.all(rates > 5.0), rates
+        assert np.all(rates < 2 * 10.0 * SIM_SPEED), rates
+        assert np.all(errors < 0.05), errors  # float32 on the wire, one frame conversion
+        assert record.summary["setpoint_echo_rate_hz"][j]["mean"] > 5.0
+        assert record.summary["setpoint_echo_error_m"][j]["max"] < 0.05
