@@ -511,6 +511,7 @@ def test_position_target_echo_streams_only_the_followed_setpoint(client: Client)
         )
         assert last.type_mask & position_bits == 0  # a position target
         assert last.type_mask & M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+        assert not last.type_mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE  # PX4: the yaw too
         boot_ms = [m.time_boot_ms for m in echoes]
         assert boot_ms == sorted(boot_ms)
         assert boot_ms[-1] / 1000 == pytest.approx(runner.vehicles[0].sim_time_s, abs=0.15)
@@ -525,3 +526,36 @@ def test_position_target_echo_streams_only_the_followed_setpoint(client: Client)
         stream(1.0, target)
         assert _echoes(client) == []
         assert command(runner, client, *interval, -1) == M.MAV_RESULT_ACCEPTED
+
+
+def test_ardupilot_guided_echo_leaves_out_yaw_and_a_landed_copter_echoes_nothing(
+    client: Client,
+) -> None:
+    with make_runner(client, flavour=Flavour.ARDUPILOT) as runner:
+        addr = runner.vehicles[0].address
+        guided = (M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, APM_GUIDED)
+        assert command(runner, client, *guided) == M.MAV_RESULT_ACCEPTED
+        assert command(runner, client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        echo_id = M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED
+        assert command(runner, client, M.MAV_CMD_SET_MESSAGE_INTERVAL, echo_id, 50_000) == (
+            M.MAV_RESULT_ACCEPTED
+        )
+        _echoes(client)
+        for _ in range(20):  # on the ground GUIDED waits for NAV_TAKEOFF: not followed
+            client.send(local_setpoint(client, POS_ONLY, 3.0, 4.0, -10.0), addr)
+            runner.run_for(0.05)
+        assert _echoes(client) == []
+        assert command(runner, client, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0) == (
+            M.MAV_RESULT_ACCEPTED
+        )
+        runner.run_for(10.0)
+        _echoes(client)
+        for _ in range(40):
+            client.send(local_setpoint(client, POS_ONLY, 3.0, 4.0, -12.0), addr)
+            runner.run_for(0.05)
+        echoes = _echoes(client)
+        assert 36 <= len(echoes) <= 44  # 20 Hz for 2 sim s
+        last = echoes[-1]
+        assert (last.x, last.y, last.z) == pytest.approx((3.0, 4.0, -12.0), abs=1e-4)
+        assert last.type_mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        assert last.type_mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
