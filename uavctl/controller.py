@@ -529,9 +529,12 @@ class Controller:
                 echo_rate = math.nan
                 echo_error = math.nan
                 if v.echoes:
-                    echo_rate = (fleet.echo_count(v) - echoes_start[j]) / wall_s
+                    echoes_now = fleet.echo_count(v) - echoes_start[j]
+                    echo_rate = echoes_now / wall_s
                     echoed = fleet.echoed_xyz(v)
-                    if echoed is not None and statuses[j] is LinkStatus.OK:
+                    # only an echo of this instant: a vehicle that stopped echoing (HOLD) has no
+                    # error to report, not the distance to a stale target
+                    if echoed is not None and echoes_now > 0 and statuses[j] is LinkStatus.OK:
                         echo_error = math.dist(echoed, tuple(commanded[j]))
                 for a, axis in enumerate("xyz"):
                     values[p + f"start_{axis}_m"] = float(start_xyz[j, a])
