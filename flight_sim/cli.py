@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from flight_sim.flavours import Flavour
+from flight_sim.flavours import PROFILES, Flavour
 
 
 def _numbers(option: str, text: str, count: int, names: str) -> tuple[float, ...]:
@@ -123,7 +123,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--flavour",
         choices=[f.value for f in Flavour],
         default=Flavour.PX4.value,
-        help="MAVLink convention: px4 (OFFBOARD) or ardupilot (GUIDED) (default px4)",
+        help="the autopilot whose MAVLink conventions the vehicles follow, with the mode that "
+        "flies setpoints: "
+        + ", ".join(f"{f.value} ({PROFILES[f].tracking_mode.name})" for f in Flavour)
+        + " (default px4)",
     )
     add(
         "--signing-key",

@@ -1,10 +1,12 @@
 """What an autopilot flavour decides: the one place flight_sim asks "what would PX4 / ArduPilot
-do here?". A flavour is a ``FlavourProfile`` subclass in this package, registered in
-``flight_sim/flavours/__init__.py``; nothing else in flight_sim branches on the flavour."""
+do here?". A flavour is a ``FlavourProfile`` subclass with a ``name``, in a module of this
+package: defining the class registers it (``__init_subclass__``) and ``flight_sim.flavours``
+imports every module here; nothing else in flight_sim branches on the flavour."""
 
 from __future__ import annotations
 
 import math
+import re
 import struct
 from typing import ClassVar
 
@@ -13,6 +15,15 @@ from pymavlink import mavutil
 from flight_sim.modes import Mode
 
 M = mavutil.mavlink
+
+# name -> profile class, in registration order; filled by FlavourProfile.__init_subclass__.
+REGISTRY: dict[str, type[FlavourProfile]] = {}
+# lower-case identifier: the name is a --flavour choice and, upper-cased, a Flavour member
+_NAME_RE = re.compile(r"[a-z][a-z0-9_]*")
+
+
+class FlavourRegistryError(ValueError):
+    """A profile with a bad name, or a name that another profile already has."""
 
 
 class FlavourProfile:
@@ -47,6 +58,28 @@ class FlavourProfile:
     # Altitude limits of the uploaded fence, metres above home (0 = off): the parameter names.
     fence_alt_max_param: str = "GF_MAX_VER_DIST"
     fence_alt_min_param: str | None = None
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        name = cls.__dict__.get("name")
+        if name is None:  # an intermediate base sharing defaults: not a flavour itself
+            return
+        where = f"{cls.__module__}.{cls.__qualname__}"
+        if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+            raise FlavourRegistryError(
+                f"{where}: flavour name {name!r} is not a lower-case identifier"
+            )
+        other = REGISTRY.get(name)
+        # the same class defined again (a module reloaded) replaces itself; another one is a clash
+        if other is not None and (other.__module__, other.__qualname__) != (
+            cls.__module__,
+            cls.__qualname__,
+        ):
+            raise FlavourRegistryError(
+                f"{where}: flavour name {name!r} is already taken by "
+                f"{other.__module__}.{other.__qualname__}"
+            )
+        REGISTRY[name] = cls
 
     def __init__(self) -> None:
         self._modes_by_custom = {value: mode for mode, value in self.custom_modes.items()}
