@@ -17,6 +17,7 @@ from flight_sim.flavours import PROFILES, Flavour, FlavourProfile, FlavourRegist
 from flight_sim.flavours.ardupilot import ArduPilotProfile
 from flight_sim.flavours.px4 import Px4Profile
 from flight_sim.modes import Mode
+from tests.flight_sim.mavclient import Client, M
 
 NEW_FLAVOUR = '''
 """A flavour that exists only in this test: GUIDED-style setpoints, its own mode numbers."""
@@ -40,7 +41,7 @@ class TestbedPilotProfile(FlavourProfile):
 
 def test_shipped_flavours_come_from_the_registry() -> None:
     assert Flavour("px4") is Flavour.PX4 and Flavour("ardupilot") is Flavour.ARDUPILOT
-    assert PROFILES == {Flavour.PX4: Px4Profile, Flavour.ARDUPILOT: ArduPilotProfile}
+    assert {Flavour.PX4: Px4Profile, Flavour.ARDUPILOT: ArduPilotProfile} == PROFILES
     assert isinstance(profile_for(Flavour.PX4), Px4Profile)
     assert isinstance(profile_for("ardupilot"), ArduPilotProfile)
     with pytest.raises(ValueError, match=r"unknown flavour 'inav'; known: .*px4"):
@@ -64,7 +65,11 @@ def test_a_dropped_in_profile_module_is_a_new_flavour(tmp_path: Path) -> None:
 
     def run(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            [sys.executable, *args], cwd=tmp_path, env=env, capture_output=True, text=True,
+            [sys.executable, *args],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
             timeout=60,
         )
 
@@ -73,7 +78,9 @@ def test_a_dropped_in_profile_module_is_a_new_flavour(tmp_path: Path) -> None:
     assert "{ardupilot,px4,testbed}" in helptext.stdout
     assert "testbed (GUIDED)" in " ".join(helptext.stdout.split())
 
-    probe = run("-c", textwrap.dedent("""
+    probe = run(
+        "-c",
+        textwrap.dedent("""
         import flight_sim
         from flight_sim.flavours import PROFILES, Flavour, profile_for
         from flight_sim.modes import Mode
@@ -82,7 +89,8 @@ def test_a_dropped_in_profile_module_is_a_new_flavour(tmp_path: Path) -> None:
         print(type(profile).__name__, Flavour.TESTBED.value, PROFILES[Flavour.TESTBED].__name__)
         print(profile.custom_mode(Mode.GUIDED), profile.mode_from_custom(13))
         print(profile_for("px4").name)
-    """))
+    """),
+    )
     assert probe.returncode == 0, probe.stderr
     where, names, modes, px4 = probe.stdout.splitlines()
     assert Path(where).is_relative_to(tmp_path)  # the copy ran, not the installed package
@@ -90,10 +98,17 @@ def test_a_dropped_in_profile_module_is_a_new_flavour(tmp_path: Path) -> None:
     assert modes == f"12 {Mode.MISSION}"
     assert px4 == "px4"
 
-    # The simulator flies it: a short run with the new flavour starts and exits cleanly.
-    sim = run(
-        "-m", "flight_sim", "--flavour", "testbed", "--bind-port", "0", "--base-port", "0",
-        "--status-interval", "0", "--speed", "0", "--duration", "2",
-    )
-    assert sim.returncode == 0, sim.stderr
-    assert sim.stdout.splitlines() == ["READY"]
+    # The simulator speaks it: vehicles started with the new flavour report its autopilot id and
+    # its own custom_mode numbers in HEARTBEAT over real UDP.
+    client = Client()
+    try:
+        ports = ["--bind-port", "0", "--base-port", str(client.port), "--status-interval", "0"]
+        sim = run("-m", "flight_sim", "--flavour", "testbed", *ports, "--duration", "3")
+        assert sim.returncode == 0, sim.stderr
+        assert sim.stdout.splitlines() == ["READY"]
+        beats = [m for m in client.drain() if m.get_type() == "HEARTBEAT"]
+    finally:
+        client.close()
+    assert beats, "no HEARTBEAT from the simulator"
+    assert {m.autopilot for m in beats} == {M.MAV_AUTOPILOT_GENERIC}
+    assert {m.custom_mode for m in beats} <= {11, 12, 13, 14, 15}
