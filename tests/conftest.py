@@ -53,3 +53,19 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> Itera
             f"skipped for a missing dependency in CI ({reason}); install the test extra "
             "(pip install -e '.[test]') — CI must run every end-to-end test"
         )
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Iterator[None]:
+    # a module-level `pytest.importorskip` skips at collection, which the hook above never sees
+    outcome = yield
+    report: pytest.CollectReport = outcome.get_result()  # type: ignore[attr-defined]
+    if not (report.skipped and strict_skips()):
+        return
+    reason = skip_reason(report)  # type: ignore[arg-type]
+    if MISSING_DEPENDENCY.search(reason) and not HARDWARE.search(reason):
+        report.outcome = "failed"
+        report.longrepr = (
+            f"{collector.nodeid}: skipped for a missing dependency in CI ({reason}); install "
+            "the test extra (pip install -e '.[test]') — CI must run every test"
+        )

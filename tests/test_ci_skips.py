@@ -49,3 +49,21 @@ def test_in_ci_missing_dependencies_fail(
     result.assert_outcomes(passed=1, skipped=1, failed=1, errors=1)
     assert result.ret != 0
     result.stdout.fnmatch_lines(["*missing dependency in CI (*flight_sim / jsbsim not available)*"])
+
+
+def test_in_ci_a_module_level_importorskip_fails(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # `pytest.importorskip` at module level skips the whole file at collection
+    pytester.makeconftest(CONFTEST.read_text().replace('pytest_plugins = ["pytester"]', ""))
+    pytester.makepyfile(
+        test_module_skip='import pytest\npytest.importorskip("surely_not_a_module_uavctl_needs")\n'
+        "def test_never_runs():\n    pass\n"
+    )
+    monkeypatch.delenv("UAVCTL_STRICT_SKIPS", raising=False)
+    monkeypatch.delenv("CI", raising=False)
+    pytester.runpytest().assert_outcomes(skipped=1)
+    monkeypatch.setenv("CI", "true")
+    result = pytester.runpytest()
+    assert result.ret != 0
+    result.stdout.fnmatch_lines(["*missing dependency in CI*surely_not_a_module_uavctl_needs*"])
