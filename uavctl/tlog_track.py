@@ -24,6 +24,7 @@ from uavctl.scenario import Scenario
 MS_PER_S = 1000.0
 SETPOINT_CHANGE_M = 0.5  # a new target this far from the previous one is a new setpoint
 GRID_TOLERANCE = 0.2  # of an instant: a change counts as "one instant later" within this
+END_GRACE_FRACTION = 0.04  # of an instant: a log ending this close to its last end covers it
 
 
 TlogError = ReplayError  # a tlog that cannot be read as a flight of the scenario
@@ -193,6 +194,7 @@ def track_from_tlog(
     samples: list[list[tuple[float, float, float]]] = []
     sample_ms: list[float] = []
     start: list[tuple[float, float, float]] | None = None  # positions at t0
+    last_ms: float | None = None  # vehicle time of the reference vehicle's last position
     for m in msgs:
         sysid = m.get_srcSystem()
         mtype = m.get_type()
@@ -213,6 +215,7 @@ def track_from_tlog(
         if j != 0 or mtype not in positions:
             continue
         now_ms = float(m.time_boot_ms)  # both position messages carry the vehicle clock
+        last_ms = now_ms
         if t0_ms is None and all(p is not None for p in latest):
             t0_ms = now_ms
         if t0_ms is None:
@@ -236,6 +239,17 @@ def track_from_tlog(
             f"{path}: the log ends before the first instant is complete (start "
             f"{t0_ms / MS_PER_S:.3f} s, instant {s.instant_s:g} s)"
         )
+    # A run's own log closes when its last instant ends; a start found one telemetry sample
+    # late puts that end just past the log's last position: take it if it is that close.
+    if (
+        instants is not None
+        and len(samples) == instants - 1
+        and last_ms is not None
+        and last_ms >= t0_ms + instants * instant_ms - END_GRACE_FRACTION * instant_ms
+        and all(p is not None for p in latest)
+    ):
+        samples.append([p for p in latest if p is not None])
+        sample_ms.append(last_ms)
     if instants is not None and len(samples) < instants:
         raise TlogError(
             f"{path}: --instants {instants} asked, the log covers {len(samples)} from start "
