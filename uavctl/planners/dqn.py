@@ -2,6 +2,9 @@
 
 Runtime only (`uavctl.policy`, numpy): observation from the UE snapshot and the current (reported)
 UAV positions, greedy action per UAV, one step of the bundle's step length, clipped to the area.
+A fleet-agnostic bundle (deep set, `ego-set`) flies any fleet inside its trained ranges: its
+encoder is bound to this scenario's area, fleet and ground stations, and the whole fleet is one
+batched forward pass.
 """
 
 from __future__ import annotations
@@ -31,8 +34,10 @@ class DQNPlanner(PolicyPlanner):
 
     def __init__(self, context: PlanningContext, bundle: PolicyBundle) -> None:
         super().__init__(context)
-        bundle.check_compatible(context.n_uavs)
+        area = (context.area_width_m, context.area_height_m)
+        bundle.check_compatible(context.n_uavs, area_m=area)
         self.bundle = bundle
+        self._spec = bundle.observation_for(_ContextScenario(context))
         self._moves_m = bundle.moves * bundle.step_m  # (5, 2) displacement per action
         self._last_actions: ActionArray | None = None
 
@@ -47,7 +52,9 @@ class DQNPlanner(PolicyPlanner):
     def from_bundle(
         cls, path: str | Path, context: PlanningContext, scenario: Scenario | None = None
     ) -> DQNPlanner:
-        bundle = load_bundle(path, n_uavs=context.n_uavs)
+        n_ues = scenario.n_ues if scenario is not None else None
+        area = (context.area_width_m, context.area_height_m)
+        bundle = load_bundle(path, n_uavs=context.n_uavs, n_ues=n_ues, area_m=area)
         if scenario is not None:
             _check_scenario(bundle, scenario)
         return cls(context, bundle)
@@ -68,7 +75,7 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        return encode_observation(self.bundle.observation, uav, ue_xy_m, instant)
+        return encode_observation(self._spec, uav, ue_xy_m, instant)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:
         self._last_actions = np.asarray(actions, dtype=np.int64)
@@ -79,11 +86,26 @@ class DQNPlanner(PolicyPlanner):
         self.bundle.weights = weights
 
 
+class _ContextScenario:
+    """What `ObservationSpec.bind` reads of a scenario, from a planning context."""
+
+    def __init__(self, context: PlanningContext) -> None:
+        self.n_uavs = context.n_uavs
+        self.width_m = context.area_width_m
+        self.height_m = context.area_height_m
+        self.instants = context.instants
+        self.gbs_xy_m = np.asarray(context.network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
+
+
 def _check_scenario(bundle: PolicyBundle, scenario: Scenario) -> None:
-    """The observation is normalised by the scenario: refuse sizes it was not trained for."""
+    """The observation is normalised by the scenario: refuse sizes it was not trained for (a
+    fleet-agnostic bundle's ranges are checked by `load_bundle`; its step length is fixed)."""
     spec = bundle.observation
     where = f"{bundle.path}/policy.json" if bundle.path else "policy bundle"
-    if (spec.width_m, spec.height_m) != (scenario.width_m, scenario.height_m):
+    if not bundle.fleet_agnostic and (spec.width_m, spec.height_m) != (
+        scenario.width_m,
+        scenario.height_m,
+    ):
         raise BundleError(
             f"{where}: field observation.width_m/height_m = {spec.width_m:g}/{spec.height_m:g}, "
             f"but scenario {scenario.name!r} is {scenario.width_m:g}/{scenario.height_m:g} m"

@@ -9,6 +9,12 @@ A bundle is everything the controller needs to act, with no training code and no
   training settings, package versions, results (sum rate reached, ratios), initial UAV positions,
   the command that produced it, and the SHA-256 of the weights file.
 
+Fleet-agnostic bundles (network kind `deep-set`, `uavctl.policy.deepset`; observation `ego-set`)
+hold one network shared by every UAV (tensors `{part}.{i}.weight|bias`), no ONNX form, and
+`trained_ranges` {n_uavs, n_ues, area_side_m: [min, max]}: `check_compatible` refuses a scenario
+outside them, naming the field and value, where a fleet-specific bundle refuses another fleet
+size.
+
 `load_bundle(path)` validates all of it and answers `act(observations (M, obs_dim)) -> (M,)`
 greedily in numpy (≈ µs for these small nets, so no torch at run time). `save_bundle` writes into
 a temporary sibling directory and renames it into place, so a reader never sees half a bundle.
@@ -30,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
+from uavctl.policy.deepset import DeepSetSpec
 from uavctl.policy.observation import ObservationError, ObservationSpec
 
 BUNDLE_FORMAT = "uavctl-policy"
@@ -39,6 +46,7 @@ WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "policy.onnx"
 TRAINING_SCALARS_FILE = "training_scalars.csv"  # the training curve, when the bundle ships it
 ACTIVATIONS = ("relu", "tanh")
+RANGE_FIELDS = ("n_uavs", "n_ues", "area_side_m")  # trained_ranges of a fleet-agnostic bundle
 
 
 class BundleError(ValueError):
@@ -98,14 +106,43 @@ class PolicyBundle:
     """A loaded bundle: `act()` for the controller, metadata for records and online learning."""
 
     path: Path | None
-    network: NetworkSpec
+    network: NetworkSpec | DeepSetSpec
     observation: ObservationSpec
-    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]]
+    # per-agent MLP: [(w, b)] per layer; deep set: tensor name → array
+    weights: Any
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def fleet_agnostic(self) -> bool:
+        """One network for any fleet (deep set): no fixed fleet size, trained ranges instead."""
+        return isinstance(self.network, DeepSetSpec)
+
+    @property
     def n_uavs(self) -> int:
+        if isinstance(self.network, DeepSetSpec):
+            raise BundleError(
+                f"{self._where()}: a fleet-agnostic bundle has no fixed fleet size "
+                f"(trained_ranges.n_uavs = {self.trained_ranges.get('n_uavs')})"
+            )
         return self.network.n_agents
+
+    @property
+    def trained_ranges(self) -> dict[str, list[float]]:
+        """{n_uavs, n_ues, area_side_m: [min, max]} of a fleet-agnostic bundle ({} otherwise)."""
+        return dict(self.metadata.get("trained_ranges") or {})
+
+    def observation_for(self, scenario: Any) -> ObservationSpec:
+        """The observation spec to encode with on `scenario`: a fleet-agnostic bundle's encoder
+        bound to the scenario's fleet, area, horizon and ground stations; else its own."""
+        return self.observation.bind(scenario) if self.fleet_agnostic else self.observation
+
+    def torch_policy(self, device: str = "auto") -> Any:
+        """The fleet-agnostic network as a torch module on `device` (auto: CUDA when present)."""
+        from uavctl.policy.deepset import TorchFleetPolicy
+
+        if not isinstance(self.network, DeepSetSpec):
+            raise BundleError(f"{self._where()}: only a deep-set bundle has the torch path")
+        return TorchFleetPolicy(self.network, self.weights, device)
 
     @property
     def step_m(self) -> float:
@@ -129,6 +166,13 @@ class PolicyBundle:
     def q_values(self, observations: ArrayLike) -> NDArray[np.float32]:
         """(M, obs_dim) one row per UAV → (M, n_actions) Q-values of each UAV's own DQN."""
         obs = np.asarray(observations, dtype=np.float32)
+        if isinstance(self.network, DeepSetSpec):
+            if obs.ndim != 2 or obs.shape[1] != self.network.obs_dim:
+                raise BundleError(
+                    f"{self._where()}: observations must be (UAVs, {self.network.obs_dim}), "
+                    f"got {obs.shape}"
+                )
+            return self.network.forward_numpy(self.weights, obs)
         if obs.shape != (self.network.n_agents, self.network.obs_dim):
             raise BundleError(
                 f"{self._where()}: observations must be ({self.network.n_agents}, "
@@ -140,8 +184,23 @@ class PolicyBundle:
         """Greedy action index per UAV → (M,); `moves[a] * step_m` is the displacement."""
         return np.argmax(self.q_values(observations), axis=1).astype(np.int64)
 
-    def check_compatible(self, n_uavs: int, obs_dim: int | None = None) -> None:
-        """Refuse a scenario with another fleet size / observation size than the bundle's."""
+    def check_compatible(
+        self,
+        n_uavs: int,
+        obs_dim: int | None = None,
+        n_ues: int | None = None,
+        area_m: tuple[float, float] | None = None,
+    ) -> None:
+        """Refuse a scenario with another fleet size / observation size than the bundle's; a
+        fleet-agnostic bundle refuses a fleet, UE count or area side outside `trained_ranges`."""
+        if isinstance(self.network, DeepSetSpec):
+            self._check_ranges(n_uavs, n_ues, area_m)
+            if obs_dim is not None and obs_dim != self.network.obs_dim:
+                raise BundleError(
+                    f"{self._where()}: field network.obs_dim = {self.network.obs_dim}, but the "
+                    f"scenario's observation has {obs_dim} values"
+                )
+            return
         if n_uavs != self.network.n_agents:
             raise BundleError(
                 f"{self._where()}: field n_uavs = {self.network.n_agents}, but the scenario in "
@@ -153,6 +212,24 @@ class PolicyBundle:
                 f"scenario's observation has {obs_dim} values"
             )
 
+    def _check_ranges(
+        self, n_uavs: int, n_ues: int | None, area_m: tuple[float, float] | None
+    ) -> None:
+        ranges = self.trained_ranges
+        asked: list[tuple[str, float, str]] = [("n_uavs", n_uavs, "UAVs")]
+        if n_ues is not None:
+            asked.append(("n_ues", n_ues, "UEs"))
+        if area_m is not None:
+            asked += [("area_side_m", float(side), "m area side") for side in area_m]
+        for key, value, unit in asked:
+            lo, hi = ranges[key]
+            if not lo <= value <= hi:
+                raise BundleError(
+                    f"{self._where()}: field trained_ranges.{key} = [{lo:g}, {hi:g}], but the "
+                    f"scenario in use has {value:g} {unit}: outside what this policy was trained "
+                    "on"
+                )
+
     def _where(self) -> str:
         return str(self.path / POLICY_JSON) if self.path else "<policy bundle>"
 
@@ -163,9 +240,9 @@ def _sha256(path: Path) -> str:
 
 def save_bundle(
     out_dir: str | Path,
-    network: NetworkSpec,
+    network: NetworkSpec | DeepSetSpec,
     observation: ObservationSpec,
-    weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]],
+    weights: Any,
     metadata: dict[str, Any],
     write_onnx: bool = False,
     extra_files: dict[str, bytes] | None = None,
@@ -175,6 +252,7 @@ def save_bundle(
     `metadata` supplies the free-form fields (scenario, training, results, command, …); the
     structural fields (format, network, observation, actions, n_uavs, weights hash) are set here.
     `extra_files` (name → content, e.g. the training curve) go in beside them, listed by hash.
+    A deep-set `network` takes `weights` as tensor name → array and `metadata["trained_ranges"]`.
     """
     from safetensors.numpy import save_file
 
@@ -183,9 +261,16 @@ def save_bundle(
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         tensors: dict[str, NDArray[np.float32]] = {}
-        for i, (w, b) in enumerate(weights):
-            tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
-            tensors[f"layers.{i}.bias"] = np.ascontiguousarray(b, dtype=np.float32)
+        if isinstance(network, DeepSetSpec):
+            if write_onnx:
+                raise ValueError("deep-set bundles have no ONNX form (numpy and torch paths)")
+            _check_ranges_field(metadata.get("trained_ranges"), "metadata")
+            for name in network.tensor_shapes():
+                tensors[name] = np.ascontiguousarray(weights[name], dtype=np.float32)
+        else:
+            for i, (w, b) in enumerate(weights):
+                tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
+                tensors[f"layers.{i}.bias"] = np.ascontiguousarray(b, dtype=np.float32)
         save_file(tensors, str(tmp / WEIGHTS_FILE))
         doc: dict[str, Any] = {
             "format": BUNDLE_FORMAT,
@@ -195,7 +280,7 @@ def save_bundle(
             "network": network.to_json(),
             "observation": observation.to_json(),
             "actions": action_table(),
-            "n_uavs": network.n_agents,
+            "n_uavs": None if isinstance(network, DeepSetSpec) else network.n_agents,
             "weights": {"file": WEIGHTS_FILE, "sha256": _sha256(tmp / WEIGHTS_FILE)},
         }
         if write_onnx:
@@ -227,6 +312,24 @@ def save_bundle(
     return out
 
 
+def _check_ranges_field(ranges: Any, where: str) -> None:
+    if not isinstance(ranges, dict):
+        raise BundleError(f"{where}: field trained_ranges must be an object, got {ranges!r}")
+    for key in RANGE_FIELDS:
+        value = ranges.get(key)
+        ok = (
+            isinstance(value, list)
+            and len(value) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            and 0 < value[0] <= value[1]
+        )
+        if not ok:
+            raise BundleError(
+                f"{where}: field trained_ranges.{key} = {value!r} must be [min, max] with "
+                "0 < min ≤ max"
+            )
+
+
 def _field(doc: dict[str, Any], key: str, where: str, kind: type | tuple[type, ...]) -> Any:
     if key not in doc:
         raise BundleError(f"{where}: missing field {key!r}")
@@ -237,9 +340,15 @@ def _field(doc: dict[str, Any], key: str, where: str, kind: type | tuple[type, .
 
 
 def load_bundle(
-    path: str | Path, n_uavs: int | None = None, obs_dim: int | None = None
+    path: str | Path,
+    n_uavs: int | None = None,
+    obs_dim: int | None = None,
+    n_ues: int | None = None,
+    area_m: tuple[float, float] | None = None,
 ) -> PolicyBundle:
-    """Load and validate a bundle; optionally check it against the scenario in use.
+    """Load and validate a bundle; optionally check it against the scenario in use (fleet size;
+    for a fleet-agnostic bundle also the UE count and the area's (width, height) against its
+    `trained_ranges`).
 
     Raises `BundleError` naming the file and field for anything corrupt, unknown or mismatched.
     """
@@ -275,6 +384,8 @@ def load_bundle(
             f"{BUNDLE_FORMAT_VERSION})"
         )
     net = _field(doc, "network", where, dict)
+    if net.get("kind") == DeepSetSpec.kind:
+        return _load_deep_set(root, doc, net, where, n_uavs, obs_dim, n_ues, area_m)
     try:
         network = NetworkSpec(
             n_agents=int(net["n_agents"]),
@@ -343,9 +454,99 @@ def load_bundle(
     return bundle
 
 
+def _load_deep_set(
+    root: Path,
+    doc: dict[str, Any],
+    net: dict[str, Any],
+    where: str,
+    n_uavs: int | None,
+    obs_dim: int | None,
+    n_ues: int | None,
+    area_m: tuple[float, float] | None,
+) -> PolicyBundle:
+    """The fleet-agnostic half of `load_bundle` (network kind `deep-set`)."""
+    try:
+        network = DeepSetSpec.from_json(net)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BundleError(f"{where}: field network is malformed: {exc!r}") from None
+    if network.activation not in ACTIVATIONS:
+        raise BundleError(f"{where}: field network.activation = {network.activation!r} unknown")
+    try:
+        observation = ObservationSpec.from_json(_field(doc, "observation", where, dict))
+    except ObservationError as exc:
+        raise BundleError(f"{where}: field observation: {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
+    if not observation.encoder.fleet_agnostic:
+        raise BundleError(
+            f"{where}: field observation.encoding = {observation.encoding!r} is bound to one "
+            "fleet; a deep-set network needs a fleet-agnostic encoding (ego-set)"
+        )
+    if observation.obs_dim != network.obs_dim or net.get("obs_dim", network.obs_dim) != (
+        network.obs_dim
+    ):
+        raise BundleError(
+            f"{where}: field network.obs_dim = {net.get('obs_dim')} does not match the "
+            f"observation encoding's size {observation.obs_dim}"
+        )
+    if DeepSetSpec.for_observation(
+        observation,
+        uav_hidden=network.uav_hidden,
+        gbs_hidden=network.gbs_hidden,
+        head_hidden=network.head_hidden,
+        n_actions=network.n_actions,
+        activation=network.activation,
+    ) != network:
+        raise BundleError(
+            f"{where}: field network (own_dim/slots) does not match the observation's layout"
+        )
+    _check_ranges_field(doc.get("trained_ranges"), where)
+    actions = _field(doc, "actions", where, list)
+    if len(actions) != network.n_actions:
+        raise BundleError(
+            f"{where}: field actions lists {len(actions)} moves, network has {network.n_actions}"
+        )
+    _field(doc, "step_m", where, (int, float))
+    tensors = _read_weights(root, doc, where)
+    weights: dict[str, NDArray[np.float32]] = {}
+    for name, shape in network.tensor_shapes().items():
+        if name not in tensors:
+            raise BundleError(f"{root / WEIGHTS_FILE}: missing tensor {name}")
+        if tuple(tensors[name].shape) != shape:
+            raise BundleError(
+                f"{root / WEIGHTS_FILE}: tensor {name} has shape {tuple(tensors[name].shape)}, "
+                f"policy.json field network expects {shape}"
+            )
+        weights[name] = tensors[name].astype(np.float32)
+    bundle = PolicyBundle(root, network, observation, weights, doc)
+    if n_uavs is not None:
+        bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
+    return bundle
+
+
+def _read_weights(root: Path, doc: dict[str, Any], where: str) -> dict[str, Any]:
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    wmeta = _field(doc, "weights", where, dict)
+    wfile = root / str(wmeta.get("file", WEIGHTS_FILE))
+    if not wfile.is_file():
+        raise BundleError(f"{wfile}: missing weights file")
+    digest = wmeta.get("sha256")
+    if digest is not None and _sha256(wfile) != digest:
+        raise BundleError(
+            f"{wfile}: corrupt (SHA-256 differs from policy.json field weights.sha256)"
+        )
+    try:
+        return dict(load_file(str(wfile)))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise BundleError(f"{wfile}: corrupt safetensors file: {exc}") from None
+
+
 __all__ = [
     "BUNDLE_FORMAT",
     "BundleError",
+    "DeepSetSpec",
     "NetworkSpec",
     "PolicyBundle",
     "action_table",

@@ -36,6 +36,19 @@ Encodings
     `patch_cell_m` and `coarse_cell_m`), the instant phase; no absolute UE grid, so what is
     learned about a crowd in one place carries to a crowd elsewhere. obs_dim = 2·M + P² + Q² + 1.
 
+`ego-set` v1 (fleet- and area-agnostic, policy `dqn-fleet`): everything in metres around the UAV,
+    nothing normalised by the area or bound to the fleet size, so one network serves any fleet
+    in any area: the UE density at three scales (S×S egocentric patches of `fine_cell_m`,
+    `mid_cell_m`, `coarse_cell_m` cells, as log(1 + share of all UEs per km² /
+    `density_ref_share_per_km2`)), the distances to the four area edges (km, capped at
+    `edge_cap_m`), the instant phase, then `n_neighbours` slots (dx, dy, distance in km, valid)
+    of the nearest other UAVs and `n_gbs` slots of the nearest ground stations, nearest first,
+    padded with zeros and valid = 0 when there are fewer. The slots are a *set*: the deep-set
+    network (`uavctl.policy.deepset`) pools them order-free. The patches come from one
+    summed-area table of the UEs on a `base_cell_m` grid (patch corners snapped to it), so the
+    cost is O(U + area / base_cell²) per instant, not O(M·U). The ground stations are a property
+    of the scenario, bound with `ObservationSpec.bind`.
+
 Gymnasium is not needed at run time: `components` and `bounds` are numpy; only
 `observation_space` imports `gymnasium.spaces` (the `rl` extra), for RL libraries.
 """
@@ -94,6 +107,8 @@ class Encoder:
         raise NotImplementedError
 
     uses_ues: ClassVar[bool] = True  # whether `encode` reads the UE positions
+    uses_gbs: ClassVar[bool] = False  # whether `encode` reads `spec.gbs_xy_m`
+    fleet_agnostic: ClassVar[bool] = False  # obs_dim does not depend on the fleet or the area
 
 
 ENCODERS: dict[tuple[str, int], Encoder] = {}
@@ -143,6 +158,7 @@ class ObservationSpec:
     __slots__ = (
         "encoder",
         "encoding",
+        "gbs_xy_m",
         "height_m",
         "instants",
         "n_uavs",
@@ -159,6 +175,7 @@ class ObservationSpec:
     height_m: float
     instants: int
     params: Any  # the encoder's own `Params` dataclass
+    gbs_xy_m: tuple[tuple[float, float], ...]  # ground stations (encoders with `uses_gbs`)
 
     def __init__(
         self,
@@ -168,6 +185,7 @@ class ObservationSpec:
         width_m: float,
         height_m: float,
         instants: int,
+        gbs_xy_m: Any = (),
         **params: Any,
     ) -> None:
         encoder = get_encoder(encoding, version)
@@ -193,12 +211,28 @@ class ObservationSpec:
         setattr_(self, "height_m", float(height_m))
         setattr_(self, "instants", int(instants))
         setattr_(self, "params", values)
+        gbs = np.asarray(gbs_xy_m, dtype=np.float64).reshape(-1, 2)
+        setattr_(self, "gbs_xy_m", tuple((float(x), float(y)) for x, y in gbs))
+
+    def bind(self, scenario: Any) -> ObservationSpec:
+        """This encoding with its parameters, on another scenario's fleet, area, horizon and
+        ground stations (a fleet-agnostic policy flown elsewhere than where it was trained)."""
+        return ObservationSpec(
+            self.encoding,
+            self.version,
+            scenario.n_uavs,
+            scenario.width_m,
+            scenario.height_m,
+            scenario.instants,
+            gbs_xy_m=scenario.gbs_xy_m if self.encoder.uses_gbs else (),
+            **dataclasses.asdict(self.params),
+        )
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("ObservationSpec is immutable")
 
     def _key(self) -> tuple[Any, ...]:
-        return (*(getattr(self, f) for f in _COMMON_FIELDS), self.params)
+        return (*(getattr(self, f) for f in _COMMON_FIELDS), self.params, self.gbs_xy_m)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, ObservationSpec) and self._key() == other._key()
@@ -229,6 +263,7 @@ class ObservationSpec:
         return {
             **{f: getattr(self, f) for f in _COMMON_FIELDS},
             **dataclasses.asdict(self.params),
+            **({"gbs_xy_m": [list(g) for g in self.gbs_xy_m]} if self.gbs_xy_m else {}),
         }
 
     @classmethod
@@ -241,7 +276,7 @@ class ObservationSpec:
         declared = set(encoder_parameter_names(encoding, version))
         params = {}
         for k, v in data.items():
-            if k in _COMMON_FIELDS:
+            if k in _COMMON_FIELDS or k == "gbs_xy_m":
                 continue
             if k in declared:
                 params[k] = v
@@ -249,7 +284,7 @@ class ObservationSpec:
                 raise ObservationError(
                     f"observation spec: field {k!r} is not a parameter of {encoding!r} v{version}"
                 )
-        return cls(encoding, version, *common, **params)
+        return cls(encoding, version, *common, gbs_xy_m=data.get("gbs_xy_m", ()), **params)
 
     @classmethod
     def for_scenario(
@@ -263,6 +298,7 @@ class ObservationSpec:
             scenario.width_m,
             scenario.height_m,
             scenario.instants,
+            gbs_xy_m=scenario.gbs_xy_m if get_encoder(encoding, version).uses_gbs else (),
             **params,
         )
 
@@ -457,6 +493,146 @@ class EgoEncoder(Encoder):
         )
 
 
+@dataclass(frozen=True)
+class EgoSetParams:
+    patch_cells: int = 5  # S of each S×S egocentric density patch (three scales)
+    fine_cell_m: float = 100.0  # cell side of the fine patch (m): which move gains users
+    mid_cell_m: float = 400.0  # of the middle patch: about one UAV's coverage
+    coarse_cell_m: float = 1600.0  # of the coarse patch: where the crowds are
+    base_cell_m: float = 50.0  # the summed-area table's grid; patch corners snap to it
+    density_ref_share_per_km2: float = 0.01  # 1.0 = the uniform density over 100 km²
+    edge_cap_m: float = 2000.0  # area-edge distances beyond this read as this
+    n_neighbours: int = 8  # K: slots for the nearest other UAVs
+    n_gbs: int = 4  # slots for the nearest ground stations
+    neighbour_range_m: float = 20000.0  # slots hold only UAVs / GBSs nearer than this
+
+
+SLOT_FEATURES = 4  # (dx km, dy km, distance km, valid)
+
+
+def ego_set_layout(params: EgoSetParams) -> tuple[int, int, int]:
+    """(own features, UAV slots, GBS slots) of the `ego-set` vector, in that order: own values
+    first, then n_neighbours·4 and n_gbs·4 slot values (the deep-set network splits it so)."""
+    own = 3 * params.patch_cells**2 + 4 + 1
+    return own, params.n_neighbours, params.n_gbs
+
+
+def _summed_area(
+    spec: ObservationSpec, base_m: float, ue_xy_m: FloatArray
+) -> tuple[FloatArray, int, int]:
+    """(E, U, 2) UEs → (E, ny+1, nx+1) summed-area table of the counts on a base_m grid (row 0
+    and column 0 are zeros), ny, nx. UEs on the far edge go into the last cell."""
+    n_env = ue_xy_m.shape[0]
+    nx = max(1, int(np.ceil(spec.width_m / base_m)))
+    ny = max(1, int(np.ceil(spec.height_m / base_m)))
+    col = np.clip((ue_xy_m[..., 0] / base_m).astype(np.int64), 0, nx - 1)
+    row = np.clip((ue_xy_m[..., 1] / base_m).astype(np.int64), 0, ny - 1)
+    flat = (row * nx + col + (np.arange(n_env) * nx * ny)[:, None]).ravel()
+    counts = np.bincount(flat, minlength=n_env * nx * ny).reshape(n_env, ny, nx)
+    sat = np.zeros((n_env, ny + 1, nx + 1), np.float64)
+    np.cumsum(np.cumsum(counts, axis=1), axis=2, out=sat[:, 1:, 1:])
+    return sat, ny, nx
+
+
+def _sat_patch(
+    sat: FloatArray, ny: int, nx: int, base_m: float, cells: int, cell_m: float,
+    uav_xy_m: FloatArray,
+) -> FloatArray:  # fmt: skip
+    """(E, M, S²) UE counts of the S×S cells of `cell_m` centred on each UAV, row-major from its
+    lower-left, from the summed-area table (outside the area: 0)."""
+    n_env, m = uav_xy_m.shape[:2]
+    k = max(1, round(cell_m / base_m))  # cell side in base cells
+    # lower-left corner of the patch, snapped to the base grid
+    x0 = np.round(uav_xy_m[..., 0] / base_m - cells * k / 2.0).astype(np.int64)
+    y0 = np.round(uav_xy_m[..., 1] / base_m - cells * k / 2.0).astype(np.int64)
+    edges = np.arange(cells + 1) * k
+    xs = np.clip(x0[..., None] + edges, 0, nx)  # (E, M, S+1)
+    ys = np.clip(y0[..., None] + edges, 0, ny)
+    e = np.arange(n_env)[:, None, None, None]
+    corner = sat[e, ys[..., :, None], xs[..., None, :]]  # (E, M, S+1, S+1)
+    c = corner
+    counts = c[..., 1:, 1:] - c[..., :-1, 1:] - c[..., 1:, :-1] + c[..., :-1, :-1]
+    return counts.reshape(n_env, m, cells * cells)
+
+
+def _nearest_slots(
+    own_xy_m: FloatArray, other_xy_m: FloatArray, k: int, range_m: float, exclude_self: bool
+) -> FloatArray:
+    """(E, M, 2) UAVs, (E, N, 2) others → (E, M, k·4) slots (dx, dy, d in km, valid), nearest
+    first; zeros and valid = 0 where fewer than k others lie within `range_m`."""
+    n_env, m = own_xy_m.shape[:2]
+    out = np.zeros((n_env, m, k, SLOT_FEATURES))
+    n_other = other_xy_m.shape[1]
+    if n_other == 0 or k == 0:
+        return out.reshape(n_env, m, k * SLOT_FEATURES)
+    delta = other_xy_m[:, None, :, :] - own_xy_m[:, :, None, :]  # (E, M, N, 2)
+    dist = np.hypot(delta[..., 0], delta[..., 1])
+    if exclude_self:
+        dist = dist + np.where(np.eye(m, n_other, dtype=bool), np.inf, 0.0)
+    take = min(k, n_other)
+    order = np.argsort(dist, axis=-1, kind="stable")[..., :take]
+    d = np.take_along_axis(dist, order, axis=-1)
+    dxy = np.take_along_axis(delta, order[..., None], axis=2)
+    valid = d < range_m
+    out[..., :take, 0:2] = np.where(valid[..., None], dxy / 1000.0, 0.0)
+    out[..., :take, 2] = np.where(valid, d / 1000.0, 0.0)
+    out[..., :take, 3] = valid
+    return out.reshape(n_env, m, k * SLOT_FEATURES)
+
+
+@register_encoder
+class EgoSetEncoder(Encoder):
+    """Fleet- and area-agnostic: densities in share per km² at three scales around the UAV,
+    edge distances and neighbour / GBS offsets in km, the phase. See the module docstring."""
+
+    name = "ego-set"
+    version = 1
+    Params: ClassVar[type] = EgoSetParams
+    summary = "metres around the UAV: 3-scale UE density, edges, phase, nearest UAV/GBS slots"
+    uses_gbs = True
+    fleet_agnostic = True
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        p = spec.params
+        s2 = p.patch_cells**2
+        top = float(np.log1p(1e6 / p.fine_cell_m**2 / p.density_ref_share_per_km2))
+        far = p.neighbour_range_m / 1000.0
+        return [
+            Component("ue_density_fine", s2, 0.0, top),
+            Component("ue_density_mid", s2, 0.0, top),
+            Component("ue_density_coarse", s2, 0.0, top),
+            Component("edge_km", 4, 0.0, p.edge_cap_m / 1000.0),
+            Component("phase", 1, -1.0, 1.0),
+            Component("uav_slots", p.n_neighbours * SLOT_FEATURES, -far, far),
+            Component("gbs_slots", p.n_gbs * SLOT_FEATURES, -far, far),
+        ]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        p = spec.params
+        n_env, m = uav_xy_m.shape[:2]
+        n_ue = ue_xy_m.shape[1]
+        sat, ny, nx = _summed_area(spec, p.base_cell_m, ue_xy_m)
+        parts = []
+        for cell_m in (p.fine_cell_m, p.mid_cell_m, p.coarse_cell_m):
+            counts = _sat_patch(sat, ny, nx, p.base_cell_m, p.patch_cells, cell_m, uav_xy_m)
+            snapped_m = max(1, round(cell_m / p.base_cell_m)) * p.base_cell_m
+            share_per_km2 = counts / max(n_ue, 1) / (snapped_m * snapped_m / 1e6)
+            parts.append(np.log1p(share_per_km2 / p.density_ref_share_per_km2))
+        x, y = uav_xy_m[..., 0], uav_xy_m[..., 1]
+        edges = np.stack([x, spec.width_m - x, y, spec.height_m - y], axis=-1)
+        parts.append(np.clip(edges, 0.0, p.edge_cap_m) / 1000.0)
+        parts.append(_bcast(_phase(spec, t)[:, None], m))
+        parts.append(_nearest_slots(uav_xy_m, uav_xy_m, p.n_neighbours, p.neighbour_range_m, True))
+        gbs = np.broadcast_to(
+            np.asarray(spec.gbs_xy_m, dtype=np.float64).reshape(1, -1, 2),
+            (n_env, len(spec.gbs_xy_m), 2),
+        )
+        parts.append(_nearest_slots(uav_xy_m, gbs, p.n_gbs, p.neighbour_range_m, False))
+        return np.concatenate(parts, axis=-1)
+
+
 # --- entry points ------------------------------------------------------------------------------
 
 
@@ -465,7 +641,8 @@ def encode_batch(
 ) -> NDArray[np.float32]:
     """(E, M, 2) UAVs, (E, U, 2) UEs and (E,) instants → (E, M, obs_dim) float32."""
     uav = np.asarray(uav_xy_m, dtype=np.float64)
-    if uav.ndim != 3 or uav.shape[1:] != (spec.n_uavs, 2):
+    fleet_ok = spec.encoder.fleet_agnostic and uav.ndim == 3 and uav.shape[1] >= 1
+    if uav.ndim != 3 or (uav.shape[1:] != (spec.n_uavs, 2) and not fleet_ok) or uav.shape[2] != 2:
         raise ObservationError(
             f"UAV positions must be (E, {spec.n_uavs}, 2) for this policy, got {uav.shape}"
         )

@@ -54,6 +54,34 @@ PRESETS: dict[str, dict[str, Any]] = {
         "updates_per_instant": 2,
         "validation_seeds": (101, 102, 103),
     },
+    # one deep set shared by every UAV over `ego-set` observations (metres, any fleet/area),
+    # trained on randomised fleets, UE counts, areas, GBS layouts and crowd motions
+    # (`uavctl.train.fleet`); exported weights chosen on validation fleets 101–103
+    "dqn-fleet": {
+        "network": "deep-set",
+        "encoding": "ego-set",
+        "encoding_version": 1,
+        "patch_cells": 5,
+        "coarse_cell_m": 1600.0,
+        "hidden_sizes": (128, 128),
+        "buffer_size": 100_000,
+        "batch_size": 256,
+        "target_update_steps": 500,
+        "learning_rate": 5e-4,
+        "epsilon_start": 0.5,
+        "epsilon_end": 0.05,
+        "epsilon_decay_episodes": 150,
+        "double_dqn": True,
+        "loss": "huber",
+        "reward": "rate-change",
+        "learning_starts": 2000,
+        "episodes": 100_000,
+        "n_envs": 8,
+        "eval_every_episodes": 40,
+        "checkpoint_every_episodes": 40,
+        "validation_seeds": (101, 102, 103),
+        "max_wall_s": 1800.0,
+    },
 }
 
 
@@ -85,7 +113,50 @@ class Args:
     coarse_cells: int = 5
     """Q of the `ego` encoding's coarse egocentric Q×Q UE-count patch"""
     coarse_cell_m: float = 1000.0
-    """cell side (m) of the `ego` coarse patch"""
+    """cell side (m) of the `ego` / `ego-set` coarse patch"""
+    fine_cell_m: float = 100.0
+    """cell side (m) of the `ego-set` fine density patch"""
+    mid_cell_m: float = 400.0
+    """cell side (m) of the `ego-set` middle density patch"""
+    base_cell_m: float = 50.0
+    """grid (m) of the `ego-set` summed-area table (patch corners snap to it)"""
+    density_ref_share_per_km2: float = 0.01
+    """`ego-set` density unit: share of all UEs per km² that reads log(2)"""
+    edge_cap_m: float = 2000.0
+    """`ego-set`: area-edge distances beyond this (m) read as this"""
+    n_neighbours: int = 8
+    """`ego-set`: slots for the nearest other UAVs"""
+    n_gbs: int = 4
+    """`ego-set`: slots for the nearest ground stations"""
+    neighbour_range_m: float = 20000.0
+    """`ego-set`: UAVs and GBSs farther than this (m) leave their slot empty"""
+    network: str = "per-agent-mlp"
+    """Q-network: `per-agent-mlp` (one MLP per UAV, the paper) or `deep-set` (one network shared
+    by every UAV over `ego-set` observations, trained on random fleets: `uavctl.train.fleet`)"""
+    set_hidden: int = 64
+    """deep set: width of the per-neighbour MLP (two layers; the GBS MLP has one of half)"""
+    fleet_min_uavs: int = 2
+    """deep set: fewest UAVs of a random training fleet"""
+    fleet_max_uavs: int = 64
+    """deep set: most UAVs of a random training fleet"""
+    fleet_min_ues: int = 200
+    """deep set: fewest UEs of a random training scenario"""
+    fleet_max_ues: int = 20000
+    """deep set: most UEs of a random training scenario"""
+    fleet_min_area_m: float = 2000.0
+    """deep set: shortest area side (m) of a random training scenario"""
+    fleet_max_area_m: float = 16000.0
+    """deep set: longest area side (m) of a random training scenario"""
+    fleet_instants: int = 200
+    """deep set: horizon T of the random training scenarios (crowd schedules span it)"""
+    fleet_window_instants: int = 50
+    """deep set: instants flown per training episode, from a random start inside T"""
+    fleet_links_per_batch: int = 200_000
+    """deep set: episodes stepped together = max(1, min(n_envs, this // (UEs · UAVs)))"""
+    transitions_per_update: int = 16
+    """deep set: one gradient step per this many new transitions (all UAVs share one memory)"""
+    max_wall_s: float = 0.0
+    """stop training after this wall time (s) at the end of an episode batch (0: no limit)"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -299,6 +370,10 @@ def greedy_eval(
 
 
 def train(args: Args) -> TrainResult:
+    if args.network == "deep-set":  # one shared network over random fleets
+        from uavctl.train.fleet import train_fleet
+
+        return train_fleet(args)
     torch = _torch()
     from tqdm import tqdm
 

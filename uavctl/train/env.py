@@ -126,6 +126,15 @@ class BatchedMovementEnv:
         self._load_instant()
         return self.observe()
 
+    def seek(self, t: int) -> NDArray[np.float32]:
+        """Go on from instant t with the UAVs where they are → observations: a training window
+        inside a longer horizon (the phase stays that of t)."""
+        if not 0 <= t < self.instants:
+            raise ValueError(f"instant {t} outside the horizon 0..{self.instants - 1}")
+        self.t = int(t)
+        self._load_instant()
+        return self.observe()
+
     def observe(self) -> NDArray[np.float32]:
         t = min(self.t, self.instants - 1)
         return encode_batch(self.observation, self.uav_xy_m, self._ue, np.full(self.n_envs, t))

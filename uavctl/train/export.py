@@ -32,7 +32,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     import torch
 
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-    if not isinstance(ckpt, dict) or ckpt.get("format") != "uavctl-dqn-checkpoint-1":
+    known = ("uavctl-dqn-checkpoint-1", "uavctl-fleet-checkpoint-1")  # the latter: train.fleet
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in known:
         raise ValueError(f"{path}: not a uavctl DQN training checkpoint")
     return ckpt
 
@@ -67,6 +68,12 @@ def export_checkpoint(
     validated; otherwise the last weights), `last` the last weights.
     """
     ckpt = load_checkpoint(checkpoint)
+    if ckpt["format"] == "uavctl-fleet-checkpoint-1":  # the deep set shared by any fleet
+        if write_onnx:
+            raise ValueError(f"{checkpoint}: a deep-set policy has no ONNX form (numpy / torch)")
+        from uavctl.train.fleet import export_fleet_checkpoint
+
+        return export_fleet_checkpoint(ckpt, checkpoint, out_dir, export_command, which)
     args = json.loads(ckpt["args_json"])
     obs = ObservationSpec.from_json(json.loads(ckpt["observation_json"]))
     weights = checkpoint_weights(ckpt, which)

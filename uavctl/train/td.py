@@ -165,19 +165,26 @@ class TDLearner:
         n_actions: int = 5,
         device: Any = "cpu",
         capacity: int | None = None,
+        make_net: Any = None,
     ) -> None:
+        """`make_net()`: builds the Q-network (forward (A, B, obs_dim) → (A, B, n_actions));
+        default: one MLP per agent (`make_agent_mlps`). The fleet-agnostic trainer passes the
+        shared deep set with A = 1 (every UAV's transitions in one memory)."""
         torch = _torch()
         from uavctl.train.dqn import make_agent_mlps
 
         self.args = args
         self.device = torch.device(device) if isinstance(device, str) else device
         self.n_agents = n_agents
-        self.q_net = make_agent_mlps(
-            n_agents, obs_dim, args.hidden_sizes, n_actions, args.activation
-        ).to(self.device)
-        self.target_net = make_agent_mlps(
-            n_agents, obs_dim, args.hidden_sizes, n_actions, args.activation
-        ).to(self.device)
+        if make_net is None:
+
+            def make_net() -> Any:
+                return make_agent_mlps(
+                    n_agents, obs_dim, args.hidden_sizes, n_actions, args.activation
+                )
+
+        self.q_net = make_net().to(self.device)
+        self.target_net = make_net().to(self.device)
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=args.learning_rate)
         self.memory = ReplayMemory(n_agents, capacity or args.buffer_size, obs_dim, self.device)
