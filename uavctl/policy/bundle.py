@@ -489,14 +489,17 @@ def _load_deep_set(
             f"{where}: field network.obs_dim = {net.get('obs_dim')} does not match the "
             f"observation encoding's size {observation.obs_dim}"
         )
-    if DeepSetSpec.for_observation(
-        observation,
-        uav_hidden=network.uav_hidden,
-        gbs_hidden=network.gbs_hidden,
-        head_hidden=network.head_hidden,
-        n_actions=network.n_actions,
-        activation=network.activation,
-    ) != network:
+    if (
+        DeepSetSpec.for_observation(
+            observation,
+            uav_hidden=network.uav_hidden,
+            gbs_hidden=network.gbs_hidden,
+            head_hidden=network.head_hidden,
+            n_actions=network.n_actions,
+            activation=network.activation,
+        )
+        != network
+    ):
         raise BundleError(
             f"{where}: field network (own_dim/slots) does not match the observation's layout"
         )
