@@ -32,8 +32,14 @@ def main(args: argparse.Namespace) -> int:
         scenario = doc.get("scenario", {})
         scenario_name = scenario.get("name", "?") if isinstance(scenario, dict) else scenario
         obs = doc.get("observation", {})
+        ranges = doc.get("trained_ranges")
+        fleet = (  # a fleet-agnostic bundle flies any fleet inside its trained ranges
+            f"{ranges['n_uavs'][0]}–{ranges['n_uavs'][1]} UAVs"
+            if isinstance(ranges, dict) and isinstance(ranges.get("n_uavs"), list)
+            else f"{doc.get('n_uavs', '?')} UAVs"
+        )
         print(
-            f"{name:<16} preset {doc.get('preset', '?')}, {doc.get('n_uavs', '?')} UAVs, "
+            f"{name:<16} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "
             f"v{obs.get('version', '?')}  {path}"
         )

@@ -1,0 +1,95 @@
+"""Decision time of the fleet-agnostic policy (one batched forward pass for the whole fleet),
+side by side with K-means, in one run, on real scenario snapshots.
+
+    python bench/fleet_policy.py                                   # huge (64 UAVs, 20 000 UEs)
+    python bench/fleet_policy.py --scenario scenarios/large.toml --policy policies/dqn-fleet
+
+One decision = what the `dqn:` planner does per instant: encode the `ego-set` observation of
+every UAV (summed-area density patches, nearest-neighbour slots) and pick each UAV's greedy move,
+through the numpy path (the controller's) and the torch path (`device`: auto = CUDA when
+present). Target (issue 13): ≤ 5 ms per decision for 64 UAVs / 20 000 UEs on the CPU.
+Prints medians and p95 over `--instants` instants of the scenario's walk and the ratio of
+K-means to the policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def _times(fn, repeats: int) -> np.ndarray:
+    out = np.empty(repeats)
+    for i in range(repeats):
+        start = time.perf_counter()
+        fn(i)
+        out[i] = time.perf_counter() - start
+    return out * 1e3
+
+
+def main(argv: list[str] | None = None) -> int:
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.policy import encode_observation, load_bundle
+    from uavctl.scenario import load_scenario
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenario", default="scenarios/huge.toml")
+    parser.add_argument("--policy", default="policies/dqn-fleet")
+    parser.add_argument("--instants", type=int, default=50, help="snapshots timed (walk 1)")
+    parser.add_argument("--device", default="auto", help="torch path device (auto: CUDA if any)")
+    parser.add_argument("--no-kmeans", action="store_true", help="skip the K-means baseline")
+    ns = parser.parse_args(argv)
+
+    scenario = load_scenario(ns.scenario)
+    context = planning_context(scenario)
+    n = ns.instants
+    walk = scenario.ue_trajectory(n, 1)
+    uav = scenario.launch_xy_m
+    bundle = load_bundle(
+        ns.policy,
+        scenario.n_uavs,
+        n_ues=scenario.n_ues,
+        area_m=(scenario.width_m, scenario.height_m),
+    )
+    spec = bundle.observation_for(scenario)
+    planner = make_planner(f"dqn:{ns.policy}", context, scenario)
+    torch_policy = bundle.torch_policy(ns.device)
+
+    rows = []
+    rows.append(("encode (numpy)", _times(lambda t: encode_observation(spec, uav, walk[t], t), n)))
+    obs = encode_observation(spec, uav, walk[0], 0)
+    rows.append(("forward (numpy)", _times(lambda t: bundle.act(obs), n)))
+    rows.append(
+        (f"forward (torch {torch_policy.device})", _times(lambda t: torch_policy.act(obs), n))
+    )
+    rows.append(("decision dqn: planner", _times(lambda t: planner.plan(walk[t], uav, t), n)))
+    rows.append(
+        (
+            f"decision torch {torch_policy.device}",
+            _times(lambda t: torch_policy.act(encode_observation(spec, uav, walk[t], t)), n),
+        )
+    )
+    if not ns.no_kmeans:
+        kmeans = make_planner("kmeans", context, scenario)
+        kmeans.reset(uav)
+        k = max(3, n // 10)  # K-means is slow at this size: fewer instants
+        rows.append(("decision kmeans", _times(lambda t: kmeans.plan(walk[t], uav, t), k)))
+    print(
+        f"{scenario.name}: {scenario.n_uavs} UAVs, {scenario.n_ues} UEs, "
+        f"{scenario.width_m:g}×{scenario.height_m:g} m; policy {ns.policy}"
+    )
+    for name, ms in rows:
+        print(f"  {name:>28}: median {np.median(ms):8.3f} ms  p95 {np.percentile(ms, 95):8.3f} ms")
+    decision = float(np.median(rows[3][1]))
+    if not ns.no_kmeans:
+        ratio = float(np.median(rows[-1][1])) / decision
+        print(f"  kmeans / dqn-fleet decision time: {ratio:.1f}×")
+    verdict = "met" if decision <= 5.0 else "NOT met"
+    print(f"  target ≤ 5 ms per decision: {verdict} ({decision:.2f} ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
