@@ -521,14 +521,40 @@ def main(argv: list[str] | None = None) -> int:
         "--report", default=None, metavar="DIR", help="write compare.json, table.md, PNG here"
     )
     parser.add_argument("--progress", action="store_true", help="one line per planner and walk")
+    parser.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="no reference search (large fleets, where it is the cost): ratios to fixed, "
+        "k-means and --ratio-to only",
+    )
+    parser.add_argument(
+        "--ratio-to",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="also each planner's ratio to this one (one of --planner; repeatable), per walk",
+    )
     ns = parser.parse_args(argv)
     scenario = load_variant(ns.scenario)
     specs = [*ns.planners, "fixed", "kmeans"]
     specs = list(dict.fromkeys(specs))
+    for base in ns.ratio_to:
+        if base not in specs:
+            parser.error(f"--ratio-to {base}: not one of the planners {specs}")
     result = compare(
-        scenario, specs, ns.seeds, ns.instants, True, ns.exhaustive, ns.exhaustive_stride,
-        ns.window, ns.cache_dir, ns.progress, reference_stride=ns.reference_stride,
+        scenario, specs, ns.seeds, ns.instants, not ns.no_reference, ns.exhaustive,
+        ns.exhaustive_stride, ns.window, ns.cache_dir, ns.progress,
+        reference_stride=ns.reference_stride,
     )  # fmt: skip
+    for base in ns.ratio_to:  # the same per-walk means, divided walk by walk
+        label = planner_label(base)
+        den = result["planners"][label]["mean_sum_rate_bps_per_seed"]
+        for name, e in result["planners"].items():
+            if name != label:
+                ratios = [a / b for a, b in zip(e["mean_sum_rate_bps_per_seed"], den, strict=True)]
+                e[f"ratio_to_{label}_per_seed"] = ratios
+                e[f"ratio_to_{label}"] = float(np.mean(ratios))
+    result["command"] = ["python", "-m", "uavctl.train.evaluate", *(argv or sys.argv[1:])]
     text = json.dumps(result, indent=2)
     if ns.out:
         Path(ns.out).write_text(text + "\n")
@@ -538,9 +564,17 @@ def main(argv: list[str] | None = None) -> int:
         ratio = e.get(f"ratio_to_{result['reference']}", 1.0)
         sub = e.get("ratio_to_exhaustive_subsample", float("nan"))
         worst = e.get("min_window_ratio_to_exhaustive", float("nan"))
+        extra = "".join(
+            f"  to {planner_label(b)} {e[f'ratio_to_{planner_label(b)}']:.4f}"
+            for b in ns.ratio_to
+            if f"ratio_to_{planner_label(b)}" in e
+        )
+        km = e.get("ratio_to_kmeans", float("nan"))
+        ms = e.get("decision_ms_median")
         print(
             f"{name:>24}: {e['mean_sum_rate_bps'] / 1e6:9.2f} Mbit/s  ratio to ref {ratio:.4f}"
-            f"  worst window {worst:.4f}  to exhaustive (subsample) {sub:.4f}"
+            f"  worst window {worst:.4f}  to exhaustive (subsample) {sub:.4f}  to kmeans "
+            f"{km:.4f}{extra}  decision median {'-' if ms is None else f'{ms:.3f} ms'}"
         )
     if ns.report:
         print(table_markdown(result))
