@@ -231,3 +231,17 @@ def test_fleet_training_exports_a_bundle_with_its_ranges(tmp_path) -> None:
     assert bundle.metadata["training_progress"]["complete"] is True
     with pytest.raises(BundleError, match=r"trained_ranges\.n_uavs = \[2, 4\].* 5 UAVs"):
         load_bundle(out, n_uavs=5)
+
+
+def test_spec_round_trips_and_binds_to_another_scenario() -> None:
+    from uavctl.scenario import load_scenario
+
+    _, _, gbs = _world(4, 10, 5000.0)
+    spec = _spec(4, 5000.0, gbs, n_neighbours=3)
+    back = ObservationSpec.from_json(spec.to_json())
+    assert back == spec and back.gbs_xy_m == spec.gbs_xy_m
+    large = load_scenario("large")
+    bound = spec.bind(large)
+    assert bound.params == spec.params and bound.obs_dim == spec.obs_dim
+    assert (bound.n_uavs, bound.width_m) == (16, 8000.0)
+    np.testing.assert_array_equal(np.array(bound.gbs_xy_m), large.gbs_xy_m)
