@@ -121,6 +121,27 @@ class Args:
     validation_variants: int = 0
     """also validate on this many train-split variants that training never flies (indices
     `train_variants`.., walk = the first validation seed); never the held-out split"""
+    demo_walks: int = 0
+    """route-oracle demonstrations (DQfD): this many of the scenario's own training walks, solved
+    by `route-oracle` in hindsight (`uavctl.train.demos`; cached, solve ahead with
+    `python -m uavctl.train.demos`). 0 with `demo_variants` 0: no demonstrations"""
+    demo_variants: int = 0
+    """also demonstrations on one walk of each of the first K train-split variants (K ≤
+    `train_variants` when validating on variants, so the validation variants stay unseen)"""
+    demo_passes: int = 1
+    """passes of the route oracle over the UAVs for the demonstrations"""
+    demo_pretrain_steps: int = 0
+    """gradient steps on the demonstrations alone before the first episode (TD + margin)"""
+    demo_margin: float = 0.8
+    """DQfD large margin ℓ: the demonstrated action must beat every other by ℓ in Q"""
+    demo_margin_weight: float = 1.0
+    """weight λ of the margin loss on demonstration samples"""
+    demo_batch_share: float = 0.25
+    """share of every mini-batch drawn from the demonstrations during the episodes (0: only in
+    pretraining)"""
+    init_bundle: str = ""
+    """start from this policy bundle's weights (a shipped name or a folder) instead of a random
+    init: fine-tuning; its network and observation encoding must be the run's own"""
     n_step: int = 1
     """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
@@ -365,6 +386,9 @@ def train(args: Args) -> TrainResult:
     learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
     q_net = learner.q_net
 
+    if args.init_bundle and checkpoint_in is None:
+        learner.load_bundle_weights(args.init_bundle, obs_spec)
+
     episode, global_step, agent_steps = 0, 0, 0
     wall_before = 0.0
     best_state: dict[str, Any] | None = None  # weights with the best validation sum rate
@@ -395,6 +419,18 @@ def train(args: Args) -> TrainResult:
                 val_walks.append(variant(i).ue_trajectory(eval_instants, val_seeds[0]))
         val_env = BatchedMovementEnv(scenario, len(val_walks), obs_spec, initial, eval_instants)
         val_traj = np.stack(val_walks)
+
+    # demonstrations from the route oracle (DQfD): fixed transitions, rebuilt from the cache on
+    # resume (they are a function of the settings), pretraining only in a fresh run
+    pretrain_steps = 0
+    if args.demo_walks > 0 or args.demo_variants > 0:
+        from uavctl.train.demos import load_demonstrations
+
+        demos = load_demonstrations(args, scenario, obs_spec, initial, instants,
+                                    progress=args.progress)  # fmt: skip
+        learner.set_demonstrations(*demos)
+        if checkpoint_in is None:
+            pretrain_steps = args.demo_pretrain_steps
 
     csv_path = run_dir / "scalars.csv"
     new_csv = not csv_path.exists() or checkpoint_in is None
@@ -464,6 +500,37 @@ def train(args: Args) -> TrainResult:
         dynamic_ncols=True,
     )
     loss_sum, loss_n = 0.0, 0
+    if args.init_bundle and checkpoint_in is None and val_seeds:
+        # the starting bundle is a candidate too: fine-tuning exports it if nothing beats it
+        val, _ = greedy_eval(q_net, val_env, val_traj, device)
+        log("charts/init_val_sum_rate_bps", val)
+        log("charts/val_sum_rate_bps", val)
+        best_val, best_episode = val, 0
+        best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
+    if pretrain_steps:
+        margin_sum = agree_sum = 0.0
+        for step in tqdm(range(pretrain_steps), disable=not args.progress, unit="step",
+                         desc="demonstrations", dynamic_ncols=True):  # fmt: skip
+            learner.update(demo_only=True)
+            loss_sum += learner.last_loss
+            margin_sum += learner.last_margin_loss
+            agree_sum += learner.last_demo_agreement
+            loss_n += 1
+            if (step + 1) % 500 == 0 or step + 1 == pretrain_steps:
+                log("pretrain/td_loss", loss_sum / loss_n)
+                log("pretrain/margin_loss", margin_sum / loss_n)
+                log("pretrain/demo_agreement", agree_sum / loss_n)
+                loss_sum = margin_sum = agree_sum = 0.0
+                loss_n = 0
+        global_step_pre = learner.update_step
+        log("pretrain/steps", float(global_step_pre))
+        if val_seeds:  # the demonstrations alone may already be the best weights
+            val, _ = greedy_eval(q_net, val_env, val_traj, device)
+            log("charts/val_sum_rate_bps", val)
+            if val > best_val:
+                best_val, best_episode = val, 0
+                best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
+        csv_file.flush()
     while episode < total_episodes:
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
@@ -494,6 +561,9 @@ def train(args: Args) -> TrainResult:
                 learner.update()
                 loss_sum += learner.last_loss
                 loss_n += 1
+        if learner.demo_memory is not None and loss_n:
+            log("losses/demo_margin_loss", learner.last_margin_loss)
+            log("charts/demo_agreement", learner.last_demo_agreement)
         # one row per finished episode (E of them per batch)
         for e in range(args.n_envs):
             episode += 1

@@ -184,6 +184,16 @@ class TDLearner:
         self.generator = torch.Generator().manual_seed(args.seed + 7)
         self.update_step = 0
         self.last_loss = float("nan")  # mean TD loss per ready agent of the last update
+        # demonstrations (DQfD): a fixed memory, TD + large-margin loss on its samples
+        self.demo_memory: ReplayMemory | None = None
+        self.last_margin_loss = float("nan")
+        self.last_demo_agreement = float("nan")  # share of demo samples where argmax Q = a_E
+
+    def set_demonstrations(self, obs: Any, actions: Any, returns: Any, next_obs: Any) -> None:
+        """Fixed demonstration transitions, per agent: obs (A, K, D), actions/returns (A, K)."""
+        k = int(obs.shape[1])
+        self.demo_memory = ReplayMemory(self.n_agents, k, int(obs.shape[2]), self.device)
+        self.demo_memory.add(obs, actions, returns, next_obs)
 
     @classmethod
     def from_bundle(
@@ -207,6 +217,30 @@ class TDLearner:
         learner.target_net.load_state_dict(learner.q_net.state_dict())
         return learner
 
+    def load_bundle_weights(self, path: str, observation: Any) -> None:
+        """Online and target nets from a bundle's weights (fine-tuning); the bundle's encoding
+        and network must be this learner's, else a ValueError names what differs."""
+        torch = _torch()
+        from uavctl.policy.bundle import load_bundle
+
+        bundle = load_bundle(path, n_uavs=self.n_agents)
+        theirs, ours = bundle.observation.to_json(), observation.to_json()
+        if theirs != ours:
+            raise ValueError(f"init_bundle {path}: observation {theirs} is not the run's {ours}")
+        net = bundle.network
+        mine = (tuple(self.args.hidden_sizes), self.args.activation)
+        if (tuple(net.hidden_sizes), net.activation) != mine:
+            raise ValueError(
+                f"init_bundle {path}: network hidden_sizes={tuple(net.hidden_sizes)}, "
+                f"activation={net.activation!r}; the run has hidden_sizes={mine[0]}, "
+                f"activation={mine[1]!r}"
+            )
+        with torch.no_grad():
+            for i, (w, b) in enumerate(bundle.weights):
+                getattr(self.q_net, f"w{i}").copy_(torch.as_tensor(w))
+                getattr(self.q_net, f"b{i}").copy_(torch.as_tensor(b))
+        self.target_net.load_state_dict(self.q_net.state_dict())
+
     def ready(self) -> np.ndarray:
         """(A,) bool: agents whose memory holds `learning_starts` transitions (at least one)."""
         return self.memory.size >= max(1, int(self.args.learning_starts))
@@ -217,14 +251,41 @@ class TDLearner:
         with torch.no_grad():
             return self.q_net(obs).argmax(-1)
 
-    def update(self) -> bool:
-        """One gradient step for every ready agent (the others get no gradient); False if none."""
+    def _batch(self, demo_only: bool) -> tuple[Any, Any, Any, Any, int]:
+        """A mini-batch (A, B, …); its first `n_demo` samples come from the demonstrations."""
+        torch = _torch()
+        b = int(self.args.batch_size)
+        demo = self.demo_memory
+        share = 1.0 if demo_only else float(getattr(self.args, "demo_batch_share", 0.0))
+        n_demo = 0 if demo is None else min(b, round(b * share))
+        if n_demo == 0:
+            return (*self.memory.sample(b, self.generator), 0)
+        assert demo is not None
+        from_demo = demo.sample(n_demo, self.generator)
+        if n_demo == b:
+            return (*from_demo, n_demo)
+        from_replay = self.memory.sample(b - n_demo, self.generator)
+        pairs = zip(from_demo, from_replay, strict=True)
+        s, a, r, s2 = (torch.cat([x, y], dim=1) for x, y in pairs)
+        return s, a, r, s2, n_demo
+
+    def update(self, demo_only: bool = False) -> bool:
+        """One gradient step for every ready agent (the others get no gradient); False if none.
+
+        With demonstrations, part of the batch (`demo_batch_share`; all of it when `demo_only`)
+        comes from them and adds the DQfD margin loss
+        λ·(max_a [Q(s,a) + ℓ·(a ≠ a_E)] − Q(s,a_E))."""
         torch = _torch()
         args = self.args
-        mask_np = self.ready()
+        if demo_only:
+            if self.demo_memory is None:
+                raise RuntimeError("update(demo_only=True) without demonstrations")
+            mask_np = np.ones(self.n_agents, bool)
+        else:
+            mask_np = self.ready()
         if not mask_np.any():
             return False
-        s, a, r, s2 = self.memory.sample(args.batch_size, self.generator)
+        s, a, r, s2, n_demo = self._batch(demo_only)
         with torch.no_grad():
             q_next_target = self.target_net(s2)
             if args.double_dqn:
@@ -234,13 +295,23 @@ class TDLearner:
                 q_next = q_next_target.max(-1).values
             # episodes end by a time limit only: always bootstrap
             td_target = r + args.gamma**args.n_step * q_next
-        q_sa = self.q_net(s).gather(-1, a.unsqueeze(-1)).squeeze(-1)
+        q_all = self.q_net(s)
+        q_sa = q_all.gather(-1, a.unsqueeze(-1)).squeeze(-1)
         if args.loss == "huber":
             per = torch.nn.functional.smooth_l1_loss(q_sa, td_target, reduction="none")
         else:
             per = (q_sa - td_target) ** 2
         # mean per agent, summed over agents: the agents' nets train independently
         per_agent = per.mean(dim=1)
+        if n_demo:
+            q_demo, a_demo = q_all[:, :n_demo], a[:, :n_demo]
+            margins = torch.full_like(q_demo, float(args.demo_margin))
+            margins.scatter_(-1, a_demo.unsqueeze(-1), 0.0)
+            margin = (q_demo + margins).max(-1).values - q_sa[:, :n_demo]
+            per_agent = per_agent + float(args.demo_margin_weight) * margin.mean(dim=1)
+            self.last_margin_loss = float(margin.mean().detach())
+            agree = (q_demo.argmax(-1) == a_demo).float().mean()
+            self.last_demo_agreement = float(agree.detach())
         if not mask_np.all():
             per_agent = per_agent * torch.as_tensor(mask_np, dtype=per.dtype, device=per.device)
         loss = per_agent.sum()
