@@ -114,3 +114,82 @@ def test_training_with_demonstrations_pretrains_and_mixes_them(tmp_path: Path) -
     assert scalars["pretrain/steps"][-1][1] == 60
     assert 0.0 <= scalars["pretrain/demo_agreement"][-1][1] <= 1.0
     assert "charts/demo_agreement" in scalars  # demo samples in the episodes' mini-batches
+
+
+def test_oracle_potential_is_zero_on_the_oracle_route_and_bounds_its_value(tmp_path: Path) -> None:
+    from uavctl.planners import planning_context
+    from uavctl.planners.route_oracle import RouteOracle, route_objective
+    from uavctl.train.demos import oracle_potential, walk_trajectory
+
+    scenario = load_scenario(SMALL)
+    initial = initial_positions(scenario)
+    walk = demo_walks(SMALL, 1, 1, 0)[0]
+    phis, origin = oracle_potential(walk, initial, 15, 1, tmp_path)
+    route = oracle_route(walk, initial, 15, 1, tmp_path)
+    before = np.concatenate([initial[None], route[:-1]], axis=0)
+    for j, phi in enumerate(phis):
+        assert phi.shape[0] == 16 and np.isfinite(phi).all()
+        cells = np.rint((before[:, j] - origin[j]) / scenario.uav_step_m).astype(np.int64)
+        np.testing.assert_allclose(phi[np.arange(15), cells[:, 1], cells[:, 0]], 0.0, atol=1e-6)
+        assert not phi[-1].any()  # nothing to go after the last instant
+        assert phi.min() < -0.01  # cells away from the route are worth less
+    # the value to go from the start bounds the route's own total (the DP is exact per UAV)
+    ctx = planning_context(scenario)
+    oracle = RouteOracle(ctx.network, ctx.area_width_m, ctx.area_height_m, ctx.step_m, 1)
+    traj = walk_trajectory(walk, 15)
+    total = 15 * route_objective(ctx.network, [traj], route)
+    for j in range(len(initial)):
+        lat, to_go = oracle.value_to_go([traj], route, initial, j)
+        k, i = divmod(lat.index_of(initial[j]), lat.nx)
+        assert to_go[0, k, i] >= total * (1 - 1e-7)  # scorer vs exact: ~1e-9
+    again, _ = oracle_potential(walk, initial, 15, 1, tmp_path)  # from the cache
+    assert all(np.array_equal(a, b) for a, b in zip(phis, again, strict=True))
+
+
+def test_shaping_adds_the_change_of_potential_to_the_moving_agent_only() -> None:
+    from uavctl.train.env import Potential
+
+    scenario = load_scenario(SMALL)
+    args = make_args("dqn-grid", scenario=SMALL, encoding="ego", encoding_version=1)
+    spec = observation_spec_from_args(args, scenario)
+    initial = initial_positions(scenario)
+    m = scenario.n_uavs
+    rng = np.random.default_rng(3)
+    values = [rng.normal(size=(2, 7, 40, 40)).astype(np.float32) for _ in range(m)]
+    origin = initial - 50.0 * 5  # the start is cell (5, 5) of every lattice
+    potential = Potential(values, origin, 50.0, gamma=1.0)
+    traj = np.stack([scenario.ue_trajectory(6, s) for s in (5, 6, 7)])
+    actions = rng.integers(0, 5, (3, 6, m))
+    plain = BatchedMovementEnv(scenario, 3, spec, initial, 6, reward="rate-change")
+    shaped = BatchedMovementEnv(scenario, 3, spec, initial, 6, reward="rate-change")
+    plain.set_trajectories(traj)
+    shaped.set_trajectories(traj)
+    rows = np.array([1, -1, 0])
+    shaped.set_potential(potential, rows)
+    for t in range(6):
+        before = shaped.uav_xy_m.copy()
+        _, r0, _, _ = plain.step(actions[:, t])
+        _, r1, _, _ = shaped.step(actions[:, t])
+        after = shaped.uav_xy_m
+        for e, row in enumerate(rows):
+            for j in range(m):
+                if row < 0:
+                    assert r1[e, j] == r0[e, j]
+                    continue
+                cb = np.rint((before[e, j] - origin[j]) / 50.0).astype(int)
+                ca = np.rint((after[e, j] - origin[j]) / 50.0).astype(int)
+                f = values[j][row, t + 1, ca[1], ca[0]] - values[j][row, t, cb[1], cb[0]]
+                assert r1[e, j] == pytest.approx(r0[e, j] + f, rel=1e-6, abs=1e-6)
+
+
+def test_training_with_shaping_flies_the_demonstration_walks(tmp_path: Path) -> None:
+    args = make_args(
+        "dqn-grid", scenario=SMALL, encoding="ego", encoding_version=1, reward="rate-change",
+        seed=4, episodes=8, n_envs=4, instants=10, demo_walks=2, demo_batch_share=0.0,
+        shaping_scale=10.0, shaping_share=1.0, batch_size=16, learning_starts=16,
+        eval_every_episodes=0, progress=False, out_dir=str(tmp_path), run_name="shaped",
+    )  # fmt: skip
+    result = train(args)
+    assert result.episodes == 8
+    scalars = read_scalars(result.run_dir / "scalars.csv")
+    assert "pretrain/steps" not in scalars  # no demonstration transitions were asked for

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from uavctl.io import atomic_write_json
 from uavctl.netmodel.network import Network, sum_rate, sum_rate_batch
@@ -125,10 +126,11 @@ class RouteOracle:
             route[t] = pos
         return route
 
-    def _dp_one(
+    def _rewards(
         self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
-    ) -> FloatArray:
-        """UAV j's best route (T, 2) over its lattice with the others' routes held."""
+    ) -> tuple[StepLattice, int, FloatArray]:
+        """UAV j's lattice, start cell and (T, cells) sum rates with the others' routes held
+        (−inf where a cell cannot be reached by instant t)."""
         lat = self.lattice(initial_xy_m[j])
         scorer = self._scorer(lat)
         start = lat.index_of(initial_xy_m[j])
@@ -141,10 +143,20 @@ class RouteOracle:
             reward[t] = 0.0
             for walk in walks:
                 reward[t] += scorer.score_cells(walk[t], others[t], active)
-        # backward: value[c] = best total from instant t on, being at c at t
+        return lat, start, reward
+
+    @staticmethod
+    def _backward(
+        lat: StepLattice, reward: FloatArray, to_go: FloatArray | None = None
+    ) -> NDArray[np.int8]:
+        """The DP's choices (T, ny, nx); `to_go` (T + 1, ny, nx), if given, receives the best
+        total from instant t on when at each cell after instant t − 1 (row T: 0)."""
+        n_t = len(reward)
         value = reward[n_t - 1].reshape(lat.ny, lat.nx)
         choice = np.empty((n_t, lat.ny, lat.nx), dtype=np.int8)
         shifted = np.empty((len(LATTICE_MOVES), lat.ny, lat.nx))
+        if to_go is not None:
+            to_go[n_t] = 0.0
         for t in range(n_t - 2, -2, -1):
             shifted.fill(-np.inf)
             for m, (dx, dy) in enumerate(LATTICE_MOVES):
@@ -156,11 +168,20 @@ class RouteOracle:
                 shifted[m][dst_k, dst_i] = value[src_k, src_i]
             best = np.argmax(shifted, axis=0)  # first maximum: "stay" wins ties
             choice[t + 1] = best  # from a cell at t (or the start, t = −1) to t + 1
+            continuation = np.take_along_axis(shifted, best[None], axis=0)[0]
+            if to_go is not None:
+                to_go[t + 1] = continuation
             if t >= 0:
-                value = (
-                    reward[t].reshape(lat.ny, lat.nx)
-                    + np.take_along_axis(shifted, best[None], axis=0)[0]
-                )
+                value = reward[t].reshape(lat.ny, lat.nx) + continuation
+        return choice
+
+    def _dp_one(
+        self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
+    ) -> FloatArray:
+        """UAV j's best route (T, 2) over its lattice with the others' routes held."""
+        lat, start, reward = self._rewards(walks, route, initial_xy_m, j)
+        choice = self._backward(lat, reward)
+        n_t = len(route)
         out = np.empty((n_t, 2))
         k, i = divmod(start, lat.nx)
         for t in range(n_t):
@@ -168,6 +189,17 @@ class RouteOracle:
             i, k = i + int(dx), k + int(dy)
             out[t] = lat.xy_of(k * lat.nx + i)
         return out
+
+    def value_to_go(
+        self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
+    ) -> tuple[StepLattice, FloatArray]:
+        """UAV j's value to go on its lattice with the others on `route`: (T + 1, ny, nx), entry
+        [t, k, i] = the best mean-channel sum rate summed over instants t.. when UAV j is at
+        cell (k, i) before instant t's move (−inf where unreachable; row T: 0)."""
+        lat, _, reward = self._rewards(walks, route, initial_xy_m, j)
+        to_go = np.empty((len(route) + 1, lat.ny, lat.nx))
+        self._backward(lat, reward, to_go)
+        return lat, to_go
 
     def solve(
         self,

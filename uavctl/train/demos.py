@@ -134,6 +134,101 @@ def oracle_routes(
     return routes
 
 
+POTENTIAL_VERSION = 1
+
+
+def oracle_potential(
+    walk: DemoWalk,
+    initial_xy_m: FloatArray,
+    instants: int,
+    passes: int,
+    cache_dir: str | Path | None,
+) -> tuple[list[NDArray[np.float32]], FloatArray]:
+    """Per UAV j, Φ_j (T + 1, ny, nx): the route oracle's value to go of UAV j at each lattice
+    cell before instant t's move (the others on the oracle's routes), minus its value at the
+    oracle's own cell, in units of the oracle's mean sum rate (instants' worth of the whole
+    fleet's rate); and the lattices' origins (M, 2). Cached beside the route."""
+    import hashlib
+
+    from uavctl.planners import planning_context
+    from uavctl.planners.route_oracle import RouteOracle
+
+    route = oracle_route(walk, initial_xy_m, instants, passes, cache_dir)
+    initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+    h = hashlib.sha256()
+    for part in (route, initial, np.array([instants, passes, POTENTIAL_VERSION], np.float64)):
+        h.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
+    h.update(walk.label.encode())
+    path = None if cache_dir is None else Path(cache_dir) / f"potential_{h.hexdigest()[:24]}.npz"
+    if path is not None and path.is_file():
+        with np.load(path) as doc:
+            m = int(doc["n_uavs"])
+            return [doc[f"phi_{j}"] for j in range(m)], doc["origin_m"]
+    scenario = _load(walk.scenario)
+    ctx = planning_context(scenario)
+    oracle = RouteOracle(ctx.network, ctx.area_width_m, ctx.area_height_m, ctx.step_m,
+                         max_passes=passes)  # fmt: skip
+    traj = scenario.ue_trajectory(instants, walk.walk_seed)
+    before = np.concatenate([initial[None], route[:-1]], axis=0)  # (T, M, 2) before each move
+    phis, origins = [], []
+    for j in range(len(initial)):
+        lat, to_go = oracle.value_to_go([traj], route, initial, j)
+        k0, i0 = divmod(lat.index_of(initial[j]), lat.nx)
+        mean_rate = to_go[0, k0, i0] / instants
+        cells = np.rint((before[:, j] - [lat.x0_m, lat.y0_m]) / lat.step_m).astype(np.int64)
+        base = np.append(to_go[np.arange(instants), cells[:, 1], cells[:, 0]], 0.0)
+        phi = (to_go - base[:, None, None]) / mean_rate
+        floor = np.nanmin(np.where(np.isfinite(phi), phi, np.nan), axis=(1, 2))
+        phi = np.where(np.isfinite(phi), phi, floor[:, None, None])  # unreachable: the worst
+        phis.append(phi.astype(np.float32))
+        origins.append([lat.x0_m, lat.y0_m])
+    origin = np.asarray(origins)
+    if path is not None:
+        tmp = path.with_suffix(".tmp.npz")
+        tables = {f"phi_{j}": x for j, x in enumerate(phis)}
+        np.savez(tmp, n_uavs=len(phis), origin_m=origin, **tables)
+        tmp.replace(path)
+    return phis, origin
+
+
+def _potential_one(job: tuple[DemoWalk, FloatArray, int, int, str | None]) -> tuple[str, float]:
+    walk, initial, instants, passes, cache = job
+    t0 = time.perf_counter()
+    oracle_potential(walk, initial, instants, passes, cache)
+    return walk.label, time.perf_counter() - t0
+
+
+def load_potential(
+    args: Any, initial_xy_m: FloatArray, instants: int, step_m: float,
+    cache_dir: str | Path | None = None, progress: bool = True,
+) -> tuple[Any, FloatArray]:  # fmt: skip
+    """The shaping potential of a run (`Args.shaping_scale` > 0) over its demonstration walks
+    → (`uavctl.train.env.Potential`, their UE trajectories (K, T, U, 2))."""
+    from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
+    from uavctl.train.env import Potential
+
+    cache = DEFAULT_CACHE_DIR if cache_dir is None else cache_dir
+    walks = demo_walks(args.scenario, args.seed, args.demo_walks, args.demo_variants)
+    if not walks:
+        raise ValueError("shaping_scale > 0 needs demonstration walks (demo_walks/demo_variants)")
+    per_walk = []
+    for i, w in enumerate(walks, 1):
+        t0 = time.perf_counter()
+        per_walk.append(oracle_potential(w, initial_xy_m, instants, args.demo_passes, cache))
+        if progress:
+            secs = time.perf_counter() - t0
+            print(f"potential: {i}/{len(walks)} {w.label} ({secs:.0f} s)", file=sys.stderr,
+                  flush=True)  # fmt: skip
+    m = len(per_walk[0][0])
+    values = [float(args.shaping_scale) * np.stack([pw[0][j] for pw in per_walk]) for j in range(m)]
+    # γ_s = 1: F is the move's change of the hindsight value to go, so a move that pays only
+    # beyond the γ = 0.9 horizon (leaving a dispersing crowd early) is worth it now; this is
+    # guidance that changes the objective (not the policy-invariant γ_s = γ form)
+    potential = Potential(values, per_walk[0][1], step_m, gamma=1.0)
+    trajectories = np.stack([walk_trajectory(w, instants) for w in walks])
+    return potential, trajectories
+
+
 def route_actions(initial_xy_m: FloatArray, route_xy_m: FloatArray, step_m: float) -> np.ndarray:
     """(T, M) action indices (`uavctl.netmodel.mobility.MOVES`) that fly a lattice route.
 
@@ -221,14 +316,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instants", type=int, default=0, help="0: the scenario's T (default: 0)")
     p.add_argument("--jobs", type=int, default=1, help="parallel solver processes (default: 1)")
     p.add_argument("--cache-dir", default=str(DEFAULT_CACHE_DIR), help="solution cache folder")
+    p.add_argument("--potentials", action="store_true",
+                   help="also the shaping potentials (value to go) of every walk")  # fmt: skip
     a = p.parse_args(argv)
     scenario = load_scenario(a.scenario)
     instants = a.instants or scenario.instants
     walks = demo_walks(a.scenario, a.seed, a.demo_walks, a.demo_variants)
     t0 = time.perf_counter()
-    oracle_routes(
-        walks, initial_positions(scenario), instants, a.demo_passes, a.cache_dir, jobs=a.jobs
-    )
+    initial = initial_positions(scenario)
+    oracle_routes(walks, initial, instants, a.demo_passes, a.cache_dir, jobs=a.jobs)
+    if a.potentials:
+        todo = [(w, initial, instants, a.demo_passes, a.cache_dir) for w in walks]
+        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+            for i, (label, secs) in enumerate(pool.map(_potential_one, todo), 1):
+                print(f"potential: {i}/{len(todo)} {label} ({secs:.0f} s)", file=sys.stderr,
+                      flush=True)  # fmt: skip
     print(f"{len(walks)} demonstration routes in {a.cache_dir} ({time.perf_counter() - t0:.0f} s)")
     return 0
 

@@ -139,6 +139,14 @@ class Args:
     demo_batch_share: float = 0.25
     """share of every mini-batch drawn from the demonstrations during the episodes (0: only in
     pretraining)"""
+    shaping_scale: float = 0.0
+    """κ of reward shaping from the route oracle's value to go on the demonstration walks
+    (`uavctl.train.demos.oracle_potential`): Φ = κ · (the oracle's hindsight value of being at
+    a cell − at its own cell), in instants of the fleet's rate; a move earns Φ(after) −
+    Φ(before) on top of its reward. 0: off. Only training rewards change; the policy still sees
+    only the present"""
+    shaping_share: float = 0.5
+    """share of training episodes that fly a demonstration walk with shaping"""
     init_bundle: str = ""
     """start from this policy bundle's weights (a shipped name or a folder) instead of a random
     init: fine-tuning; its network and observation encoding must be the run's own"""
@@ -423,7 +431,16 @@ def train(args: Args) -> TrainResult:
     # demonstrations from the route oracle (DQfD): fixed transitions, rebuilt from the cache on
     # resume (they are a function of the settings), pretraining only in a fresh run
     pretrain_steps = 0
-    if args.demo_walks > 0 or args.demo_variants > 0:
+    potential, potential_traj = None, None
+    if args.shaping_scale > 0:
+        from uavctl.train.demos import load_potential
+
+        potential, potential_traj = load_potential(
+            args, initial, instants, scenario.uav_step_m, progress=args.progress
+        )
+    shaping_rng = np.random.default_rng([args.seed, 0x5A4E])
+    uses_demo_transitions = args.demo_pretrain_steps > 0 or args.demo_batch_share > 0
+    if (args.demo_walks > 0 or args.demo_variants > 0) and uses_demo_transitions:
         from uavctl.train.demos import load_demonstrations
 
         demos = load_demonstrations(args, scenario, obs_spec, initial, instants,
@@ -534,7 +551,23 @@ def train(args: Args) -> TrainResult:
     while episode < total_episodes:
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
-        obs = env.set_trajectories(mixed_trajectories(seeds)) if variant_pool else env.reset(seeds)
+        if potential is not None and potential_traj is not None:
+            rows = np.where(
+                shaping_rng.random(args.n_envs) < args.shaping_share,
+                shaping_rng.integers(0, len(potential_traj), args.n_envs),
+                -1,
+            )
+            if variant_pool:
+                walks = mixed_trajectories(seeds)
+            else:
+                walks = np.stack([scenario.ue_trajectory(instants, s) for s in seeds])
+            walks[rows >= 0] = potential_traj[rows[rows >= 0]]
+            obs = env.set_trajectories(walks)
+            env.set_potential(potential, rows)
+        elif variant_pool:
+            obs = env.set_trajectories(mixed_trajectories(seeds))
+        else:
+            obs = env.reset(seeds)
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False

@@ -56,6 +56,43 @@ def training_walk_seed(seed: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed, episode, 0x7EA1]).generate_state(1)[0]) + 1_000_000
 
 
+class Potential:
+    """Φ per agent on its step lattice, per instant, for a set of walks (rows): a shaping term
+    F = γ_s·Φ_j(t + 1, p') − Φ_j(t, p) added to agent j's reward for its move p → p'.
+
+    With γ_s = the learner's γ this is potential-based shaping (Ng, Harada & Russell 1999): the
+    optimal policy is unchanged, only learning is guided. With γ_s = 1 (what `train` uses, see
+    `uavctl.train.demos.load_potential`) F is the change the move makes to Φ itself, which *does*
+    change the objective: it adds value beyond the learner's γ-horizon.
+
+    `values[j]`: (rows, T + 1, ny_j, nx_j) float32; `origin_m[j]`: the lattice's cell (0, 0);
+    a position maps to its nearest cell (clamped)."""
+
+    def __init__(
+        self, values: list[NDArray[np.float32]], origin_m: FloatArray, step_m: float, gamma: float
+    ) -> None:
+        self.values = values
+        self.origin_m = np.asarray(origin_m, dtype=np.float64).reshape(-1, 2)
+        self.step_m = float(step_m)
+        self.gamma = float(gamma)
+
+    def at(self, rows: NDArray[np.int64], j: int, t: int, xy_m: FloatArray) -> FloatArray:
+        table = self.values[j]
+        ny, nx = table.shape[2], table.shape[3]
+        cell = np.rint((np.asarray(xy_m) - self.origin_m[j]) / self.step_m).astype(np.int64)
+        i = np.clip(cell[:, 0], 0, nx - 1)
+        k = np.clip(cell[:, 1], 0, ny - 1)
+        t = min(int(t), table.shape[1] - 1)
+        out = table[np.maximum(rows, 0), t, k, i].astype(np.float64)
+        return np.where(rows >= 0, out, 0.0)
+
+    def shaping(
+        self, rows: NDArray[np.int64], j: int, t: int, before_m: FloatArray, after_m: FloatArray
+    ) -> FloatArray:
+        """(E,) γ·Φ_j(t + 1, after) − Φ_j(t, before); 0 for rows −1."""
+        return self.gamma * self.at(rows, j, t + 1, after_m) - self.at(rows, j, t, before_m)
+
+
 class BatchedMovementEnv:
     """E episodes stepped together: positions (E, M, 2), UE snapshots (E, U, 2), rewards (E, M).
 
@@ -91,6 +128,14 @@ class BatchedMovementEnv:
         self.t = 0
         self.uav_xy_m = np.zeros((self.n_envs, self.n_uavs, 2))
         self.ue_traj_m = np.zeros((self.n_envs, self.instants, scenario.n_ues, 2))
+        self._potential: Potential | None = None
+        self._potential_rows = np.full(self.n_envs, -1, np.int64)  # −1: no shaping
+
+    def set_potential(self, potential: Potential | None, rows: NDArray[np.int64]) -> None:
+        """Potential-based shaping for the next episodes: env e uses row `rows[e]` of
+        `potential` (−1: none); each agent's reward gains γ·Φ(s') − Φ(s)."""
+        self._potential = potential
+        self._potential_rows = np.asarray(rows, np.int64).reshape(self.n_envs)
 
     # --- the network model on per-env UE sets -------------------------------------------------
     def _load_instant(self) -> None:
@@ -138,10 +183,14 @@ class BatchedMovementEnv:
             0.0,
             self.area_hi_m,
         )
+        old = self.uav_xy_m[:, j].copy()
         self.uav_xy_m[:, j] = new
         self._links.move_uav(j, new)
         self._current_bps = self._sum_rate()
-        return self.reward_fn(before, self._current_bps)
+        reward = self.reward_fn(before, self._current_bps)
+        if self._potential is not None and (self._potential_rows >= 0).any():
+            reward = reward + self._potential.shaping(self._potential_rows, j, self.t, old, new)
+        return reward
 
     def finish_instant(self) -> tuple[FloatArray, bool]:
         """Close instant t (all agents moved) → (sum rate (E,) of t, mean channel; truncated)."""
