@@ -2,6 +2,8 @@
 
 Each subcommand lives in `uavctl/commands/<name>.py` and exposes two functions:
 `configure(parser: argparse.ArgumentParser) -> None` and `main(args: argparse.Namespace) -> int`.
+A command in `OWN_ARGV` parses its own arguments instead: `main_argv(argv: list[str]) -> int`
+gets everything after its name (`train`: tyro builds the flags from its dataclasses).
 
 Conventions shared by every subcommand (README, "Command-line conventions"):
 `--scenario NAME|FILE`, `--planner SPEC` (repeatable where several are compared), `--seed S`
@@ -32,6 +34,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("uavctl.commands.scenarios", "list the shipped scenarios (use them by name)"),
     "policies": ("uavctl.commands.policies", "list the shipped policy bundles (use them by name)"),
 }
+
+# commands whose module parses its own arguments (`main_argv`); argparse only lists them
+OWN_ARGV = frozenset({"train"})
 
 EXIT_USAGE = 2  # bad input: argparse's own status, used by every command for refused input
 
@@ -84,16 +89,23 @@ def build_parser() -> argparse.ArgumentParser:
             name, help=help_text, description=help_text, formatter_class=DefaultsHelpFormatter
         )
         sub.set_defaults(_module=module_name)
+        if name in OWN_ARGV:  # `uavctl NAME …` never reaches this parser (main() hands it over)
+            continue
         importlib.import_module(module_name).configure(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    module = importlib.import_module(args._module)
+    raw = list(sys.argv[1:] if argv is None else argv)
+    if raw and raw[0] in OWN_ARGV:
+        module = importlib.import_module(COMMANDS[raw[0]][0])
+        run = lambda: module.main_argv(raw[1:])  # noqa: E731
+    else:
+        args = build_parser().parse_args(raw)
+        module = importlib.import_module(args._module)
+        run = lambda: module.main(args)  # noqa: E731
     try:
-        return int(module.main(args) or 0)
+        return int(run() or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -1,12 +1,20 @@
-"""`uavctl train`: train DQN movement policies (the paper's preset or `dqn-grid`)."""
+"""`uavctl train`: train DQN movement policies (the paper's preset or `dqn-grid`).
+
+The command line is parsed by tyro from two dataclasses: `uavctl.train.dqn.Args` (one flag per
+training setting, `--help` text = the field's docstring) and `TrainCommand` below (where the run
+and its bundle go, and the offline fine-tuning on recorded flights). A `--preset` fills only the
+settings the command line does not give (`uavctl.train.dqn.preset_defaults`).
+"""
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+import tyro
 
 from uavctl.commands._common import (
     InputError,
@@ -17,67 +25,88 @@ from uavctl.commands._common import (
     make_output,
     refuse,
 )
+from uavctl.train.dqn import Args, given_fields, preset_defaults
+
+PROG = "uavctl train"
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    from uavctl.train.dqn import add_arguments  # stdlib-only at import: torch loads in train()
+@dataclass
+class FromRuns:
+    """fine-tune offline on recorded flights (uavctl run dirs)"""
 
-    add_arguments(parser)
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="the run folder, must be new or empty (same as --out-dir PARENT --run-name NAME); "
-        "with --from-runs the fine-tuned bundle folder (default: a fresh "
-        "runs/{scenario}__{preset}__{seed}__{time})",
-    )
-    parser.add_argument(
-        "--bundle-out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="also export the final checkpoint as a policy bundle into DIR, must be new or empty "
-        "(default: no bundle; `uavctl export` makes one later)",
-    )
-    parser.add_argument("--onnx", action="store_true", help="with --bundle-out: also write ONNX")
-    runs = parser.add_argument_group("fine-tune offline on recorded flights (uavctl run dirs)")
-    runs.add_argument(
-        "--from-runs",
-        nargs="+",
-        default=None,
-        metavar="RUN_DIR",
-        help="learn from these run directories' transitions (needs --init and --out) "
-        "(default: none, train in simulation)",
-    )
-    runs.add_argument(
-        "--init",
-        default=None,
-        metavar="NAME|DIR",
-        help="with --from-runs: the bundle to start from (default: none; required there)",
-    )
-    runs.add_argument(
-        "--gradient-steps",
-        type=int,
-        default=None,
-        metavar="N",
-        help="gradient steps (default: 10 × updates_per_instant × transitions per agent)",
-    )
-    runs.add_argument(
-        "--learn-set",
-        action="append",
-        default=None,
-        metavar="KEY=VALUE",
-        help="override a learning setting (see `uavctl run --help`), repeatable (default: the "
-        "bundle's training settings)",
-    )
+    from_runs: Annotated[
+        list[str] | None,
+        tyro.conf.arg(
+            metavar="RUN_DIR [RUN_DIR ...]",
+            help_behavior_hint="(default: none, train in simulation)",
+        ),
+    ] = None
+    """learn from these run directories' transitions (needs --init and --out)"""
+    init: Annotated[
+        str | None,
+        tyro.conf.arg(metavar="NAME|DIR", help_behavior_hint="(default: none; required there)"),
+    ] = None
+    """with --from-runs: the bundle to start from"""
+    gradient_steps: Annotated[
+        int | None,
+        tyro.conf.arg(
+            metavar="N",
+            help_behavior_hint="(default: 10 × updates_per_instant × transitions per agent)",
+        ),
+    ] = None
+    """gradient steps"""
+    learn_set: Annotated[
+        list[str],
+        tyro.conf.UseAppendAction,
+        tyro.conf.arg(
+            metavar="KEY=VALUE", help_behavior_hint="(default: the bundle's training settings)"
+        ),
+    ] = field(default_factory=list)
+    """override a learning setting (see `uavctl run --help`), repeatable"""
 
 
-def _given_flags(args: argparse.Namespace) -> set[str]:
-    """The Args fields given on the command line (the parser leaves the others unset)."""
-    from uavctl.train.dqn import Args
+@dataclass
+class TrainCommand:
+    """train DQN movement policies (presets paper, dqn-grid); a preset fills only the settings
+    not given"""
 
-    return {f.name for f in dataclasses.fields(Args) if hasattr(args, f.name)}
+    out: Annotated[
+        Path | None,
+        tyro.conf.arg(
+            metavar="DIR",
+            help_behavior_hint="(default: a fresh runs/{scenario}__{preset}__{seed}__{time})",
+        ),
+    ] = None
+    """the run folder, must be new or empty (same as --out-dir PARENT --run-name NAME); with
+    --from-runs the fine-tuned bundle folder"""
+    bundle_out: Annotated[
+        Path | None,
+        tyro.conf.arg(
+            metavar="DIR",
+            help_behavior_hint="(default: no bundle; `uavctl export` makes one later)",
+        ),
+    ] = None
+    """also export the final checkpoint as a policy bundle into DIR, must be new or empty"""
+    onnx: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False
+    """with --bundle-out: also write ONNX"""
+    settings: Annotated[Args, tyro.conf.arg(name="settings"), tyro.conf.OmitArgPrefixes] = field(
+        default_factory=Args
+    )
+    """the training settings, one flag per field of `uavctl.train.dqn.Args`; defaults shown are
+    the preset's (`--preset dqn-grid --help` shows dqn-grid's)"""
+    # its own --help group too; OmitArgPrefixes: `--from-runs`, not `--fine-tune.from-runs`
+    runs: Annotated[FromRuns, tyro.conf.arg(name="fine-tune"), tyro.conf.OmitArgPrefixes] = field(
+        default_factory=FromRuns
+    )
+
+
+def parse_command(argv: Sequence[str]) -> TrainCommand:
+    """The command line after `uavctl train`, parsed by tyro from the preset's defaults."""
+    raw = list(argv)
+    default = TrainCommand(settings=preset_defaults(raw, PROG))
+    cmd = tyro.cli(TrainCommand, args=raw, default=default, prog=PROG)
+    cmd.settings.command = ["uavctl", "train", *raw]
+    return cmd
 
 
 def _flag(name: str) -> str:
@@ -128,6 +157,8 @@ def check_train_args(targs: Any, explicit: set[str] = frozenset()) -> None:  # t
             raise InputError(f"{_flag(name)} {value:g}: must be in [0, 1]")
     if not targs.max_grad_norm >= 0:
         raise InputError(f"--max-grad-norm {targs.max_grad_norm:g}: must be ≥ 0 (0: off)")
+    if not targs.hidden_sizes:
+        raise InputError("--hidden-sizes: give at least one width")
     if any(h < 1 for h in targs.hidden_sizes):
         raise InputError(f"--hidden-sizes {' '.join(map(str, targs.hidden_sizes))}: each ≥ 1")
     from uavctl.netmodel.reward import REWARDS
@@ -153,79 +184,81 @@ def check_train_args(targs: Any, explicit: set[str] = frozenset()) -> None:  # t
             raise InputError(f"{_flag(name)} {getattr(targs, name)}: must be ≥ 0")
 
 
-def main_from_runs(args: argparse.Namespace) -> int:
+def main_from_runs(runs: FromRuns, out: Path | None, command: list[str]) -> int:
     from uavctl.policy import BundleError
     from uavctl.train.from_runs import train_from_runs
     from uavctl.train.online import parse_overrides
 
     try:
-        if not args.init or not args.out:
+        if not runs.from_runs:
+            raise InputError("--from-runs: give at least one RUN_DIR")
+        if not runs.init or not out:
             raise InputError("--from-runs: needs --init BUNDLE and --out DIR")
-        for run in args.from_runs:
+        for run in runs.from_runs or ():
             if not Path(run).is_dir():
                 raise InputError(f"--from-runs {run}: no such run directory")
         from uavctl.policy import load_bundle
 
         try:
-            load_bundle(args.init)
+            load_bundle(runs.init)
         except BundleError as exc:
-            raise InputError(f"--init {args.init}: {exc}") from None
-        if args.gradient_steps is not None and args.gradient_steps < 1:
-            raise InputError(f"--gradient-steps {args.gradient_steps}: must be ≥ 1")
+            raise InputError(f"--init {runs.init}: {exc}") from None
+        if runs.gradient_steps is not None and runs.gradient_steps < 1:
+            raise InputError(f"--gradient-steps {runs.gradient_steps}: must be ≥ 1")
         try:
-            overrides = parse_overrides(args.learn_set)
+            overrides = parse_overrides(runs.learn_set)
         except ValueError as exc:
             raise InputError(f"--learn-set: {exc}") from None
-        check_output(args.out)
+        check_output(out)
     except InputError as exc:
         return refuse("train", exc)
+    from_runs = list(runs.from_runs or ())
     try:
         result = train_from_runs(
-            args.from_runs,
-            args.init,
-            args.out,
-            gradient_steps=args.gradient_steps,
+            from_runs,
+            runs.init,
+            out,
+            gradient_steps=runs.gradient_steps,
             overrides=overrides,
-            command=["uavctl", *sys.argv[1:]],
+            command=command,
         )
     except (BundleError, ValueError, FileNotFoundError) as exc:
         print(f"uavctl train: {exc}", file=sys.stderr)
         return 2
     print(
-        f"{result.transitions} flown transitions from {len(args.from_runs)} run(s), "
+        f"{result.transitions} flown transitions from {len(from_runs)} run(s), "
         f"{result.gradient_steps} gradient steps in {result.wall_s:.1f} s, "
         f"TD loss (last 50) {result.mean_td_loss_last:.4g}\nbundle: {result.out}"
     )
     return 0
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.from_runs:
-        return main_from_runs(args)
+def main_argv(argv: list[str]) -> int:
+    """`uavctl train ARGV…` (uavctl.cli hands this command its arguments unparsed)."""
+    cmd = parse_command(argv)
+    if cmd.runs.from_runs is not None:
+        return main_from_runs(cmd.runs, cmd.out, cmd.settings.command)
     from uavctl.scenario import ScenarioError
-    from uavctl.train.dqn import args_from_namespace, train
+    from uavctl.train import dqn  # dqn.train looked up at call time (tests replace it)
 
+    targs = cmd.settings
+    given = given_fields(argv)
     try:
-        given = {a for a in ("out_dir", "run_name") if hasattr(args, a)}
-        if args.out is not None and given:
+        if cmd.out is not None and given & {"out_dir", "run_name"}:
             raise InputError("--out: give either --out DIR or --out-dir/--run-name, not both")
-        if args.out is not None:
-            args.out_dir, args.run_name = str(args.out.parent), args.out.name
-        try:
-            targs = args_from_namespace(args)
-        except ValueError as exc:
-            raise InputError(str(exc)) from None
-        check_train_args(targs, explicit=_given_flags(args))
+        if cmd.out is not None:
+            targs.out_dir, targs.run_name = str(cmd.out.parent), cmd.out.name
+        check_train_args(targs, explicit=given)
         if targs.resume:
             check_checkpoint(targs.resume, "--resume")
         elif targs.run_name:
             check_output(Path(targs.out_dir) / targs.run_name, "--out")
-        if args.bundle_out is not None:
-            check_output(args.bundle_out, "--bundle-out")
+        if cmd.bundle_out is not None:
+            check_output(cmd.bundle_out, "--bundle-out")
     except InputError as exc:
         return refuse("train", exc)
     try:
-        result = train(targs)
+        result = dqn.train(targs)
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         print(f"uavctl train: {exc}", file=sys.stderr)
         return 2
@@ -235,13 +268,13 @@ def main(args: argparse.Namespace) -> int:
         f"the evaluation walk (mean channel) {result.final_eval_sum_rate_bps / 1e6:.2f} Mbit/s"
     )
     print(f"checkpoint: {result.checkpoint}")
-    if args.bundle_out:
+    if cmd.bundle_out:
         from uavctl.train.export import export_checkpoint
 
         out = export_checkpoint(
             result.checkpoint,
-            make_output(args.bundle_out, "bundle", "--bundle-out"),
-            write_onnx=args.onnx,
+            make_output(cmd.bundle_out, "bundle", "--bundle-out"),
+            write_onnx=cmd.onnx,
             export_command=["(train --bundle-out)"],
         )
         print(f"bundle: {out}")

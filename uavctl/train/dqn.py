@@ -8,29 +8,35 @@ instant each agent's DQN takes `updates_per_instant` gradient steps.
     uavctl train --preset paper --seed 1 --episodes 400
     uavctl train --resume runs/<run>/checkpoint.pt          # continue where it stopped
 
-Every setting is a field of `Args` below (its docstring is the `--help` text); a preset only
-changes defaults, any flag given on the command line wins. Outputs in `runs/<run_name>/`:
-`scalars.csv` (charts/…, losses/…), `training_curve.png` (sum rate vs episode, the paper's
-Fig. 4), `checkpoint.pt` (torch, loadable with `weights_only=True`), `args.json`.
+Every setting is a field of `Args` below; tyro turns each into a flag (`--n-envs`,
+`--double-dqn/--no-double-dqn`, …) whose `--help` text is the field's docstring with its default.
+A preset only changes defaults, any flag given on the command line wins. Outputs in
+`runs/<run_name>/`: `scalars.csv` (charts/…, losses/…), `training_curve.png` (sum rate vs
+episode, the paper's Fig. 4), `checkpoint.pt` (torch, loadable with `weights_only=True`),
+`args.json`.
 """
 
 from __future__ import annotations
 
-import ast
 import csv
 import dataclasses
-import inspect
 import itertools
 import json
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+import tyro
 
 from uavctl.plotting import plot_training_curve
+
+# the preset names, as a type: tyro offers them as the choices of `--preset` (a test checks that
+# they are exactly PRESETS' keys)
+PresetName = Literal["paper", "dqn-grid"]
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
@@ -59,7 +65,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 @dataclass
 class Args:
-    preset: str = "paper"
+    """Every training setting (`uavctl train --help` shows each docstring with its default)."""
+
+    preset: PresetName = "paper"
     """settings preset: `paper` (the paper's DQN) or `dqn-grid` (observation with users and UAVs)"""
     scenario: str = "paper"
     """scenario to train on: a shipped name (`uavctl scenarios`) or a file"""
@@ -151,22 +159,11 @@ class Args:
     """show a progress bar"""
     resume: str = ""
     """checkpoint.pt to continue from (its settings are used; `episodes` may be raised)"""
-    command: list[str] = field(default_factory=list)
+    # recorded, not settings: no flag (tyro.conf.Suppress)
+    command: Annotated[list[str], tyro.conf.Suppress] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
-    resume_commands: list[list[str]] = field(default_factory=list)
+    resume_commands: Annotated[list[list[str]], tyro.conf.Suppress] = field(default_factory=list)
     """the command lines that continued this run with `--resume` (recorded, not a setting)"""
-
-
-def field_docs(cls: type) -> dict[str, str]:
-    """Attribute docstrings (the string under each field), as CleanRL/tyro use them."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for a, b in itertools.pairwise(body):
-        is_field = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-        if is_field and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
-            docs[a.target.id] = str(b.value.value)  # type: ignore[union-attr]
-    return docs
 
 
 def make_args(preset: str = "paper", **overrides: Any) -> Args:
@@ -563,52 +560,54 @@ def read_scalars(csv_path: Path) -> dict[str, list[tuple[int, float]]]:
 # --- command line ------------------------------------------------------------------------------
 
 
-def add_arguments(parser: Any) -> None:
-    """One flag per `Args` field, help from the field docstrings; defaults applied later."""
-    import argparse
+@dataclass
+class _PresetFlag:
+    """`--preset` alone: read first, it picks the defaults the whole command line starts from."""
 
-    docs = field_docs(Args)
-    for f in dataclasses.fields(Args):
-        if f.name in ("command", "resume_commands"):
+    preset: PresetName = "paper"
+
+
+def preset_defaults(argv: Sequence[str], prog: str) -> Args:
+    """The `Args` a command line starts from: the defaults of the preset it names (`--preset`,
+    parsed by tyro, every other flag left for the full parse). Handed to `tyro.cli(default=…)`,
+    they make a preset fill exactly the fields the command line does not set."""
+    chosen, _ = tyro.cli(
+        _PresetFlag, args=list(argv), prog=prog, add_help=False, return_unknown_args=True
+    )
+    return make_args(chosen.preset)
+
+
+def given_fields(argv: Sequence[str], cls: type = Args) -> set[str]:
+    """The fields of `cls` that `argv` sets by flag (`--name V`, `--name=V`, `--no-name`; tyro
+    takes `_` for `-`). tyro returns values only, and a few checks need to know what was given
+    (`--out` against `--out-dir`/`--run-name`; `--episodes` with `--resume`)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    given = set()
+    for token in argv:
+        if token == "--":
+            break
+        if not token.startswith("--"):
             continue
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        # argparse %-formats help strings: a literal "90 %" must be escaped
-        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        if f.name == "preset":
-            parser.add_argument(
-                flag, choices=list(PRESETS), default=argparse.SUPPRESS, help=help_text
-            )
-        elif f.type in ("bool", bool):
-            parser.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=argparse.SUPPRESS,
-                help=help_text,
-            )
-        elif f.name in ("hidden_sizes", "validation_seeds"):
-            parser.add_argument(
-                flag, type=int, nargs="+", default=argparse.SUPPRESS, help=help_text
-            )
-        else:
-            kind = {"int": int, "float": float, "str": str}.get(str(f.type), str)
-            parser.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=help_text)
+        name = token[2:].partition("=")[0].replace("-", "_")
+        if name not in names and name.startswith("no_") and name[3:] in names:
+            name = name[3:]
+        if name in names:
+            given.add(name)
+    return given
 
 
-def args_from_namespace(ns: Any, argv: list[str] | None = None) -> Args:
-    given = {f.name: getattr(ns, f.name) for f in dataclasses.fields(Args) if hasattr(ns, f.name)}
-    preset = given.pop("preset", "paper")
-    given["command"] = ["uavctl", "train", *(argv if argv is not None else sys.argv[2:])]
-    return make_args(preset, **given)
+def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m uavctl.train.dqn") -> Args:
+    """`Args` from a command line (tyro): the preset's defaults, then every flag given."""
+    raw = list(sys.argv[1:] if argv is None else argv)
+    args = tyro.cli(
+        Args, args=raw, default=preset_defaults(raw, prog), prog=prog, description=__doc__
+    )
+    args.command = ["uavctl", "train", *raw]
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m uavctl.train.dqn", description=__doc__)
-    add_arguments(parser)
-    raw = sys.argv[1:] if argv is None else argv
-    args = args_from_namespace(parser.parse_args(raw), raw)
+    args = parse_args(argv)
     result = train(args)
     print(
         f"{result.episodes} episodes in {result.wall_s:.0f} s; greedy eval sum rate "
