@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from uavctl.cli import COMMANDS, DefaultsHelpFormatter, build_parser, main
+from uavctl.cli import COMMANDS, OWN_ARGV, DefaultsHelpFormatter, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = str(ROOT / "sweeps/tiny_scenario.toml")
@@ -347,8 +347,37 @@ def _subparsers() -> dict[str, argparse.ArgumentParser]:
     return dict(action.choices)
 
 
+def own_argv_help(command: str, capsys, monkeypatch, argv: tuple[str, ...] = ()) -> dict[str, str]:
+    """`uavctl COMMAND [ARGV] --help` of a command that parses its own arguments (tyro): each
+    option's flags (`--double-dqn, --no-double-dqn`) → its help text, one line."""
+    monkeypatch.setenv("COLUMNS", "240")  # one option per line or two, no wrapped flags
+    with pytest.raises(SystemExit) as info:
+        main([command, *argv, "--help"])
+    assert info.value.code == 0
+    options: dict[str, str] = {}
+    current = None
+    for line in capsys.readouterr().out.splitlines():
+        body = line.strip("│").rstrip()  # UTF-8 boxes, or plain text where stdout is not UTF-8
+        inner = body.strip()
+        if not inner or set(inner) <= set("─-") or inner[0] in "╭╰":
+            current = None  # a group's edge, header rule or end
+        elif inner.startswith("-") and len(body) - len(body.lstrip()) < 4:  # flags, not wrapped
+            head, _, text = inner.partition("  ")
+            current = head.strip()
+            options[current] = text.strip()
+        elif current is not None:
+            options[current] = f"{options[current]} {inner}".strip()
+    return options
+
+
 @pytest.mark.parametrize("command", list(COMMANDS))
-def test_every_option_shows_its_default(command):
+def test_every_option_shows_its_default(command, capsys, monkeypatch):
+    if command in OWN_ARGV:
+        options = own_argv_help(command, capsys, monkeypatch)
+        assert len(options) > 10, options  # the parse found them
+        missing = [h for h, text in options.items() if "default" not in text and h != "-h, --help"]
+        assert not missing, f"uavctl {command}: options without a default in --help: {missing}"
+        return
     sub = _subparsers()[command]
     fmt = DefaultsHelpFormatter(prog=f"uavctl {command}")
     missing = []
@@ -380,11 +409,17 @@ def test_help_texts(command, text, capsys):
     assert text in " ".join(capsys.readouterr().out.split())
 
 
-def test_one_vocabulary_across_subcommands():
+def test_one_vocabulary_across_subcommands(capsys, monkeypatch):
     subs = _subparsers()
     flags = {name: {s for a in p._actions for s in a.option_strings} for name, p in subs.items()}
+    for name in OWN_ARGV:  # tyro's --help: `--out DIR` → "--out"
+        options = own_argv_help(name, capsys, monkeypatch)
+        flags[name] = {f.split()[0] for head in options for f in head.split(", ")}
+        assert "(default: a fresh" in options["--out DIR"], f"{name}: --out has a default"
     for name in ("eval", "run", "demo", "replay", "reproduce", "export", "train", "sweep"):
         assert "--out" in flags[name], name  # every command that writes a result
+        if name in OWN_ARGV:
+            continue
         out = next(a for a in subs[name]._actions if "--out" in a.option_strings)
         assert not out.required, f"{name}: --out has a default (a fresh folder)"
     for name in ("eval", "run", "reproduce"):

@@ -94,10 +94,11 @@ class TrainCommand:
     )
     """the training settings, one flag per field of `uavctl.train.dqn.Args`; defaults shown are
     the preset's (`--preset dqn-grid --help` shows dqn-grid's)"""
-    # its own --help group too; OmitArgPrefixes: `--from-runs`, not `--fine-tune.from-runs`
     runs: Annotated[FromRuns, tyro.conf.arg(name="fine-tune"), tyro.conf.OmitArgPrefixes] = field(
         default_factory=FromRuns
     )
+    """fine-tune a bundle offline on recorded flights (`uavctl run` dirs) instead of training in
+    simulation"""
 
 
 def parse_command(argv: Sequence[str]) -> TrainCommand:
@@ -212,7 +213,7 @@ def main_from_runs(runs: FromRuns, out: Path | None, command: list[str]) -> int:
         check_output(out)
     except InputError as exc:
         return refuse("train", exc)
-    from_runs = list(runs.from_runs or ())
+    from_runs: list[str | Path] = list(runs.from_runs or ())
     try:
         result = train_from_runs(
             from_runs,
