@@ -287,3 +287,11 @@ def test_documented_commands_still_parse(where, argv):
                 got = getattr(where_field, name)
                 got = got[0] if isinstance(got, tuple) else got
                 assert str(got) == value or got == type(got)(value), (where, flag, got)
+
+
+def test_an_empty_seed_list_clears_the_presets_validation():
+    # new with tyro (argparse wanted at least one seed): dqn-grid without its validation walks
+    argv = ["--preset", "dqn-grid", "--validation-seeds", "--seed", "2"]
+    assert parse_command(argv).settings == expected(
+        {**DQN_GRID, "validation_seeds": (), "seed": 2}, argv
+    )
