@@ -8,29 +8,35 @@ instant each agent's DQN takes `updates_per_instant` gradient steps.
     uavctl train --preset paper --seed 1 --episodes 400
     uavctl train --resume runs/<run>/checkpoint.pt          # continue where it stopped
 
-Every setting is a field of `Args` below (its docstring is the `--help` text); a preset only
-changes defaults, any flag given on the command line wins. Outputs in `runs/<run_name>/`:
-`scalars.csv` (charts/…, losses/…), `training_curve.png` (sum rate vs episode, the paper's
-Fig. 4), `checkpoint.pt` (torch, loadable with `weights_only=True`), `args.json`.
+Every setting is a field of `Args` below; tyro turns each into a flag (`--n-envs`,
+`--double-dqn/--no-double-dqn`, …) whose `--help` text is the field's docstring with its default.
+A preset only changes defaults, any flag given on the command line wins. Outputs in
+`runs/<run_name>/`: `scalars.csv` (charts/…, losses/…), `training_curve.png` (sum rate vs
+episode, the paper's Fig. 4), `checkpoint.pt` (torch, loadable with `weights_only=True`),
+`args.json`.
 """
 
 from __future__ import annotations
 
-import ast
 import csv
 import dataclasses
-import inspect
 import itertools
 import json
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+import tyro
 
 from uavctl.plotting import plot_training_curve
+
+# the preset names, as a type: tyro offers them as the choices of `--preset` (a test checks that
+# they are exactly PRESETS' keys)
+PresetName = Literal["paper", "dqn-grid"]
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
@@ -87,7 +93,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 @dataclass
 class Args:
-    preset: str = "paper"
+    """Every training setting (`uavctl train --help` shows each docstring with its default)."""
+
+    preset: PresetName = "paper"
     """settings preset: `paper` (the paper's DQN) or `dqn-grid` (observation with users and UAVs)"""
     scenario: str = "paper"
     """scenario to train on: a shipped name (`uavctl scenarios`) or a file"""
@@ -192,6 +200,35 @@ class Args:
     validation_variants: int = 0
     """also validate on this many train-split variants that training never flies (indices
     `train_variants`.., walk = the first validation seed); never the held-out split"""
+    demo_walks: int = 0
+    """route-oracle demonstrations (DQfD): this many of the scenario's own training walks, solved
+    by `route-oracle` in hindsight (`uavctl.train.demos`; cached, solve ahead with
+    `python -m uavctl.train.demos`). 0 with `demo_variants` 0: no demonstrations"""
+    demo_variants: int = 0
+    """also demonstrations on one walk of each of the first K train-split variants (K ≤
+    `train_variants` when validating on variants, so the validation variants stay unseen)"""
+    demo_passes: int = 1
+    """passes of the route oracle over the UAVs for the demonstrations"""
+    demo_pretrain_steps: int = 0
+    """gradient steps on the demonstrations alone before the first episode (TD + margin)"""
+    demo_margin: float = 0.8
+    """DQfD large margin ℓ: the demonstrated action must beat every other by ℓ in Q"""
+    demo_margin_weight: float = 1.0
+    """weight λ of the margin loss on demonstration samples"""
+    demo_batch_share: float = 0.25
+    """share of every mini-batch drawn from the demonstrations during the episodes (0: only in
+    pretraining)"""
+    shaping_scale: float = 0.0
+    """κ of reward shaping from the route oracle's value to go on the demonstration walks
+    (`uavctl.train.demos.oracle_potential`): Φ = κ · (the oracle's hindsight value of being at
+    a cell − at its own cell), in instants of the fleet's rate; a move earns Φ(after) −
+    Φ(before) on top of its reward. 0: off. Only training rewards change; the policy still sees
+    only the present"""
+    shaping_share: float = 0.5
+    """share of training episodes that fly a demonstration walk with shaping"""
+    init_bundle: str = ""
+    """start from this policy bundle's weights (a shipped name or a folder) instead of a random
+    init: fine-tuning; its network and observation encoding must be the run's own"""
     n_step: int = 1
     """n-step returns: target Σ γ^i r_(t+i), i < n, + γ^n max Q(s_(t+n)) (paper: 1)"""
     updates_per_instant: int = 1
@@ -222,22 +259,11 @@ class Args:
     """show a progress bar"""
     resume: str = ""
     """checkpoint.pt to continue from (its settings are used; `episodes` may be raised)"""
-    command: list[str] = field(default_factory=list)
+    # recorded, not settings: no flag (tyro.conf.Suppress)
+    command: Annotated[list[str], tyro.conf.Suppress] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
-    resume_commands: list[list[str]] = field(default_factory=list)
+    resume_commands: Annotated[list[list[str]], tyro.conf.Suppress] = field(default_factory=list)
     """the command lines that continued this run with `--resume` (recorded, not a setting)"""
-
-
-def field_docs(cls: type) -> dict[str, str]:
-    """Attribute docstrings (the string under each field), as CleanRL/tyro use them."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for a, b in itertools.pairwise(body):
-        is_field = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-        if is_field and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
-            docs[a.target.id] = str(b.value.value)  # type: ignore[union-attr]
-    return docs
 
 
 def make_args(preset: str = "paper", **overrides: Any) -> Args:
@@ -440,6 +466,9 @@ def train(args: Args) -> TrainResult:
     learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
     q_net = learner.q_net
 
+    if args.init_bundle and checkpoint_in is None:
+        learner.load_bundle_weights(args.init_bundle, obs_spec)
+
     episode, global_step, agent_steps = 0, 0, 0
     wall_before = 0.0
     best_state: dict[str, Any] | None = None  # weights with the best validation sum rate
@@ -470,6 +499,27 @@ def train(args: Args) -> TrainResult:
                 val_walks.append(variant(i).ue_trajectory(eval_instants, val_seeds[0]))
         val_env = BatchedMovementEnv(scenario, len(val_walks), obs_spec, initial, eval_instants)
         val_traj = np.stack(val_walks)
+
+    # demonstrations from the route oracle (DQfD): fixed transitions, rebuilt from the cache on
+    # resume (they are a function of the settings), pretraining only in a fresh run
+    pretrain_steps = 0
+    potential, potential_traj = None, None
+    if args.shaping_scale > 0:
+        from uavctl.train.demos import load_potential
+
+        potential, potential_traj = load_potential(
+            args, initial, instants, scenario.uav_step_m, progress=args.progress
+        )
+    shaping_rng = np.random.default_rng([args.seed, 0x5A4E])
+    uses_demo_transitions = args.demo_pretrain_steps > 0 or args.demo_batch_share > 0
+    if (args.demo_walks > 0 or args.demo_variants > 0) and uses_demo_transitions:
+        from uavctl.train.demos import load_demonstrations
+
+        demos = load_demonstrations(args, scenario, obs_spec, initial, instants,
+                                    progress=args.progress)  # fmt: skip
+        learner.set_demonstrations(*demos)
+        if checkpoint_in is None:
+            pretrain_steps = args.demo_pretrain_steps
 
     csv_path = run_dir / "scalars.csv"
     new_csv = not csv_path.exists() or checkpoint_in is None
@@ -539,10 +589,57 @@ def train(args: Args) -> TrainResult:
         dynamic_ncols=True,
     )
     loss_sum, loss_n = 0.0, 0
+    if args.init_bundle and checkpoint_in is None and val_seeds:
+        # the starting bundle is a candidate too: fine-tuning exports it if nothing beats it
+        val, _ = greedy_eval(q_net, val_env, val_traj, device)
+        log("charts/init_val_sum_rate_bps", val)
+        log("charts/val_sum_rate_bps", val)
+        best_val, best_episode = val, 0
+        best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
+    if pretrain_steps:
+        margin_sum = agree_sum = 0.0
+        for step in tqdm(range(pretrain_steps), disable=not args.progress, unit="step",
+                         desc="demonstrations", dynamic_ncols=True):  # fmt: skip
+            learner.update(demo_only=True)
+            loss_sum += learner.last_loss
+            margin_sum += learner.last_margin_loss
+            agree_sum += learner.last_demo_agreement
+            loss_n += 1
+            if (step + 1) % 500 == 0 or step + 1 == pretrain_steps:
+                log("pretrain/td_loss", loss_sum / loss_n)
+                log("pretrain/margin_loss", margin_sum / loss_n)
+                log("pretrain/demo_agreement", agree_sum / loss_n)
+                loss_sum = margin_sum = agree_sum = 0.0
+                loss_n = 0
+        global_step_pre = learner.update_step
+        log("pretrain/steps", float(global_step_pre))
+        if val_seeds:  # the demonstrations alone may already be the best weights
+            val, _ = greedy_eval(q_net, val_env, val_traj, device)
+            log("charts/val_sum_rate_bps", val)
+            if val > best_val:
+                best_val, best_episode = val, 0
+                best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
+        csv_file.flush()
     while episode < total_episodes:
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
-        obs = env.set_trajectories(mixed_trajectories(seeds)) if variant_pool else env.reset(seeds)
+        if potential is not None and potential_traj is not None:
+            rows = np.where(
+                shaping_rng.random(args.n_envs) < args.shaping_share,
+                shaping_rng.integers(0, len(potential_traj), args.n_envs),
+                -1,
+            )
+            if variant_pool:
+                walks = mixed_trajectories(seeds)
+            else:
+                walks = np.stack([scenario.ue_trajectory(instants, s) for s in seeds])
+            walks[rows >= 0] = potential_traj[rows[rows >= 0]]
+            obs = env.set_trajectories(walks)
+            env.set_potential(potential, rows)
+        elif variant_pool:
+            obs = env.set_trajectories(mixed_trajectories(seeds))
+        else:
+            obs = env.reset(seeds)
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False
@@ -569,6 +666,9 @@ def train(args: Args) -> TrainResult:
                 learner.update()
                 loss_sum += learner.last_loss
                 loss_n += 1
+        if learner.demo_memory is not None and loss_n:
+            log("losses/demo_margin_loss", learner.last_margin_loss)
+            log("charts/demo_agreement", learner.last_demo_agreement)
         # one row per finished episode (E of them per batch)
         for e in range(args.n_envs):
             episode += 1
@@ -638,52 +738,54 @@ def read_scalars(csv_path: Path) -> dict[str, list[tuple[int, float]]]:
 # --- command line ------------------------------------------------------------------------------
 
 
-def add_arguments(parser: Any) -> None:
-    """One flag per `Args` field, help from the field docstrings; defaults applied later."""
-    import argparse
+@dataclass
+class _PresetFlag:
+    """`--preset` alone: read first, it picks the defaults the whole command line starts from."""
 
-    docs = field_docs(Args)
-    for f in dataclasses.fields(Args):
-        if f.name in ("command", "resume_commands"):
+    preset: PresetName = "paper"
+
+
+def preset_defaults(argv: Sequence[str], prog: str) -> Args:
+    """The `Args` a command line starts from: the defaults of the preset it names (`--preset`,
+    parsed by tyro, every other flag left for the full parse). Handed to `tyro.cli(default=…)`,
+    they make a preset fill exactly the fields the command line does not set."""
+    chosen, _ = tyro.cli(
+        _PresetFlag, args=list(argv), prog=prog, add_help=False, return_unknown_args=True
+    )
+    return make_args(chosen.preset)
+
+
+def given_fields(argv: Sequence[str], cls: type = Args) -> set[str]:
+    """The fields of `cls` that `argv` sets by flag (`--name V`, `--name=V`, `--no-name`; tyro
+    takes `_` for `-`). tyro returns values only, and a few checks need to know what was given
+    (`--out` against `--out-dir`/`--run-name`; `--episodes` with `--resume`)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    given = set()
+    for token in argv:
+        if token == "--":
+            break
+        if not token.startswith("--"):
             continue
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        # argparse %-formats help strings: a literal "90 %" must be escaped
-        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        if f.name == "preset":
-            parser.add_argument(
-                flag, choices=list(PRESETS), default=argparse.SUPPRESS, help=help_text
-            )
-        elif f.type in ("bool", bool):
-            parser.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=argparse.SUPPRESS,
-                help=help_text,
-            )
-        elif f.name in ("hidden_sizes", "validation_seeds"):
-            parser.add_argument(
-                flag, type=int, nargs="+", default=argparse.SUPPRESS, help=help_text
-            )
-        else:
-            kind = {"int": int, "float": float, "str": str}.get(str(f.type), str)
-            parser.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=help_text)
+        name = token[2:].partition("=")[0].replace("-", "_")
+        if name not in names and name.startswith("no_") and name[3:] in names:
+            name = name[3:]
+        if name in names:
+            given.add(name)
+    return given
 
 
-def args_from_namespace(ns: Any, argv: list[str] | None = None) -> Args:
-    given = {f.name: getattr(ns, f.name) for f in dataclasses.fields(Args) if hasattr(ns, f.name)}
-    preset = given.pop("preset", "paper")
-    given["command"] = ["uavctl", "train", *(argv if argv is not None else sys.argv[2:])]
-    return make_args(preset, **given)
+def parse_args(argv: Sequence[str] | None = None, prog: str = "python -m uavctl.train.dqn") -> Args:
+    """`Args` from a command line (tyro): the preset's defaults, then every flag given."""
+    raw = list(sys.argv[1:] if argv is None else argv)
+    args = tyro.cli(
+        Args, args=raw, default=preset_defaults(raw, prog), prog=prog, description=__doc__
+    )
+    args.command = ["uavctl", "train", *raw]
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m uavctl.train.dqn", description=__doc__)
-    add_arguments(parser)
-    raw = sys.argv[1:] if argv is None else argv
-    args = args_from_namespace(parser.parse_args(raw), raw)
+    args = parse_args(argv)
     result = train(args)
     print(
         f"{result.episodes} episodes in {result.wall_s:.0f} s; greedy eval sum rate "
