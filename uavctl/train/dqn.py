@@ -36,7 +36,7 @@ from uavctl.plotting import plot_training_curve
 
 # the preset names, as a type: tyro offers them as the choices of `--preset` (a test checks that
 # they are exactly PRESETS' keys)
-PresetName = Literal["paper", "dqn-grid"]
+PresetName = Literal["paper", "dqn-grid", "dqn-fleet"]
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
@@ -96,7 +96,8 @@ class Args:
     """Every training setting (`uavctl train --help` shows each docstring with its default)."""
 
     preset: PresetName = "paper"
-    """settings preset: `paper` (the paper's DQN) or `dqn-grid` (observation with users and UAVs)"""
+    """settings preset: `paper` (the paper's DQN), `dqn-grid` (observation with users and UAVs)
+    or `dqn-fleet` (one deep set for any fleet and area, trained on random fleets)"""
     scenario: str = "paper"
     """scenario to train on: a shipped name (`uavctl scenarios`) or a file"""
     seed: int = 1
