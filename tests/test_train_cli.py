@@ -238,7 +238,8 @@ def test_help_shows_every_field_with_its_docstring_and_default(capsys, monkeypat
         "cell side (m) of the `grid` v2 / `ego` fine patch (default: 250.0)"
         in by_flag["--patch-cell-m"]
     )
-    assert "(default: paper)" in by_flag["--preset"] and "{paper,dqn-grid}" in " ".join(options)
+    presets = "{paper,dqn-grid,dqn-fleet}"
+    assert "(default: paper)" in by_flag["--preset"] and presets in " ".join(options)
     assert (
         "ε at the first episode" in by_flag["--epsilon-start"]
         and "90 % greedy" in by_flag["--epsilon-start"]
