@@ -20,13 +20,16 @@ import time
 import numpy as np
 
 
-def _times(fn, repeats: int) -> np.ndarray:
-    out = np.empty(repeats)
+def _times(fn, repeats: int) -> tuple[np.ndarray, np.ndarray]:
+    """(wall, CPU) ms per call. The process's CPU time is what the work costs on one core; the
+    wall time adds whatever else the machine runs (on a shared machine the two differ)."""
+    wall, cpu = np.empty(repeats), np.empty(repeats)
     for i in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn(i)
-        out[i] = time.perf_counter() - start
-    return out * 1e3
+        wall[i] = time.perf_counter() - start
+        cpu[i] = time.process_time() - start_cpu
+    return wall * 1e3, cpu * 1e3
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,14 +83,18 @@ def main(argv: list[str] | None = None) -> int:
         f"{scenario.name}: {scenario.n_uavs} UAVs, {scenario.n_ues} UEs, "
         f"{scenario.width_m:g}×{scenario.height_m:g} m; policy {ns.policy}"
     )
-    for name, ms in rows:
-        print(f"  {name:>28}: median {np.median(ms):8.3f} ms  p95 {np.percentile(ms, 95):8.3f} ms")
-    decision = float(np.median(rows[3][1]))
+    print(f"  {'':>28}  wall median      p95    CPU median (ms)")
+    for name, (wall, cpu) in rows:
+        print(
+            f"  {name:>28}: {np.median(wall):9.3f} {np.percentile(wall, 95):9.3f}"
+            f" {np.median(cpu):9.3f}"
+        )
+    wall, cpu = (float(np.median(x)) for x in rows[3][1])
     if not ns.no_kmeans:
-        ratio = float(np.median(rows[-1][1])) / decision
-        print(f"  kmeans / dqn-fleet decision time: {ratio:.1f}×")
-    verdict = "met" if decision <= 5.0 else "NOT met"
-    print(f"  target ≤ 5 ms per decision: {verdict} ({decision:.2f} ms)")
+        ratio = float(np.median(rows[-1][1][0])) / wall
+        print(f"  kmeans / dqn-fleet decision wall time: {ratio:.1f}×")
+    verdict = "met" if wall <= 5.0 else "NOT met"
+    print(f"  target ≤ 5 ms per decision: {verdict} (wall {wall:.2f} ms, CPU {cpu:.2f} ms)")
     return 0
 
 

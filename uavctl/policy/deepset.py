@@ -108,7 +108,12 @@ class DeepSetSpec:
 
     # --- numpy forward (runtime) ---------------------------------------------------------------
     def forward_numpy(self, weights: dict[str, F32], obs: F32) -> F32:
-        """(B, obs_dim) observations → (B, n_actions) Q-values."""
+        """(B, obs_dim) observations → (B, n_actions) Q-values, on one BLAS thread: for matrices
+        this small, BLAS threads only wait on each other (100× slower on a loaded machine)."""
+        with _one_blas_thread():
+            return self._forward_numpy(weights, obs)
+
+    def _forward_numpy(self, weights: dict[str, F32], obs: F32) -> F32:
         act = _relu if self.activation == "relu" else np.tanh
         own, uav, gbs = self.split(np.asarray(obs, dtype=np.float32))
         feats = [own]
@@ -136,6 +141,17 @@ class DeepSetSpec:
             obs[..., a:b].reshape(*lead, self.n_uav_slots, SLOT_FEATURES),
             obs[..., b:].reshape(*lead, self.n_gbs_slots, SLOT_FEATURES),
         )
+
+
+_BLAS: list[Any] = []  # the threadpoolctl controller, made on first use
+
+
+def _one_blas_thread() -> Any:
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
 
 
 def _relu(x: F32) -> F32:
@@ -242,12 +258,23 @@ class TorchFleetPolicy:
     """A fleet-agnostic bundle's network on a torch device (`auto`: CUDA when present): the
     whole fleet's Q-values in one forward pass. Same numbers as the numpy path (float32)."""
 
-    def __init__(self, spec: DeepSetSpec, weights: dict[str, F32], device: str = "auto") -> None:
+    def __init__(
+        self,
+        spec: DeepSetSpec,
+        weights: dict[str, F32],
+        device: str = "auto",
+        cpu_threads: int | None = 1,
+    ) -> None:
+        """`cpu_threads`: on the CPU, torch's (process-wide) intra-op threads; one is fastest for
+        a net this small (more only wait on each other, badly so on a loaded machine); None
+        leaves torch's setting alone."""
         import torch
 
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
+        if self.device.type == "cpu" and cpu_threads is not None:
+            torch.set_num_threads(cpu_threads)
         self.module = torch_module(spec, weights).to(self.device).eval()
 
     def q_values(self, observations: F32) -> F32:

@@ -529,8 +529,10 @@ def _summed_area(
     row = np.clip((ue_xy_m[..., 1] / base_m).astype(np.int64), 0, ny - 1)
     flat = (row * nx + col + (np.arange(n_env) * nx * ny)[:, None]).ravel()
     counts = np.bincount(flat, minlength=n_env * nx * ny).reshape(n_env, ny, nx)
-    sat = np.zeros((n_env, ny + 1, nx + 1), np.float64)
-    np.cumsum(np.cumsum(counts, axis=1), axis=2, out=sat[:, 1:, 1:])
+    # int32 (exact up to 2^31 UEs): half the memory traffic of int64 in the two scans
+    sat = np.zeros((n_env, ny + 1, nx + 1), np.int32)
+    rows = np.cumsum(counts.astype(np.int32), axis=1, dtype=np.int32)
+    np.cumsum(rows, axis=2, dtype=np.int32, out=sat[:, 1:, 1:])
     return sat, ny, nx
 
 
@@ -552,7 +554,7 @@ def _sat_patch(
     corner = sat[e, ys[..., :, None], xs[..., None, :]]  # (E, M, S+1, S+1)
     c = corner
     counts = c[..., 1:, 1:] - c[..., :-1, 1:] - c[..., 1:, :-1] + c[..., :-1, :-1]
-    return counts.reshape(n_env, m, cells * cells)
+    return counts.reshape(n_env, m, cells * cells).astype(np.float64)
 
 
 def _nearest_slots(
