@@ -286,6 +286,7 @@ def save_bundle(
         if write_onnx:
             from uavctl.policy.onnx_export import write_onnx as _write_onnx
 
+            assert isinstance(network, NetworkSpec)  # a deep set was refused above
             _write_onnx(tmp / ONNX_FILE, network, weights)
             doc["onnx"] = {"file": ONNX_FILE, "sha256": _sha256(tmp / ONNX_FILE)}
         for name, content in (extra_files or {}).items():

@@ -206,6 +206,9 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
                 }
             )
 
+        def _layers(self, part: str) -> Any:
+            return self.parts[part]  # an nn.ModuleList (typed as a plain Module by torch)
+
         def _act(self, x: Any) -> Any:
             return torch.relu(x) if spec.activation == "relu" else torch.tanh(x)
 
@@ -215,7 +218,7 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
             for part, slots in (("phi_uav", uav), ("phi_gbs", gbs)):
                 mask = slots[..., -1:]
                 h = slots[..., :SLOT_INPUTS]
-                for layer in self.parts[part]:
+                for layer in self._layers(part):
                     h = self._act(layer(h))
                 n_valid = mask.sum(dim=-2)
                 mean = (h * mask).sum(dim=-2) / n_valid.clamp(min=1.0)
@@ -223,7 +226,7 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
                 mx = torch.where(n_valid > 0, masked.amax(dim=-2), torch.zeros_like(mean))
                 feats += [mean, mx, n_valid / max(slots.shape[-2], 1)]
             h = torch.cat(feats, dim=-1)
-            head = self.parts["head"]
+            head = self._layers("head")
             for i, layer in enumerate(head):
                 h = layer(h)
                 if i < len(head) - 1:
@@ -234,7 +237,7 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
             """The bundle tensors: Linear weight transposed to (in, out)."""
             out = {}
             for part in PARTS:
-                for i, layer in enumerate(self.parts[part]):
+                for i, layer in enumerate(self._layers(part)):
                     w = layer.weight.detach().cpu().numpy().T
                     out[f"{part}.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
                     out[f"{part}.{i}.bias"] = layer.bias.detach().cpu().numpy().astype(np.float32)
@@ -243,7 +246,7 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
         def load_numpy_weights(self, tensors: dict[str, F32]) -> None:
             with torch.no_grad():
                 for part in PARTS:
-                    for i, layer in enumerate(self.parts[part]):
+                    for i, layer in enumerate(self._layers(part)):
                         w = torch.as_tensor(np.asarray(tensors[f"{part}.{i}.weight"]).T.copy())
                         layer.weight.copy_(w)
                         layer.bias.copy_(torch.as_tensor(tensors[f"{part}.{i}.bias"]))

@@ -284,7 +284,9 @@ class ObservationSpec:
                 raise ObservationError(
                     f"observation spec: field {k!r} is not a parameter of {encoding!r} v{version}"
                 )
-        return cls(encoding, version, *common, gbs_xy_m=data.get("gbs_xy_m", ()), **params)
+        n_uavs, width_m, height_m, instants = common
+        gbs = data.get("gbs_xy_m", ())
+        return cls(encoding, version, n_uavs, width_m, height_m, instants, gbs, **params)
 
     @classmethod
     def for_scenario(
@@ -519,7 +521,7 @@ def ego_set_layout(params: EgoSetParams) -> tuple[int, int, int]:
 
 def _summed_area(
     spec: ObservationSpec, base_m: float, ue_xy_m: FloatArray
-) -> tuple[FloatArray, int, int]:
+) -> tuple[NDArray[np.int32], int, int]:
     """(E, U, 2) UEs → (E, ny+1, nx+1) summed-area table of the counts on a base_m grid (row 0
     and column 0 are zeros), ny, nx. UEs on the far edge go into the last cell."""
     n_env = ue_xy_m.shape[0]
@@ -537,7 +539,7 @@ def _summed_area(
 
 
 def _sat_patch(
-    sat: FloatArray, ny: int, nx: int, base_m: float, cells: int, cell_m: float,
+    sat: NDArray[np.int32], ny: int, nx: int, base_m: float, cells: int, cell_m: float,
     uav_xy_m: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """(E, M, S²) UE counts of the S×S cells of `cell_m` centred on each UAV, row-major from its

@@ -208,7 +208,14 @@ class TDLearner:
     ) -> TDLearner:
         """A learner starting from a bundle's weights (online and from-runs fine-tuning)."""
         torch = _torch()
+        from uavctl.policy.bundle import BundleError, NetworkSpec
+
         net = bundle.network
+        if not isinstance(net, NetworkSpec):
+            raise BundleError(
+                f"{bundle.path}: a fleet-agnostic (deep-set) bundle cannot be fine-tuned here yet "
+                "(online / from-runs learning is for per-agent MLP bundles)"
+            )
         if tuple(args.hidden_sizes) != tuple(net.hidden_sizes) or args.activation != net.activation:
             # the bundle's network wins: its weights define the architecture
             import dataclasses
@@ -228,13 +235,15 @@ class TDLearner:
         """Online and target nets from a bundle's weights (fine-tuning); the bundle's encoding
         and network must be this learner's, else a ValueError names what differs."""
         torch = _torch()
-        from uavctl.policy.bundle import load_bundle
+        from uavctl.policy.bundle import NetworkSpec, load_bundle
 
         bundle = load_bundle(path, n_uavs=self.n_agents)
         theirs, ours = bundle.observation.to_json(), observation.to_json()
         if theirs != ours:
             raise ValueError(f"init_bundle {path}: observation {theirs} is not the run's {ours}")
         net = bundle.network
+        if not isinstance(net, NetworkSpec):
+            raise ValueError(f"init_bundle {path}: a deep-set bundle, not a per-agent MLP")
         mine = (tuple(self.args.hidden_sizes), self.args.activation)
         if (tuple(net.hidden_sizes), net.activation) != mine:
             raise ValueError(
