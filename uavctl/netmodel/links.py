@@ -82,7 +82,32 @@ def association_sinr(
     gbs_rx_mw: Array,
     xp: Namespace = NUMPY,
 ) -> tuple[Array, Array]:
-    """Serving BS index (…, U) and linear SINR (…, U) from (…, U, M) and (…, U, G) tables."""
+    """Serving BS index (…, U) and linear SINR (…, U) from (…, U, M) and (…, U, G) tables.
+
+    On numpy float64 tables with numba this is one compiled pass per UE (`_association_kernel`)
+    with the same operations in the same order as the array code below: bit-identical.
+    """
+    if xp is NUMPY and _association_kernel is not None and FAST_ASSOCIATION:
+        fast = _association_sinr_compiled(
+            radio, uav_dist_m, uav_rx_mw, uav_eligible, gbs_dist_m, gbs_rx_mw
+        )
+        if fast is not None:
+            return fast
+    return association_sinr_reference(
+        radio, uav_dist_m, uav_rx_mw, uav_eligible, gbs_dist_m, gbs_rx_mw, xp
+    )
+
+
+def association_sinr_reference(
+    radio: RadioConfig,
+    uav_dist_m: Array,
+    uav_rx_mw: Array,
+    uav_eligible: Array,
+    gbs_dist_m: Array,
+    gbs_rx_mw: Array,
+    xp: Namespace = NUMPY,
+) -> tuple[Array, Array]:
+    """`association_sinr` as array code on any namespace (numpy or torch): the reference."""
     n_uav = uav_dist_m.shape[-1]
     eff_dist = xp.where(uav_eligible, uav_dist_m, xp.inf)
     lead = tuple(eff_dist.shape[:-1])
@@ -114,6 +139,141 @@ def association_sinr(
         sinr = xp.where(served, sinr, 0.0)
         serving = xp.where(served, serving, -1)
     return xp.to_int64(serving), sinr
+
+
+
+# --- the compiled association (numba, optional) ---------------------------------------------------
+# FAST_ASSOCIATION = False forces the array code (tests compare the two).
+FAST_ASSOCIATION = True
+
+try:
+    from uavctl.netmodel._kernels import HAVE_NUMBA
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+
+def _association_sinr_compiled(
+    radio: RadioConfig,
+    uav_dist_m: np.ndarray,
+    uav_rx_mw: np.ndarray,
+    uav_eligible: np.ndarray,
+    gbs_dist_m: np.ndarray,
+    gbs_rx_mw: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The kernel on (B, U, ·) views of the tables; None where it does not apply."""
+    arrays = (uav_dist_m, uav_rx_mw, gbs_dist_m, gbs_rx_mw)
+    if not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays):
+        return None
+    if not isinstance(uav_eligible, np.ndarray) or uav_eligible.dtype != np.bool_:
+        return None
+    n_ue, n_uav = uav_dist_m.shape[-2], uav_dist_m.shape[-1]
+    n_gbs = gbs_dist_m.shape[-1]
+    if n_uav + n_gbs == 0 or n_uav + n_gbs > 128 or uav_rx_mw.shape != uav_dist_m.shape:
+        return None  # beyond one pairwise block numpy's summation order is not mirrored
+    if radio.spectrum != "shared" and (
+        (n_uav > 1 and uav_rx_mw.strides[-1] != 8) or (n_gbs > 1 and gbs_rx_mw.strides[-1] != 8)
+    ):
+        return None  # numpy sums a strided axis in another order
+    if uav_eligible.shape != uav_dist_m.shape or gbs_rx_mw.shape != gbs_dist_m.shape:
+        return None
+    lead = tuple(uav_dist_m.shape[:-2])
+    try:
+        g_dist = np.broadcast_to(gbs_dist_m, (*lead, n_ue, n_gbs))
+        g_rx = np.broadcast_to(gbs_rx_mw, (*lead, n_ue, n_gbs))
+    except ValueError:
+        return None
+    n_batch = int(np.prod(lead, dtype=np.int64)) if lead else 1
+    serving = np.empty((n_batch, n_ue), dtype=np.int64)
+    sinr = np.empty((n_batch, n_ue))
+    _association_kernel(
+        uav_dist_m.reshape(n_batch, n_ue, n_uav),
+        uav_rx_mw.reshape(n_batch, n_ue, n_uav),
+        uav_eligible.reshape(n_batch, n_ue, n_uav),
+        g_dist.reshape(n_batch, n_ue, n_gbs),
+        g_rx.reshape(n_batch, n_ue, n_gbs),
+        float(radio.noise_mw),
+        radio.spectrum == "shared",
+        serving,
+        sinr,
+    )
+    return serving.reshape(*lead, n_ue), sinr.reshape(*lead, n_ue)
+
+
+if HAVE_NUMBA:
+    from numba import njit
+
+    @njit(cache=True, inline="always")
+    def _pairwise_sum(buf, start, n):  # pragma: no cover - compiled
+        """numpy's pairwise summation of buf[start:start + n], n ≤ 128 (one block): what
+        `np.sum` does along a contiguous axis, bit for bit (sequential below 8 terms)."""
+        if n < 8:
+            res = -0.0
+            for i in range(n):
+                res += buf[start + i]
+            return res
+        r0, r1, r2, r3 = buf[start], buf[start + 1], buf[start + 2], buf[start + 3]
+        r4, r5, r6, r7 = buf[start + 4], buf[start + 5], buf[start + 6], buf[start + 7]
+        i = 8
+        while i < n - n % 8:
+            r0 += buf[start + i]
+            r1 += buf[start + i + 1]
+            r2 += buf[start + i + 2]
+            r3 += buf[start + i + 3]
+            r4 += buf[start + i + 4]
+            r5 += buf[start + i + 5]
+            r6 += buf[start + i + 6]
+            r7 += buf[start + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += buf[start + i]
+            i += 1
+        return res
+
+    @njit(cache=True)
+    def _association_kernel(uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx, noise_mw, shared,
+                            serving, sinr):  # fmt: skip  # pragma: no cover - compiled
+        """`association_sinr_reference` per UE: the nearest of (GBSs, eligible UAVs), first
+        index on ties (argmin); power totals summed in numpy's order over (GBSs, UAVs) as
+        concatenated; no fastmath, so every operation rounds as numpy's does."""
+        n_b, n_u, n_m = uav_dist.shape
+        n_g = gbs_dist.shape[2]
+        buf = np.empty(n_g + n_m)
+        for b in range(n_b):
+            for u in range(n_u):
+                best = np.inf
+                pick = 0
+                for g in range(n_g):
+                    d = gbs_dist[b, u, g]
+                    buf[g] = gbs_rx[b, u, g]
+                    if g == 0 or d < best:
+                        best = d
+                        pick = g
+                for j in range(n_m):
+                    d = uav_dist[b, u, j] if uav_ok[b, u, j] else np.inf
+                    buf[n_g + j] = uav_rx[b, u, j]
+                    if n_g + j == 0 or d < best:
+                        best = d
+                        pick = n_g + j
+                rx_pick = buf[pick]
+                uav_serves = pick >= n_g
+                if shared:
+                    interference = _pairwise_sum(buf, 0, n_g + n_m) - rx_pick
+                elif uav_serves:
+                    interference = _pairwise_sum(buf, n_g, n_m) - rx_pick
+                else:
+                    interference = _pairwise_sum(buf, 0, n_g) - rx_pick
+                if interference < 0.0:  # round-off when one BS carries all power
+                    interference = 0.0
+                if np.isfinite(best):
+                    sinr[b, u] = rx_pick / (noise_mw + interference)
+                    serving[b, u] = pick - n_g if uav_serves else pick + n_m
+                else:  # without GBSs: out of every UAV's reach, no server
+                    sinr[b, u] = 0.0
+                    serving[b, u] = -1
+
+else:  # pragma: no cover - without numba the array code runs
+    _association_kernel = None
 
 
 class LinkTables:

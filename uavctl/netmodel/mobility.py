@@ -125,7 +125,59 @@ class RandomWalkMobility:
         return goals
 
     def trajectory(self, init_seed: int, walk_rng: np.random.Generator) -> FloatArray:
-        """(T, U, 2) positions at instants 0..T−1; instant 0 is the initial snapshot."""
+        """(T, U, 2) positions at instants 0..T−1; instant 0 is the initial snapshot.
+
+        With numba the walk runs as one compiled loop over instants and UEs
+        (`_walk_kernel`) on the same draws, taken from `walk_rng` in the same order as the
+        per-instant reference `_step`: the trajectory and the generator's state after it are
+        bit-identical either way (tests/test_mobility.py compares them).
+        """
+        if _walk_kernel is None or not FAST_WALK:
+            return self.trajectory_reference(init_seed, walk_rng)
+        pos = self.initial_positions(init_seed)
+        goals = self._goal_points(init_seed)
+        n, n_t = self.n_ues, self.instants
+        # the draws of every instant, in `_step`'s order: n move indices, then n uniforms
+        moves = np.empty((max(n_t - 1, 0), n), dtype=np.int64)
+        draws = np.empty((max(n_t - 1, 0), n))
+        for t in range(n_t - 1):
+            moves[t] = walk_rng.integers(0, 5, n)
+            walk_rng.random(n, out=draws[t])
+        n_groups = len(self.groups)
+        n_legs = max(len(g.legs) for g in self.groups) if self.groups else 1
+        group_of = np.empty(n, dtype=np.int64)
+        kind = np.zeros((n_groups, n_legs), dtype=np.int64)  # 0 free, 1 region, 2 home
+        rect = np.zeros((n_groups, n_legs, 4))
+        goal = np.zeros((n_legs, n, 2))
+        drift_p = np.empty(n_groups)
+        leg_at = np.empty((max(n_t, 1), n_groups), dtype=np.int64)
+        start = 0
+        for g_idx, group in enumerate(self.groups):
+            group_of[start : start + group.count] = g_idx
+            drift_p[g_idx] = group.drift_probability
+            for k, leg in enumerate(group.legs):
+                if isinstance(leg.target, Rect):
+                    kind[g_idx, k] = 1
+                    r = leg.target
+                    rect[g_idx, k] = (r.x_min_m, r.y_min_m, r.x_max_m, r.y_max_m)
+                    goal[k, start : start + group.count] = goals[g_idx][k]
+                elif leg.target == "home":
+                    kind[g_idx, k] = 2
+            for t in range(n_t):
+                leg_at[t, g_idx] = self._active_leg(group, t)
+            start += group.count
+        out = np.empty((n_t, n, 2))
+        if n_t:
+            out[0] = pos
+        area = np.array([self.area.x_min_m, self.area.y_min_m, self.area.x_max_m, self.area.y_max_m])
+        _walk_kernel(
+            out, moves, draws, group_of, leg_at, kind, rect, goal, drift_p, area, self.step_m, MOVES
+        )
+        return out
+
+    def trajectory_reference(self, init_seed: int, walk_rng: np.random.Generator) -> FloatArray:
+        """`trajectory` one instant at a time in numpy (`_step`): the reference, and the path
+        without numba."""
         pos = self.initial_positions(init_seed)
         home = pos.copy()
         goals = self._goal_points(init_seed)
@@ -190,6 +242,71 @@ class RandomWalkMobility:
             new[sl] = cand
         return new
 
+
+
+# --- the compiled walk (numba, optional) ---------------------------------------------------------
+# FAST_WALK = False forces the numpy reference path (tests compare the two).
+FAST_WALK = True
+
+try:
+    from uavctl.netmodel._kernels import HAVE_NUMBA
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+if HAVE_NUMBA:
+    from numba import njit
+
+    @njit(cache=True)
+    def _walk_kernel(out, moves, draws, group_of, leg_at, kind, rect, goal, drift_p, area, step_m,
+                     move_table):  # fmt: skip
+        """`_step` for every instant t ≥ 1 and UE, element by element: the same float
+        operations in the same order (no fastmath, no contraction), so bit-identical."""
+        n_t, n = out.shape[0], out.shape[1]
+        for t in range(1, n_t):
+            for u in range(n):
+                px = out[t - 1, u, 0]
+                py = out[t - 1, u, 1]
+                g = group_of[u]
+                k = leg_at[t, g]
+                mx = move_table[moves[t - 1, u], 0]
+                my = move_table[moves[t - 1, u], 1]
+                lo_x, lo_y, hi_x, hi_y = area[0], area[1], area[2], area[3]
+                what = kind[g, k]
+                if what != 0:
+                    if what == 1:
+                        gx = goal[k, u, 0]
+                        gy = goal[k, u, 1]
+                        r = rect[g, k]
+                        arrived = px >= r[0] and px <= r[2] and py >= r[1] and py <= r[3]
+                        if arrived:
+                            lo_x, lo_y, hi_x, hi_y = r[0], r[1], r[2], r[3]
+                    else:
+                        gx = out[0, u, 0]
+                        gy = out[0, u, 1]
+                        arrived = max(abs(gx - px), abs(gy - py)) < step_m
+                    dx = gx - px
+                    dy = gy - py
+                    if not arrived and draws[t - 1, u] < drift_p[g]:
+                        if abs(dx) >= abs(dy):
+                            mx = np.sign(dx)
+                            my = 0.0
+                        else:
+                            mx = 0.0
+                            my = np.sign(dy)
+                cx = px + mx * step_m
+                cy = py + my * step_m
+                if cx < lo_x or cx > hi_x or cy < lo_y or cy > hi_y:
+                    cx = px - mx * step_m
+                    cy = py - my * step_m
+                    # a step larger than the confinement leaves the UE where it was
+                    if cx < lo_x or cx > hi_x or cy < lo_y or cy > hi_y:
+                        cx = px
+                        cy = py
+                out[t, u, 0] = cx
+                out[t, u, 1] = cy
+
+else:  # pragma: no cover - without numba `trajectory` runs the numpy reference
+    _walk_kernel = None
 
 def share_inside(positions: FloatArray, region: Rect) -> float:
     """Fraction of UEs inside a region (for checks and plots)."""
