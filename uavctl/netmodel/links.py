@@ -159,43 +159,57 @@ def _association_sinr_compiled(
     uav_eligible: np.ndarray,
     gbs_dist_m: np.ndarray,
     gbs_rx_mw: np.ndarray,
+    rows: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The kernel on (B, U, ·) views of the tables; None where it does not apply."""
+    """The kernel on (B, U, ·) views of the tables; None where it does not apply.
+
+    `rows`: only these rows of the flattened leading axes (B) → (len(rows), U) results."""
     arrays = (uav_dist_m, uav_rx_mw, gbs_dist_m, gbs_rx_mw)
     if not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays):
         return None
     if not isinstance(uav_eligible, np.ndarray) or uav_eligible.dtype != np.bool_:
         return None
-    n_ue, n_uav = uav_dist_m.shape[-2], uav_dist_m.shape[-1]
+    shape = uav_dist_m.shape
+    n_ue, n_uav = shape[-2], shape[-1]
     n_gbs = gbs_dist_m.shape[-1]
-    if n_uav + n_gbs == 0 or n_uav + n_gbs > 128 or uav_rx_mw.shape != uav_dist_m.shape:
+    if n_uav + n_gbs == 0 or n_uav + n_gbs > 128 or uav_rx_mw.shape != shape:
         return None  # beyond one pairwise block numpy's summation order is not mirrored
+    if uav_eligible.shape != shape or gbs_rx_mw.shape != gbs_dist_m.shape:
+        return None
     if radio.spectrum != "shared" and (
         (n_uav > 1 and uav_rx_mw.strides[-1] != 8) or (n_gbs > 1 and gbs_rx_mw.strides[-1] != 8)
     ):
         return None  # numpy sums a strided axis in another order
-    if uav_eligible.shape != uav_dist_m.shape or gbs_rx_mw.shape != gbs_dist_m.shape:
+    lead = shape[:-2]
+    n_batch = 1
+    for n in lead:
+        n_batch *= int(n)
+    # ground tables: the batch's own (…, U, G) or one (U, G) / (1…, U, G) for all rows
+    if gbs_dist_m.shape[:-2] == lead:
+        g_dist = gbs_dist_m.reshape(n_batch, n_ue, n_gbs)
+        g_rx = gbs_rx_mw.reshape(n_batch, n_ue, n_gbs)
+    elif gbs_dist_m.shape[-2] == n_ue and all(n == 1 for n in gbs_dist_m.shape[:-2]):
+        g_dist = gbs_dist_m.reshape(1, n_ue, n_gbs)
+        g_rx = gbs_rx_mw.reshape(1, n_ue, n_gbs)
+    else:
         return None
-    lead = tuple(uav_dist_m.shape[:-2])
-    try:
-        g_dist = np.broadcast_to(gbs_dist_m, (*lead, n_ue, n_gbs))
-        g_rx = np.broadcast_to(gbs_rx_mw, (*lead, n_ue, n_gbs))
-    except ValueError:
-        return None
-    n_batch = int(np.prod(lead, dtype=np.int64)) if lead else 1
-    serving = np.empty((n_batch, n_ue), dtype=np.int64)
-    sinr = np.empty((n_batch, n_ue))
+    selected = np.arange(n_batch, dtype=np.int64) if rows is None else rows
+    serving = np.empty((len(selected), n_ue), dtype=np.int64)
+    sinr = np.empty((len(selected), n_ue))
     _association_kernel(
         uav_dist_m.reshape(n_batch, n_ue, n_uav),
         uav_rx_mw.reshape(n_batch, n_ue, n_uav),
         uav_eligible.reshape(n_batch, n_ue, n_uav),
-        g_dist.reshape(n_batch, n_ue, n_gbs),
-        g_rx.reshape(n_batch, n_ue, n_gbs),
+        g_dist,
+        g_rx,
         float(radio.noise_mw),
         radio.spectrum == "shared",
+        selected,
         serving,
         sinr,
     )
+    if rows is not None:
+        return serving, sinr
     return serving.reshape(*lead, n_ue), sinr.reshape(*lead, n_ue)
 
 
@@ -231,21 +245,24 @@ if HAVE_NUMBA:
         return res
 
     @njit(cache=True)
-    def _association_kernel(uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx, noise_mw, shared,
+    def _association_kernel(uav_dist, uav_rx, uav_ok, gbs_dist, gbs_rx, noise_mw, shared, rows,
                             serving, sinr):  # fmt: skip  # pragma: no cover - compiled
         """`association_sinr_reference` per UE: the nearest of (GBSs, eligible UAVs), first
         index on ties (argmin); power totals summed in numpy's order over (GBSs, UAVs) as
         concatenated; no fastmath, so every operation rounds as numpy's does."""
-        n_b, n_u, n_m = uav_dist.shape
+        n_u, n_m = uav_dist.shape[1], uav_dist.shape[2]
         n_g = gbs_dist.shape[2]
+        per_row_ground = gbs_dist.shape[0] > 1
         buf = np.empty(n_g + n_m)
-        for b in range(n_b):
+        for i in range(rows.shape[0]):
+            b = rows[i]
+            bg = b if per_row_ground else 0
             for u in range(n_u):
                 best = np.inf
                 pick = 0
                 for g in range(n_g):
-                    d = gbs_dist[b, u, g]
-                    buf[g] = gbs_rx[b, u, g]
+                    d = gbs_dist[bg, u, g]
+                    buf[g] = gbs_rx[bg, u, g]
                     if g == 0 or d < best:
                         best = d
                         pick = g
@@ -266,11 +283,11 @@ if HAVE_NUMBA:
                 if interference < 0.0:  # round-off when one BS carries all power
                     interference = 0.0
                 if np.isfinite(best):
-                    sinr[b, u] = rx_pick / (noise_mw + interference)
-                    serving[b, u] = pick - n_g if uav_serves else pick + n_m
+                    sinr[i, u] = rx_pick / (noise_mw + interference)
+                    serving[i, u] = pick - n_g if uav_serves else pick + n_m
                 else:  # without GBSs: out of every UAV's reach, no server
-                    sinr[b, u] = 0.0
-                    serving[b, u] = -1
+                    sinr[i, u] = 0.0
+                    serving[i, u] = -1
 
 else:  # pragma: no cover - without numba the array code runs
     _association_kernel = None
