@@ -326,6 +326,17 @@ class LinkTables:
         self.gbs_rx_mw = gbs_rx_mw
         self._own_positions = False  # uav_xy_m may be the caller's array until the first move
         self.fading: Array | None = None  # (U, M+G) power gains applied by `faded`, if any
+        # numpy (B, U, M) tables: sum rate per row, and the rows a move changed since (the
+        # compiled path recomputes only those); keyed on the tables' identity
+        self._rate_rows: np.ndarray | None = None
+        self._stale_rows: np.ndarray | None = None
+        self._rate_key: tuple[int, ...] = ()
+        # where each UAV column was computed (the caller may move `uav_xy_m` before `move_uav`)
+        self._column_xy: np.ndarray | None = None
+        self._column_h: np.ndarray | None = None
+        if isinstance(uav_xy_m, np.ndarray) and uav_xy_m.ndim == 3:
+            self._column_xy = np.array(uav_xy_m, dtype=np.float64)
+            self._column_h = np.array(np.broadcast_to(uav_height_m, uav_xy_m.shape[:2]), np.float64)
 
     @classmethod
     def build(
@@ -371,6 +382,21 @@ class LinkTables:
         xp = self.xp
         pos = xp.asarray(pos_m, dtype=self.uav_dist_m.dtype, device=_device(self.uav_dist_m))
         xy, h = split_uav_positions(pos[..., None, :], self.network.uav_height_m, xp)
+        if self._row_wise(pos):
+            # rows (envs) where UAV j did not move keep their column: recompute the others only
+            assert self._column_xy is not None and self._column_h is not None
+            old_xy, old_h = self._column_xy[:, j], self._column_h[:, j]
+            moved = (xy[:, 0, 0] != old_xy[:, 0]) | (xy[:, 0, 1] != old_xy[:, 1])
+            moved |= h[:, 0] != old_h
+            if not moved.any():
+                return
+            if not moved.all():
+                self._move_rows(j, np.flatnonzero(moved), xy, h)
+                return
+            if self._stale_rows is not None:
+                self._stale_rows[:] = True
+        else:
+            self._rate_rows = None
         dist, rx, ok = uav_links(self.network.radio, self.ue_xy_m, xy, h, xp)
         if self.fading is not None:  # the link keeps its small-scale gain
             rx = rx * self.fading[:, j : j + 1]
@@ -382,6 +408,42 @@ class LinkTables:
         self.uav_dist_m[..., j] = dist[..., 0]
         self.uav_rx_mw[..., j] = rx[..., 0]
         self.uav_eligible[..., j] = ok[..., 0]
+        if self._column_xy is not None and self._column_h is not None:
+            self._column_xy[:, j] = xy[..., 0, :]
+            self._column_h[:, j] = h[..., 0]
+
+    def _row_wise(self, pos: Array) -> bool:
+        """Numpy (B, U, M) tables and one position per row: moves and rates go row by row."""
+        return (
+            self.xp is NUMPY
+            and FAST_ASSOCIATION
+            and _association_kernel is not None
+            and isinstance(self.uav_dist_m, np.ndarray)
+            and self.uav_dist_m.ndim == 3
+            and self._column_xy is not None
+            and self._column_xy.shape[:1] == self.uav_dist_m.shape[:1]
+            and pos.shape[:-1] == self.uav_dist_m.shape[:1]
+        )
+
+    def _move_rows(self, j: int, rows: np.ndarray, xy: np.ndarray, h: np.ndarray) -> None:
+        """UAV j's column on `rows` only: the same element-wise operations on fewer rows."""
+        ue = self.ue_xy_m[rows] if self.ue_xy_m.ndim == 3 else self.ue_xy_m
+        dist, rx, ok = uav_links(self.network.radio, ue, xy[rows], h[rows], NUMPY)
+        if self.fading is not None:
+            rx = rx * self.fading[:, j : j + 1]
+        if not self._own_positions:
+            self.uav_xy_m, self.uav_height_m = self.uav_xy_m.copy(), self.uav_height_m.copy()
+            self._own_positions = True
+        self.uav_xy_m[rows, j, :] = xy[rows, 0, :]
+        self.uav_height_m[rows, j] = h[rows, 0]
+        self.uav_dist_m[rows, :, j] = dist[..., 0]
+        self.uav_rx_mw[rows, :, j] = rx[..., 0]
+        self.uav_eligible[rows, :, j] = ok[..., 0]
+        assert self._column_xy is not None and self._column_h is not None
+        self._column_xy[rows, j] = xy[rows, 0]
+        self._column_h[rows, j] = h[rows, 0]
+        if self._stale_rows is not None:
+            self._stale_rows[rows] = True
 
     def set_ues(self, ue_xy_m: Array) -> None:
         """The UEs moved to (…, U, 2): recompute every table for the same UAVs.
@@ -396,6 +458,9 @@ class LinkTables:
         )
         self.gbs_dist_m, self.gbs_rx_mw = ground_tables(self.network, ue, xp=xp)
         self.fading = None
+        self._rate_rows = None
+        if self._column_xy is not None:
+            self._column_xy = np.array(self.uav_xy_m, dtype=np.float64)
 
     def faded(self, fading: Array | None) -> LinkTables:
         """New tables with small-scale power gains h (U, M+G), UAVs then GBSs (None: as is).
@@ -431,8 +496,33 @@ class LinkTables:
 
     def sum_rate_bps(self) -> Array:
         """Sum rate over the UEs (…), bit/s."""
+        bandwidth_hz = self.network.radio.bandwidth_hz
+        key = tuple(map(id, (self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
+                             self.gbs_dist_m, self.gbs_rx_mw)))  # fmt: skip
+        if self._rate_rows is not None and self._stale_rows is not None and key == self._rate_key:
+            rows = np.flatnonzero(self._stale_rows)
+            if rows.size:
+                fast = _association_sinr_compiled(
+                    self.network.radio, self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
+                    self.gbs_dist_m, self.gbs_rx_mw, rows=rows,
+                )  # fmt: skip
+                assert fast is not None  # it applied to these tables before
+                # per row the same log2 and pairwise sum over the UEs as on the whole batch
+                self._rate_rows[rows] = bandwidth_hz * np.sum(np.log2(1.0 + fast[1]), axis=-1)
+                self._stale_rows[:] = False
+            return self._rate_rows.copy()
         _, sinr = self.association_sinr()
-        return self.network.radio.bandwidth_hz * self.xp.sum(self.xp.log2(1.0 + sinr), axis=-1)
+        out = bandwidth_hz * self.xp.sum(self.xp.log2(1.0 + sinr), axis=-1)
+        if self._row_wise(self.uav_xy_m[:, 0]) and isinstance(out, np.ndarray) and out.ndim == 1:
+            applies = _association_sinr_compiled(
+                self.network.radio, self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
+                self.gbs_dist_m, self.gbs_rx_mw, rows=np.zeros(0, np.int64),
+            )  # fmt: skip  (no rows: only whether the kernel applies to these tables)
+            if applies is not None:  # cache per row from now on
+                self._rate_rows = out.copy()
+                self._stale_rows = np.zeros(len(out), dtype=bool)
+                self._rate_key = key
+        return out
 
 
 def ground_tables(
