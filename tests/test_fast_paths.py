@@ -162,3 +162,37 @@ def test_training_run_is_bit_identical_to_the_reference_paths(
         for name in a:
             assert a[name].dtype == b[name].dtype and a[name].shape == b[name].shape
             assert a[name].numpy().tobytes() == b[name].numpy().tobytes(), f"{key}{name}"
+
+
+@needs_numba
+def test_row_wise_moves_and_rates_match_fresh_tables() -> None:
+    """Moves on some rows only, stays, a caller that moves its own array first, and set_ues:
+    the incrementally kept tables and sum rates equal tables built afresh, bit for bit."""
+    sc = load_scenario(ROOT / "scenarios/paper.toml")
+    net = sc.network()
+    rng = np.random.default_rng(11)
+    traj = sc.ue_trajectory(30)
+    n_env = 6
+    ue = traj[rng.integers(0, 30, n_env)]
+    uav = rng.uniform(0.0, 5000.0, (n_env, sc.n_uavs, 2))
+    lt = links.LinkTables.build(net, ue, uav)  # shares `uav` until its first move
+    lt.sum_rate_bps()
+    for step in range(40):
+        j = step % sc.n_uavs
+        moved = rng.random(n_env) < [0.0, 0.3, 1.0, 0.5][step % 4]
+        new = uav[:, j] + moved[:, None] * rng.choice([-50.0, 50.0], (n_env, 2))
+        uav[:, j] = new  # the env writes its positions before telling the tables
+        lt.move_uav(j, new)
+        if step == 25:
+            ue = traj[rng.integers(0, 30, n_env)]
+            lt.set_ues(ue)
+        fresh = links.LinkTables.build(net, ue, uav.copy())
+        for name in ("uav_dist_m", "uav_rx_mw", "uav_eligible"):
+            assert getattr(lt, name).tobytes() == getattr(fresh, name).tobytes(), (step, name)
+        assert lt.sum_rate_bps().tobytes() == fresh.sum_rate_bps().tobytes(), step
+        ref = links.association_sinr_reference(
+            net.radio, fresh.uav_dist_m, fresh.uav_rx_mw, fresh.uav_eligible,
+            fresh.gbs_dist_m, fresh.gbs_rx_mw,
+        )  # fmt: skip
+        ref_rate = net.radio.bandwidth_hz * np.sum(np.log2(1.0 + ref[1]), axis=-1)
+        assert lt.sum_rate_bps().tobytes() == ref_rate.tobytes(), step
