@@ -44,11 +44,10 @@ def latency(bundle_dir: str, n: int = 2000) -> dict[str, float]:
     }
     onnx_path = Path(bundle_dir) / "policy.onnx"
     if onnx_path.is_file():
-        from uavctl.policy import encode_observation
         from uavctl.policy.onnx_export import OnnxPolicy
 
         pol = OnnxPolicy(onnx_path)
-        obs = encode_observation(planner.spec, uav, traj[0], 0)
+        obs = planner.observation(uav, traj[0], 0)
         ts = []
         for _ in range(n):
             t0 = time.perf_counter()
