@@ -196,3 +196,22 @@ def test_row_wise_moves_and_rates_match_fresh_tables() -> None:
         )  # fmt: skip
         ref_rate = net.radio.bandwidth_hz * np.sum(np.log2(1.0 + ref[1]), axis=-1)
         assert lt.sum_rate_bps().tobytes() == ref_rate.tobytes(), step
+
+
+@needs_numba
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_uav_links_kernels_are_the_reference(path: Path) -> None:
+    """Distances, mean received powers and eligibility, own heights, a UE right below a UAV,
+    positions off the area, whole tables and single moved columns."""
+    sc = load_scenario(path)
+    radio = sc.network().radio
+    rng = np.random.default_rng(5)
+    traj = sc.ue_trajectory(20)
+    for n_env, n_uav in ((1, sc.n_uavs), (8, sc.n_uavs), (8, 1), (3, 1)):
+        ue = traj[rng.integers(0, 20, n_env)]
+        xy = rng.uniform(-100.0, [sc.width_m + 100.0, sc.height_m + 100.0], (n_env, n_uav, 2))
+        xy[0, 0] = ue[0, 0]  # horizontal distance 0
+        height = rng.uniform(50.0, 400.0, (n_env, n_uav))
+        fast = links.uav_links(radio, ue, xy, height, links.NUMPY)
+        ref = links.uav_links_reference(radio, ue, xy, height, links.NUMPY)
+        _assert_same(fast, ref)

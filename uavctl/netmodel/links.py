@@ -59,6 +59,17 @@ def uav_links(
     radio: RadioConfig, ue_xy_m: Array, uav_xy_m: Array, uav_height_m: Array, xp: Namespace
 ) -> tuple[Array, Array, Array]:
     """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
+    if xp is NUMPY and _links_kernels is not None and FAST_ASSOCIATION:
+        fast = _uav_links_compiled(radio, ue_xy_m, uav_xy_m, uav_height_m)
+        if fast is not None:
+            return fast
+    return uav_links_reference(radio, ue_xy_m, uav_xy_m, uav_height_m, xp)
+
+
+def uav_links_reference(
+    radio: RadioConfig, ue_xy_m: Array, uav_xy_m: Array, uav_height_m: Array, xp: Namespace
+) -> tuple[Array, Array, Array]:
+    """`uav_links` as array code on any namespace: the reference."""
     dist_m = horizontal_distance_m(ue_xy_m, uav_xy_m, xp)
     pl_db = a2g_path_loss_db(uav_height_m[..., None, :], dist_m, radio.a2g, radio.carrier_hz, xp=xp)
     return dist_m, dbm_to_mw(radio.uav_tx_dbm - pl_db, xp=xp), pl_db <= radio.pl_max_db
@@ -146,10 +157,10 @@ def association_sinr_reference(
 # FAST_ASSOCIATION = False forces the array code (tests compare the two).
 FAST_ASSOCIATION = True
 
-try:
-    from uavctl.netmodel._kernels import HAVE_NUMBA
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
+from uavctl.netmodel._kernels import HAVE_NUMBA
+
+if HAVE_NUMBA:
+    from numba import njit
 
 
 def _association_sinr_compiled(
@@ -214,7 +225,6 @@ def _association_sinr_compiled(
 
 
 if HAVE_NUMBA:
-    from numba import njit
 
     @njit(cache=True, inline="always")
     def _pairwise_sum(buf, start, n):  # pragma: no cover - compiled
@@ -291,6 +301,101 @@ if HAVE_NUMBA:
 
 else:  # pragma: no cover - without numba the array code runs
     _association_kernel = None
+
+
+
+def _uav_links_compiled(
+    radio: RadioConfig, ue_xy_m: Array, uav_xy_m: Array, uav_height_m: Array
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """`uav_links_reference` with the arithmetic between its transcendental functions compiled.
+
+    The transcendental ufuncs (arctan2, exp, log10, power: numpy's SIMD versions may round
+    otherwise than libm) stay numpy calls on arrays of the same shapes as in the reference; the
+    compiled parts are + − × ÷ √ and comparisons, correctly rounded in both, in the reference's
+    order: bit-identical. None where the shapes are not (B, U, 2), (B, M, 2), (B, M)."""
+    arrays = (ue_xy_m, uav_xy_m, uav_height_m)
+    if not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays):
+        return None
+    if ue_xy_m.ndim != 3 or uav_xy_m.ndim != 3 or uav_height_m.ndim != 2:
+        return None
+    n_b = ue_xy_m.shape[0]
+    if uav_xy_m.shape[0] != n_b or uav_height_m.shape != uav_xy_m.shape[:2]:
+        return None
+    if ue_xy_m.shape[2] != 2 or uav_xy_m.shape[2] != 2:
+        return None
+    from uavctl.netmodel.channel import SPEED_OF_LIGHT_M_S, resolve_environment
+
+    env = resolve_environment(radio.a2g)
+    distance_kernel, elevation_kernel, loss_kernel, power_kernel = _links_kernels
+    h = uav_height_m[:, None, :]
+    dist_m = distance_kernel(ue_xy_m, uav_xy_m)
+    arg = elevation_kernel(np.arctan2(h, dist_m), env.a, -env.b)
+    p_los, fspl_arg = loss_kernel(np.exp(arg), dist_m, uav_height_m, env.a,
+                                  4.0 * np.pi * radio.carrier_hz, SPEED_OF_LIGHT_M_S)  # fmt: skip
+    exponent, eligible = power_kernel(
+        np.log10(fspl_arg), p_los, env.eta_los_db, env.eta_nlos_db, radio.uav_tx_dbm,
+        radio.pl_max_db,
+    )  # fmt: skip
+    return dist_m, np.power(10.0, exponent), eligible
+
+
+if HAVE_NUMBA:
+
+    @njit(cache=True)
+    def _distance_kernel(ue, bs):  # pragma: no cover - compiled
+        """horizontal_distance_m: √(dx·dx + dy·dy) per (b, u, m)."""
+        n_b, n_u, n_m = ue.shape[0], ue.shape[1], bs.shape[1]
+        out = np.empty((n_b, n_u, n_m))
+        for b in range(n_b):
+            for u in range(n_u):
+                for m in range(n_m):
+                    dx = ue[b, u, 0] - bs[b, m, 0]
+                    dy = ue[b, u, 1] - bs[b, m, 1]
+                    out[b, u, m] = np.sqrt(dx * dx + dy * dy)
+        return out
+
+    @njit(cache=True)
+    def _elevation_kernel(theta_rad, a, minus_b):  # pragma: no cover - compiled
+        """−b·(degrees(θ) − a), the exponent of P_LoS (np.degrees is θ·(180/π))."""
+        out = np.empty_like(theta_rad)
+        flat_in, flat_out = theta_rad.reshape(-1), out.reshape(-1)
+        to_deg = 180.0 / np.pi
+        for i in range(flat_in.size):
+            flat_out[i] = minus_b * (flat_in[i] * to_deg - a)
+        return out
+
+    @njit(cache=True)
+    def _loss_kernel(exp_arg, dist, height, a, four_pi_f, c):  # pragma: no cover - compiled
+        """P_LoS = 1/(1 + a·e) and the FSPL argument 4πf·√(h² + r²)/c per link."""
+        n_b, n_u, n_m = dist.shape
+        p_los = np.empty_like(dist)
+        fspl_arg = np.empty_like(dist)
+        for b in range(n_b):
+            for m in range(n_m):
+                hh = height[b, m] * height[b, m]
+                for u in range(n_u):
+                    r = dist[b, u, m]
+                    p_los[b, u, m] = 1.0 / (1.0 + a * exp_arg[b, u, m])
+                    fspl_arg[b, u, m] = four_pi_f * np.sqrt(hh + r * r) / c
+        return p_los, fspl_arg
+
+    @njit(cache=True)
+    def _power_kernel(log10_arg, p_los, eta_los, eta_nlos, tx_dbm, pl_max_db):  # pragma: no cover
+        """PL = 20·log10(…) + P·η_LoS + (1 − P)·η_NLoS → ((tx − PL)/10, PL ≤ PL_max)."""
+        exponent = np.empty_like(p_los)
+        eligible = np.empty(p_los.shape, dtype=np.bool_)
+        fl, fp = log10_arg.reshape(-1), p_los.reshape(-1)
+        fe, fo = exponent.reshape(-1), eligible.reshape(-1)
+        for i in range(fl.size):
+            p = fp[i]
+            pl = 20.0 * fl[i] + (p * eta_los + (1.0 - p) * eta_nlos)
+            fo[i] = pl <= pl_max_db
+            fe[i] = (tx_dbm - pl) / 10.0
+        return exponent, eligible
+
+    _links_kernels = (_distance_kernel, _elevation_kernel, _loss_kernel, _power_kernel)
+else:  # pragma: no cover
+    _links_kernels = None
 
 
 class LinkTables:
