@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from uavctl.netmodel._kernels import HAVE_NUMBA
 from uavctl.netmodel._xp import NUMPY, NumpyNamespace, TorchNamespace, namespace_of
 from uavctl.netmodel.channel import a2g_path_loss_db, dbm_to_mw, ground_path_loss_db
 
@@ -152,12 +153,9 @@ def association_sinr_reference(
     return xp.to_int64(serving), sinr
 
 
-
 # --- the compiled association (numba, optional) ---------------------------------------------------
 # FAST_ASSOCIATION = False forces the array code (tests compare the two).
 FAST_ASSOCIATION = True
-
-from uavctl.netmodel._kernels import HAVE_NUMBA
 
 if HAVE_NUMBA:
     from numba import njit
@@ -301,7 +299,6 @@ if HAVE_NUMBA:
 
 else:  # pragma: no cover - without numba the array code runs
     _association_kernel = None
-
 
 
 def _uav_links_compiled(
@@ -621,8 +618,8 @@ class LinkTables:
         if self._row_wise(self.uav_xy_m[:, 0]) and isinstance(out, np.ndarray) and out.ndim == 1:
             applies = _association_sinr_compiled(
                 self.network.radio, self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
-                self.gbs_dist_m, self.gbs_rx_mw, rows=np.zeros(0, np.int64),
-            )  # fmt: skip  (no rows: only whether the kernel applies to these tables)
+                self.gbs_dist_m, self.gbs_rx_mw, rows=np.zeros(0, np.int64),  # no work: applies?
+            )  # fmt: skip
             if applies is not None:  # cache per row from now on
                 self._rate_rows = out.copy()
                 self._stale_rows = np.zeros(len(out), dtype=bool)

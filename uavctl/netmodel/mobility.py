@@ -169,7 +169,8 @@ class RandomWalkMobility:
         out = np.empty((n_t, n, 2))
         if n_t:
             out[0] = pos
-        area = np.array([self.area.x_min_m, self.area.y_min_m, self.area.x_max_m, self.area.y_max_m])
+        a = self.area
+        area = np.array([a.x_min_m, a.y_min_m, a.x_max_m, a.y_max_m])
         _walk_kernel(
             out, moves, draws, group_of, leg_at, kind, rect, goal, drift_p, area, self.step_m, MOVES
         )
@@ -243,7 +244,6 @@ class RandomWalkMobility:
         return new
 
 
-
 # --- the compiled walk (numba, optional) ---------------------------------------------------------
 # FAST_WALK = False forces the numpy reference path (tests compare the two).
 FAST_WALK = True
@@ -307,6 +307,7 @@ if HAVE_NUMBA:
 
 else:  # pragma: no cover - without numba `trajectory` runs the numpy reference
     _walk_kernel = None
+
 
 def share_inside(positions: FloatArray, region: Rect) -> float:
     """Fraction of UEs inside a region (for checks and plots)."""
