@@ -514,8 +514,8 @@ class LinkTables:
             self._column_xy[:, j] = xy[..., 0, :]
             self._column_h[:, j] = h[..., 0]
 
-    def _row_wise(self, pos: Array) -> bool:
-        """Numpy (B, U, M) tables and one position per row: moves and rates go row by row."""
+    def _row_wise(self, pos: Array | None = None) -> bool:
+        """Numpy (B, U, M) tables (and one position per row): moves and rates go row by row."""
         return (
             self.xp is NUMPY
             and FAST_ASSOCIATION
@@ -524,7 +524,7 @@ class LinkTables:
             and self.uav_dist_m.ndim == 3
             and self._column_xy is not None
             and self._column_xy.shape[:1] == self.uav_dist_m.shape[:1]
-            and pos.shape[:-1] == self.uav_dist_m.shape[:1]
+            and (pos is None or pos.shape[:-1] == self.uav_dist_m.shape[:1])
         )
 
     def _move_rows(self, j: int, rows: np.ndarray, xy: np.ndarray, h: np.ndarray) -> None:
@@ -615,7 +615,7 @@ class LinkTables:
             return self._rate_rows.copy()
         _, sinr = self.association_sinr()
         out = bandwidth_hz * self.xp.sum(self.xp.log2(1.0 + sinr), axis=-1)
-        if self._row_wise(self.uav_xy_m[:, 0]) and isinstance(out, np.ndarray) and out.ndim == 1:
+        if self._row_wise() and isinstance(out, np.ndarray) and out.ndim == 1:
             applies = _association_sinr_compiled(
                 self.network.radio, self.uav_dist_m, self.uav_rx_mw, self.uav_eligible,
                 self.gbs_dist_m, self.gbs_rx_mw, rows=np.zeros(0, np.int64),  # no work: applies?
