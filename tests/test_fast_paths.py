@@ -152,7 +152,7 @@ def test_training_run_is_bit_identical_to_the_reference_paths(
     net, Adam state, replay contents and every logged scalar, bit for bit."""
     fast = _run(tmp_path, "fast")
     monkeypatch.setattr(mobility, "FAST_WALK", False)
-    monkeypatch.setattr(links, "FAST_ASSOCIATION", False)
+    monkeypatch.setattr(links, "FAST_LINKS", False)
     ref = _run(tmp_path, "reference")
     assert fast[1] == ref[1] and len(fast[1]) > 10
     assert fast[2] == ref[2]

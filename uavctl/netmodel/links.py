@@ -11,6 +11,10 @@ torch path (`torch_eval`), the candidate tables the compiled kernels are laid ou
 (`CandidateScorer`), and the training environment. The same code runs on numpy or torch through
 an array namespace `xp` (`uavctl.netmodel._xp`), inferred from the inputs or passed in.
 
+With numba, numpy float64 tables take compiled paths (`uav_links`, `association_sinr`, and
+`LinkTables` recomputing only the rows a UAV moved in and only their sum rates); they do the array
+code's operations in its order and give its bits (`*_reference` keeps the array code).
+
 Association (the paper's C1–C3 with PL_max): each UE is served by the nearest, in horizontal
 distance, of all GBSs and the UAVs whose mean A2G path loss to it is ≤ PL_max; ties go to the GBS,
 then to the lower UAV index. Without GBSs a UE out of every UAV's reach is unserved (serving index
@@ -60,7 +64,7 @@ def uav_links(
     radio: RadioConfig, ue_xy_m: Array, uav_xy_m: Array, uav_height_m: Array, xp: Namespace
 ) -> tuple[Array, Array, Array]:
     """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
-    if xp is NUMPY and _links_kernels is not None and FAST_ASSOCIATION:
+    if xp is NUMPY and _links_kernels is not None and FAST_LINKS:
         fast = _uav_links_compiled(radio, ue_xy_m, uav_xy_m, uav_height_m)
         if fast is not None:
             return fast
@@ -97,9 +101,9 @@ def association_sinr(
     """Serving BS index (…, U) and linear SINR (…, U) from (…, U, M) and (…, U, G) tables.
 
     On numpy float64 tables with numba this is one compiled pass per UE (`_association_kernel`)
-    with the same operations in the same order as the array code below: bit-identical.
+    with the same operations in the same order as `association_sinr_reference`: bit-identical.
     """
-    if xp is NUMPY and _association_kernel is not None and FAST_ASSOCIATION:
+    if xp is NUMPY and _association_kernel is not None and FAST_LINKS:
         fast = _association_sinr_compiled(
             radio, uav_dist_m, uav_rx_mw, uav_eligible, gbs_dist_m, gbs_rx_mw
         )
@@ -154,8 +158,9 @@ def association_sinr_reference(
 
 
 # --- the compiled association (numba, optional) ---------------------------------------------------
-# FAST_ASSOCIATION = False forces the array code (tests compare the two).
-FAST_ASSOCIATION = True
+# FAST_LINKS = False forces the array code of `uav_links`, `association_sinr` and the row-wise
+# `LinkTables` updates (tests/test_fast_paths.py compares the two, bit for bit).
+FAST_LINKS = True
 
 if HAVE_NUMBA:
     from numba import njit
@@ -518,7 +523,7 @@ class LinkTables:
         """Numpy (B, U, M) tables (and one position per row): moves and rates go row by row."""
         return (
             self.xp is NUMPY
-            and FAST_ASSOCIATION
+            and FAST_LINKS
             and _association_kernel is not None
             and isinstance(self.uav_dist_m, np.ndarray)
             and self.uav_dist_m.ndim == 3
