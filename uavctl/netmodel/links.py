@@ -303,7 +303,7 @@ if HAVE_NUMBA:
                     serving[i, u] = -1
 
 else:  # pragma: no cover - without numba the array code runs
-    _association_kernel = None
+    _association_kernel = None  # type: ignore[assignment]
 
 
 def _uav_links_compiled(
@@ -397,7 +397,7 @@ if HAVE_NUMBA:
 
     _links_kernels = (_distance_kernel, _elevation_kernel, _loss_kernel, _power_kernel)
 else:  # pragma: no cover
-    _links_kernels = None
+    _links_kernels = None  # type: ignore[assignment]
 
 
 class LinkTables:

@@ -306,7 +306,7 @@ if HAVE_NUMBA:
                 out[t, u, 1] = cy
 
 else:  # pragma: no cover - without numba `trajectory` runs the numpy reference
-    _walk_kernel = None
+    _walk_kernel = None  # type: ignore[assignment]
 
 
 def share_inside(positions: FloatArray, region: Rect) -> float:
