@@ -406,6 +406,9 @@ class LinkTables:
     Attributes (arrays of `xp`, numpy or torch): `ue_xy_m` (…, U, 2), `uav_xy_m` (…, M, 2),
     `uav_height_m` (…, M), `uav_dist_m` / `uav_rx_mw` / `uav_eligible` (…, U, M), `gbs_dist_m` /
     `gbs_rx_mw` (…, U, G) or (U, G) when the UEs are shared by the whole batch.
+
+    The tables change only through `move_uav` and `set_ues` (write into them elsewhere and the
+    per-row sum rates that `sum_rate_bps` keeps on the compiled path go stale).
     """
 
     def __init__(
