@@ -1,7 +1,15 @@
 """N simulated vehicles in one process, stepped together (lockstep) at a speed factor.
 
-Each control tick (1/120 s of sim time) every vehicle reads its socket, runs its autopilot and
-physics, and sends the telemetry that is due. With ``speed`` X > 0 the loop paces itself to X sim
+Each control tick (1/120 s of sim time) every vehicle runs its autopilot and physics and sends
+the telemetry that is due; sockets are read every ``POLL_EVERY_TICKS`` ticks (one ``poll()`` over
+all of them, then only the ready ones are read).
+
+Between two reads the vehicles are independent (nothing reaches a vehicle but its datagrams), so
+``run_for`` and ``run`` step a whole read window vehicle by vehicle (vehicle 1 both ticks, then
+vehicle 2, ...) rather than tick by tick: every vehicle sees the same inputs at the same sim
+times as in tick order, and its JSBSim state stays in the CPU cache for its second tick (16
+FDMs do not fit in a core's L2; this is ~25 % of the 16-vehicle physics, see
+bench/flight_sim.py). With ``speed`` X > 0 the loop paces itself to X sim
 seconds per wall second (falling behind is reported, never caught up in a burst); ``speed`` 0 runs
 as fast as the CPU allows. Tests drive ``step()`` / ``run_for()`` directly, in sim time.
 """
@@ -27,7 +35,8 @@ from flight_sim.vehicle import CONTROL_DT_S, Geodetic, Vehicle, Wind
 DEFAULT_BASE_PORT = 14540
 DEFAULT_BIND_PORT = 14580
 DEFAULT_SPACING_M = 10.0
-# Sockets are read every POLL_EVERY_TICKS ticks (60 Hz sim time).
+# Sockets are read every POLL_EVERY_TICKS ticks (60 Hz sim time); the ticks between two reads are
+# one window (see the module docstring).
 POLL_EVERY_TICKS = 2
 MAX_LAG_S = 0.5
 # Link-loss failsafe defaults, in WALL seconds: a ground station or controller heartbeats and
@@ -152,6 +161,11 @@ class Runner:
         self._tick = 0
         self._socks = [v.sock for v in self.vehicles]
         self._by_fd = {v.fileno(): v for v in self.vehicles}
+        # One poll() system call finds the sockets with datagrams waiting (instead of a
+        # recvfrom() that fails on every idle socket, 16 of them 60 times a sim second).
+        self._poller = select.poll()
+        for fd in self._by_fd:
+            self._poller.register(fd, select.POLLIN | select.POLLERR)
 
     def _make_vehicle(self, system_id: int, home: Geodetic) -> MavlinkVehicle:
         c = self.config
@@ -192,8 +206,10 @@ class Runner:
         self.close()
 
     def poll_inputs(self) -> None:
-        for v in self.vehicles:
-            v.poll_input()
+        """Read and handle every datagram waiting on any vehicle's socket."""
+        by_fd = self._by_fd
+        for fd, _ in self._poller.poll(0):
+            by_fd[fd].poll_input()
 
     def step(self) -> None:
         """One lockstep tick of every vehicle."""
@@ -204,13 +220,46 @@ class Runner:
             v.step()
         self.sim_time_s += CONTROL_DT_S
 
-    def run_for(self, sim_seconds: float, until: Callable[[], bool] | None = None) -> bool:
-        """Step unpaced for up to ``sim_seconds``; stop early (returning True) when ``until()``."""
-        for _ in range(round(sim_seconds / CONTROL_DT_S)):
+    def step_window(self) -> None:
+        """``POLL_EVERY_TICKS`` ticks from a read, vehicle by vehicle (the same as that many
+        ``step()`` calls for every vehicle, see the module docstring). Call it at a read tick
+        (``ticks_to_window() == 0``)."""
+        self.poll_inputs()
+        for v in self.vehicles:
+            step = v.step
+            for _ in range(POLL_EVERY_TICKS):
+                step()
+        self._tick += POLL_EVERY_TICKS
+        for _ in range(POLL_EVERY_TICKS):
+            self.sim_time_s += CONTROL_DT_S  # the same float sums as tick by tick
+
+    def ticks_to_window(self) -> int:
+        """Single ticks left before the next read tick (0: a window can start now)."""
+        return -self._tick % POLL_EVERY_TICKS
+
+    def step_ticks(self, ticks: int) -> None:
+        """``ticks`` lockstep ticks, whole windows where they fit."""
+        while ticks > 0 and self.ticks_to_window():
             self.step()
-            if until is not None and until():
+            ticks -= 1
+        while ticks >= POLL_EVERY_TICKS:
+            self.step_window()
+            ticks -= POLL_EVERY_TICKS
+        for _ in range(ticks):
+            self.step()
+
+    def run_for(self, sim_seconds: float, until: Callable[[], bool] | None = None) -> bool:
+        """Step unpaced for up to ``sim_seconds``; stop early (returning True) when ``until()``
+        (checked after every tick)."""
+        ticks = round(sim_seconds / CONTROL_DT_S)
+        if until is None:
+            self.step_ticks(ticks)
+            return True
+        for _ in range(ticks):
+            self.step()
+            if until():
                 return True
-        return until is None
+        return False
 
     def _wait(self, seconds: float) -> None:
         """Sleep, but read any datagram that arrives meanwhile."""
@@ -235,10 +284,18 @@ class Runner:
         sim0 = self.sim_time_s
         next_status = wall0 + status_interval_s
         status_wall0, status_sim0 = wall0, sim0
-        while (stop is None or not stop.is_set()) and (
-            duration_s is None or self.sim_time_s < duration_s - 1e-9
-        ):
-            self.step()
+        # The tick at which sim time reaches duration_s (as "step while below it" would stop).
+        end_tick = None
+        if duration_s is not None:
+            left = (duration_s - 1e-9 - self.sim_time_s) / CONTROL_DT_S
+            end_tick = self._tick + max(0, math.ceil(left - 1e-6))
+        while (stop is None or not stop.is_set()) and (end_tick is None or self._tick < end_tick):
+            if self.ticks_to_window() == 0 and (
+                end_tick is None or end_tick - self._tick >= POLL_EVERY_TICKS
+            ):
+                self.step_window()
+            else:
+                self.step()
             now = time.monotonic()
             if speed > 0.0:
                 ahead_s = wall0 + (self.sim_time_s - sim0) / speed - now
