@@ -78,7 +78,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--vehicles",
         type=_bounded("--vehicles", int, 1, 250),
         default=1,
-        help="number of vehicles; system ids 1..N (default 1)",
+        help="number of vehicles; system ids 1..N (see --first-system-id) (default 1)",
+    )
+    add(
+        "--first-system-id",
+        type=_bounded("--first-system-id", int, 1, 255),
+        default=1,
+        metavar="ID",
+        help="system id of the first vehicle; vehicle k gets ID+k-1 (a fleet split over "
+        "several processes gives each its block) (default 1)",
     )
     add(
         "--speed",
@@ -206,7 +214,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=2.5,
         help="take-off height when NAV_TAKEOFF gives none (PX4 MIS_TAKEOFF_ALT, default 2.5)",
     )
-    add("--seed", type=int, default=1, help="turbulence seed of vehicle 1; k gets SEED+k-1")
+    add(
+        "--seed",
+        type=int,
+        default=1,
+        help="turbulence seed of system id 1; system id s gets SEED+s-1 (default 1)",
+    )
     add(
         "--status-interval",
         type=_bounded("--status-interval", float, 0.0, 3600.0),
@@ -266,6 +279,7 @@ def build_config(args: argparse.Namespace):
         gcs_loss_action=GCS_LOSS_ACTIONS[args.gcs_loss_action],
         takeoff_alt_m=args.takeoff_alt,
         seed=args.seed,
+        first_system_id=args.first_system_id,
     )
 
 

@@ -72,6 +72,9 @@ class SimConfig:
     gcs_loss_action: int = 1
     takeoff_alt_m: float = 2.5
     seed: int = 1
+    # System id of the first vehicle; vehicle k (1-based in this process) is first + k - 1. A
+    # fleet split over several processes gives each its block, so ids stay unique fleet-wide.
+    first_system_id: int = 1
 
 
 def failsafe_timeouts_s(config: SimConfig) -> tuple[float, float]:
@@ -149,11 +152,17 @@ class Runner:
     def __init__(self, config: SimConfig) -> None:
         if config.vehicles < 1:
             raise ValueError(f"--vehicles must be at least 1, got {config.vehicles}")
+        last_id = config.first_system_id + config.vehicles - 1
+        if config.first_system_id < 1 or last_id > 255:
+            raise ValueError(
+                f"--first-system-id {config.first_system_id} with --vehicles {config.vehicles}: "
+                f"system ids {config.first_system_id}..{last_id} must lie in 1..255"
+            )
         self.config = config
         self.vehicles: list[MavlinkVehicle] = []
         try:
             for i, home in enumerate(vehicle_homes(config)):
-                self.vehicles.append(self._make_vehicle(i + 1, home))
+                self.vehicles.append(self._make_vehicle(i, home))
         except BaseException:
             self.close()
             raise
@@ -167,20 +176,23 @@ class Runner:
         for fd in self._by_fd:
             self._poller.register(fd, select.POLLIN | select.POLLERR)
 
-    def _make_vehicle(self, system_id: int, home: Geodetic) -> MavlinkVehicle:
+    def _make_vehicle(self, index: int, home: Geodetic) -> MavlinkVehicle:
+        """Vehicle ``index`` (0-based in this process): ports offset by the index, system id and
+        turbulence seed by the fleet-wide id (the same vehicle flies alike however split)."""
         c = self.config
+        system_id = c.first_system_id + index
         vehicle = Vehicle(
             home, airborne_alt_m=c.airborne_alt_m, wind=c.wind, seed=c.seed + system_id - 1
         )
         targets: list[tuple[str, int]] = []
         if c.base_port:
-            targets.append((c.target_host, c.base_port + system_id - 1))
+            targets.append((c.target_host, c.base_port + index))
         if c.gcs_port:
-            offset = system_id - 1 if c.gcs_port_per_vehicle else 0
+            offset = index if c.gcs_port_per_vehicle else 0
             targets.append((c.target_host, c.gcs_port + offset))
         endpoint = EndpointConfig(
             system_id=system_id,
-            bind_port=c.bind_port + system_id - 1 if c.bind_port else 0,
+            bind_port=c.bind_port + index if c.bind_port else 0,
             targets=targets,
             flavour=c.flavour,
             signing_key=c.signing_key,

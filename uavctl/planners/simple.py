@@ -24,10 +24,14 @@ KMEANS_SEED_SALT = 0x4B4D
 # KMeans convergence tolerance: scikit-learn's default (1e-4) stops ~0.3 % above the inertia
 # that 1e-5 reaches on scenarios/large.toml, for about the same time (bench/kmeans.py)
 KMEANS_TOL = 1e-5
-# k-means++ initialisations per instant: with 4, the sum rate on scenarios/large.toml (16 UAVs)
-# is ~0.4 % below the hand-written 8-restart K-means it replaces; with 8 it is the same
-# (bench/kmeans.py). `kmeans:4` trades that for half the time.
+# k-means++ initialisations per instant of the `kmeans` planner (`kmeans:INITS` changes it). Each
+# gets KMEANS_SCREEN_ITERS Lloyd iterations; the KMEANS_KEEP lowest-inertia ones then run to
+# convergence (bench/kmeans.py measures this against 8 full scikit-learn restarts: ~3x faster
+# for 16 UAVs / 5000 UEs, the same sum rate).
 KMEANS_INITS = 8
+KMEANS_SCREEN_ITERS = 5
+KMEANS_KEEP = 2
+KMEANS_MAX_ITER = 100
 
 
 @register_planner("off", "UAVs do not transmit: the ground network alone (what the UAVs add)")
@@ -105,6 +109,104 @@ def kmeans(
     return np.asarray(model.cluster_centers_, dtype=np.float64)
 
 
+def kmeans_plusplus_2d(points: FloatArray, k: int, rng: np.random.Generator) -> FloatArray:
+    """Greedy k-means++ seeding (Arthur & Vassilvitskii; scikit-learn's `kmeans_plusplus`: each
+    centre is the best of 2 + ln k candidates drawn with probability ∝ D²) → (k, 2).
+
+    Written out for 2-D points: scikit-learn's generic version spends ~3.7 ms of validation
+    and checked cumulative sums on 5000 points and 16 centres, this one ~0.3 ms."""
+    n = len(points)
+    x = np.ascontiguousarray(points[:, 0])
+    y = np.ascontiguousarray(points[:, 1])
+    trials = 2 + int(np.log(k))
+    centres = np.empty((k, 2))
+    first = int(rng.integers(n))
+    centres[0] = points[first]
+    d2 = (x - x[first]) ** 2 + (y - y[first]) ** 2
+    potential = float(d2.sum())
+    for c in range(1, k):
+        candidates = np.cumsum(d2).searchsorted(rng.uniform(size=trials) * potential)
+        np.minimum(candidates, n - 1, out=candidates)
+        dx = x - x[candidates, None]
+        dy = y - y[candidates, None]
+        dc = dx * dx
+        dc += dy * dy
+        np.minimum(dc, d2, out=dc)
+        potentials = dc.sum(axis=1)
+        best = int(potentials.argmin())
+        centres[c] = points[candidates[best]]
+        d2 = dc[best]
+        potential = float(potentials[best])
+    return centres
+
+
+def _lloyd(
+    points: FloatArray, centres: FloatArray, max_iter: int, tol: float, tol_abs: float
+) -> tuple[float, FloatArray]:
+    """(inertia, centres) after Lloyd iterations from `centres` (scikit-learn's own Lloyd loop,
+    one thread, stopping when the centres move less than `tol_abs` = `tol` × the points'
+    variance, in squared distance)."""
+    try:
+        from sklearn.cluster._kmeans import _kmeans_single_lloyd
+    except ImportError:  # pragma: no cover - a scikit-learn that moved its private Lloyd loop
+        from sklearn.cluster import KMeans
+
+        model = KMeans(len(centres), init=centres, n_init=1, max_iter=max_iter, tol=tol)
+        model.fit(points)
+        return float(model.inertia_), np.asarray(model.cluster_centers_, dtype=np.float64)
+    weights = np.ones(len(points))
+    _, inertia, out, _ = _kmeans_single_lloyd(
+        points, weights, centres, max_iter=max_iter, tol=tol_abs, n_threads=1
+    )
+    return float(inertia), np.asarray(out, dtype=np.float64)
+
+
+def kmeans_screened(
+    points: FloatArray,
+    k: int,
+    random_state: int,
+    inits: int = KMEANS_INITS,
+    screen_iters: int = KMEANS_SCREEN_ITERS,
+    keep: int = KMEANS_KEEP,
+    max_iter: int = KMEANS_MAX_ITER,
+    tol: float = KMEANS_TOL,
+) -> FloatArray:
+    """K-means (k-means++ seeding, Lloyd's iterations by scikit-learn) → (k, 2) centres.
+
+    `inits` k-means++ seedings, each drawn from a random quarter of the points (≥ 20 k) and
+    given `screen_iters` Lloyd iterations on all of them; the `keep` with the lowest inertia
+    then iterate to convergence and the lowest inertia wins. Most of a full restart's
+    iterations go to slowly settling runs that lose anyway; this spends them on the likely
+    winners (about a third of 8 full restarts' time at the same sum rate, bench/kmeans.py).
+    Deterministic in `random_state`; `tol` is relative to the points' variance as in
+    scikit-learn, computed on points centred at their mean (scikit-learn centres them too).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) == 0:
+        raise ValueError("k-means needs at least one point")
+    if inits < 1 or keep < 1:
+        raise ValueError(f"k-means: inits and keep must be ≥ 1, got {inits} and {keep}")
+    if len(pts) < k:  # fewer points than clusters: every point is a centre, the rest repeat
+        return pts[np.arange(k) % len(pts)].copy()
+    rng = np.random.default_rng([random_state, KMEANS_SEED_SALT])
+    mean = pts.mean(axis=0)
+    centred = np.ascontiguousarray(pts - mean)
+    tol_abs = float(np.var(centred, axis=0).mean()) * tol
+    n = len(centred)
+    seed_size = min(n, max(n // 4, 20 * k))
+    with _threadpools().limit(limits=1):
+        runs = []
+        for _ in range(inits):
+            sample = centred if seed_size == n else centred[rng.choice(n, seed_size, replace=False)]
+            seeds = kmeans_plusplus_2d(sample, k, rng)
+            runs.append(_lloyd(centred, seeds, min(screen_iters, max_iter), tol, tol_abs))
+        if keep < inits and screen_iters < max_iter:
+            runs.sort(key=lambda run: run[0])
+            runs = [_lloyd(centred, c, max_iter, tol, tol_abs) for _, c in runs[:keep]]
+    best = min(runs, key=lambda run: run[0])[1]
+    return best + mean
+
+
 def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> FloatArray:
     """Reorder `targets` so that UAV j gets the target that minimises total travel (exact)."""
     targets = np.asarray(targets_xy_m, dtype=np.float64)
@@ -113,14 +215,16 @@ def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> Floa
 
 @register_planner(
     "kmeans",
-    "K-means centres of the UEs every instant (scikit-learn; INITS k-means++ inits, 8)",
+    "K-means centres of the UEs every instant (INITS k-means++ inits, 8, screened; "
+    "scikit-learn's Lloyd)",
     argument="INITS",
 )
 class KMeansPlanner(PerInstantPlanner):
     """k = number of UAVs clustered on the UE positions at every instant (k-means++, restarts).
 
     Seeded per instant (`kmeans_seed`), so a decision depends only on the UEs and the instant.
-    `kmeans:INITS` sets the number of k-means++ initialisations (best inertia kept).
+    `kmeans:INITS` sets the number of k-means++ initialisations (`kmeans_screened`: all are
+    screened, the best `KMEANS_KEEP` converge, the lowest inertia is kept).
     """
 
     name = "kmeans"
@@ -134,7 +238,7 @@ class KMeansPlanner(PerInstantPlanner):
         self.seed = seed
         self.restarts = restarts
         # one-time costs now (imports ~1 s, first fit), not inside the first instant of a flight
-        kmeans(np.array([[0.0, 0.0], [1.0, 1.0]]), 1, 0, restarts=1)
+        kmeans_screened(np.array([[0.0, 0.0], [1.0, 1.0]]), 1, 0, inits=1)
 
     @classmethod
     def from_spec(
@@ -148,5 +252,7 @@ class KMeansPlanner(PerInstantPlanner):
 
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)
-        centres = kmeans(ue, self.context.n_uavs, kmeans_seed(self.seed, instant), self.restarts)
+        centres = kmeans_screened(
+            ue, self.context.n_uavs, kmeans_seed(self.seed, instant), self.restarts
+        )
         return self.context.clamp_to_area(centres)
