@@ -1,83 +1,107 @@
-"""16 JSBSim vehicles in two flight_sim processes (8 each) flown by `uavctl run` (large fleet).
+"""A fleet of JSBSim vehicles in several flight_sim processes flown by `uavctl run`.
 
-    .venv/bin/python bench/fleet16.py [--speed 4] [--instants 4] [--planner kmeans]
+    python bench/fleet16.py [--scenario scenarios/large.toml] [--processes P] [--speed 1]
+                            [--instants 12] [--planner kmeans]
+    python bench/fleet16.py --scenario scenarios/huge.toml --processes 4   # 64 vehicles
 
-Prints the run's summary: instants completed, mean sum rate, setpoint rate and position error.
+The vehicles (one per UAV of the scenario, at its launch points) are split over P processes by
+`uavctl.simlaunch.fleet_layout` (default: 16 a process): vehicle i is system id i + 1 on
+controller port BASE + i. Prints the run's summary: instants completed and on time (an instant
+is on time when the controller read its end within 0.25 s of vehicle time of the schedule, i.e.
+planning and streaming kept up), mean sum rate, setpoint rates (wall Hz, per vehicle) and the
+end-of-instant tracking error (reported position vs commanded, m), and the load average.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import os
 import statistics
 import subprocess
 import sys
 import time
-from contextlib import ExitStack
 from pathlib import Path
 
-from uavctl.simlaunch import (
-    flight_sim_command,
-    free_consecutive_udp_ports,
-    launch_homes,
-    running_flight_sim,
-)
+from uavctl.scenario import load_scenario
+from uavctl.simlaunch import fleet_commands, fleet_layout, launch_homes, running_fleet
 
-SCENARIO = "scenarios/large.toml"
-VEHICLES_PER_PROCESS = 8  # one flight_sim process per core keeps 16 vehicles above real time
+ON_TIME_S = 0.25  # vehicle seconds an instant's end may be read after its schedule
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--speed", type=float, default=4.0, help="sim speed factor")
-    parser.add_argument("--instants", type=int, default=4)
+    parser.add_argument("--scenario", default="scenarios/large.toml")
+    parser.add_argument("--processes", type=int, default=None, help="default: 16 vehicles each")
+    parser.add_argument("--speed", type=float, default=1.0, help="sim speed factor (default 1)")
+    parser.add_argument("--instants", type=int, default=12)
     parser.add_argument("--planner", default="kmeans")
-    parser.add_argument("--out", default="runs/bench/fleet16")
+    parser.add_argument(
+        "--transit-timeout-s",
+        type=float,
+        default=None,
+        help="wall s for the flight to the initial positions (default: 300 s at --speed 4 and "
+        "up, scaled as 1200 / speed below: at 1x a 6 km transit takes 10 min)",
+    )
+    parser.add_argument("--out", default="runs/bench/fleet")
     args = parser.parse_args()
-    homes = launch_homes(SCENARIO)
+    scenario = load_scenario(args.scenario)
+    homes = launch_homes(scenario)
+    layout = fleet_layout(len(homes), args.processes)
     out = Path(args.out)
+    if (out / "run").exists():
+        sys.exit(f"{out / 'run'} exists: choose another --out (results are never overwritten)")
     out.mkdir(parents=True, exist_ok=True)
-    base = free_consecutive_udp_ports(len(homes))
-    with ExitStack() as stack:
-        for k in range(0, len(homes), VEHICLES_PER_PROCESS):
-            cmd = flight_sim_command(
-                homes[k : k + VEHICLES_PER_PROCESS], base + k, speed=args.speed
-            )
-            stack.enter_context(running_flight_sim(cmd, out / f"flight_sim{k}.stderr.txt"))
+    load0 = os.getloadavg()[0]
+    for line in layout.describe():
+        print(line)
+    cmds = fleet_commands(layout, homes, speed=args.speed)
+    with running_fleet(cmds, out) as procs:
         run = [
-            sys.executable,
-            "-m",
-            "uavctl",
-            "run",
-            "--scenario",
-            SCENARIO,
-            "--planner",
-            args.planner,
-            "--instants",
-            str(args.instants),
-            "--out",
-            str(out / "run"),
-            "--no-live",
-        ]
-        for i in range(len(homes)):
-            run += ["--vehicle", f"udpin:127.0.0.1:{base + i}"]
+            sys.executable, "-m", "uavctl", "run", "--scenario", args.scenario,
+            "--planner", args.planner, "--instants", str(args.instants),
+            "--out", str(out / "run"), "--no-live",
+        ]  # fmt: skip
+        for url in layout.vehicle_urls():
+            run += ["--vehicle", url]
+        transit_s = args.transit_timeout_s or max(300.0, 1200.0 / args.speed)
+        run += ["--transit-timeout-s", f"{transit_s:g}"]
         start = time.monotonic()
         rc = subprocess.run(run, check=False).returncode
         wall_s = time.monotonic() - start
+        sims_alive = all(p.poll() is None for p in procs)
     summary = json.loads((out / "run" / "summary.json").read_text())
+    with open(out / "run" / "instants.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    late_s = [
+        float(r["vehicle_time_end_s"]) - float(r["vehicle_time_start_s"]) - scenario.instant_s
+        for r in rows
+    ]
+    errors = [r["mean"] for r in summary["position_error_m"] if r["mean"] is not None]
+    rates = [r["min"] for r in summary["setpoint_rate_hz"] if r["min"] is not None]
     print(
         json.dumps(
             {
                 "rc": rc,
-                "wall_s": round(wall_s, 1),
+                "scenario": scenario.name,
+                "vehicles": layout.n_vehicles,
+                "processes": len(layout.processes),
+                "sims_alive_at_end": sims_alive,
                 "speed": args.speed,
+                "planner": args.planner,
+                "wall_s": round(wall_s, 1),
                 "instants_completed": summary["instants_completed"],
+                "instants_on_time": sum(s <= ON_TIME_S for s in late_s),
+                "instant_end_late_s_max": round(max(late_s), 3) if late_s else None,
                 "mean_sum_rate_bps": summary["mean_sum_rate_bps"],
-                "setpoint_rate_min_hz": min(r["min"] for r in summary["setpoint_rate_hz"]),
-                "position_error_mean_m": statistics.mean(
-                    r["mean"] for r in summary["position_error_m"]
+                "setpoint_rate_min_hz": min(rates) if rates else None,
+                "position_error_mean_m": statistics.mean(errors) if errors else None,
+                "position_error_max_m": max(
+                    (r["max"] for r in summary["position_error_m"] if r["max"] is not None),
+                    default=None,
                 ),
-                "position_error_max_m": max(r["max"] for r in summary["position_error_m"]),
+                "load_average_start_end": [round(load0, 2), round(os.getloadavg()[0], 2)],
             },
             indent=1,
         )

@@ -116,6 +116,21 @@ class Link:
                 # Nobody listening (ICMP port unreachable) or a full buffer: telemetry is lossy.
                 self.counters.send_errors += 1
 
+    def send_frame(self, frame: bytes) -> None:
+        """Send a frame already packed at the current sequence number (``FAST_FRAMES``)."""
+        mav = self.mav_out
+        mav.seq = (mav.seq + 1) & 0xFF
+        sendto = self.sock.sendto
+        for dest in self._destinations:
+            try:
+                sendto(frame, dest)
+            except OSError:
+                self.counters.send_errors += 1
+
+    @property
+    def signing(self) -> bool:
+        return bool(self.mav_out.signing.sign_outgoing)
+
     def poll(self, on_message: MessageHandler, on_error: Callable[[Exception], None]) -> None:
         """Read and handle every datagram waiting on the socket."""
         recv = self.sock.recvfrom

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink import mavutil
 
-from flight_sim.telemetry import BUILDERS
+from flight_sim.telemetry import BUILDERS, FAST_FRAMES
 from flight_sim.vehicle import CONTROL_DT_S
 
 if TYPE_CHECKING:
@@ -80,12 +80,18 @@ class Streams:
         due = self._next_due_s
         ep = self._ep
         send = ep.send
+        link = ep.link
+        fast = {} if link.signing else FAST_FRAMES  # a signed frame goes through pymavlink
         for msg_id, interval_s in self.intervals_s.items():
             t = due[msg_id]
             if now >= t:
-                msg = BUILDERS[msg_id](ep)
-                if msg is not None:  # None: nothing to report now, the schedule runs on
-                    send(msg)
+                encoder = fast.get(msg_id)
+                if encoder is not None:
+                    link.send_frame(encoder.frame(ep))
+                else:
+                    msg = BUILDERS[msg_id](ep)
+                    if msg is not None:  # None: nothing to report now, the schedule runs on
+                        send(msg)
                 # Keep the phase, but do not burst after a pause.
                 t = t + interval_s if now - t < interval_s else now + interval_s
                 due[msg_id] = t

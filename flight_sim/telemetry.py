@@ -1,12 +1,21 @@
 """Message builders: what the vehicle reports, encoded from its state. Pure reads of a
-``MavlinkVehicle``; the stream scheduler (``flight_sim/streams.py``) decides when."""
+``MavlinkVehicle``; the stream scheduler (``flight_sim/streams.py``) decides when.
+
+The four high-rate streams (ATTITUDE, GLOBAL_POSITION_INT and LOCAL_POSITION_NED at 10 Hz,
+GPS_RAW_INT at 5 Hz: 35 of a vehicle's ~43 messages a sim second) also have a direct encoder,
+``FAST_FRAMES``: the same field values packed straight into the MAVLink 2 frame (payload
+struct, trailing zeros cut, header, CRC with the message's CRC extra) without building a
+pymavlink message object, ~3x cheaper. Byte for byte the frame pymavlink packs
+(tests/flight_sim/test_fast_frames.py); used only while not signing.
+"""
 
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
@@ -82,12 +91,12 @@ def sys_status(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
-def gps_raw_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def _gps_raw_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
     v = ep.vehicle
     s = v.state
     speed_cms = int(math.hypot(s.v_north_mps, s.v_east_mps) * 100)
     cog_cdeg = int(math.degrees(math.atan2(s.v_east_mps, s.v_north_mps)) * 100) % 36000
-    return ep.mav_out.gps_raw_int_encode(
+    return (
         int(ep.sim_time_s * 1e6),
         M.GPS_FIX_TYPE_3D_FIX,
         int(v.lat_deg * 1e7),
@@ -101,9 +110,13 @@ def gps_raw_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
-def attitude(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def gps_raw_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+    return ep.mav_out.gps_raw_int_encode(*_gps_raw_int_fields(ep))
+
+
+def _attitude_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
     s = ep.vehicle.state
-    return ep.mav_out.attitude_encode(
+    return (
         time_boot_ms(ep),
         s.roll_rad,
         s.pitch_rad,
@@ -114,11 +127,15 @@ def attitude(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
-def global_position_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def attitude(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+    return ep.mav_out.attitude_encode(*_attitude_fields(ep))
+
+
+def _global_position_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
     v = ep.vehicle
     s = v.state
     heading_cdeg = int(math.degrees(s.yaw_rad) * 100) % 36000
-    return ep.mav_out.global_position_int_encode(
+    return (
         time_boot_ms(ep),
         int(v.lat_deg * 1e7),
         int(v.lon_deg * 1e7),
@@ -131,9 +148,13 @@ def global_position_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
-def local_position_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def global_position_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+    return ep.mav_out.global_position_int_encode(*_global_position_int_fields(ep))
+
+
+def _local_position_ned_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
     s = ep.vehicle.state
-    return ep.mav_out.local_position_ned_encode(
+    return (
         time_boot_ms(ep),
         s.north_m,
         s.east_m,
@@ -142,6 +163,10 @@ def local_position_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
         s.v_east_mps,
         s.v_down_mps,
     )
+
+
+def local_position_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+    return ep.mav_out.local_position_ned_encode(*_local_position_ned_fields(ep))
 
 
 # POSITION_TARGET_LOCAL_NED type_mask bits: accelerations are never set here (nor accepted).
@@ -247,4 +272,81 @@ BUILDERS: dict[int, Callable[[MavlinkVehicle], mavlink2.MAVLink_message | None]]
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
+}
+
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+class FastFrame:
+    """Encoder of one message type straight to its unsigned MAVLink 2 frame (see the module
+    docstring). ``fields(ep)`` gives the values in the order of the pymavlink ``*_encode``
+    arguments; missing trailing ones (MAVLink 2 extension fields) are 0, as there."""
+
+    __slots__ = (
+        "_crc_extra",
+        "_fields",
+        "_id_high",
+        "_id_low",
+        "_order",
+        "_payload",
+        "msg_id",
+        "n_fields",
+    )
+
+    def __init__(
+        self, msg_class: type[mavlink2.MAVLink_message], fields: Callable[[MavlinkVehicle], tuple]
+    ) -> None:
+        names = list(msg_class.fieldnames)
+        if any(msg_class.array_lengths):
+            raise ValueError(f"{msg_class.msgname}: array fields are not supported")
+        self.msg_id = msg_class.id
+        self._id_low = msg_class.id & 0xFFFF
+        self._id_high = msg_class.id >> 16
+        self._crc_extra = bytes((msg_class.crc_extra,))
+        self._payload = msg_class.unpacker
+        # encode order -> wire order (MAVLink 2 sorts fields by size, extensions last)
+        self._order = tuple(names.index(n) for n in msg_class.ordered_fieldnames)
+        self._fields = fields
+        self.n_fields = len(names)
+
+    def encode(self, mav: mavlink2.MAVLink, values: tuple) -> bytes:
+        """The frame pymavlink's ``msg.pack(mav)`` gives for these values at ``mav.seq``."""
+        if len(values) < self.n_fields:
+            values = values + (0,) * (self.n_fields - len(values))
+        payload = self._payload.pack(*[values[i] for i in self._order])
+        payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros
+        frame = _HEADER_V2.pack(
+            253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+            self._id_low, self._id_high,
+        ) + payload  # fmt: skip
+        return frame + _CRC.pack(_mcrf4xx(frame[1:] + self._crc_extra, 0xFFFF))
+
+    def frame(self, ep: MavlinkVehicle) -> bytes:
+        return self.encode(ep.mav_out, self._fields(ep))
+
+
+def _mcrf4xx_python(data: bytes, crc: int) -> int:  # pragma: no cover - without fastcrc
+    for byte in data:
+        tmp = byte ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+try:  # pymavlink uses fastcrc too when it is installed
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover
+    _mcrf4xx = _mcrf4xx_python
+
+
+FAST_FRAMES: dict[int, FastFrame] = {
+    f.msg_id: f
+    for f in (
+        FastFrame(mavlink2.MAVLink_attitude_message, _attitude_fields),
+        FastFrame(mavlink2.MAVLink_global_position_int_message, _global_position_int_fields),
+        FastFrame(mavlink2.MAVLink_local_position_ned_message, _local_position_ned_fields),
+        FastFrame(mavlink2.MAVLink_gps_raw_int_message, _gps_raw_int_fields),
+    )
 }
