@@ -47,6 +47,9 @@ MODE_GRACE_S = 3.0
 # this long (wall) is reported as not moving.
 NOT_MOVING_S = 15.0
 PROGRESS_MIN_M = 1.0
+# A vehicle this close to its transit goal has arrived and waits for the others: not stalled
+# (at 1x a 6 km transit of the others takes minutes); flight_phases counts it as arrived.
+AT_GOAL_M = 5.0
 MS_PER_S = 1000.0
 # A UAV must fly one scenario step (e.g. 50 m) within one instant (e.g. 5 s), accelerating and
 # braking included: the vehicle's horizontal speed limit is raised to this multiple of the
@@ -375,7 +378,10 @@ class Fleet:
             if v.status is not LinkStatus.OK or v.goal_xyz_m is None:
                 continue
             d = math.dist(v.goal_xyz_m, self.reported_xyz(v))
-            if d < v.best_goal_distance_m - PROGRESS_MIN_M:
+            if d <= AT_GOAL_M:
+                v.best_goal_distance_m = min(v.best_goal_distance_m, d)
+                v.progress_monotonic_s = now
+            elif d < v.best_goal_distance_m - PROGRESS_MIN_M:
                 v.best_goal_distance_m = d
                 v.progress_monotonic_s = now
             elif now - v.progress_monotonic_s > NOT_MOVING_S:

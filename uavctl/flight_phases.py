@@ -9,13 +9,20 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
-from uavctl.fleet import Fleet, FleetVehicle, LinkStatus, RunAbortedError, VehicleStalledError
+from uavctl.fleet import (
+    AT_GOAL_M,
+    Fleet,
+    FleetVehicle,
+    LinkStatus,
+    RunAbortedError,
+    VehicleStalledError,
+)
 from uavctl.mavlink import AreaBox, SetpointStreamer, clamp_setpoint
 from uavctl.mavlink.takeoff import TakeoffPlan, start_take_off
 
 PHASE_TICK_S = 0.1  # wall period of the take-off / transit loops
 TAKEOFF_TOLERANCE_M = 2.0
-ARRIVAL_TOLERANCE_M = 5.0  # 3-D distance counting as "at the initial position"
+ARRIVAL_TOLERANCE_M = AT_GOAL_M  # 3-D distance counting as "at the initial position"
 TRANSIT_LEAD_M = 100.0  # carrot distance during the transit: the clamp's max step there
 
 
