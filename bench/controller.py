@@ -3,10 +3,12 @@ rate the streamer achieves to N real flight_sim vehicles.
 
     python bench/controller.py                      # kmeans, 4 and 16 vehicles
     python bench/controller.py --planner dqn:policies/paper-dqn --sizes 4
+    python bench/controller.py --scenario scenarios/large.toml --sizes 16 --no-sim
 
 Targets (issue 5): ≥ 10 Hz setpoints to each of 16 vehicles; ≤ 5 ms planner + netmodel compute
-per instant with the DQN bundle. The compute part uses the paper scenario (500 UEs); for N ≠ its
-4 UAVs the planning context is widened to N UAVs (DQN bundles are trained for 4 only).
+per instant with the DQN bundle. The compute part uses the paper scenario (500 UEs) or
+`--scenario`; for N ≠ its UAV count the planning context is widened to N UAVs (DQN bundles are
+trained for one fleet size).
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ RATE_MEASURE_S = 5.0
 SIM_SPEED = 1.0
 
 
-def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float, str]:
+def compute_ms(
+    planner_spec: str, n_uavs: int, scenario_path: str = "scenarios/paper.toml"
+) -> tuple[float, float, str]:
     """(median, p95) ms of plan + evaluate + sequential_rewards per instant, planner used.
 
     A DQN bundle made for another fleet size cannot act for this one: k-means stands in then.
@@ -33,7 +37,7 @@ def compute_ms(planner_spec: str, n_uavs: int) -> tuple[float, float, str]:
     from uavctl.planners import make_planner, planning_context
     from uavctl.scenario import load_scenario
 
-    scenario = load_scenario("scenarios/paper.toml")
+    scenario = load_scenario(scenario_path)
     context = dataclasses.replace(planning_context(scenario), n_uavs=n_uavs)
     from uavctl.policy import BundleError
 
@@ -94,10 +98,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planner", default="kmeans")
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 16])
+    parser.add_argument("--scenario", default="scenarios/paper.toml", help="UEs and area")
     parser.add_argument("--no-sim", action="store_true", help="compute only")
     args = parser.parse_args()
     for n in args.sizes:
-        med, p95, used = compute_ms(args.planner, n)
+        med, p95, used = compute_ms(args.planner, n, args.scenario)
         line = f"{n:3d} UAVs  {used:<22} compute/instant median {med:7.2f} ms"
         line += f" p95 {p95:7.2f} ms"
         if not args.no_sim:

@@ -20,6 +20,7 @@ machine load, and prints the ratio new/old per vehicle count.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import socket
 import statistics
@@ -59,10 +60,17 @@ def measure(vehicles: int, sim_seconds: float) -> float:
         for i, v in enumerate(runner.vehicles):
             v.autopilot.track(Target(north_m=40.0 + i, east_m=20.0, down_m=-30.0, yaw_rad=0.0))
         start = time.perf_counter()
+        start_cpu = time.process_time()
         runner.run_for(sim_seconds)
         wall_s = time.perf_counter() - start
+        _LAST_CPU_S[0] = time.process_time() - start_cpu
     sink.close()
     return sim_seconds / wall_s
+
+
+# CPU seconds of the last measure() / measure_physics(): on an oversubscribed machine sim s per
+# CPU s compares code, sim s per wall s also counts the waits for a core.
+_LAST_CPU_S = [math.nan]
 
 
 def measure_physics(vehicles: int, sim_seconds: float) -> float:
@@ -80,10 +88,12 @@ def measure_physics(vehicles: int, sim_seconds: float) -> float:
         runs.append(v.fdm.run)
     windows = round(sim_seconds / CONTROL_DT_S) // PHYSICS_WINDOW_TICKS
     start = time.perf_counter()
+    start_cpu = time.process_time()
     for _ in range(windows):
         for run in runs:
             for _ in range(PHYSICS_WINDOW_TICKS):
                 run()
+    _LAST_CPU_S[0] = time.process_time() - start_cpu
     return windows * PHYSICS_WINDOW_TICKS * CONTROL_DT_S / (time.perf_counter() - start)
 
 
@@ -147,8 +157,11 @@ def measure_fleet(
     return min(rates), rates
 
 
-def _child(tree: str, vehicles: int, sim_seconds: float, physics: bool = False) -> float:
-    """One measurement in a fresh interpreter with ``tree``'s flight_sim first on the path."""
+def _child(
+    tree: str, vehicles: int, sim_seconds: float, physics: bool = False
+) -> tuple[float, float]:
+    """(sim s / wall s, sim s / CPU s) measured in a fresh interpreter with ``tree``'s
+    flight_sim first on the path."""
     env = dict(os.environ, PYTHONPATH=tree)
     out = subprocess.run(
         [
@@ -163,7 +176,8 @@ def _child(tree: str, vehicles: int, sim_seconds: float, physics: bool = False) 
         capture_output=True,
         text=True,
     ).stdout
-    return float(out.strip().splitlines()[-1])
+    wall, cpu = out.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
 
 
 def _export(rev: str, into: str) -> None:
@@ -192,7 +206,7 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if args.worker is not None:
         rate = (measure_physics if args.physics_only else measure)(args.worker, args.sim_seconds)
-        print(rate)
+        print(rate, args.sim_seconds / _LAST_CPU_S[0])
         return
     if args.compare is None:
         results = {n: measure(n, args.sim_seconds) for n in VEHICLE_COUNTS}
@@ -211,9 +225,9 @@ def main() -> None:
         return
     with tempfile.TemporaryDirectory() as old_tree:
         _export(args.compare, old_tree)
-        old: dict[int, list[float]] = {n: [] for n in VEHICLE_COUNTS}
-        new: dict[int, list[float]] = {n: [] for n in VEHICLE_COUNTS}
-        physics: list[float] = []
+        old: dict[int, list[tuple[float, float]]] = {n: [] for n in VEHICLE_COUNTS}
+        new: dict[int, list[tuple[float, float]]] = {n: [] for n in VEHICLE_COUNTS}
+        physics: list[tuple[float, float]] = []
         old_fleet: list[float] = []
         new_fleet: list[float] = []
         for _ in range(args.repeat):
@@ -228,16 +242,28 @@ def main() -> None:
                 old_fleet.append(o[0])
                 new_fleet.append(w[0])
     print(f"old = {args.compare}, new = working tree; median of {args.repeat} runs each")
-    print(f"{'vehicles':>8} {'old':>9} {'new':>9} {'new/old':>8} {'target':>8}")
-    for n in VEHICLE_COUNTS:
-        o, w = statistics.median(old[n]), statistics.median(new[n])
-        target = TARGETS[n]
-        mark = "" if target is None else ("  ok" if w >= target else "  BELOW")
-        tgt = "" if target is None else f"{target:.0f}x"
-        print(f"{n:>8} {o:>8.1f}x {w:>8.1f}x {w / o:>7.2f}x {tgt:>8}{mark}")
-    p = statistics.median(physics)
+    print("sim s per wall s (per CPU s of the process in brackets: what the code costs)")
     print(
-        f"{PHYSICS_VEHICLES:>8} {'':>9} {p:>8.1f}x  JSBSim physics only (the one-process ceiling)"
+        f"{'vehicles':>8} {'old':>9} {'new':>9} {'new/old':>8} {'target':>8}   "
+        f"{'[old':>8} {'new':>8} {'new/old]':>9}"
+    )
+    for n in VEHICLE_COUNTS:
+        o = statistics.median(r[0] for r in old[n])
+        w = statistics.median(r[0] for r in new[n])
+        oc = statistics.median(r[1] for r in old[n])
+        wc = statistics.median(r[1] for r in new[n])
+        target = TARGETS[n]
+        mark = "" if target is None else ("ok" if w >= target else "BELOW")
+        tgt = "" if target is None else f"{target:.0f}x"
+        print(
+            f"{n:>8} {o:>8.1f}x {w:>8.1f}x {w / o:>7.2f}x {tgt:>8} {mark:<5} "
+            f"[{oc:>7.1f}x {wc:>7.1f}x {wc / oc:>7.2f}x]"
+        )
+    p = statistics.median(r[0] for r in physics)
+    pc = statistics.median(r[1] for r in physics)
+    print(
+        f"{PHYSICS_VEHICLES:>8} {'':>9} {p:>8.1f}x  JSBSim physics only (the one-process "
+        f"ceiling) [{pc:.1f}x per CPU s]"
     )
     if args.fleet:
         o, w = statistics.median(old_fleet), statistics.median(new_fleet)
