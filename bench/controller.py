@@ -20,13 +20,16 @@ import time
 
 import numpy as np
 
-INSTANTS = 50
+INSTANTS = 50  # --instants
 RATE_MEASURE_S = 5.0
 SIM_SPEED = 1.0
 
 
 def compute_ms(
-    planner_spec: str, n_uavs: int, scenario_path: str = "scenarios/paper.toml"
+    planner_spec: str,
+    n_uavs: int,
+    scenario_path: str = "scenarios/paper.toml",
+    instants: int = INSTANTS,
 ) -> tuple[float, float, str]:
     """(median, p95) ms of plan + evaluate + sequential_rewards per instant, planner used.
 
@@ -48,14 +51,14 @@ def compute_ms(
     except BundleError:
         planner_spec = "kmeans"
         planner = make_planner(planner_spec, context, None)
-    ue = scenario.ue_trajectory(INSTANTS)
+    ue = scenario.ue_trajectory(instants)
     rng = np.random.default_rng(0)
     uav = rng.uniform(0, scenario.width_m, (n_uavs, 2))
     planner.reset(uav)
     network = context.network
     n_bs = n_uavs + network.n_gbs
     times = []
-    for t in range(INSTANTS):
+    for t in range(instants):
         start = time.perf_counter()
         new = np.asarray(planner.plan(ue[t], uav, t))
         reported = np.column_stack([new, np.full(n_uavs, scenario.uav_altitude_m)])
@@ -69,29 +72,26 @@ def compute_ms(
     return statistics.median(times), float(np.percentile(times, 95)), planner_spec
 
 
-def setpoint_rates_hz(n_vehicles: int) -> list[float]:
-    """Stream setpoints (vehicles stay disarmed) to N flight_sim vehicles; achieved Hz each."""
+def setpoint_rates_hz(n_vehicles: int) -> tuple[list[float], int]:
+    """Stream setpoints (vehicles stay disarmed) to N flight_sim vehicles, in as many processes
+    as `uavctl.simlaunch.fleet_layout` gives (16 each); (achieved Hz each, processes)."""
     from pathlib import Path
     from tempfile import TemporaryDirectory
 
     from uavctl.mavlink import FleetLink, PositionTarget, SetpointStreamer
-    from uavctl.simlaunch import (
-        flight_sim_command,
-        free_consecutive_udp_ports,
-        running_flight_sim,
-    )
+    from uavctl.simlaunch import fleet_commands, fleet_layout, running_fleet
 
-    base = free_consecutive_udp_ports(n_vehicles)
+    layout = fleet_layout(n_vehicles)
     homes = [(48.4634 + 1e-4 * k, -123.3117, 30.0) for k in range(n_vehicles)]
-    cmd = flight_sim_command(homes, base, speed=SIM_SPEED)
-    with TemporaryDirectory() as tmp, running_flight_sim(cmd, Path(tmp) / "sim.err"):
-        urls = [f"udpin:127.0.0.1:{base + k}" for k in range(n_vehicles)]
+    cmds = fleet_commands(layout, homes, speed=SIM_SPEED)
+    with TemporaryDirectory() as tmp, running_fleet(cmds, Path(tmp)):
+        urls = layout.vehicle_urls()
         with FleetLink(urls) as fleet, SetpointStreamer(rate_hz=20.0) as streamer:
             fleet.wait_heartbeats(30)
             for link in fleet:
                 streamer.set_target(link, PositionTarget(0.0, 0.0, 0.0))
             time.sleep(RATE_MEASURE_S)
-            return [streamer.achieved_rate_hz(link) for link in fleet]
+            return [streamer.achieved_rate_hz(link) for link in fleet], len(layout.processes)
 
 
 def main() -> None:
@@ -99,15 +99,17 @@ def main() -> None:
     parser.add_argument("--planner", default="kmeans")
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 16])
     parser.add_argument("--scenario", default="scenarios/paper.toml", help="UEs and area")
+    parser.add_argument("--instants", type=int, default=INSTANTS, help="timed instants")
     parser.add_argument("--no-sim", action="store_true", help="compute only")
     args = parser.parse_args()
     for n in args.sizes:
-        med, p95, used = compute_ms(args.planner, n, args.scenario)
+        med, p95, used = compute_ms(args.planner, n, args.scenario, args.instants)
         line = f"{n:3d} UAVs  {used:<22} compute/instant median {med:7.2f} ms"
         line += f" p95 {p95:7.2f} ms"
         if not args.no_sim:
-            rates = setpoint_rates_hz(n)
+            rates, procs = setpoint_rates_hz(n)
             line += f"  setpoints min {min(rates):5.1f} Hz mean {statistics.mean(rates):5.1f} Hz"
+            line += f" ({procs} flight_sim process{'es' if procs > 1 else ''})"
         print(line, flush=True)
 
 

@@ -4,12 +4,11 @@
     python bench/kmeans.py --walks 2 --instants 100 --large-instants 20   # quicker
 
 "before" is the hand-written implementation of base-939a427 (Lloyd's K-means with k-means++,
-8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "sklearn-8" is the
-planner of ca8665e: scikit-learn `KMeans` (k-means++, 8 full restarts, fixed `random_state`,
-`uavctl.planners.simple.kmeans`). "after" is `uavctl.planners.simple.KMeansPlanner`
+8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "after" are the
+planners: `kmeans` (scikit-learn `KMeans`, k-means++, 8 full restarts, fixed `random_state`;
+`scipy.optimize.linear_sum_assignment`), `kmeans:4` (4 restarts) and `kmeans-fast`
 (`kmeans_screened`: 8 k-means++ seedings screened by 5 of scikit-learn's Lloyd iterations, the
-best 2 converge; `scipy.optimize.linear_sum_assignment`), as `kmeans` (8 inits, the default)
-and `kmeans:4` (4 inits). Ratios are against "before" and against "sklearn-8".
+best 2 converge). Ratios are against "before" and against `kmeans`.
 
 Timing: one `plan()` per instant (clustering + min-travel assignment) on the UE snapshots of
 `scenarios/paper.toml` (4 UAVs / 500 UEs) and `scenarios/large.toml` (16 / 5000); median and
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 
 HELD_OUT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
-AFTER_SPECS = ("kmeans", "kmeans:4")  # the default (8 inits) and the faster 4-init option
+AFTER_SPECS = ("kmeans", "kmeans:4", "kmeans-fast")  # 8 and 4 full restarts; screened restarts
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,22 +129,6 @@ def make_old_planner(context: Any) -> Any:
     return OldKMeansPlanner(context)
 
 
-def make_sklearn8_planner(context: Any) -> Any:
-    """The `kmeans` planner of ca8665e: scikit-learn KMeans, 8 full k-means++ restarts."""
-    from uavctl.planners.base import PerInstantPlanner
-    from uavctl.planners.simple import kmeans, kmeans_seed
-
-    class SklearnKMeansPlanner(PerInstantPlanner):
-        name = "kmeans-sklearn8"
-
-        def decide(self, ue_xy_m: Any, instant: int) -> Any:
-            ue = np.asarray(ue_xy_m, dtype=np.float64)
-            centres = kmeans(ue, self.context.n_uavs, kmeans_seed(0, instant), 8)
-            return self.context.clamp_to_area(centres)
-
-    return SklearnKMeansPlanner(context)
-
-
 # ---------------------------------------------------------------------------------------------
 
 
@@ -187,15 +170,15 @@ def timing(scenario_path: str, n_instants: int) -> None:
     uav0 = np.random.default_rng(0).uniform(0, scenario.width_m, (scenario.n_uavs, 2))
     before = time_plans(make_old_planner(context), ue, uav0)
     print(f"{scenario.name}: {scenario.n_uavs} UAVs / {ue.shape[1]} UEs, {n_instants} instants")
-    rows = [("before", before), ("sklearn-8", time_plans(make_sklearn8_planner(context), ue, uav0))]
+    rows = [("before", before)]
     for spec in AFTER_SPECS:
         rows.append((spec, time_plans(make_planner(spec, context, scenario), ue, uav0)))
     for label, r in rows:
         print(
-            f"  {label:<9} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
+            f"  {label:<11} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
             f"CPU median {r[2]:8.2f} ms  inertia {r[3]:.6g} m²"
         )
-    for ref_label, ref in rows[:2]:
+    for ref_label, ref in rows[:2]:  # against before and against kmeans
         for label, r in rows[1:]:
             if label == ref_label:
                 continue
@@ -216,12 +199,12 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
     print(f"{scenario.name}: mean sum rate of the K-means planner, {n_t} instants per walk")
     if n_walks < 1:
         return
-    labels = ("sklearn-8", *AFTER_SPECS)
+    labels = AFTER_SPECS
     ratios: dict[str, list[float]] = {label: [] for label in labels}
     for seed in HELD_OUT_SEEDS[:n_walks]:
         trajectory = scenario.ue_trajectory(n_t, seed)
         initial = initial_uav_positions(context, trajectory[0])
-        planners = [make_old_planner(context), make_sklearn8_planner(context)]
+        planners = [make_old_planner(context)]
         planners += [make_planner(spec, context, scenario) for spec in AFTER_SPECS]
         means = []
         for planner in planners:
@@ -235,7 +218,7 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
             line += f"  {label} {mean / 1e6:9.3f} ({mean / means[0]:.5f})"
         print(line)
         sk = means[1]
-        print("    / sklearn-8: " + "  ".join(
+        print("    / kmeans: " + "  ".join(
             f"{label} {mean / sk:.5f}" for label, mean in zip(labels[1:], means[2:], strict=True)
         ))  # fmt: skip
     for label, r in ratios.items():
@@ -243,10 +226,10 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
             f"  over {len(r)} walks: {label} / before mean {np.mean(r):.5f}, "
             f"min {np.min(r):.5f}, max {np.max(r):.5f}"
         )
-    sk8 = np.array(ratios["sklearn-8"])
-    for label in AFTER_SPECS:
-        r = np.array(ratios[label]) / sk8
-        print(f"  over {len(r)} walks: {label} / sklearn-8 mean {r.mean():.5f}, min {r.min():.5f}")
+    base = np.array(ratios["kmeans"])
+    for label in AFTER_SPECS[1:]:
+        r = np.array(ratios[label]) / base
+        print(f"  over {len(r)} walks: {label} / kmeans mean {r.mean():.5f}, min {r.min():.5f}")
 
 
 def main() -> None:

@@ -1,7 +1,8 @@
-"""The `kmeans` planner's clustering (`kmeans_screened`: k-means++ seedings screened by a few of
-scikit-learn's Lloyd iterations, the best ones converged): seeded, finds clear clusters, and is
-not worse than the 8 full scikit-learn restarts it replaced on fixed cases (inertia on
-scenarios/large.toml snapshots, sum rate on a paper walk)."""
+"""The `kmeans-fast` planner's clustering (`kmeans_screened`: k-means++ seedings screened by a few
+of scikit-learn's Lloyd iterations, the best ones converged): seeded, finds clear clusters, and
+stays close to the 8 full scikit-learn restarts of `kmeans` on fixed cases (inertia on
+scenarios/large.toml snapshots, sum rate on a paper walk); with keep ≥ inits it is plain
+restarts run to convergence."""
 
 from __future__ import annotations
 
@@ -37,6 +38,14 @@ def test_finds_separated_clusters_is_seeded_and_refuses_nothing() -> None:
     np.testing.assert_array_equal(kmeans_screened(truth[:2], 3, 0), truth[[0, 1, 0]])
 
 
+def test_without_screening_every_seeding_converges() -> None:
+    # keep ≥ inits (e.g. kmeans-fast:1): plain restarts, not cut at the screening's 5 iterations
+    ue = load_scenario("scenarios/large.toml").ue_trajectory(2, 9101)[1]
+    converged = kmeans_screened(ue, 16, 11, inits=1)
+    cut = kmeans_screened(ue, 16, 11, inits=1, max_iter=5)
+    assert _inertia(ue, converged) < _inertia(ue, cut)
+
+
 def test_kmeans_plusplus_seeds_are_distinct_data_points_spread_by_d2() -> None:
     rng = np.random.default_rng(1)
     truth = np.array([[0.0, 0.0], [1000.0, 0.0], [0.0, 1000.0], [1000.0, 1000.0]])
@@ -50,7 +59,7 @@ def test_kmeans_plusplus_seeds_are_distinct_data_points_spread_by_d2() -> None:
     np.testing.assert_array_equal(seeds, again)
 
 
-def test_not_worse_than_eight_full_scikit_learn_restarts_on_large_snapshots() -> None:
+def test_close_to_eight_full_scikit_learn_restarts_on_large_snapshots() -> None:
     scenario = load_scenario("scenarios/large.toml")  # 16 UAVs, 5000 UEs
     ue = scenario.ue_trajectory(4, 9101)
     ratios = []
@@ -64,7 +73,7 @@ def test_not_worse_than_eight_full_scikit_learn_restarts_on_large_snapshots() ->
     assert max(ratios) < 1.01
 
 
-def test_planner_sum_rate_not_worse_on_a_fixed_paper_walk() -> None:
+def test_fast_planner_sum_rate_close_to_kmeans_on_a_fixed_paper_walk() -> None:
     from uavctl.evaluation import run_planner
     from uavctl.planners.base import PerInstantPlanner
 
@@ -75,7 +84,7 @@ def test_planner_sum_rate_not_worse_on_a_fixed_paper_walk() -> None:
     initial = np.array([[0.25 * w, 0.25 * w], [0.75 * w, 0.25 * w], [0.25 * w, 0.75 * w],
                         [0.75 * w, 0.75 * w]])[: scenario.n_uavs]  # fmt: skip
 
-    class EightFullRestarts(PerInstantPlanner):  # the planner this one replaced (ca8665e)
+    class EightFullRestarts(PerInstantPlanner):  # `kmeans` as written out in ca8665e
         name = "kmeans-sklearn8"
 
         def decide(self, ue_xy_m: np.ndarray, instant: int) -> np.ndarray:
@@ -83,10 +92,15 @@ def test_planner_sum_rate_not_worse_on_a_fixed_paper_walk() -> None:
             return self.context.clamp_to_area(centres)
 
     rates = {}
+    kmeans_planner = make_planner("kmeans", context, scenario)
     for name, planner in (
         ("old", EightFullRestarts(context)),
-        ("new", make_planner("kmeans", context, scenario)),
+        ("kmeans", kmeans_planner),
+        ("new", make_planner("kmeans-fast", context, scenario)),
     ):
         trace = run_planner("kmeans", scenario, context, trajectory, initial, 9101, planner=planner)
         rates[name] = trace.mean_sum_rate_bps
-    assert rates["new"] >= 0.998 * rates["old"], rates
+    assert rates["kmeans"] == rates["old"]  # `kmeans` itself is unchanged
+    # measured 1.0015 of it over 3 paper walks x 200 instants (bench/kmeans.py); 0.4-0.6 % below
+    # at 16 UAVs, where it is meant to be used for its speed
+    assert rates["new"] >= 0.995 * rates["old"], rates

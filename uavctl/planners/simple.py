@@ -24,11 +24,14 @@ KMEANS_SEED_SALT = 0x4B4D
 # KMeans convergence tolerance: scikit-learn's default (1e-4) stops ~0.3 % above the inertia
 # that 1e-5 reaches on scenarios/large.toml, for about the same time (bench/kmeans.py)
 KMEANS_TOL = 1e-5
-# k-means++ initialisations per instant of the `kmeans` planner (`kmeans:INITS` changes it). Each
-# gets KMEANS_SCREEN_ITERS Lloyd iterations; the KMEANS_KEEP lowest-inertia ones then run to
-# convergence (bench/kmeans.py measures this against 8 full scikit-learn restarts: ~3x faster
-# for 16 UAVs / 5000 UEs, the same sum rate).
+# k-means++ initialisations per instant: with 4, the sum rate on scenarios/large.toml (16 UAVs)
+# is ~0.4 % below the hand-written 8-restart K-means it replaces; with 8 it is the same
+# (bench/kmeans.py). `kmeans:4` trades that for half the time.
 KMEANS_INITS = 8
+# `kmeans-fast` (kmeans_screened): each of the INITS seedings gets KMEANS_SCREEN_ITERS Lloyd
+# iterations, the KMEANS_KEEP lowest-inertia ones then converge. bench/kmeans.py against 8 full
+# restarts at 16 UAVs / 5000 UEs: ~3x less CPU, mean sum rate 0.4-0.6 % lower (it follows the
+# restarts' convergence more than the inertia, which is within 0.2 %).
 KMEANS_SCREEN_ITERS = 5
 KMEANS_KEEP = 2
 KMEANS_MAX_ITER = 100
@@ -195,12 +198,14 @@ def kmeans_screened(
     n = len(centred)
     seed_size = min(n, max(n // 4, 20 * k))
     with _threadpools().limit(limits=1):
+        # keep ≥ inits: no screening, every seeding converges (plain restarts)
+        first_iters = min(screen_iters, max_iter) if keep < inits else max_iter
         runs = []
         for _ in range(inits):
             sample = centred if seed_size == n else centred[rng.choice(n, seed_size, replace=False)]
             seeds = kmeans_plusplus_2d(sample, k, rng)
-            runs.append(_lloyd(centred, seeds, min(screen_iters, max_iter), tol, tol_abs))
-        if keep < inits and screen_iters < max_iter:
+            runs.append(_lloyd(centred, seeds, first_iters, tol, tol_abs))
+        if first_iters < max_iter:
             runs.sort(key=lambda run: run[0])
             runs = [_lloyd(centred, c, max_iter, tol, tol_abs) for _, c in runs[:keep]]
     best = min(runs, key=lambda run: run[0])[1]
@@ -215,30 +220,33 @@ def match_to_current(current_xy_m: FloatArray, targets_xy_m: FloatArray) -> Floa
 
 @register_planner(
     "kmeans",
-    "K-means centres of the UEs every instant (INITS k-means++ inits, 8, screened; "
-    "scikit-learn's Lloyd)",
+    "K-means centres of the UEs every instant (scikit-learn; INITS k-means++ inits, 8)",
     argument="INITS",
 )
 class KMeansPlanner(PerInstantPlanner):
     """k = number of UAVs clustered on the UE positions at every instant (k-means++, restarts).
 
     Seeded per instant (`kmeans_seed`), so a decision depends only on the UEs and the instant.
-    `kmeans:INITS` sets the number of k-means++ initialisations (`kmeans_screened`: all are
-    screened, the best `KMEANS_KEEP` converge, the lowest inertia is kept).
+    `kmeans:INITS` sets the number of k-means++ initialisations (best inertia kept).
     """
 
     name = "kmeans"
+    spec_name = "kmeans"
 
     def __init__(
         self, context: PlanningContext, seed: int = 0, restarts: int = KMEANS_INITS
     ) -> None:
         super().__init__(context)
         if restarts < 1:
-            raise ValueError(f"kmeans: need ≥ 1 initialisation, got {restarts}")
+            raise ValueError(f"{self.spec_name}: need ≥ 1 initialisation, got {restarts}")
         self.seed = seed
         self.restarts = restarts
         # one-time costs now (imports ~1 s, first fit), not inside the first instant of a flight
-        kmeans_screened(np.array([[0.0, 0.0], [1.0, 1.0]]), 1, 0, inits=1)
+        self._cluster(np.array([[0.0, 0.0], [1.0, 1.0]]), 1, 0, 1)
+
+    @staticmethod
+    def _cluster(points: FloatArray, k: int, random_state: int, restarts: int) -> FloatArray:
+        return kmeans(points, k, random_state, restarts)
 
     @classmethod
     def from_spec(
@@ -247,12 +255,32 @@ class KMeansPlanner(PerInstantPlanner):
         if argument is None:
             return cls(context)
         if not (argument.isdigit() and int(argument) >= 1):
-            raise ValueError(f"kmeans:{argument}: INITS must be an integer ≥ 1, e.g. kmeans:4")
+            raise ValueError(
+                f"{cls.spec_name}:{argument}: INITS must be an integer ≥ 1, e.g. {cls.spec_name}:4"
+            )
         return cls(context, restarts=int(argument))
 
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)
-        centres = kmeans_screened(
+        centres = self._cluster(
             ue, self.context.n_uavs, kmeans_seed(self.seed, instant), self.restarts
         )
         return self.context.clamp_to_area(centres)
+
+
+@register_planner(
+    "kmeans-fast",
+    "K-means with screened restarts (INITS k-means++ seedings, 8, 5 Lloyd iterations each, the "
+    "best 2 converge): ~3x faster than kmeans, ~0.5 % lower sum rate at 16 UAVs",
+    argument="INITS",
+)
+class FastKMeansPlanner(KMeansPlanner):
+    """`kmeans` for large fleets inside a flight's instant: `kmeans_screened` instead of full
+    restarts (bench/kmeans.py measures both side by side)."""
+
+    name = "kmeans-fast"
+    spec_name = "kmeans-fast"
+
+    @staticmethod
+    def _cluster(points: FloatArray, k: int, random_state: int, restarts: int) -> FloatArray:
+        return kmeans_screened(points, k, random_state, inits=restarts)
