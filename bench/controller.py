@@ -58,9 +58,11 @@ def compute_ms(
     network = context.network
     n_bs = n_uavs + network.n_gbs
     times = []
+    plan_times = []
     for t in range(instants):
         start = time.perf_counter()
         new = np.asarray(planner.plan(ue[t], uav, t))
+        plan_times.append((time.perf_counter() - start) * 1e3)
         reported = np.column_stack([new, np.full(n_uavs, scenario.uav_altitude_m)])
         h = fading_gains(scenario.seeds.fading, t, ue.shape[1], n_bs, scenario.fading)
         evaluate(network, ue[t], reported, h)
@@ -69,7 +71,12 @@ def compute_ms(
         times.append((time.perf_counter() - start) * 1e3)
         uav = new
     times = times[1:]  # first call warms caches / JIT
+    PLAN_MS_MEDIAN[0] = statistics.median(plan_times[1:] or plan_times)
     return statistics.median(times), float(np.percentile(times, 95)), planner_spec
+
+
+# median ms of the planner's part of the last compute_ms() (the rest: evaluate + rewards)
+PLAN_MS_MEDIAN = [float("nan")]
 
 
 def setpoint_rates_hz(n_vehicles: int) -> tuple[list[float], int]:
@@ -105,7 +112,7 @@ def main() -> None:
     for n in args.sizes:
         med, p95, used = compute_ms(args.planner, n, args.scenario, args.instants)
         line = f"{n:3d} UAVs  {used:<22} compute/instant median {med:7.2f} ms"
-        line += f" p95 {p95:7.2f} ms"
+        line += f" p95 {p95:7.2f} ms (planner {PLAN_MS_MEDIAN[0]:.2f} ms)"
         if not args.no_sim:
             rates, procs = setpoint_rates_hz(n)
             line += f"  setpoints min {min(rates):5.1f} Hz mean {statistics.mean(rates):5.1f} Hz"

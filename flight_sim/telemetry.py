@@ -321,24 +321,21 @@ class FastFrame:
             253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
             self._id_low, self._id_high,
         ) + payload  # fmt: skip
-        return frame + _CRC.pack(_mcrf4xx(frame[1:] + self._crc_extra, 0xFFFF))
+        return frame + _CRC.pack(_x25_crc(frame[1:] + self._crc_extra))
 
     def frame(self, ep: MavlinkVehicle) -> bytes:
         return self.encode(ep.mav_out, self._fields(ep))
 
 
-def _mcrf4xx_python(data: bytes, crc: int) -> int:  # pragma: no cover - without fastcrc
-    for byte in data:
-        tmp = byte ^ (crc & 0xFF)
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
+# pymavlink's own CRC-16/MCRF4XX: fastcrc's when installed (as pymavlink uses it), else its
+# pure-Python x25crc; the same checksum either way.
+_FAST_CRC: Callable[[bytes, int], int] | None = getattr(mavlink2, "mcrf4xx", None)
 
 
-try:  # pymavlink uses fastcrc too when it is installed
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:  # pragma: no cover
-    _mcrf4xx = _mcrf4xx_python
+def _x25_crc(data: bytes) -> int:
+    if _FAST_CRC is not None:
+        return _FAST_CRC(data, 0xFFFF)
+    return int(mavlink2.x25crc(data).crc)  # pragma: no cover - pymavlink without fastcrc
 
 
 FAST_FRAMES: dict[int, FastFrame] = {
