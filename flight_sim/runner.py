@@ -8,9 +8,11 @@ Between two reads the vehicles are independent (nothing reaches a vehicle but it
 ``run_for`` and ``run`` step a whole read window vehicle by vehicle (vehicle 1 both ticks, then
 vehicle 2, ...) rather than tick by tick: every vehicle sees the same inputs at the same sim
 times as in tick order, and its JSBSim state stays in the CPU cache for its second tick (16
-FDMs do not fit in a core's L2; bench/flight_sim.py measures the whole against ca8665e). With ``speed`` X > 0 the loop paces itself to X sim
-seconds per wall second (falling behind is reported, never caught up in a burst); ``speed`` 0 runs
-as fast as the CPU allows. Tests drive ``step()`` / ``run_for()`` directly, in sim time.
+FDMs do not fit in a core's L2; bench/flight_sim.py measures the whole against ca8665e).
+
+With ``speed`` X > 0 the loop paces itself to X sim seconds per wall second (falling behind is
+reported, never caught up in a burst); ``speed`` 0 runs as fast as the CPU allows. Tests drive
+``step()`` / ``run_for()`` directly, in sim time.
 """
 
 from __future__ import annotations
