@@ -11,8 +11,10 @@ times as in tick order, and its JSBSim state stays in the CPU cache for its seco
 FDMs do not fit in a core's L2; bench/flight_sim.py measures the whole against ca8665e).
 
 With ``speed`` X > 0 the loop paces itself to X sim seconds per wall second (falling behind is
-reported, never caught up in a burst); ``speed`` 0 runs as fast as the CPU allows. Tests drive
-``step()`` / ``run_for()`` directly, in sim time.
+reported, never caught up in a burst); ``speed`` 0 runs as fast as the CPU allows. It waits
+between windows and reads what arrives meanwhile at once, so a datagram acts from the next
+window: at most one tick (1/120 s sim) later than when it waited between single ticks. Tests
+drive ``step()`` / ``run_for()`` directly, in sim time.
 """
 
 from __future__ import annotations
