@@ -158,13 +158,13 @@ def oracle_potential(
     h = hashlib.sha256()
     for part in (route, initial, np.array([instants, passes, POTENTIAL_VERSION], np.float64)):
         h.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
-    h.update(walk.label.encode())
+    scenario = _load(walk.scenario)  # by content: a name and its file give the same key
+    h.update(f"{scenario.content_hash}@{walk.walk_seed}".encode())
     path = None if cache_dir is None else Path(cache_dir) / f"potential_{h.hexdigest()[:24]}.npz"
     if path is not None and path.is_file():
         with np.load(path) as doc:
             m = int(doc["n_uavs"])
             return [doc[f"phi_{j}"] for j in range(m)], doc["origin_m"]
-    scenario = _load(walk.scenario)
     ctx = planning_context(scenario)
     oracle = RouteOracle(ctx.network, ctx.area_width_m, ctx.area_height_m, ctx.step_m,
                          max_passes=passes)  # fmt: skip
