@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uavctl.netmodel._xp import NUMPY
+from uavctl.netmodel.links import LinkTables
 from uavctl.netmodel.network import Network, sum_rate_batch
 
 REWARD_RISE = 1.0
@@ -62,6 +64,30 @@ def sequential_rewards(
     `before`, against the same with UAV j moved too. Returns (rewards (M,), sum rates (M+1,)):
     the sum rate before any move, then after each UAV's move.
     """
+    before = np.asarray(before_xy_m, dtype=np.float64)
+    after = np.asarray(after_xy_m, dtype=np.float64)
+    n_uav = before.shape[0]
+    # one set of link tables, one UAV column recomputed per stage (`LinkTables.move_uav`): M
+    # column path losses instead of (M + 1)·M, the same numbers as scoring every stage afresh
+    ue = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
+    links = LinkTables.build(network, ue, before, xp=NUMPY).faded(fading)
+    rates = np.empty(n_uav + 1)
+    rates[0] = float(links.sum_rate_bps())
+    for j in range(n_uav):
+        links.move_uav(j, after[j])
+        rates[j + 1] = float(links.sum_rate_bps())
+    return REWARDS[reward](rates[:-1], rates[1:]), rates
+
+
+def sequential_rewards_reference(
+    network: Network,
+    ue_xy_m: ArrayLike,
+    before_xy_m: ArrayLike,
+    after_xy_m: ArrayLike,
+    fading: NDArray[np.float64] | None = None,
+    reward: str = "paper",
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`sequential_rewards` by scoring all M + 1 stages afresh (the tests' reference)."""
     before = np.asarray(before_xy_m, dtype=np.float64)
     after = np.asarray(after_xy_m, dtype=np.float64)
     n_uav = before.shape[0]
