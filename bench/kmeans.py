@@ -4,10 +4,11 @@
     python bench/kmeans.py --walks 2 --instants 100 --large-instants 20   # quicker
 
 "before" is the hand-written implementation of base-939a427 (Lloyd's K-means with k-means++,
-8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "after" is
-`uavctl.planners.simple.KMeansPlanner` (scikit-learn `KMeans`, k-means++, fixed
-`random_state`; `scipy.optimize.linear_sum_assignment`), as `kmeans` (8 inits, the default)
-and `kmeans:4` (4 inits).
+8 restarts, and a hand-written Hungarian assignment), kept verbatim below. "after" are the
+planners: `kmeans` (scikit-learn `KMeans`, k-means++, 8 full restarts, fixed `random_state`;
+`scipy.optimize.linear_sum_assignment`), `kmeans:4` (4 restarts) and `kmeans-fast`
+(`kmeans_screened`: 8 k-means++ seedings screened by 5 of scikit-learn's Lloyd iterations, the
+best 2 converge). Ratios are against "before" and against `kmeans`.
 
 Timing: one `plan()` per instant (clustering + min-travel assignment) on the UE snapshots of
 `scenarios/paper.toml` (4 UAVs / 500 UEs) and `scenarios/large.toml` (16 / 5000); median and
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 HELD_OUT_SEEDS = (9101, 9102, 9103, 9104, 9105, 9106, 9107, 9108)
-AFTER_SPECS = ("kmeans", "kmeans:4")  # the default (8 inits) and the faster 4-init option
+AFTER_SPECS = ("kmeans", "kmeans:4", "kmeans-fast")  # 8 and 4 full restarts; screened restarts
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,14 +175,17 @@ def timing(scenario_path: str, n_instants: int) -> None:
         rows.append((spec, time_plans(make_planner(spec, context, scenario), ue, uav0)))
     for label, r in rows:
         print(
-            f"  {label:<9} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
+            f"  {label:<11} wall median {r[0]:8.2f} ms  p95 {r[1]:8.2f} ms  "
             f"CPU median {r[2]:8.2f} ms  inertia {r[3]:.6g} m²"
         )
-    for label, r in rows[1:]:
-        print(
-            f"  before / {label}: wall {before[0] / r[0]:.2f}×, CPU {before[2] / r[2]:.2f}× "
-            f"faster; inertia {label} / before {r[3] / before[3]:.5f}"
-        )
+    for ref_label, ref in rows[:2]:  # against before and against kmeans
+        for label, r in rows[1:]:
+            if label == ref_label:
+                continue
+            print(
+                f"  {ref_label} / {label}: wall {ref[0] / r[0]:.2f}×, CPU {ref[2] / r[2]:.2f}× "
+                f"faster; inertia {label} / {ref_label} {r[3] / ref[3]:.5f}"
+            )
 
 
 def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
@@ -195,7 +199,8 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
     print(f"{scenario.name}: mean sum rate of the K-means planner, {n_t} instants per walk")
     if n_walks < 1:
         return
-    ratios: dict[str, list[float]] = {spec: [] for spec in AFTER_SPECS}
+    labels = AFTER_SPECS
+    ratios: dict[str, list[float]] = {label: [] for label in labels}
     for seed in HELD_OUT_SEEDS[:n_walks]:
         trajectory = scenario.ue_trajectory(n_t, seed)
         initial = initial_uav_positions(context, trajectory[0])
@@ -208,15 +213,23 @@ def quality(scenario_path: str, n_walks: int, n_instants: int | None) -> None:
             )
             means.append(trace.mean_sum_rate_bps)
         line = f"  walk seed {seed}: before {means[0] / 1e6:9.3f} Mbit/s"
-        for spec, mean in zip(AFTER_SPECS, means[1:], strict=True):
-            ratios[spec].append(mean / means[0])
-            line += f"  {spec} {mean / 1e6:9.3f} ({mean / means[0]:.5f})"
+        for label, mean in zip(labels, means[1:], strict=True):
+            ratios[label].append(mean / means[0])
+            line += f"  {label} {mean / 1e6:9.3f} ({mean / means[0]:.5f})"
         print(line)
-    for spec, r in ratios.items():
+        sk = means[1]
+        print("    / kmeans: " + "  ".join(
+            f"{label} {mean / sk:.5f}" for label, mean in zip(labels[1:], means[2:], strict=True)
+        ))  # fmt: skip
+    for label, r in ratios.items():
         print(
-            f"  over {len(r)} walks: {spec} / before mean {np.mean(r):.5f}, "
+            f"  over {len(r)} walks: {label} / before mean {np.mean(r):.5f}, "
             f"min {np.min(r):.5f}, max {np.max(r):.5f}"
         )
+    base = np.array(ratios["kmeans"])
+    for label in AFTER_SPECS[1:]:
+        r = np.array(ratios[label]) / base
+        print(f"  over {len(r)} walks: {label} / kmeans mean {r.mean():.5f}, min {r.min():.5f}")
 
 
 def main() -> None:
