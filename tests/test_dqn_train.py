@@ -279,3 +279,21 @@ def test_shipped_bundles_carry_their_training_curve(name) -> None:
     data = (bundle / "training_scalars.csv").read_bytes()
     assert doc["files"]["training_scalars.csv"]["sha256"] == hashlib.sha256(data).hexdigest()
     assert b"charts/episode_sum_rate_bps" in data
+
+
+def test_resume_with_crowd_variants_continues_identically(tmp_path: Path) -> None:
+    """The variant draw is part of the resumed state: before, a resume restarted it, so a run
+    trained on variants (dqn-crowd: 256 + resume to 384) was not the straight run."""
+    common = dict(
+        scenario="paper", seed=2, n_envs=4, progress=False, instants=6, eval_every_episodes=0,
+        checkpoint_every_episodes=4, train_variants=8, learning_starts=16, batch_size=16,
+    )  # fmt: skip
+    straight = train(make_args("paper", episodes=8, out_dir=str(tmp_path / "a"), **common))
+    first = train(make_args("paper", episodes=4, out_dir=str(tmp_path / "b"), **common))
+    resumed = train(make_args("paper", episodes=8, resume=str(first.checkpoint), progress=False))
+    a = torch.load(straight.checkpoint, weights_only=True)
+    b = torch.load(resumed.checkpoint, weights_only=True)
+    assert b["episode"] == 8
+    assert a["variant_rng_json"] == b["variant_rng_json"]
+    for k in a["q_net"]:
+        assert torch.equal(a["q_net"][k], b["q_net"][k]), k

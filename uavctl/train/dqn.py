@@ -477,6 +477,8 @@ def train(args: Args) -> TrainResult:
     if checkpoint_in is not None:
         learner.load_state_dict(checkpoint_in)
         rng.bit_generator.state = json.loads(checkpoint_in["numpy_rng_json"])
+        if "variant_rng_json" in checkpoint_in:  # older checkpoints restarted this draw
+            variant_rng.bit_generator.state = json.loads(checkpoint_in["variant_rng_json"])
         episode = int(checkpoint_in["episode"])
         global_step = int(checkpoint_in["global_step"])
         agent_steps = int(checkpoint_in["agent_steps"])
@@ -512,6 +514,8 @@ def train(args: Args) -> TrainResult:
             args, initial, instants, scenario.uav_step_m, progress=args.progress
         )
     shaping_rng = np.random.default_rng([args.seed, 0x5A4E])
+    if checkpoint_in is not None and "shaping_rng_json" in checkpoint_in:
+        shaping_rng.bit_generator.state = json.loads(checkpoint_in["shaping_rng_json"])
     uses_demo_transitions = args.demo_pretrain_steps > 0 or args.demo_batch_share > 0
     if (args.demo_walks > 0 or args.demo_variants > 0) and uses_demo_transitions:
         from uavctl.train.demos import load_demonstrations
@@ -557,6 +561,8 @@ def train(args: Args) -> TrainResult:
                 "step_m": scenario.uav_step_m,
                 **learner.state_dict(),  # q_net, target_net, optimizer, replay, generator
                 "numpy_rng_json": json.dumps(rng.bit_generator.state),
+                "variant_rng_json": json.dumps(variant_rng.bit_generator.state),
+                "shaping_rng_json": json.dumps(shaping_rng.bit_generator.state),
                 "episode": episode,
                 "global_step": global_step,
                 "agent_steps": agent_steps,
