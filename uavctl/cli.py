@@ -22,7 +22,7 @@ import sys
 # inside main(), so building the parser stays fast.
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("uavctl.commands.eval", "compare planners on a scenario (no flight simulation)"),
-    "train": ("uavctl.commands.train", "train DQN movement policies (presets paper, dqn-grid)"),
+    "train": ("uavctl.commands.train", "train DQN movement policies (paper, dqn-grid, dqn-fleet)"),
     "export": ("uavctl.commands.export", "turn a training checkpoint into a policy bundle"),
     "bundle": ("uavctl.commands.bundle", "verify / measure a policy bundle's recorded results"),
     "sim": ("uavctl.commands.sim", "run JSBSim-simulated UAVs as MAVLink vehicles (flight_sim)"),

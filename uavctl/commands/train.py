@@ -1,4 +1,4 @@
-"""`uavctl train`: train DQN movement policies (the paper's preset or `dqn-grid`).
+"""`uavctl train`: train DQN movement policies (presets `paper`, `dqn-grid`, `dqn-fleet`).
 
 The command line is parsed by tyro from two dataclasses: `uavctl.train.dqn.Args` (one flag per
 training setting, `--help` text = the field's docstring) and `TrainCommand` below (where the run
@@ -67,8 +67,8 @@ class FromRuns:
 
 @dataclass
 class TrainCommand:
-    """train DQN movement policies (presets paper, dqn-grid); a preset fills only the settings
-    not given"""
+    """train DQN movement policies (presets paper, dqn-grid, dqn-fleet); a preset fills only
+    the settings not given"""
 
     out: Annotated[
         Path | None,
