@@ -466,6 +466,11 @@ class Controller:
         assert self.streamer is not None and self.fleet is not None
         fleet = self.fleet
         instant_ms = self.scenario.instant_s * MS_PER_S
+        # the network model's compiled kernels load (a fresh install: compile) on first use:
+        # before the first instant, not inside it, where it made instant 0 late by ~1.5 s
+        warm_xyz = np.array([self._reported_xyz(v) for v in self.vehicles])
+        evaluate(self.network, self.ue_xy_m[0], warm_xyz)
+        sequential_rewards(self.network, self.ue_xy_m[0], warm_xyz, warm_xyz)
         start_ms = self._tick()
         self.planner.reset(np.array([self._reported_xyz(v)[:2] for v in self.vehicles]))
         wall0 = time.monotonic()
