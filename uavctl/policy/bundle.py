@@ -340,6 +340,16 @@ def _field(doc: dict[str, Any], key: str, where: str, kind: type | tuple[type, .
     return value
 
 
+def _observation_field(doc: dict[str, Any], where: str) -> ObservationSpec:
+    """The bundle's `observation`, or a BundleError naming the field."""
+    try:
+        return ObservationSpec.from_json(_field(doc, "observation", where, dict))
+    except ObservationError as exc:
+        raise BundleError(f"{where}: field observation: {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
+
+
 def load_bundle(
     path: str | Path,
     n_uavs: int | None = None,
@@ -399,12 +409,7 @@ def load_bundle(
         raise BundleError(f"{where}: field network is malformed: {exc!r}") from None
     if network.activation not in ACTIVATIONS:
         raise BundleError(f"{where}: field network.activation = {network.activation!r} unknown")
-    try:
-        observation = ObservationSpec.from_json(_field(doc, "observation", where, dict))
-    except ObservationError as exc:
-        raise BundleError(f"{where}: field observation: {exc}") from None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
+    observation = _observation_field(doc, where)
     if observation.obs_dim != network.obs_dim:
         raise BundleError(
             f"{where}: field network.obs_dim = {network.obs_dim} does not match the observation "
@@ -472,12 +477,7 @@ def _load_deep_set(
         raise BundleError(f"{where}: field network is malformed: {exc!r}") from None
     if network.activation not in ACTIVATIONS:
         raise BundleError(f"{where}: field network.activation = {network.activation!r} unknown")
-    try:
-        observation = ObservationSpec.from_json(_field(doc, "observation", where, dict))
-    except ObservationError as exc:
-        raise BundleError(f"{where}: field observation: {exc}") from None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
+    observation = _observation_field(doc, where)
     if not observation.encoder.fleet_agnostic:
         raise BundleError(
             f"{where}: field observation.encoding = {observation.encoding!r} is bound to one "
