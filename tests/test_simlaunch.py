@@ -63,7 +63,8 @@ def test_commands_give_each_process_its_homes_ports_and_ids() -> None:
     assert len(cmds) == 2
 
     def option(cmd: list[str], name: str) -> list[str]:
-        return [cmd[k + 1] for k, arg in enumerate(cmd) if arg == name]
+        spaced = [cmd[k + 1] for k, arg in enumerate(cmd) if arg == name]
+        return spaced + [arg.split("=", 1)[1] for arg in cmd if arg.startswith(name + "=")]
 
     assert option(cmds[0], "--vehicles") == ["3"] and option(cmds[1], "--vehicles") == ["2"]
     assert option(cmds[0], "--base-port") == ["20000"]

@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -172,24 +172,42 @@ def flight_sim_command(
     airborne_alt_m: float | None = None,
     signing_key: Path | None = None,
     first_system_id: int = 1,
+    bind_port: int = 0,
+    gcs_port: int | None = None,
+    gcs_port_per_vehicle: bool = False,
+    failsafe_timeouts_s: tuple[float, float] | None = None,
+    duration_s: float | None = SIM_DURATION_S,
+    status_interval_s: float = 0.0,
     extra: Sequence[str] = (),
 ) -> list[str]:
+    """The command line of one flight_sim process. `failsafe_timeouts_s` = (GCS-loss,
+    offboard-loss) in sim seconds; None: the launcher's, scaled with the speed (see above).
+    `duration_s` None: until SIGINT/SIGTERM."""
     cmd = [sys.executable, "-m", "flight_sim", "--vehicles", str(len(homes))]
     if first_system_id != 1:
         cmd += ["--first-system-id", str(first_system_id)]
     cmd += ["--speed", f"{speed:g}", "--flavour", flavour, "--base-port", str(base_port)]
-    cmd += ["--bind-port", "0", "--status-interval", "0", "--duration", f"{SIM_DURATION_S:g}"]
-    cmd += ["--gcs-timeout-s", f"{max(MIN_GCS_TIMEOUT_S, GCS_TIMEOUT_PER_SPEED_S * speed):g}"]
-    cmd += [
-        "--offboard-timeout-s",
-        f"{max(MIN_OFFBOARD_TIMEOUT_S, OFFBOARD_TIMEOUT_PER_SPEED_S * speed):g}",
-    ]
-    for lat, lon, alt in homes:
-        cmd += ["--home", f"{lat:.9f},{lon:.9f},{alt:.3f}"]
+    cmd += ["--bind-port", str(bind_port), "--status-interval", f"{status_interval_s:g}"]
+    if duration_s is not None:
+        cmd += ["--duration", f"{duration_s:g}"]
+    if failsafe_timeouts_s is None:
+        failsafe_timeouts_s = (
+            max(MIN_GCS_TIMEOUT_S, GCS_TIMEOUT_PER_SPEED_S * speed),
+            max(MIN_OFFBOARD_TIMEOUT_S, OFFBOARD_TIMEOUT_PER_SPEED_S * speed),
+        )
+    gcs_timeout_s, offboard_timeout_s = failsafe_timeouts_s
+    cmd += ["--gcs-timeout-s", f"{gcs_timeout_s:g}"]
+    cmd += ["--offboard-timeout-s", f"{offboard_timeout_s:g}"]
+    # `--home=…`: a southern latitude's leading '-' would otherwise read as an option
+    cmd += [f"--home={lat:.9f},{lon:.9f},{alt:.3f}" for lat, lon, alt in homes]
     if airborne_alt_m is not None:
         cmd += ["--airborne-alt", f"{airborne_alt_m:g}"]
     if signing_key is not None:
         cmd += ["--signing-key", str(signing_key)]
+    if gcs_port is not None:
+        cmd += ["--gcs-port", str(gcs_port)]
+        if gcs_port_per_vehicle:
+            cmd += ["--gcs-port-per-vehicle"]
     return [*cmd, *extra]
 
 
@@ -201,9 +219,18 @@ def fleet_commands(
     flavour: str = "px4",
     airborne_alt_m: float | None = None,
     signing_key: Path | None = None,
+    bind_port: int = 0,
+    gcs_port: int | None = None,
+    gcs_port_per_vehicle: bool = False,
+    failsafe_timeouts_s: tuple[float, float] | None = None,
+    duration_s: float | None = SIM_DURATION_S,
+    status_interval_s: float = 0.0,
     extra: Sequence[str] = (),
 ) -> list[list[str]]:
-    """The flight_sim command line of every process of `layout` (homes in fleet order)."""
+    """The flight_sim command line of every process of `layout` (homes in fleet order).
+
+    Ports that are per vehicle follow the fleet index whatever the split: `bind_port` (vehicle i
+    listens on BIND + i; 0 = ephemeral) and, with `gcs_port_per_vehicle`, `gcs_port` (GCS + i)."""
     if len(homes) != layout.n_vehicles:
         raise ValueError(f"{len(homes)} homes for a fleet of {layout.n_vehicles} vehicles")
     return [
@@ -215,6 +242,14 @@ def fleet_commands(
             airborne_alt_m=airborne_alt_m,
             signing_key=signing_key,
             first_system_id=p.first_system_id,
+            bind_port=bind_port + p.first if bind_port else 0,
+            gcs_port=(
+                gcs_port + p.first if gcs_port is not None and gcs_port_per_vehicle else gcs_port
+            ),
+            gcs_port_per_vehicle=gcs_port_per_vehicle,
+            failsafe_timeouts_s=failsafe_timeouts_s,
+            duration_s=duration_s,
+            status_interval_s=status_interval_s,
             extra=extra,
         )
         for p in layout.processes
@@ -231,6 +266,9 @@ def _wait_ready(proc: subprocess.Popen[str], stderr_path: Path, deadline: float)
             line = stdout.readline().strip()
             break
     if line != "READY":
+        # its stdout closed: give it a moment to exit, so that its status can be named
+        with suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=2.0)
         raise RuntimeError(
             f"flight_sim did not print READY (exit {proc.poll()}); see {stderr_path}"
         )

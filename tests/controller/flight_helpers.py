@@ -38,7 +38,7 @@ class Sim:
 
     @property
     def urls(self) -> list[str]:
-        n = self.cmd.count("--home")
+        n = int(self.cmd[self.cmd.index("--vehicles") + 1])
         return [f"udpin:127.0.0.1:{self.base_port + k}" for k in range(n)]
 
 
