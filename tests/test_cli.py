@@ -458,3 +458,19 @@ def test_reference_cache_is_not_in_the_working_folder(empty_cwd):
 
     assert reference.CACHE_DIR.is_absolute() and cache_dir() == reference.CACHE_DIR
     assert not str(reference.CACHE_DIR).startswith(str(empty_cwd))
+
+
+def test_run_takes_a_shipped_scenario_by_name_from_any_folder(empty_cwd, capsys):
+    """`uavctl run --scenario paper` outside the checkout reaches the vehicles (here none answer
+    on real UDP ports) instead of looking for a file named `paper`."""
+    from uavctl.simlaunch import free_consecutive_udp_ports
+
+    base = free_consecutive_udp_ports(4)
+    argv = ["run", "--scenario", "paper", "--heartbeat-timeout-s", "0.3", "--no-live"]
+    argv += ["--out", "r", "--instants", "1"]
+    for k in range(4):
+        argv += ["--vehicle", f"udpin:127.0.0.1:{base + k}"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "no HEARTBEAT from vehicle at udpin:127.0.0.1:" in err, err
+    assert "No such file" not in err

@@ -196,7 +196,8 @@ def main(args: argparse.Namespace) -> int:
             command=["uavctl", *sys.argv[1:]],
         )
     config = RunConfig(
-        scenario_path=Path(args.scenario),
+        # the file a shipped name (`--scenario paper`) stands for, from any folder
+        scenario_path=scenario.path if scenario.path is not None else Path(args.scenario),
         planner_spec=args.planner,
         vehicles=list(args.vehicles),
         out_dir=args.out,
