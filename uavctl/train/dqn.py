@@ -37,6 +37,8 @@ from uavctl.plotting import plot_training_curve
 # the preset names, as a type: tyro offers them as the choices of `--preset` (a test checks that
 # they are exactly PRESETS' keys)
 PresetName = Literal["paper", "dqn-grid", "dqn-fleet"]
+# the per-UAV trainer's checkpoints (`uavctl.train.fleet` writes its own)
+CHECKPOINT_FORMAT = "uavctl-dqn-checkpoint-1"
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper, Section VI: (α, γ, N, B, C) = (0.01, 0.9, 2000, 50, 200), MLP 2-10-5, ε = 0.1
@@ -165,7 +167,8 @@ class Args:
     transitions_per_update: int = 16
     """deep set: one gradient step per this many new transitions (all UAVs share one memory)"""
     max_wall_s: float = 0.0
-    """stop training after this wall time (s) at the end of an episode batch (0: no limit)"""
+    """stop training after this wall time (s) at the end of an episode batch (0: no limit);
+    deep set: the run's total, a resume counts the time before it"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -259,7 +262,8 @@ class Args:
     progress: bool = True
     """show a progress bar"""
     resume: str = ""
-    """checkpoint.pt to continue from (its settings are used; `episodes` may be raised)"""
+    """checkpoint.pt to continue from, bit for bit (its settings are used; `episodes` may be
+    raised, and for a deep-set run `max_wall_s`, the run's total training time)"""
     # recorded, not settings: no flag (tyro.conf.Suppress)
     command: Annotated[list[str], tyro.conf.Suppress] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
@@ -397,11 +401,21 @@ def greedy_eval(
 
 
 def train(args: Args) -> TrainResult:
-    if args.network == "deep-set":  # one shared network over random fleets
-        from uavctl.train.fleet import train_fleet
-
-        return train_fleet(args)
     torch = _torch()
+    from uavctl.train.fleet import EXPORT_FORMATS as FLEET_FORMATS
+    from uavctl.train.fleet import train_fleet
+
+    checkpoint_in: dict[str, Any] | None = None
+    if args.resume:
+        # the checkpoint, not the resuming command's preset, says which trainer continues it
+        checkpoint_in = torch.load(args.resume, map_location="cpu", weights_only=True)
+        fmt = checkpoint_in.get("format") if isinstance(checkpoint_in, dict) else None
+        if fmt in FLEET_FORMATS:
+            return train_fleet(args, checkpoint_in)
+        if fmt != CHECKPOINT_FORMAT:
+            raise ValueError(f"--resume {args.resume}: not a uavctl training checkpoint ({fmt!r})")
+    elif args.network == "deep-set":  # one shared network over random fleets
+        return train_fleet(args)
     from tqdm import tqdm
 
     from uavctl.scenario import load_scenario
@@ -409,9 +423,7 @@ def train(args: Args) -> TrainResult:
     from uavctl.train.reference import initial_positions
     from uavctl.train.td import NStepWindow, TDLearner
 
-    checkpoint_in: dict[str, Any] | None = None
-    if args.resume:
-        checkpoint_in = torch.load(args.resume, map_location="cpu", weights_only=True)
+    if checkpoint_in is not None:
         saved = args_from_json(json.loads(checkpoint_in["args_json"]))
         saved.episodes = max(saved.episodes, args.episodes if args.episodes != 256 else 0)
         saved.resume, saved.progress = args.resume, args.progress
@@ -552,7 +564,7 @@ def train(args: Args) -> TrainResult:
         tmp = path.with_suffix(".pt.tmp")
         torch.save(
             {
-                "format": "uavctl-dqn-checkpoint-1",
+                "format": CHECKPOINT_FORMAT,
                 "args_json": json.dumps(asdict(args)),
                 "observation_json": json.dumps(obs_spec.to_json()),
                 "initial_uav_xy_m": torch.as_tensor(initial),

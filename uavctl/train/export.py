@@ -12,6 +12,7 @@ import numpy as np
 
 from uavctl.policy.bundle import TRAINING_SCALARS_FILE, NetworkSpec, save_bundle
 from uavctl.policy.observation import ObservationSpec
+from uavctl.train.fleet import EXPORT_FORMATS as FLEET_FORMATS
 
 TRAINING_SCALARS_FILE_IN_RUN = "scalars.csv"  # in the training run directory
 
@@ -32,7 +33,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     import torch
 
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-    known = ("uavctl-dqn-checkpoint-1", "uavctl-fleet-checkpoint-1")  # the latter: train.fleet
+    known = ("uavctl-dqn-checkpoint-1", *FLEET_FORMATS)  # the latter: train.fleet
     if not isinstance(ckpt, dict) or ckpt.get("format") not in known:
         raise ValueError(f"{path}: not a uavctl DQN training checkpoint")
     return ckpt
@@ -68,7 +69,7 @@ def export_checkpoint(
     validated; otherwise the last weights), `last` the last weights.
     """
     ckpt = load_checkpoint(checkpoint)
-    if ckpt["format"] == "uavctl-fleet-checkpoint-1":  # the deep set shared by any fleet
+    if ckpt["format"] in FLEET_FORMATS:  # the deep set shared by any fleet
         if write_onnx:
             raise ValueError(f"{checkpoint}: a deep-set policy has no ONNX form (numpy / torch)")
         from uavctl.train.fleet import export_fleet_checkpoint

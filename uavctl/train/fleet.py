@@ -1,6 +1,7 @@
 """Training one fleet-agnostic policy: a deep set shared by every UAV, over random fleets.
 
     uavctl train --preset dqn-fleet --seed 1 --max-wall-s 1800
+    uavctl train --resume runs/<run>/checkpoint.pt --max-wall-s 3600   # continue, bit for bit
     uavctl export runs/<run>/checkpoint.pt --out policies/dqn-fleet
 
 Every episode batch draws a new scenario (`random_fleet_tree`): fleet size, UE count and area
@@ -36,7 +37,11 @@ import numpy as np
 
 from uavctl.scenario import SCENARIO_DIR, Scenario, parse_scenario
 
-CHECKPOINT_FORMAT = "uavctl-fleet-checkpoint-1"
+# 2: + the learner's optimizer, target net, replay and generator, the numpy generator, the loop's
+# counters and best weights and the scalars' length: what `--resume` needs. 1 exports only.
+CHECKPOINT_FORMAT = "uavctl-fleet-checkpoint-2"
+OLD_CHECKPOINT_FORMATS = ("uavctl-fleet-checkpoint-1",)
+EXPORT_FORMATS = (*OLD_CHECKPOINT_FORMATS, CHECKPOINT_FORMAT)
 TRAIN_INDEX_BASE = 0
 VALIDATION_INDEX_BASE = 5_000_000  # validation fleets: never drawn for training
 _FLEET_TAG = 0xF1EE7
@@ -150,8 +155,54 @@ class _Validation:
         return float(np.mean([self._rollout(env, tr, act) / held for env, tr, held in self.cases]))
 
 
-def train_fleet(args: Any) -> Any:
-    """The `network = deep-set` branch of `uavctl.train.dqn.train`."""
+def _resume_targets(args: Any, saved: Any) -> None:
+    """What a resume may change: `episodes` and `max_wall_s` (the run's total wall time), when
+    the resuming command gives them (by flag on the command line; in a call, by differing from
+    the `Args` default), and only upwards for `episodes`."""
+    from uavctl.train.dqn import Args, given_fields
+
+    defaults = Args()
+    if args.command:
+        given = given_fields(args.command[2:])  # after `uavctl train`
+    else:
+        given = {n for n in ("episodes", "max_wall_s") if getattr(args, n) != getattr(defaults, n)}
+    if "episodes" in given:
+        saved.episodes = max(saved.episodes, args.episodes)
+    if "max_wall_s" in given:
+        saved.max_wall_s = args.max_wall_s
+
+
+def resumable_checkpoint(path: str | Path, ckpt: Any) -> dict[str, Any]:
+    """`ckpt` (loaded from `path`) if this trainer can continue it; else ValueError naming why."""
+    from uavctl.train.dqn import CHECKPOINT_FORMAT as PER_UAV_FORMAT
+
+    fmt = ckpt.get("format") if isinstance(ckpt, dict) else None
+    if fmt == CHECKPOINT_FORMAT:
+        return ckpt
+    if fmt in OLD_CHECKPOINT_FORMATS:
+        raise ValueError(
+            f"--resume {path}: a deep-set checkpoint of format {fmt!r}, written before the "
+            "deep-set trainer could resume: it holds no optimizer, target network, replay memory "
+            f"or random-generator state, so it cannot continue (format {CHECKPOINT_FORMAT!r} "
+            f"can); it still exports (uavctl export {path})"
+        )
+    if fmt == PER_UAV_FORMAT:
+        raise ValueError(
+            f"--resume {path}: a per-UAV DQN checkpoint ({fmt!r}), not one of the deep-set "
+            "trainer (preset dqn-fleet)"
+        )
+    raise ValueError(f"--resume {path}: not a uavctl training checkpoint (format {fmt!r})")
+
+
+def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
+    """The `network = deep-set` branch of `uavctl.train.dqn.train`; with `args.resume`, the
+    continuation of that checkpoint (`checkpoint_in`, when the caller has loaded it already).
+
+    A resume continues bit for bit: the checkpoint holds the learner (nets, target net, Adam,
+    replay memory, sampling generator), the numpy generator of the episode draws, every counter
+    and the scalars written so far (`scalars_bytes`). The checks that end a run (the last
+    validation, which may pick new best weights) are in the checkpoint for the export, and a
+    resume starts from the state before them, as if the run had not stopped."""
     import torch
     from tqdm import tqdm
 
@@ -159,6 +210,7 @@ def train_fleet(args: Any) -> Any:
     from uavctl.policy.deepset import torch_module
     from uavctl.train.dqn import (
         TrainResult,
+        args_from_json,
         epsilon_at,
         observation_spec_from_args,
         read_scalars,
@@ -168,7 +220,14 @@ def train_fleet(args: Any) -> Any:
     from uavctl.train.td import TDLearner
 
     if args.resume:
-        raise ValueError("--resume: not supported for the deep-set trainer yet")
+        if checkpoint_in is None:
+            checkpoint_in = torch.load(args.resume, map_location="cpu", weights_only=True)
+        checkpoint_in = resumable_checkpoint(args.resume, checkpoint_in)
+        saved = args_from_json(json.loads(checkpoint_in["args_json"]))
+        _resume_targets(args, saved)
+        saved.resume, saved.progress = args.resume, args.progress
+        saved.resume_commands = [*saved.resume_commands, list(args.command)]
+        args = saved
     if args.n_step != 1:
         raise ValueError(f"n_step = {args.n_step}: the deep-set trainer uses 1-step returns")
     if args.encoding != "ego-set":
@@ -188,15 +247,35 @@ def train_fleet(args: Any) -> Any:
     )
     q_net = learner.q_net
 
-    name = args.run_name or f"fleet__{args.preset}__{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir = Path(args.out_dir) / name
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise ValueError(f"{run_dir}: exists and is not empty (never mixes two runs)")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    csv_path: Path
+    if checkpoint_in is not None:
+        run_dir = Path(args.resume).parent
+        csv_path = run_dir / "scalars.csv"
+        # the rows written after the checkpoint's state (the end-of-run validation, or a
+        # crashed run's last batches) are written again by the continuation: cut them off
+        written = int(checkpoint_in["scalars_bytes"])
+        if not csv_path.is_file() or csv_path.stat().st_size < written:
+            raise ValueError(
+                f"--resume {args.resume}: {csv_path} is missing or shorter than when the "
+                f"checkpoint was written ({written} bytes): not this run's scalars"
+            )
+        with csv_path.open("r+b") as f:
+            f.truncate(written)
+        csv_file = csv_path.open("a", newline="")
+        writer = csv.writer(csv_file)
+    else:
+        name = args.run_name or (
+            f"fleet__{args.preset}__{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+        )
+        run_dir = Path(args.out_dir) / name
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise ValueError(f"{run_dir}: exists and is not empty (never mixes two runs)")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        csv_path = run_dir / "scalars.csv"
+        csv_file = csv_path.open("w", newline="")
+        writer = csv.writer(csv_file)
+        writer.writerow(["episode", "global_step", "wall_s", "name", "value"])
     (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
-    csv_file = (run_dir / "scalars.csv").open("w", newline="")
-    writer = csv.writer(csv_file)
-    writer.writerow(["episode", "global_step", "wall_s", "name", "value"])
     validation = _Validation(args, make_spec) if args.validation_seeds else None
 
     def greedy_act(obs: np.ndarray) -> np.ndarray:
@@ -208,17 +287,52 @@ def train_fleet(args: Any) -> Any:
     best_state: dict[str, Any] | None = None
     best_val, best_episode, last_val = -math.inf, -1, float("nan")
     pending, loss_sum, loss_n = 0, 0.0, 0
+    next_eval = args.eval_every_episodes
+    next_ckpt = args.checkpoint_every_episodes
+    wall_before = 0.0
+    if checkpoint_in is not None:
+        learner.load_state_dict(checkpoint_in)
+        rng.bit_generator.state = json.loads(checkpoint_in["numpy_rng_json"])
+        loop = checkpoint_in["loop"]  # the counters before the end-of-run checks
+        episode, global_step = int(loop["episode"]), int(loop["global_step"])
+        agent_steps, batch_index = int(loop["agent_steps"]), int(loop["batch_index"])
+        pending = int(loop["pending_transitions"])
+        next_eval, next_ckpt = int(loop["next_eval_episode"]), int(loop["next_checkpoint_episode"])
+        best_episode, best_val = int(loop["best_episode"]), float(loop["best_val_ratio_to_held"])
+        last_val = float(loop["last_val_ratio_to_held"])
+        best_state = checkpoint_in.get("loop_best_q_net")
+        wall_before = float(checkpoint_in["wall_s"])
     t0 = time.perf_counter()
 
     def elapsed() -> float:
-        return time.perf_counter() - t0
+        return wall_before + time.perf_counter() - t0
 
     def log(key: str, value: float) -> None:
         writer.writerow([episode, global_step, f"{elapsed():.3f}", key, f"{value:.6g}"])
 
-    def save_checkpoint(complete: bool) -> Path:
+    def loop_state() -> tuple[dict[str, Any], dict[str, Any] | None, int]:
+        """What a resume continues from: counters, the best weights so far, the CSV length."""
+        csv_file.flush()
+        counters = {
+            "episode": episode,
+            "global_step": global_step,
+            "agent_steps": agent_steps,
+            "batch_index": batch_index,
+            "pending_transitions": pending,
+            "next_eval_episode": next_eval,
+            "next_checkpoint_episode": next_ckpt,
+            "best_episode": best_episode,
+            "best_val_ratio_to_held": best_val,
+            "last_val_ratio_to_held": last_val,
+        }
+        return counters, best_state, csv_path.stat().st_size
+
+    def save_checkpoint(
+        complete: bool, loop: tuple[dict[str, Any], dict[str, Any] | None, int]
+    ) -> Path:
         path = run_dir / "checkpoint.pt"
         tmp = path.with_suffix(".pt.tmp")
+        counters, loop_best, scalars_bytes = loop
         torch.save(
             {
                 "format": CHECKPOINT_FORMAT,
@@ -226,24 +340,34 @@ def train_fleet(args: Any) -> Any:
                 "args_json": json.dumps(asdict(args)),
                 "network_json": json.dumps(net_spec.to_json()),
                 "trained_ranges_json": json.dumps(trained_ranges(args)),
-                "q_net": {k: v.detach().cpu() for k, v in q_net.state_dict().items()},
+                # q_net, target_net, optimizer, replay, torch_generator, update_step
+                **learner.state_dict(),
+                "numpy_rng_json": json.dumps(rng.bit_generator.state),
+                # what the export takes: the best weights after every check of the run
                 **({"best_q_net": best_state} if best_state is not None else {}),
                 "best_episode": best_episode,
                 "best_val_ratio_to_held": best_val,
                 "episode": episode,
                 "global_step": global_step,
                 "agent_steps": agent_steps,
-                "update_step": learner.update_step,
                 "wall_s": elapsed(),
+                # what a resume takes: the state before the end-of-run checks
+                "loop": counters,
+                **({"loop_best_q_net": loop_best} if loop_best is not None else {}),
+                "scalars_bytes": scalars_bytes,
             },
             tmp,
         )
         tmp.replace(path)
         return path
 
-    bar = tqdm(total=args.episodes, disable=not args.progress, unit="ep", dynamic_ncols=True)
-    next_eval = args.eval_every_episodes
-    next_ckpt = args.checkpoint_every_episodes
+    bar = tqdm(
+        total=args.episodes,
+        initial=min(episode, args.episodes),
+        disable=not args.progress,
+        unit="ep",
+        dynamic_ncols=True,
+    )
     while episode < args.episodes and not (args.max_wall_s and elapsed() >= args.max_wall_s):
         sc = random_fleet_scenario(args, TRAIN_INDEX_BASE + args.seed * 1_000_003 + batch_index)
         batch_index += 1
@@ -308,18 +432,19 @@ def train_fleet(args: Any) -> Any:
                 best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
         if episode >= next_ckpt:
             next_ckpt = episode + args.checkpoint_every_episodes
-            save_checkpoint(complete=False)
+            save_checkpoint(False, loop_state())
         csv_file.flush()
         bar.update(n_env)
         bar.set_postfix(uavs=m, ues=sc.n_ues, val=f"{last_val:.3f}", eps=f"{eps:.2f}")
     bar.close()
+    loop_end = loop_state()  # a resume continues from here, not after the checks below
     if validation is not None:
         last_val = validation.score(greedy_act)
         log("charts/val_ratio_to_held", last_val)
         if last_val > best_val:
             best_val, best_episode = last_val, episode
             best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
-    checkpoint = save_checkpoint(complete=True)
+    checkpoint = save_checkpoint(True, loop_end)
     csv_file.close()
     with contextlib.suppress(KeyError, ValueError):  # the CSV is there in any case
         plot_training_curve(
