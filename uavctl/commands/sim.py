@@ -33,8 +33,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="DIR",
         help="with --processes > 1: each process's stderr (start lines, status lines, errors) "
-        "goes to DIR/flight_sim{P}.stderr.txt, a new or empty folder (default: a temporary "
-        "folder, removed after a clean stop, kept and named when a process fails)",
+        "goes to DIR/flight_simK.stderr.txt (K = 0..P-1), a new or empty folder (default: a "
+        "temporary folder, removed after a clean stop, kept and named when a process fails)",
     )
 
 
