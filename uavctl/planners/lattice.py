@@ -268,17 +268,31 @@ class OneUAVScorer:
         self, ue_xy_m: FloatArray, others_xy_m: FloatArray, active: NDArray[np.bool_] | None = None
     ) -> FloatArray:
         """(n_cells,) sum rate with the UAV at each cell (−inf where `active` is False)."""
+        return self.score_points(ue_xy_m, others_xy_m, self.cells_x, self.cells_y, active)
+
+    def score_points(
+        self,
+        ue_xy_m: FloatArray,
+        others_xy_m: FloatArray,
+        points_x_m: FloatArray,
+        points_y_m: FloatArray,
+        active: NDArray[np.bool_] | None = None,
+    ) -> FloatArray:
+        """(n_points,) sum rate with the UAV at each point (any points inside the area, e.g. a
+        window of another lattice; −inf where `active` is False)."""
         ue = np.asarray(ue_xy_m, dtype=np.float64).reshape(-1, 2)
         D, S, A, B, W = ue_state(self.network, ue, np.asarray(others_xy_m).reshape(-1, 2))
         if active is None:
-            active = np.ones(self.lattice.n_cells, dtype=np.bool_)
+            active = np.ones(len(points_x_m), dtype=np.bool_)
         fn = _cell_bits_numba if _kernels.HAVE_NUMBA else _cell_bits_numpy
         # a block product of BLOCK factors, each ≤ 1 + A + B + S + r_max, must stay finite
         bound = 1.0 + float(np.max(A + B + S, initial=0.0)) + float(self.table.values.max())
         if BLOCK * math.log10(bound) > 300.0:
             fn = _cell_bits_numpy
         nats = fn(
-            self.cells_x, self.cells_y, np.ascontiguousarray(active),
+            np.ascontiguousarray(points_x_m, dtype=np.float64),
+            np.ascontiguousarray(points_y_m, dtype=np.float64),
+            np.ascontiguousarray(active),
             np.ascontiguousarray(ue[:, 0]), np.ascontiguousarray(ue[:, 1]),
             D, S, A, B, W, self.table.values, self.table.inv_spacing, self.table.coverage_m,
         )  # fmt: skip

@@ -74,6 +74,39 @@ def max_step_m(initial_xy_m: FloatArray, route_xy_m: FloatArray) -> float:
     return float(np.max(np.linalg.norm(np.diff(path, axis=0), axis=-1), initial=0.0))
 
 
+
+def backward_moves(
+    lat: StepLattice, reward: FloatArray, to_go: FloatArray | None = None
+) -> NDArray[np.int8]:
+    """Backward DP over a lattice: the best move (index into LATTICE_MOVES) from every cell at
+    every instant, (T, ny, nx), for per-instant rewards (T, ny·nx) (−inf: unreachable); row t
+    is the move into instant t (row 0: from the start). `to_go` (T + 1, ny, nx), if given,
+    receives the best total from instant t on when at each cell after instant t − 1 (row T: 0)."""
+    n_t = len(reward)
+    value = reward[n_t - 1].reshape(lat.ny, lat.nx)
+    choice = np.empty((n_t, lat.ny, lat.nx), dtype=np.int8)
+    shifted = np.empty((len(LATTICE_MOVES), lat.ny, lat.nx))
+    if to_go is not None:
+        to_go[n_t] = 0.0
+    for t in range(n_t - 2, -2, -1):
+        shifted.fill(-np.inf)
+        for m, (dx, dy) in enumerate(LATTICE_MOVES):
+            # shifted[m][k, i] = value[k + dy, i + dx] where that cell exists
+            src_k = slice(max(dy, 0), lat.ny + min(dy, 0))
+            dst_k = slice(max(-dy, 0), lat.ny + min(-dy, 0))
+            src_i = slice(max(dx, 0), lat.nx + min(dx, 0))
+            dst_i = slice(max(-dx, 0), lat.nx + min(-dx, 0))
+            shifted[m][dst_k, dst_i] = value[src_k, src_i]
+        best = np.argmax(shifted, axis=0)  # first maximum: "stay" wins ties
+        choice[t + 1] = best  # from a cell at t (or the start, t = −1) to t + 1
+        continuation = np.take_along_axis(shifted, best[None], axis=0)[0]
+        if to_go is not None:
+            to_go[t + 1] = continuation
+        if t >= 0:
+            value = reward[t].reshape(lat.ny, lat.nx) + continuation
+    return choice
+
+
 class RouteOracle:
     """Coordinate-wise exact DP over whole routes (see the module docstring)."""
 
@@ -149,31 +182,7 @@ class RouteOracle:
     def _backward(
         lat: StepLattice, reward: FloatArray, to_go: FloatArray | None = None
     ) -> NDArray[np.int8]:
-        """The DP's choices (T, ny, nx); `to_go` (T + 1, ny, nx), if given, receives the best
-        total from instant t on when at each cell after instant t − 1 (row T: 0)."""
-        n_t = len(reward)
-        value = reward[n_t - 1].reshape(lat.ny, lat.nx)
-        choice = np.empty((n_t, lat.ny, lat.nx), dtype=np.int8)
-        shifted = np.empty((len(LATTICE_MOVES), lat.ny, lat.nx))
-        if to_go is not None:
-            to_go[n_t] = 0.0
-        for t in range(n_t - 2, -2, -1):
-            shifted.fill(-np.inf)
-            for m, (dx, dy) in enumerate(LATTICE_MOVES):
-                # shifted[m][k, i] = value[k + dy, i + dx] where that cell exists
-                src_k = slice(max(dy, 0), lat.ny + min(dy, 0))
-                dst_k = slice(max(-dy, 0), lat.ny + min(-dy, 0))
-                src_i = slice(max(dx, 0), lat.nx + min(dx, 0))
-                dst_i = slice(max(-dx, 0), lat.nx + min(-dx, 0))
-                shifted[m][dst_k, dst_i] = value[src_k, src_i]
-            best = np.argmax(shifted, axis=0)  # first maximum: "stay" wins ties
-            choice[t + 1] = best  # from a cell at t (or the start, t = −1) to t + 1
-            continuation = np.take_along_axis(shifted, best[None], axis=0)[0]
-            if to_go is not None:
-                to_go[t + 1] = continuation
-            if t >= 0:
-                value = reward[t].reshape(lat.ny, lat.nx) + continuation
-        return choice
+        return backward_moves(lat, reward, to_go)
 
     def _dp_one(
         self, walks: Sequence[FloatArray], route: FloatArray, initial_xy_m: FloatArray, j: int
