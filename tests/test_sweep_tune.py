@@ -75,6 +75,7 @@ def test_rungs_are_one_straight_training(tmp_path: Path) -> None:
     cfg = dataclasses.replace(cfg, train={**cfg.train, "episodes": 12})
     trial = trials(cfg)[0]
     reports: list[int] = []
+
     def report(_rung: int, episodes: int, _result: object) -> None:
         reports.append(episodes)
 
@@ -94,7 +95,10 @@ def test_rungs_are_one_straight_training(tmp_path: Path) -> None:
 def test_asha_records_every_trial_as_finished_or_stopped(ray_local, tmp_path: Path) -> None:
     from uavctl.sweep import load_config, run_sweep
 
-    path = _config(tmp_path, "asha", """preset = "paper"
+    path = _config(
+        tmp_path,
+        "asha",
+        """preset = "paper"
 seeds = [1]
 [train]
 episodes = 16
@@ -115,7 +119,8 @@ early_stopping = "asha"
 rungs = 4
 grace_rungs = 1
 reduction_factor = 2
-""")
+""",
+    )
     cfg = load_config(path)
     out = tmp_path / "out"
     summary = run_sweep(cfg, out, log=lambda *_: None)
