@@ -22,6 +22,7 @@ import csv
 import dataclasses
 import itertools
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -263,7 +264,8 @@ class Args:
     """show a progress bar"""
     resume: str = ""
     """checkpoint.pt to continue from, bit for bit (its settings are used; `episodes` may be
-    raised, and for a deep-set run `max_wall_s`, the run's total training time)"""
+    raised, and for a deep-set run `max_wall_s`, the run's total training time; a `preset` must
+    be the checkpoint's, any other setting is refused)"""
     # recorded, not settings: no flag (tyro.conf.Suppress)
     command: Annotated[list[str], tyro.conf.Suppress] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
@@ -288,6 +290,99 @@ def args_from_json(data: dict[str, Any]) -> Args:
     args.hidden_sizes = tuple(int(h) for h in args.hidden_sizes)
     args.validation_seeds = tuple(int(v) for v in args.validation_seeds)
     return args
+
+
+# --- resume: what the resuming command may change, and the scalars it continues ---------------
+
+# what a resume may change, by trainer (the rest are the checkpoint's settings)
+RESUME_FIELDS = {"per-uav": ("episodes",), "deep-set": ("episodes", "max_wall_s")}
+# given with `--resume` and taken as they are: not settings of the run
+_RESUME_ALWAYS = ("resume", "progress", "command", "resume_commands")
+
+
+def _trainer_of_preset(preset: str) -> str:
+    return "deep-set" if PRESETS[preset].get("network") == "deep-set" else "per-uav"
+
+
+def resume_given(args: Args) -> set[str]:
+    """The fields a resuming `args` gives: the flags of its command line (`args.command`), or,
+    for a call without one, the fields that differ from its preset's defaults (all a call can
+    say; `preset` itself when it is not the default)."""
+    if args.command:
+        return given_fields(args.command[2:])  # after `uavctl train`
+    base = make_args(args.preset)
+    given = {
+        f.name for f in dataclasses.fields(Args) if getattr(args, f.name) != getattr(base, f.name)
+    }
+    return given | ({"preset"} if args.preset != Args().preset else set())
+
+
+def resumed_args(args: Args, checkpoint: dict[str, Any], trainer: str) -> Args:
+    """The settings a resume runs with: the checkpoint's, with exactly what the resuming command
+    gives of `RESUME_FIELDS[trainer]` (`episodes` only upwards). A `--preset` other than the
+    checkpoint's, or any other setting, is refused (ValueError naming it and the checkpoint):
+    neither would be used, and a preset's defaults never apply to a resumed run."""
+    saved = args_from_json(json.loads(checkpoint["args_json"]))
+    given = resume_given(args)
+    kind = {"per-uav": "a per-UAV DQN checkpoint", "deep-set": "a deep-set checkpoint"}[trainer]
+    if "preset" in given and args.preset != saved.preset:
+        other = _trainer_of_preset(args.preset)
+        which = "the per-UAV DQN trainer" if other == "per-uav" else "the deep-set trainer"
+        raise ValueError(
+            f"--preset {args.preset} (a preset of {which}) with --resume {args.resume}: that is "
+            f"{kind}, trained with --preset {saved.preset}; a resume continues with the "
+            "checkpoint's settings: leave --preset out"
+        )
+    allowed = RESUME_FIELDS[trainer]
+    refused = sorted(given - {*allowed, *_RESUME_ALWAYS, "preset"})
+    if refused:
+        flags = ", ".join("--" + n.replace("_", "-") for n in refused)
+        may = ", ".join("--" + n.replace("_", "-") for n in allowed)
+        raise ValueError(
+            f"{flags} with --resume {args.resume}: a resume continues with the checkpoint's "
+            f"settings ({kind}); only {may} may be given"
+        )
+    if "episodes" in given:
+        saved.episodes = max(saved.episodes, args.episodes)
+    if "max_wall_s" in given:
+        saved.max_wall_s = args.max_wall_s
+    saved.resume, saved.progress = args.resume, args.progress
+    saved.resume_commands = [*saved.resume_commands, list(args.command)]
+    return saved
+
+
+def cut_scalars(csv_path: Path, n_bytes: int, checkpoint: str | Path) -> None:
+    """Cut `csv_path` back to its first `n_bytes`, what `checkpoint` had written: the rows after
+    them (a crashed run's batches after its last checkpoint, a finished run's end-of-run
+    validation) are written again by the resume. The kept part goes to a temporary file renamed
+    over the old one, so a crash here leaves one whole file, never a cut one."""
+    if not csv_path.is_file() or csv_path.stat().st_size < n_bytes:
+        raise ValueError(
+            f"--resume {checkpoint}: {csv_path} is missing or shorter than when the checkpoint "
+            f"was written ({n_bytes} bytes): not this run's scalars"
+        )
+    tmp = csv_path.with_name(csv_path.name + ".tmp")
+    with csv_path.open("rb") as src, tmp.open("wb") as dst:
+        left = n_bytes
+        while left:
+            chunk = src.read(min(left, 1 << 20))
+            dst.write(chunk)
+            left -= len(chunk)
+        dst.flush()
+        os.fsync(dst.fileno())
+    tmp.replace(csv_path)
+
+
+def scalars_bytes_through(csv_path: Path, episode: int) -> int:
+    """For checkpoints written before they recorded `scalars_bytes`: the length of the header
+    and the rows up to `episode` (rows come in episode order)."""
+    n_bytes = 0
+    with csv_path.open("rb") as f:
+        for i, line in enumerate(f):
+            if i and int(line.split(b",", 1)[0]) > episode:
+                break
+            n_bytes += len(line)
+    return n_bytes
 
 
 def observation_spec_from_args(args: Args, scenario: Any) -> Any:
@@ -424,11 +519,7 @@ def train(args: Args) -> TrainResult:
     from uavctl.train.td import NStepWindow, TDLearner
 
     if checkpoint_in is not None:
-        saved = args_from_json(json.loads(checkpoint_in["args_json"]))
-        saved.episodes = max(saved.episodes, args.episodes if args.episodes != 256 else 0)
-        saved.resume, saved.progress = args.resume, args.progress
-        saved.resume_commands = [*saved.resume_commands, list(args.command)]
-        args = saved
+        args = resumed_args(args, checkpoint_in, "per-uav")
 
     torch.set_num_threads(max(1, args.torch_threads))
     device = resolve_device(args.device)
@@ -440,8 +531,18 @@ def train(args: Args) -> TrainResult:
     n_actions = 5
     env = BatchedMovementEnv(scenario, args.n_envs, obs_spec, initial, instants, reward=args.reward)
 
-    if args.resume:
+    csv_path: Path
+    if checkpoint_in is not None:
         run_dir = Path(args.resume).parent
+        csv_path = run_dir / "scalars.csv"
+        if "scalars_bytes" in checkpoint_in:
+            scalars_bytes = int(checkpoint_in["scalars_bytes"])
+        elif csv_path.is_file():  # an older checkpoint: its episodes' rows
+            scalars_bytes = scalars_bytes_through(csv_path, int(checkpoint_in["episode"]))
+        else:
+            scalars_bytes = 0  # cut_scalars refuses it, naming the file
+        # the rows after the checkpoint are written again below: cut them off first
+        cut_scalars(csv_path, scalars_bytes, args.resume)
     else:
         name = args.run_name or (
             f"{scenario.name}__{args.preset}__{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
@@ -452,6 +553,7 @@ def train(args: Args) -> TrainResult:
                 break
             run_dir = Path(args.out_dir) / f"{name}-{k}"
         run_dir.mkdir(parents=True, exist_ok=True)
+        csv_path = run_dir / "scalars.csv"
     (run_dir / "args.json").write_text(json.dumps(asdict(args), indent=2) + "\n")
 
     # crowd-motion variants (same area, fleet, channel; other crowd motions): the train split only
@@ -495,7 +597,11 @@ def train(args: Args) -> TrainResult:
         global_step = int(checkpoint_in["global_step"])
         agent_steps = int(checkpoint_in["agent_steps"])
         wall_before = float(checkpoint_in["wall_s"])
-        if "best_q_net" in checkpoint_in:
+        if "loop" in checkpoint_in:  # the best weights before the end-of-run validation
+            best_episode = int(checkpoint_in["loop"]["best_episode"])
+            best_val = float(checkpoint_in["loop"]["best_val_sum_rate_bps"])
+            best_state = checkpoint_in.get("loop_best_q_net")
+        elif "best_q_net" in checkpoint_in:  # older checkpoints: after it
             best_state = checkpoint_in["best_q_net"]
             best_episode = int(checkpoint_in["best_episode"])
             best_val = float(checkpoint_in["best_val_sum_rate_bps"])
@@ -538,11 +644,9 @@ def train(args: Args) -> TrainResult:
         if checkpoint_in is None:
             pretrain_steps = args.demo_pretrain_steps
 
-    csv_path = run_dir / "scalars.csv"
-    new_csv = not csv_path.exists() or checkpoint_in is None
-    csv_file = csv_path.open("w" if new_csv else "a", newline="")
+    csv_file = csv_path.open("w" if checkpoint_in is None else "a", newline="")
     writer = csv.writer(csv_file)
-    if new_csv:
+    if checkpoint_in is None:
         writer.writerow(["episode", "global_step", "wall_s", "name", "value"])
     tb = _maybe_tensorboard(run_dir)
 
@@ -559,7 +663,16 @@ def train(args: Args) -> TrainResult:
         if tb is not None:
             tb.add_scalar(name, value, episode)
 
-    def save_checkpoint() -> Path:
+    def loop_state() -> dict[str, Any]:
+        """What a resume continues from: the best weights so far and the scalars' length."""
+        csv_file.flush()
+        return {
+            "loop": {"best_episode": best_episode, "best_val_sum_rate_bps": best_val},
+            **({"loop_best_q_net": best_state} if best_state is not None else {}),
+            "scalars_bytes": csv_path.stat().st_size,
+        }
+
+    def save_checkpoint(loop: dict[str, Any]) -> Path:
         path = run_dir / "checkpoint.pt"
         tmp = path.with_suffix(".pt.tmp")
         torch.save(
@@ -590,6 +703,8 @@ def train(args: Args) -> TrainResult:
                     if best_state is not None
                     else {}
                 ),
+                # what a resume takes: the state before the end-of-run validation
+                **loop,
             },
             tmp,
         )
@@ -608,6 +723,24 @@ def train(args: Args) -> TrainResult:
         dynamic_ncols=True,
     )
     loss_sum, loss_n = 0.0, 0
+
+    def evaluates_at(after_episode: int) -> bool:
+        """The periodic evaluation falls in the batch that ends at `after_episode`."""
+        every = args.eval_every_episodes
+        return bool(every) and after_episode % every < args.n_envs
+
+    def evaluate() -> None:
+        """Greedy evaluation, and validation (keeping the best weights)."""
+        nonlocal last_eval, best_val, best_episode, best_state
+        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
+        log("charts/eval_sum_rate_bps", last_eval)
+        if val_seeds:
+            val, _ = greedy_eval(q_net, val_env, val_traj, device)
+            log("charts/val_sum_rate_bps", val)
+            if val > best_val:
+                best_val, best_episode = val, episode
+                best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
+
     if args.init_bundle and checkpoint_in is None and val_seeds:
         # the starting bundle is a candidate too: fine-tuning exports it if nothing beats it
         val, _ = greedy_eval(q_net, val_env, val_traj, device)
@@ -699,19 +832,8 @@ def train(args: Args) -> TrainResult:
             loss_sum, loss_n = 0.0, 0
         elapsed = wall_before + time.perf_counter() - t0
         log("charts/agent_steps_per_s", agent_steps / max(elapsed, 1e-9))
-        if args.eval_every_episodes and (
-            episode % args.eval_every_episodes < args.n_envs or episode >= total_episodes
-        ):
-            last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
-            log("charts/eval_sum_rate_bps", last_eval)
-            if val_seeds:
-                val, _ = greedy_eval(q_net, val_env, val_traj, device)
-                log("charts/val_sum_rate_bps", val)
-                if val > best_val:
-                    best_val, best_episode = val, episode
-                    best_state = {
-                        k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()
-                    }
+        if evaluates_at(episode):
+            evaluate()
         bar.update(args.n_envs)
         bar.set_postfix(
             sum_rate_mbps=f"{ep_rates.mean() / instants / 1e6:.1f}",
@@ -723,11 +845,16 @@ def train(args: Args) -> TrainResult:
             args.checkpoint_every_episodes
             and episode % args.checkpoint_every_episodes < args.n_envs
         ):
-            save_checkpoint()
+            save_checkpoint(loop_state())
     bar.close()
+    # a resume continues from here: the validation that ends a run at an episode the period
+    # skips is not in the straight run there (it would change the best weights and the rows)
+    loop_end = loop_state()
+    if args.eval_every_episodes and not evaluates_at(episode):
+        evaluate()
     if not args.eval_every_episodes:
         last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
-    checkpoint = save_checkpoint()
+    checkpoint = save_checkpoint(loop_end)
     csv_file.close()
     if tb is not None:
         tb.close()

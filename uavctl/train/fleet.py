@@ -155,23 +155,6 @@ class _Validation:
         return float(np.mean([self._rollout(env, tr, act) / held for env, tr, held in self.cases]))
 
 
-def _resume_targets(args: Any, saved: Any) -> None:
-    """What a resume may change: `episodes` and `max_wall_s` (the run's total wall time), when
-    the resuming command gives them (by flag on the command line; in a call, by differing from
-    the `Args` default), and only upwards for `episodes`."""
-    from uavctl.train.dqn import Args, given_fields
-
-    defaults = Args()
-    if args.command:
-        given = given_fields(args.command[2:])  # after `uavctl train`
-    else:
-        given = {n for n in ("episodes", "max_wall_s") if getattr(args, n) != getattr(defaults, n)}
-    if "episodes" in given:
-        saved.episodes = max(saved.episodes, args.episodes)
-    if "max_wall_s" in given:
-        saved.max_wall_s = args.max_wall_s
-
-
 def resumable_checkpoint(path: str | Path, ckpt: Any) -> dict[str, Any]:
     """`ckpt` (loaded from `path`) if this trainer can continue it; else ValueError naming why."""
     from uavctl.train.dqn import CHECKPOINT_FORMAT as PER_UAV_FORMAT
@@ -210,11 +193,12 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
     from uavctl.policy.deepset import torch_module
     from uavctl.train.dqn import (
         TrainResult,
-        args_from_json,
+        cut_scalars,
         epsilon_at,
         observation_spec_from_args,
         read_scalars,
         resolve_device,
+        resumed_args,
     )
     from uavctl.train.env import BatchedMovementEnv, training_walk_seed
     from uavctl.train.td import TDLearner
@@ -223,11 +207,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         if checkpoint_in is None:
             checkpoint_in = torch.load(args.resume, map_location="cpu", weights_only=True)
         checkpoint_in = resumable_checkpoint(args.resume, checkpoint_in)
-        saved = args_from_json(json.loads(checkpoint_in["args_json"]))
-        _resume_targets(args, saved)
-        saved.resume, saved.progress = args.resume, args.progress
-        saved.resume_commands = [*saved.resume_commands, list(args.command)]
-        args = saved
+        args = resumed_args(args, checkpoint_in, "deep-set")
     if args.n_step != 1:
         raise ValueError(f"n_step = {args.n_step}: the deep-set trainer uses 1-step returns")
     if args.encoding != "ego-set":
@@ -253,14 +233,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         csv_path = run_dir / "scalars.csv"
         # the rows written after the checkpoint's state (the end-of-run validation, or a
         # crashed run's last batches) are written again by the continuation: cut them off
-        written = int(checkpoint_in["scalars_bytes"])
-        if not csv_path.is_file() or csv_path.stat().st_size < written:
-            raise ValueError(
-                f"--resume {args.resume}: {csv_path} is missing or shorter than when the "
-                f"checkpoint was written ({written} bytes): not this run's scalars"
-            )
-        with csv_path.open("r+b") as f:
-            f.truncate(written)
+        cut_scalars(csv_path, int(checkpoint_in["scalars_bytes"]), args.resume)
         csv_file = csv_path.open("a", newline="")
         writer = csv.writer(csv_file)
     else:
