@@ -226,3 +226,16 @@ def test_an_older_checkpoint_keeps_the_rows_of_its_episodes(per_uav: Path) -> No
     torch.save(old, per_uav)  # the crash left the older checkpoint of episode 8
     assert main(["train", "--resume", str(per_uav), "--episodes", "16", "--no-progress"]) == 0
     assert _scalars(per_uav.parent) == rows_16 and any(r[0] == "16" for r in rows_16)
+
+
+def test_a_resume_into_another_folder_is_refused(
+    per_uav: Path, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    forbid_training(monkeypatch)
+    out = tmp_path / "elsewhere"
+    assert main(["train", "--resume", str(per_uav), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out} with --resume {per_uav}: a resume continues in the checkpoint's" in err
+    assert main(["train", "--resume", str(per_uav), "--run-name", "x"]) == 2
+    assert f"--run-name with --resume {per_uav}" in capsys.readouterr().err
+    assert not out.exists()

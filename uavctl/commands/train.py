@@ -248,6 +248,11 @@ def main_argv(argv: list[str]) -> int:
     targs = cmd.settings
     given = given_fields(argv)
     try:
+        if cmd.out is not None and targs.resume:  # the other settings: `dqn.resumed_args`
+            raise InputError(
+                f"--out {cmd.out} with --resume {targs.resume}: a resume continues in the "
+                "checkpoint's run folder"
+            )
         if cmd.out is not None and given & {"out_dir", "run_name"}:
             raise InputError("--out: give either --out DIR or --out-dir/--run-name, not both")
         if cmd.out is not None:
