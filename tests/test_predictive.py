@@ -98,3 +98,50 @@ def test_move_labels_name_the_teachers_moves():
     actions = np.array([0, 2, 4, 1])
     there = here + bundle.moves[actions] * bundle.step_m
     np.testing.assert_array_equal(move_labels(bundle, here, there), actions)
+
+
+def test_dagger_refuses_evaluation_walks_and_an_oracle_teacher(tmp_path):
+    from uavctl.train.dagger import DaggerArgs, train
+
+    with pytest.raises(ValueError, match="evaluation walks"):
+        train(DaggerArgs(walks=(1, 201), out=str(tmp_path / "a")))
+    with pytest.raises(ValueError, match="overlap"):
+        train(DaggerArgs(variants=(64,), validation_variants=(64,), out=str(tmp_path / "b")))
+    with pytest.raises(ValueError, match="causal"):
+        train(
+            DaggerArgs(
+                walks=(201,), variants=(), validation_walks=(202,), validation_variants=(),
+                teacher="route-oracle", instants=3, iterations=0, out=str(tmp_path / "c"),
+            )
+        )  # fmt: skip
+
+
+def test_dagger_end_to_end_writes_a_loadable_student(tmp_path):
+    """A tiny run: the teacher's labels are learnt (accuracy reported), every round's student
+    and the best one are bundles that load and fly, and the record names the method."""
+    import json
+
+    from uavctl.policy import load_bundle
+    from uavctl.train.dagger import DaggerArgs, train
+
+    out = tmp_path / "dag"
+    path = train(
+        DaggerArgs(
+            walks=(201,), variants=(0,), validation_walks=(202,), validation_variants=(),
+            teacher="predictive:3", iterations=1, gradient_steps=30, instants=6, out=str(out),
+        )
+    )  # fmt: skip
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == ["parent", 0, 1]
+    assert rows[1]["flown_by"] == "teacher" and rows[2]["flown_by"] == "student"
+    assert rows[2]["samples"] == 2 * rows[1]["samples"] == 2 * 2 * 6  # aggregated
+    assert 0.0 <= rows[2]["train_accuracy"] <= 1.0
+    best = max(r["val_sum_rate_bps"] for r in rows)
+    for name in ("round0", "round1", "bundle"):
+        bundle = load_bundle(out / name)
+        assert bundle.metadata["training"]["method"] == "dagger"
+        assert bundle.metadata["results"] == {}
+    kept = load_bundle(path)
+    assert kept.metadata["training_progress"]["val_sum_rate_bps_mean_channel"] == best
+    with pytest.raises(FileExistsError, match="exists"):
+        train(DaggerArgs(out=str(out)))

@@ -288,10 +288,12 @@ def store_planner_trace(label: str, scenario: Scenario, seed: int, instants: int
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uavctl.scenario import load_scenario
+    from uavctl.variants import load_variant
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenario", action="append", required=True, help="repeatable")
+    parser.add_argument(
+        "--scenario", action="append", required=True, help="a file or variant:INDEX; repeatable"
+    )
     parser.add_argument("--walks", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--instants", type=int, default=None)
     parser.add_argument("--cache-dir", default=str(DEFAULT_CACHE_DIR))
@@ -305,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ns = parser.parse_args(argv)
     for scenario_path in ns.scenario:
-        scenario = load_scenario(scenario_path)
+        scenario = load_variant(scenario_path)
         n_t = ns.instants or scenario.instants
         for walk in ns.walks:
             for label in ns.store:

@@ -276,12 +276,28 @@ def train(args: DaggerArgs) -> Path:
         val = validate(weights)
         if val > best_val:
             best_weights, best_val = weights, val
+        # every round's student is kept (an interrupted run still has them)
+        _save(out / f"round{it}", parent, args, weights, val, time.perf_counter() - t0, "last")
         _log(log, {
             "iteration": it, "flown_by": "student" if it else "teacher",
             "train_sum_rate_bps": flown, "samples": int(sum(len(o) for o in obs_all)),
             "train_accuracy": acc, "val_sum_rate_bps": val, "best_val_sum_rate_bps": best_val,
             "wall_s": time.perf_counter() - t0,
         })  # fmt: skip
+    return _save(out / "bundle", parent, args, best_weights, best_val, time.perf_counter() - t0)
+
+
+def _save(
+    where: Path,
+    parent: PolicyBundle,
+    args: DaggerArgs,
+    weights: Any,
+    val_sum_rate_bps: float,
+    wall_s: float,
+    selected: str = "best validation (the parent included)",
+) -> Path:
+    """A bundle of the student: the parent's encoding and network, the DAgger record, no
+    `results` yet (`uavctl bundle measure` writes them, measured on it)."""
     meta: dict[str, Any] = {
         k: parent.metadata[k]
         for k in ("preset", "step_m", "scenario", "initial_uav_xy_m")
@@ -294,16 +310,13 @@ def train(args: DaggerArgs) -> Path:
         **{k: v for k, v in asdict(args).items() if k != "command"},
     }
     meta["training_progress"] = {
-        "wall_s": time.perf_counter() - t0,
-        "val_sum_rate_bps_mean_channel": best_val,
-        "selected": "best validation (the parent included)",
+        "wall_s": wall_s,
+        "val_sum_rate_bps_mean_channel": val_sum_rate_bps,
+        "selected": selected,
     }
     meta["results"] = {}
     meta["command"] = args.command or []
-    bundle = save_bundle(
-        out / "bundle", parent.network, parent.observation, best_weights, meta, write_onnx=False
-    )
-    return bundle
+    return save_bundle(where, parent.network, parent.observation, weights, meta, write_onnx=False)
 
 
 def _ints(text: str) -> tuple[int, ...]:
