@@ -145,3 +145,20 @@ def test_dagger_end_to_end_writes_a_loadable_student(tmp_path):
     assert kept.metadata["training_progress"]["val_sum_rate_bps_mean_channel"] == best
     with pytest.raises(FileExistsError, match="exists"):
         train(DaggerArgs(out=str(out)))
+
+
+def test_predictive_plans_from_reported_positions_off_the_lattice(small):
+    """In flight the reported positions are noisy (off the lattice, even outside the area)."""
+    ctx = planning_context(small)
+    planner = make_planner("predictive:4", ctx, small)
+    walk = small.ue_trajectory(None, 7)
+    rng = np.random.default_rng(0)
+    uav = initial_positions(small, use_disk_cache=False)
+    planner.reset(uav)
+    for t in range(6):
+        reported = uav + rng.normal(0.0, 3.0, uav.shape)
+        reported[0] = [-1.5, small.height_m + 2.0]  # just outside the corner
+        nxt = planner.plan(walk[t], reported, t)
+        inside = ctx.clamp_to_area(reported)
+        assert np.all(np.abs(nxt - inside).sum(axis=1) <= small.uav_step_m + 1e-6)
+        uav = nxt

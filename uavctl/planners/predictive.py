@@ -155,7 +155,9 @@ class PredictivePlanner(Planner):
         if self._snapshots and self._snapshots[-1].shape != ue.shape:
             self._snapshots.clear()  # another UE set: the velocities no longer apply
         self._snapshots.append(ue)
-        uav = np.array(uav_xy_m, dtype=np.float64)[:, :2]
+        # reported positions in flight are off any lattice and may be a little outside the
+        # area: each UAV plans on the lattice through where it is, inside the area
+        uav = self.context.clamp_to_area(np.array(uav_xy_m, dtype=np.float64)[:, :2])
         n_h, n_uav = self.horizon, len(uav)
         n_macro = self.long_horizon // self.coarse_steps
         macro_at = n_h + self.coarse_steps * np.arange(n_macro)
