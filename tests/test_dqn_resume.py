@@ -5,17 +5,21 @@ rows past the last checkpoint; the resuming command changes exactly the settings
 from __future__ import annotations
 
 import csv
+import json
 import shutil
+import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
 import torch
 
 from uavctl.cli import main
+from uavctl.train import dqn, fleet
 from uavctl.train import env as train_env
-from uavctl.train import fleet
 from uavctl.train.dqn import make_args, train
+from uavctl.train.export import export_checkpoint
 
 SMALL = "scenarios/small.toml"
 # tiny runs on scenarios/small.toml: 2 episodes a batch of 6 instants, learning from the 2nd
@@ -184,8 +188,8 @@ def test_settings_a_resume_cannot_change_are_refused(per_uav: Path, capsys, monk
     argv = ["train", "--resume", str(per_uav), "--learning-rate", "0.5", "--max-wall-s", "9"]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert f"--learning-rate, --max-wall-s with --resume {per_uav}" in err
-    assert "only --episodes may be given" in err
+    assert f"--learning-rate with --resume {per_uav}" in err
+    assert "only --episodes, --max-wall-s may be given" in err
 
 
 def test_a_deep_set_resume_takes_no_preset_defaults(tmp_path: Path, capsys, monkeypatch) -> None:
@@ -239,3 +243,86 @@ def test_a_resume_into_another_folder_is_refused(
     assert main(["train", "--resume", str(per_uav), "--run-name", "x"]) == 2
     assert f"--run-name with --resume {per_uav}" in capsys.readouterr().err
     assert not out.exists()
+
+
+# --- the wall-time budget (--max-wall-s) ------------------------------------------------------
+
+
+def _clock_of_batches(monkeypatch: pytest.MonkeyPatch, batch_s: float) -> None:
+    """The trainer's clock, stepped `batch_s` per training batch (each starts with one
+    `env.reset`): where a budget stops the run does not hang on the machine's load."""
+    now = [0.0]
+    clock = SimpleNamespace(perf_counter=lambda: now[0], strftime=time.strftime)
+    monkeypatch.setattr(dqn, "time", clock)
+    real_reset = train_env.BatchedMovementEnv.reset
+
+    def reset(self: Any, walk_seeds: Any) -> Any:
+        now[0] += batch_s
+        return real_reset(self, walk_seeds)
+
+    monkeypatch.setattr(train_env.BatchedMovementEnv, "reset", reset)
+
+
+def test_a_wall_budget_stops_the_run_and_the_bundle_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """10 s a batch of 2 episodes, a budget of 25 s: the batch that passes it (the 3rd, at 30 s)
+    is the last, then the checkpoint and the end-of-run validation (6 is not a periodic one)."""
+    _clock_of_batches(monkeypatch, 10.0)
+    tiny = {**TINY, "eval_every_episodes": 4}
+    run = train(make_args("paper", episodes=8, max_wall_s=25.0, out_dir=str(tmp_path), **tiny))
+    assert (run.episodes, run.wall_s) == (6, 30.0)
+    assert run.stopped_on == "max_wall_s"
+    ckpt = _load(run.checkpoint)
+    assert (ckpt["episode"], ckpt["stopped_on"]) == (6, "max_wall_s")
+    rows = _scalars(run.run_dir)
+    assert ("6", rows[-1][1], "run/stopped_on_max_wall_s", "25") in rows
+    assert rows[-1][0] == "6" and rows[-1][2] == "charts/val_sum_rate_bps"  # the final validation
+    bundle = export_checkpoint(run.checkpoint, tmp_path / "bundle")
+    progress = json.loads((bundle / "policy.json").read_text())["training_progress"]
+    assert (progress["stopped_on"], progress["episodes"]) == ("max_wall_s", 6)
+
+
+def test_a_resume_continues_a_run_its_budget_stopped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The budget is the run's total: resumed with it as it is, the run has spent it (no batch,
+    it ends as before); with a higher one it goes on, to the straight run's weights and rows."""
+    tiny = {**TINY, "eval_every_episodes": 4}
+    straight = train(make_args("paper", episodes=8, out_dir=str(tmp_path / "a"), **tiny))
+    _clock_of_batches(monkeypatch, 10.0)
+    first = train(make_args("paper", episodes=8, max_wall_s=25.0, out_dir=str(tmp_path / "b"),
+                            **tiny))  # fmt: skip
+    assert main(["train", "--resume", str(first.checkpoint)]) == 0
+    assert "stopped on the wall-time budget (--max-wall-s 25)" in capsys.readouterr().out
+    assert (_load(first.checkpoint)["episode"], _load(first.checkpoint)["stopped_on"]) == (
+        6,
+        "max_wall_s",
+    )
+    assert main(["train", "--resume", str(first.checkpoint), "--max-wall-s", "20"]) == 2
+    err = capsys.readouterr().err
+    assert f"--max-wall-s 20 with --resume {first.checkpoint}: lower than the checkpoint's " in err
+    assert "--max-wall-s 25;" in err
+    assert main(["train", "--resume", str(first.checkpoint), "--max-wall-s", "60"]) == 0
+    assert "stopped on the wall-time budget" not in capsys.readouterr().out
+    _assert_same_run(straight.checkpoint, first.checkpoint)
+    assert _load(first.checkpoint)["stopped_on"] == "episodes"
+
+
+def test_a_budget_that_never_binds_changes_nothing(tmp_path: Path) -> None:
+    """Same seed, no budget and one far above the run's time: the same run bit for bit."""
+    tiny = {**TINY, "eval_every_episodes": 4}
+    none = train(make_args("paper", episodes=8, out_dir=str(tmp_path / "a"), **tiny))
+    large = train(make_args("paper", episodes=8, max_wall_s=1e6, out_dir=str(tmp_path / "b"),
+                            **tiny))  # fmt: skip
+    _assert_same_run(none.checkpoint, large.checkpoint)
+    assert none.stopped_on == large.stopped_on == "episodes"
+    assert _load(none.checkpoint)["stopped_on"] == _load(large.checkpoint)["stopped_on"]
+
+
+def test_a_resume_of_a_run_without_budget_refuses_one(per_uav: Path, capsys) -> None:
+    """0 is no limit: any budget is lower. 0 itself may be given."""
+    assert main(["train", "--resume", str(per_uav), "--max-wall-s", "100"]) == 2
+    err = capsys.readouterr().err
+    assert "--max-wall-s 100 with --resume" in err and "--max-wall-s 0 (no limit)" in err
+    assert main(["train", "--resume", str(per_uav), "--max-wall-s", "0"]) == 0

@@ -5,13 +5,16 @@ checkpoints it cannot continue are refused, naming why."""
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
 import torch
 
 from uavctl.cli import main
+from uavctl.train import fleet
 from uavctl.train.dqn import make_args, train
 from uavctl.train.fleet import CHECKPOINT_FORMAT, train_fleet
 
@@ -147,3 +150,46 @@ def test_checkpoints_it_cannot_continue_are_refused(tmp_path: Path, capsys) -> N
         train_fleet(resume, {"format": "uavctl-dqn-checkpoint-1"})
     with pytest.raises(ValueError, match="not a uavctl training checkpoint"):
         train_fleet(resume, {"format": "something-else"})
+
+
+def test_a_resume_may_raise_the_wall_budget_never_lower_it(tmp_path: Path, capsys) -> None:
+    """`--max-wall-s` is the run's total: a lower one is refused naming the flag, the value
+    given and the checkpoint's (it used to be taken); a higher one, or 0 (no limit), is taken."""
+    tiny = {**TINY, "max_wall_s": 1e6}  # far above this run's time: it ends on its episodes
+    run = train(make_args("dqn-fleet", episodes=2, out_dir=str(tmp_path), run_name="r", **tiny))
+    assert main(["train", "--resume", str(run.checkpoint), "--max-wall-s", "500000"]) == 2
+    err = capsys.readouterr().err
+    assert f"--max-wall-s 500000 with --resume {run.checkpoint}: lower than the checkpoint's" in err
+    assert "--max-wall-s 1000000; a resume may only raise" in err
+    assert '"max_wall_s": 1000000.0' in _load(run.checkpoint)["args_json"]  # untouched
+    assert main(["train", "--resume", str(run.checkpoint), "--max-wall-s", "2e6"]) == 0
+    assert '"max_wall_s": 2000000.0' in _load(run.checkpoint)["args_json"]
+    assert main(["train", "--resume", str(run.checkpoint), "--max-wall-s", "0"]) == 0
+    assert '"max_wall_s": 0.0' in _load(run.checkpoint)["args_json"]
+    assert _load(run.checkpoint)["stopped_on"] == "episodes"
+
+
+def test_a_deep_set_run_its_budget_stopped_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The trainer's clock stepped 10 s a training batch (one scenario draw each), 25 s of
+    budget: 3 batches (6 episodes of 8), then the end; checkpoint, scalars and bundle say why."""
+    now = [0.0]
+    monkeypatch.setattr(fleet, "time", SimpleNamespace(perf_counter=lambda: now[0]))
+    real_draw = fleet.random_fleet_scenario
+
+    def draw(args: Any, index: int) -> Any:
+        if 0 < index < fleet.VALIDATION_INDEX_BASE:  # a training draw (0: the shape probe)
+            now[0] += 10.0
+        return real_draw(args, index)
+
+    monkeypatch.setattr(fleet, "random_fleet_scenario", draw)
+    tiny = {**TINY, "max_wall_s": 25.0}
+    run = train(make_args("dqn-fleet", episodes=8, out_dir=str(tmp_path), run_name="r", **tiny))
+    assert run.episodes == 6 and run.stopped_on == "max_wall_s"
+    ckpt = _load(run.checkpoint)
+    assert ckpt["complete"] and (ckpt["episode"], ckpt["stopped_on"]) == (6, "max_wall_s")
+    assert any(r[2:] == ("run/stopped_on_max_wall_s", "25") for r in _scalars(run.run_dir))
+    bundle = fleet.export_fleet_checkpoint(ckpt, run.checkpoint, tmp_path / "bundle")
+    progress = json.loads((bundle / "policy.json").read_text())["training_progress"]
+    assert (progress["stopped_on"], progress["episodes"]) == ("max_wall_s", 6)

@@ -8,6 +8,7 @@ settings the command line does not give (`uavctl.train.dqn.preset_defaults`).
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -117,8 +118,8 @@ def _flag(name: str) -> str:
 def check_train_args(targs: Any, explicit: set[str] = frozenset()) -> None:  # type: ignore[assignment]
     """Every training setting in range before any work (one line naming flag and value)."""
     if targs.resume:
-        # a resume takes the checkpoint's settings; only the episode target may be raised (and,
-        # for the deep-set trainer, the run's wall-time budget)
+        # a resume takes the checkpoint's settings; only the episode target and the run's
+        # wall-time budget may be raised
         if "episodes" in explicit and targs.episodes < 1:
             raise InputError(f"--episodes {targs.episodes}: must be ≥ 1")
         if "max_wall_s" in explicit and targs.max_wall_s < 0:
@@ -277,6 +278,14 @@ def main_argv(argv: list[str]) -> int:
         f"the evaluation walk (mean channel) {result.final_eval_sum_rate_bps / 1e6:.2f} Mbit/s"
     )
     print(f"checkpoint: {result.checkpoint}")
+    if result.stopped_on == dqn.STOPPED_ON_WALL:
+        # the run's budget (a resume's flags alone do not say it): its args.json
+        run_max_wall_s = json.loads((result.run_dir / "args.json").read_text())["max_wall_s"]
+        print(
+            f"stopped on the wall-time budget (--max-wall-s {run_max_wall_s:.10g}) before the "
+            f"episode target; `uavctl train --resume {result.checkpoint} --max-wall-s S` with a "
+            "larger S (or 0: no limit) continues"
+        )
     if cmd.bundle_out:
         from uavctl.train.export import export_checkpoint
 

@@ -168,8 +168,8 @@ class Args:
     transitions_per_update: int = 16
     """deep set: one gradient step per this many new transitions (all UAVs share one memory)"""
     max_wall_s: float = 0.0
-    """stop training after this wall time (s) at the end of an episode batch (0: no limit);
-    deep set: the run's total, a resume counts the time before it"""
+    """stop training at the end of the episode batch that reaches this wall time (s; 0: no
+    limit): the run's total, a resume counts the time before it and may only raise it"""
     hidden_sizes: tuple[int, ...] = (10,)
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
@@ -264,8 +264,8 @@ class Args:
     """show a progress bar"""
     resume: str = ""
     """checkpoint.pt to continue from, bit for bit (its settings are used; `episodes` may be
-    raised, and for a deep-set run `max_wall_s`, the run's total training time; a `preset` must
-    be the checkpoint's, any other setting is refused)"""
+    raised, and `max_wall_s`, the run's total training time; a `preset` must be the
+    checkpoint's, any other setting is refused)"""
     # recorded, not settings: no flag (tyro.conf.Suppress)
     command: Annotated[list[str], tyro.conf.Suppress] = field(default_factory=list)
     """the command line that started this run (recorded, not a setting)"""
@@ -295,7 +295,17 @@ def args_from_json(data: dict[str, Any]) -> Args:
 # --- resume: what the resuming command may change, and the scalars it continues ---------------
 
 # what a resume may change, by trainer (the rest are the checkpoint's settings)
-RESUME_FIELDS = {"per-uav": ("episodes",), "deep-set": ("episodes", "max_wall_s")}
+RESUME_FIELDS = {"per-uav": ("episodes", "max_wall_s"), "deep-set": ("episodes", "max_wall_s")}
+# why a run's training loop ended (recorded as `stopped_on` in its checkpoint and bundle)
+STOPPED_ON_EPISODES = "episodes"  # the episode target
+STOPPED_ON_WALL = "max_wall_s"  # the wall-time budget, before the target
+
+
+def wall_budget_spent(max_wall_s: float, elapsed_s: float) -> bool:
+    """The run's wall-time budget is used up (0: no budget)."""
+    return bool(max_wall_s) and elapsed_s >= max_wall_s
+
+
 # given with `--resume` and taken as they are: not settings of the run
 _RESUME_ALWAYS = ("resume", "progress", "command", "resume_commands")
 
@@ -319,7 +329,8 @@ def resume_given(args: Args) -> set[str]:
 
 def resumed_args(args: Args, checkpoint: dict[str, Any], trainer: str) -> Args:
     """The settings a resume runs with: the checkpoint's, with exactly what the resuming command
-    gives of `RESUME_FIELDS[trainer]` (`episodes` only upwards). A `--preset` other than the
+    gives of `RESUME_FIELDS[trainer]` (`episodes` and `max_wall_s` only upwards; a lower
+    `max_wall_s` is refused, 0 being no limit). A `--preset` other than the
     checkpoint's, or any other setting, is refused (ValueError naming it and the checkpoint):
     neither would be used, and a preset's defaults never apply to a resumed run."""
     saved = args_from_json(json.loads(checkpoint["args_json"]))
@@ -345,6 +356,18 @@ def resumed_args(args: Args, checkpoint: dict[str, Any], trainer: str) -> Args:
     if "episodes" in given:
         saved.episodes = max(saved.episodes, args.episodes)
     if "max_wall_s" in given:
+        # the budget is the run's total across resumes: a lower one would end the run at a
+        # time it has already been told it may pass (0 = no limit, above every budget)
+        lower = (args.max_wall_s != 0) and (
+            saved.max_wall_s == 0 or args.max_wall_s < saved.max_wall_s
+        )
+        if lower:
+            limit = "0 (no limit)" if saved.max_wall_s == 0 else f"{saved.max_wall_s:.10g}"
+            raise ValueError(
+                f"--max-wall-s {args.max_wall_s:.10g} with --resume {args.resume}: lower than the "
+                f"checkpoint's --max-wall-s {limit}; a resume may only raise the run's total "
+                "wall-time budget (or give 0: no limit)"
+            )
         saved.max_wall_s = args.max_wall_s
     saved.resume, saved.progress = args.resume, args.progress
     saved.resume_commands = [*saved.resume_commands, list(args.command)]
@@ -467,6 +490,8 @@ class TrainResult:
     episodes: int
     wall_s: float
     agent_steps: int
+    stopped_on: str = STOPPED_ON_EPISODES
+    """why training ended: the episode target (`episodes`) or the wall budget (`max_wall_s`)"""
 
 
 def resolve_device(name: str) -> Any:
@@ -672,7 +697,8 @@ def train(args: Args) -> TrainResult:
             "scalars_bytes": csv_path.stat().st_size,
         }
 
-    def save_checkpoint(loop: dict[str, Any]) -> Path:
+    def save_checkpoint(loop: dict[str, Any], stopped_on: str | None = None) -> Path:
+        """`stopped_on`: why the run ended (None: a checkpoint written while it runs)."""
         path = run_dir / "checkpoint.pt"
         tmp = path.with_suffix(".pt.tmp")
         torch.save(
@@ -693,6 +719,7 @@ def train(args: Args) -> TrainResult:
                 "agent_steps": agent_steps,
                 "wall_s": wall_before + time.perf_counter() - t0,
                 "last_eval_sum_rate_bps": last_eval,
+                "stopped_on": stopped_on,
                 **(
                     {
                         "best_q_net": best_state,
@@ -772,7 +799,10 @@ def train(args: Args) -> TrainResult:
                 best_val, best_episode = val, 0
                 best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
         csv_file.flush()
-    while episode < total_episodes:
+    # the budget is checked between batches (a batch is never cut), as the deep-set trainer does
+    while episode < total_episodes and not wall_budget_spent(
+        args.max_wall_s, wall_before + time.perf_counter() - t0
+    ):
         eps = epsilon_at(args, episode)
         seeds = [training_walk_seed(args.seed, episode + e) for e in range(args.n_envs)]
         if potential is not None and potential_traj is not None:
@@ -850,11 +880,14 @@ def train(args: Args) -> TrainResult:
     # a resume continues from here: the validation that ends a run at an episode the period
     # skips is not in the straight run there (it would change the best weights and the rows)
     loop_end = loop_state()
+    stopped_on = STOPPED_ON_EPISODES if episode >= total_episodes else STOPPED_ON_WALL
+    if stopped_on == STOPPED_ON_WALL:  # after loop_end: a resume cuts this row off again
+        log("run/stopped_on_max_wall_s", args.max_wall_s)
     if args.eval_every_episodes and not evaluates_at(episode):
         evaluate()
     if not args.eval_every_episodes:
         last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
-    checkpoint = save_checkpoint(loop_end)
+    checkpoint = save_checkpoint(loop_end, stopped_on)
     csv_file.close()
     if tb is not None:
         tb.close()
@@ -862,7 +895,7 @@ def train(args: Args) -> TrainResult:
         read_scalars(csv_path), run_dir / "training_curve.png", f"{scenario.name} / {args.preset}"
     )
     wall_s = wall_before + time.perf_counter() - t0
-    return TrainResult(run_dir, checkpoint, last_eval, episode, wall_s, agent_steps)
+    return TrainResult(run_dir, checkpoint, last_eval, episode, wall_s, agent_steps, stopped_on)
 
 
 def _maybe_tensorboard(run_dir: Path) -> Any:

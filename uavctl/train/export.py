@@ -106,6 +106,8 @@ def export_checkpoint(
         "training": args,
         "training_progress": {
             "episodes": int(ckpt["episode"]),
+            # episodes | max_wall_s (None: a checkpoint from before the end, or an older one)
+            "stopped_on": ckpt.get("stopped_on"),
             "agent_steps": int(ckpt["agent_steps"]),
             "gradient_steps": int(ckpt["update_step"]),
             "wall_s": float(ckpt["wall_s"]),

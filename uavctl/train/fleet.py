@@ -192,6 +192,8 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
     from uavctl.plotting import plot_training_curve
     from uavctl.policy.deepset import torch_module
     from uavctl.train.dqn import (
+        STOPPED_ON_EPISODES,
+        STOPPED_ON_WALL,
         TrainResult,
         cut_scalars,
         epsilon_at,
@@ -199,6 +201,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         read_scalars,
         resolve_device,
         resumed_args,
+        wall_budget_spent,
     )
     from uavctl.train.env import BatchedMovementEnv, training_walk_seed
     from uavctl.train.td import TDLearner
@@ -301,7 +304,9 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         return counters, best_state, csv_path.stat().st_size
 
     def save_checkpoint(
-        complete: bool, loop: tuple[dict[str, Any], dict[str, Any] | None, int]
+        complete: bool,
+        loop: tuple[dict[str, Any], dict[str, Any] | None, int],
+        stopped_on: str | None = None,
     ) -> Path:
         path = run_dir / "checkpoint.pt"
         tmp = path.with_suffix(".pt.tmp")
@@ -310,6 +315,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
             {
                 "format": CHECKPOINT_FORMAT,
                 "complete": complete,
+                "stopped_on": stopped_on,  # why the run ended (None: written while it runs)
                 "args_json": json.dumps(asdict(args)),
                 "network_json": json.dumps(net_spec.to_json()),
                 "trained_ranges_json": json.dumps(trained_ranges(args)),
@@ -341,7 +347,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         unit="ep",
         dynamic_ncols=True,
     )
-    while episode < args.episodes and not (args.max_wall_s and elapsed() >= args.max_wall_s):
+    while episode < args.episodes and not wall_budget_spent(args.max_wall_s, elapsed()):
         sc = random_fleet_scenario(args, TRAIN_INDEX_BASE + args.seed * 1_000_003 + batch_index)
         batch_index += 1
         m = sc.n_uavs
@@ -411,13 +417,16 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         bar.set_postfix(uavs=m, ues=sc.n_ues, val=f"{last_val:.3f}", eps=f"{eps:.2f}")
     bar.close()
     loop_end = loop_state()  # a resume continues from here, not after the checks below
+    stopped_on = STOPPED_ON_EPISODES if episode >= args.episodes else STOPPED_ON_WALL
+    if stopped_on == STOPPED_ON_WALL:  # after loop_end: a resume cuts this row off again
+        log("run/stopped_on_max_wall_s", args.max_wall_s)
     if validation is not None:
         last_val = validation.score(greedy_act)
         log("charts/val_ratio_to_held", last_val)
         if last_val > best_val:
             best_val, best_episode = last_val, episode
             best_state = {k: v.detach().cpu().clone() for k, v in q_net.state_dict().items()}
-    checkpoint = save_checkpoint(True, loop_end)
+    checkpoint = save_checkpoint(True, loop_end, stopped_on)
     csv_file.close()
     with contextlib.suppress(KeyError, ValueError):  # the CSV is there in any case
         plot_training_curve(
@@ -428,7 +437,9 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         f"{agent_steps} UAV transitions, {learner.update_step} gradient steps"
     )
     # the validation score is a ratio, not a sum rate: no Mbit/s figure to report here
-    return TrainResult(run_dir, checkpoint, float("nan"), episode, elapsed(), agent_steps)
+    return TrainResult(
+        run_dir, checkpoint, float("nan"), episode, elapsed(), agent_steps, stopped_on
+    )
 
 
 def export_fleet_checkpoint(
@@ -481,6 +492,8 @@ def export_fleet_checkpoint(
         "training": args_dict,
         "training_progress": {
             "complete": bool(ckpt.get("complete", False)),
+            # episodes | max_wall_s (None: a checkpoint from before the end, or an older one)
+            "stopped_on": ckpt.get("stopped_on"),
             "episodes": int(ckpt["episode"]),
             "agent_steps": int(ckpt["agent_steps"]),
             "gradient_steps": int(ckpt["update_step"]),
