@@ -202,6 +202,9 @@ def test_bad_flags_are_refused_before_any_work(argv, needle, capsys, monkeypatch
         (["--from-runs", "--init", "paper-dqn", "--out", "x"], "--from-runs: give at least one"),
         (["--out", "a/b", "--run-name", "c"], "--out: give either"),
         (["--out", "a/b", "--out-dir", "runs"], "--out: give either"),  # even the default value
+        (["--max-wall-s", "-5"], "--max-wall-s -5: must be ≥ 0 (0: no limit)"),
+        (["--max-wall-s", "nan"], "--max-wall-s nan: must be ≥ 0"),
+        (["--resume", "x.pt", "--max-wall-s", "-1"], "--max-wall-s -1: must be ≥ 0"),
     ],
 )
 def test_empty_lists_and_clashing_outputs_are_refused(argv, needle, capsys, monkeypatch, tmp_path):

@@ -117,13 +117,14 @@ def _flag(name: str) -> str:
 
 def check_train_args(targs: Any, explicit: set[str] = frozenset()) -> None:  # type: ignore[assignment]
     """Every training setting in range before any work (one line naming flag and value)."""
+    # `not ≥ 0` refuses NaN too; a resume's budget is the checkpoint's unless given
+    if not targs.max_wall_s >= 0 and (not targs.resume or "max_wall_s" in explicit):
+        raise InputError(f"--max-wall-s {targs.max_wall_s:g}: must be ≥ 0 (0: no limit)")
     if targs.resume:
         # a resume takes the checkpoint's settings; only the episode target and the run's
         # wall-time budget may be raised
         if "episodes" in explicit and targs.episodes < 1:
             raise InputError(f"--episodes {targs.episodes}: must be ≥ 1")
-        if "max_wall_s" in explicit and targs.max_wall_s < 0:
-            raise InputError(f"--max-wall-s {targs.max_wall_s}: must be ≥ 0")
         return
     scenario = load_scenario_checked(targs.scenario)
     positive_ints = (
