@@ -193,3 +193,33 @@ def test_training_with_shaping_flies_the_demonstration_walks(tmp_path: Path) -> 
     assert result.episodes == 8
     scalars = read_scalars(result.run_dir / "scalars.csv")
     assert "pretrain/steps" not in scalars  # no demonstration transitions were asked for
+
+
+def test_a_causal_teacher_demonstrates_its_own_flown_route(tmp_path: Path) -> None:
+    """`demo_teacher = predictive`: the demonstrations are the moves the causal planner flies
+    on the demonstration walks (cached), and an oracle passed as a "teacher" is refused."""
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.train.demos import teacher_route
+    from uavctl.train.evaluate import run_trace
+
+    scenario = load_scenario(SMALL)
+    initial = initial_positions(scenario)
+    walk = demo_walks(SMALL, 1, 1, 0)[0]
+    route = teacher_route(walk, initial, 8, "predictive:3", tmp_path)
+    assert list(tmp_path.glob("teacher_*.npy"))  # cached
+    np.testing.assert_array_equal(teacher_route(walk, initial, 8, "predictive:3", tmp_path), route)
+    flown = run_trace(
+        make_planner("predictive:3", planning_context(scenario), scenario), scenario,
+        scenario.ue_trajectory(8, walk.walk_seed), initial, walk.walk_seed,
+    )["uav_xy_m"]  # fmt: skip
+    np.testing.assert_array_equal(route, flown)
+    route_actions(initial, route, scenario.uav_step_m)  # on the step lattice
+    args = make_args("dqn-grid", scenario=SMALL, encoding="ego", encoding_version=1,
+                     reward="rate-change", demo_walks=1, instants=8,
+                     demo_teacher="predictive:3")  # fmt: skip
+    spec = observation_spec_from_args(args, scenario)
+    _, act, _, _ = load_demonstrations(args, scenario, spec, initial, 8, cache_dir=tmp_path,
+                                       progress=False)  # fmt: skip
+    np.testing.assert_array_equal(act[:, :8].T, route_actions(initial, route, scenario.uav_step_m))
+    with pytest.raises(ValueError, match="future walk"):
+        teacher_route(walk, initial, 8, "route-oracle", None)

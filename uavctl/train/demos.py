@@ -99,6 +99,46 @@ def oracle_route(
     return solve_cached(oracle, [traj], initial_xy_m, cache_dir).route_xy_m
 
 
+def teacher_route(
+    walk: DemoWalk,
+    initial_xy_m: FloatArray,
+    instants: int,
+    teacher: str,
+    cache_dir: str | Path | None,
+) -> FloatArray:
+    """The route (T, M, 2) a causal planner `teacher` flies on one walk from `initial_xy_m`
+    (cached by content: teacher spec and code version, scenario, walk, start)."""
+    import hashlib
+
+    from uavctl.planners import make_planner, planning_context
+
+    scenario = _load(walk.scenario)
+    h = hashlib.sha256(
+        f"teacher-route-v1;{teacher};{scenario.content_hash};{walk.walk_seed};{instants};".encode()
+    )
+    h.update(np.ascontiguousarray(initial_xy_m, dtype=np.float64).tobytes())
+    path = None if cache_dir is None else Path(cache_dir) / f"teacher_{h.hexdigest()[:24]}.npy"
+    if path is not None and path.is_file():
+        return np.load(path)
+    context = planning_context(scenario)
+    planner = make_planner(teacher, context, scenario)
+    if getattr(planner, "uses_future_walk", False):
+        raise ValueError(f"demo_teacher = {teacher!r}: reads the future walk; use route-oracle")
+    traj = scenario.ue_trajectory(instants, walk.walk_seed)
+    uav = np.array(initial_xy_m, dtype=np.float64)[:, :2]
+    planner.reset(uav)
+    route = np.empty((instants, *uav.shape))
+    for t in range(instants):
+        uav = np.asarray(planner.plan(traj[t], uav, t), dtype=np.float64)
+        route[t] = uav
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npy")
+        np.save(tmp, route)
+        tmp.replace(path)  # atomic: a reader never sees half a route
+    return route
+
+
 def _solve_one(job: tuple[DemoWalk, FloatArray, int, int, str | None]) -> tuple[str, float]:
     walk, initial, instants, passes, cache = job
     t0 = time.perf_counter()
@@ -289,10 +329,21 @@ def load_demonstrations(
             "demonstrations would include the validation variants"
         )
     walks = demo_walks(args.scenario, args.seed, args.demo_walks, args.demo_variants)
-    routes = oracle_routes(
-        walks, initial_xy_m, instants, args.demo_passes,
-        DEFAULT_CACHE_DIR if cache_dir is None else cache_dir, progress=progress,
-    )  # fmt: skip
+    cache = DEFAULT_CACHE_DIR if cache_dir is None else cache_dir
+    teacher = getattr(args, "demo_teacher", "route-oracle")
+    if teacher == "route-oracle":
+        routes = oracle_routes(
+            walks, initial_xy_m, instants, args.demo_passes, cache, progress=progress
+        )
+    else:
+        routes = []
+        for i, w in enumerate(walks, 1):
+            t0 = time.perf_counter()
+            routes.append(teacher_route(w, initial_xy_m, instants, teacher, cache))
+            if progress:
+                secs = time.perf_counter() - t0
+                print(f"demos ({teacher}): {i}/{len(walks)} {w.label} ({secs:.0f} s)",
+                      file=sys.stderr, flush=True)  # fmt: skip
     trajectories = np.stack([walk_trajectory(w, instants) for w in walks])
     actions = np.stack([route_actions(initial_xy_m, r, scenario.uav_step_m) for r in routes])
     env = BatchedMovementEnv(

@@ -214,6 +214,9 @@ class Args:
     `train_variants` when validating on variants, so the validation variants stay unseen)"""
     demo_passes: int = 1
     """passes of the route oracle over the UAVs for the demonstrations"""
+    demo_teacher: str = "route-oracle"
+    """who demonstrates: `route-oracle` (hindsight routes) or a causal planner spec flown on
+    the demonstration walks (e.g. `predictive`: what a policy could learn from the present)"""
     demo_pretrain_steps: int = 0
     """gradient steps on the demonstrations alone before the first episode (TD + margin)"""
     demo_margin: float = 0.8
