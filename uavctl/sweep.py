@@ -240,18 +240,13 @@ def trial_done(out_dir: Path, trial: Trial) -> bool:
 
 METRIC = "score_bps"  # greedy sum rate on the scenario's evaluation walk (mean channel)
 TUNE_DIR = "tune"
-# Args.episodes' default: `train(resume=…)` reads an episode target equal to it as "not given"
-_EPISODES_DEFAULT = 256
 
 
 def rung_targets(episodes: int, n_envs: int, rungs: int) -> list[int]:
     """Episode counts at which a trial reports: `rungs` near-equal parts of whole batches."""
     batches = max(1, -(-episodes // n_envs))
     rungs = max(1, min(rungs, batches))
-    targets = [round(batches * r / rungs) * n_envs for r in range(1, rungs)] + [episodes]
-    if any(t == _EPISODES_DEFAULT for t in targets[1:]):
-        return [episodes]  # a resume to exactly 256 would not be understood: one part
-    return targets
+    return [round(batches * r / rungs) * n_envs for r in range(1, rungs)] + [episodes]
 
 
 def trial_args(cfg: SweepConfig, trial: Trial, tdir: Path, **changes: Any) -> Any:
@@ -290,7 +285,16 @@ def train_in_rungs(
         if result is None:
             args = trial_args(cfg, trial, tdir, episodes=target)
         else:
-            args = trial_args(cfg, trial, tdir, episodes=target, resume=str(result.checkpoint))
+            # a resume takes the checkpoint's settings and exactly the flags its command gives
+            # (`uavctl.train.dqn.resumed_args`): the rung's command line, written out
+            from uavctl.train.dqn import make_args
+
+            ckpt = str(result.checkpoint)
+            args = make_args(
+                cfg.preset, resume=ckpt, episodes=target, progress=False,
+                command=["uavctl", "train", "--resume", ckpt, "--episodes", str(target),
+                         "--no-progress"],
+            )  # fmt: skip
         result = train(args)
         if report is not None and rung < len(targets):
             report(rung, target, result)

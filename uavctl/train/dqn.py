@@ -318,11 +318,13 @@ def _trainer_of_preset(preset: str) -> str:
 
 
 def resume_given(args: Args) -> set[str]:
-    """The fields a resuming `args` gives: the flags of its command line (`args.command`), or,
-    for a call without one, the fields that differ from its preset's defaults (all a call can
-    say; `preset` itself when it is not the default)."""
-    if args.command:
-        return given_fields(args.command[2:])  # after `uavctl train`
+    """The fields a resuming `args` gives: the flags of its `uavctl train` command line
+    (`args.command`), or, for a call without one, the fields that differ from its preset's
+    defaults (all a call can say; `preset` itself when it is not the default)."""
+    if args.command[:2] == ["uavctl", "train"]:
+        return given_fields(args.command[2:])
+    # a call from code with a command of its own (e.g. `uavctl sweep NAME ID`) says nothing
+    # by flags: what differs from the preset is what it gives
     base = make_args(args.preset)
     given = {
         f.name for f in dataclasses.fields(Args) if getattr(args, f.name) != getattr(base, f.name)
