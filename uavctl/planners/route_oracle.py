@@ -74,7 +74,6 @@ def max_step_m(initial_xy_m: FloatArray, route_xy_m: FloatArray) -> float:
     return float(np.max(np.linalg.norm(np.diff(path, axis=0), axis=-1), initial=0.0))
 
 
-
 def backward_moves(
     lat: StepLattice, reward: FloatArray, to_go: FloatArray | None = None
 ) -> NDArray[np.int8]:
