@@ -33,6 +33,10 @@ def latency(bundle_dir: str, n: int = 2000) -> dict[str, float]:
     planner = make_planner(f"dqn:{bundle_dir}", ctx, sc)
     traj = sc.ue_trajectory(50)
     uav = planner.bundle.initial_uav_xy_m
+    if uav is None:  # a fleet-agnostic bundle records no start: the scenario's t = 0 optimum
+        from uavctl.train.reference import initial_positions
+
+        uav = initial_positions(sc)
     times = []
     for k in range(n):
         t0 = time.perf_counter()
