@@ -4,7 +4,6 @@ rows past the last checkpoint; the resuming command changes exactly the settings
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 import time
@@ -21,6 +20,10 @@ from uavctl.train import env as train_env
 from uavctl.train.dqn import make_args, train
 from uavctl.train.export import export_checkpoint
 
+from .checkpoint_checks import assert_same as _assert_same
+from .checkpoint_checks import load_checkpoint as _load
+from .checkpoint_checks import scalar_rows as _scalars
+
 SMALL = "scenarios/small.toml"
 # tiny runs on scenarios/small.toml: 2 episodes a batch of 6 instants, learning from the 2nd
 TINY: dict[str, Any] = dict(
@@ -36,38 +39,6 @@ TINY: dict[str, Any] = dict(
     device="cpu",
     progress=False,
 )
-
-
-def _load(path: Path) -> dict[str, Any]:
-    return torch.load(path, map_location="cpu", weights_only=True)
-
-
-def _assert_same(a: Any, b: Any, where: str) -> None:
-    """Equal bit for bit: tensors by torch.equal, containers element by element."""
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), (where, a.keys(), b.keys())
-        for k in a:
-            _assert_same(a[k], b[k], f"{where}.{k}")
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _assert_same(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, (where, a, b)
-
-
-def _scalars(run_dir: Path) -> list[tuple[str, str, str, str]]:
-    """(episode, global_step, name, value) of every row but the wall-clock ones."""
-    with (run_dir / "scalars.csv").open(newline="") as f:
-        rows = list(csv.reader(f))
-    assert rows[0] == ["episode", "global_step", "wall_s", "name", "value"]
-    return [
-        (ep, step, name, value)
-        for ep, step, _wall_s, name, value in rows[1:]
-        if name != "charts/agent_steps_per_s"
-    ]
 
 
 def _assert_same_run(straight: Path, resumed: Path) -> None:

@@ -39,6 +39,7 @@ from uavctl.planners import planning_context
 from uavctl.planners.dqn import DQNPlanner
 from uavctl.policy import PolicyBundle, load_bundle
 from uavctl.policy.bundle import save_bundle
+from uavctl.train.demos import DemoWalk
 
 FloatArray = NDArray[np.float64]
 HELD_OUT_WALKS = frozenset({1, 2, 3})  # the evaluation walks of docs/dqn.md
@@ -63,27 +64,16 @@ class DaggerArgs:
     command: list[str] = field(default_factory=list)
 
 
-@dataclass(frozen=True)
-class Episode:
-    """One training or validation episode: a scenario (file or `variant:I`) and a walk seed."""
-
-    scenario: str
-    walk: int
-
-    @property
-    def label(self) -> str:
-        return f"{self.scenario}#w{self.walk}"
-
-
 def _episodes(
     scenario_path: str, walks: tuple[int, ...], variants: tuple[int, ...]
-) -> list[Episode]:
+) -> list[DemoWalk]:
+    """Episodes as (scenario, walk seed): the scenario's walks, then each variant's own walk."""
     from uavctl.variants import load_variant
 
-    out = [Episode(scenario_path, int(w)) for w in walks]
+    out = [DemoWalk(scenario_path, int(w)) for w in walks]
     for i in variants:
         spec = f"variant:{int(i)}"
-        out.append(Episode(spec, int(load_variant(spec).seeds.walk)))
+        out.append(DemoWalk(spec, int(load_variant(spec).seeds.walk)))
     return out
 
 
@@ -97,7 +87,7 @@ def move_labels(bundle: PolicyBundle, from_xy_m: FloatArray, to_xy_m: FloatArray
 
 
 def rollout(
-    episode: Episode,
+    episode: DemoWalk,
     bundle_dir: str,
     weights: list[tuple[NDArray, NDArray]] | None,
     teacher_spec: str | None,
@@ -125,7 +115,7 @@ def rollout(
             f"teacher {teacher_spec}: it reads the future walk; DAgger needs a causal one"
         )
     n_t = instants or scenario.instants
-    walk = scenario.ue_trajectory(n_t, episode.walk)
+    walk = scenario.ue_trajectory(n_t, episode.walk_seed)
     uav = initial_positions(scenario)
     if teacher is not None:
         teacher.reset(uav)
