@@ -101,7 +101,6 @@ class PredictivePlanner(Planner):
         horizon: int = DEFAULT_HORIZON,
         history: int = DEFAULT_HISTORY,
         discount: float = DEFAULT_DISCOUNT,
-        terminal_weight: float = 0.0,
         passes: int = 1,
         damping_instants: float = DEFAULT_DAMPING,
         long_horizon: int = DEFAULT_LONG_HORIZON,
@@ -114,6 +113,11 @@ class PredictivePlanner(Planner):
             raise ValueError(f"predictive: history must be ≥ 1 instant, got {history}")
         if not 0.0 < discount <= 1.0:
             raise ValueError(f"predictive: discount must be in (0, 1], got {discount}")
+        if passes < 1 or coarse_steps < 1 or long_horizon < 0:
+            raise ValueError(
+                f"predictive: need passes ≥ 1, coarse_steps ≥ 1 and long_horizon ≥ 0, got "
+                f"{passes}, {coarse_steps}, {long_horizon}"
+            )
         self.horizon = int(horizon)
         self.discount = float(discount)
         self.width_m = float(context.area_width_m)
@@ -122,8 +126,6 @@ class PredictivePlanner(Planner):
         self._snapshots: deque[FloatArray] = deque(maxlen=int(history) + 1)
         self._plan: FloatArray | None = None  # (H, M, 2) from the last instant
         self._weights = self.discount ** np.arange(self.horizon, dtype=np.float64)
-        # the last forecast instant also stands for the instants after the horizon
-        self._weights[-1] *= 1.0 + float(terminal_weight)
         self.passes = int(passes)
         self.damping_instants = float(damping_instants)
         # beyond the horizon: a coarse DP (cells and macro-instants of `coarse_steps` steps)
