@@ -241,7 +241,11 @@ def test_every_encoder_stays_within_its_declared_space() -> None:
         cases.append((corners, np.full((300, 2), 10.0)))  # all UEs in one cell at a corner UAV
         for uav, ue in cases:
             for t in (0, T // 2, T - 1):
-                o = encode_observation(spec, uav, ue, t)
+                if spec.past_instants:  # motion-aware: the UEs of a few instants ago, scattered
+                    past = np.clip(ue + rng.normal(0, 2000.0, ue.shape), 0, W_M)
+                    o = encode_observation(spec, uav, ue, t, past, spec.past_instants)
+                else:
+                    o = encode_observation(spec, uav, ue, t)
                 assert o.shape == (M, spec.obs_dim)
                 assert np.all(o >= low) and np.all(o <= high), (spec, t)
                 assert all(box.contains(row) for row in o)
@@ -311,3 +315,74 @@ def test_reproduce_retrains_from_the_bundles_record_not_its_path(tmp_path: Path)
     config = ReproduceConfig(bundles=[str(path)], out_dir=tmp_path / "out", train=True)
     with pytest.raises(BundleError, match="no `training` record"):
         train_bundles(config)
+
+
+# --- the motion-aware `ego` v2 encoding ---------------------------------------------------------
+
+
+def test_ego_v2_forecast_patches_show_where_the_crowd_goes() -> None:
+    from uavctl.policy import ObservationError, UEHistory
+
+    spec = ObservationSpec("ego", 2, M, W_M, H_M, T, motion_lag_instants=5, forecast_instants=10)
+    v1 = ObservationSpec("ego", 1, M, W_M, H_M, T)
+    assert spec.past_instants == 5 and spec.obs_dim == v1.obs_dim + 49 + 25
+    rng = np.random.default_rng(3)
+    uav = rng.uniform(500, 4500, (M, 2))
+    ue = rng.uniform(1000, 3000, (400, 2))
+    past = ue - np.array([500.0, 0.0])  # every UE moved +x by 100 m per instant over the last 5
+    o = encode_observation(spec, uav, ue, 7, past, 5)
+    # the first values are v1's; the forecast patches are v1's patches of the UEs 1000 m on
+    np.testing.assert_array_equal(o[:, : v1.obs_dim], encode_observation(v1, uav, ue, 7))
+    ahead = encode_observation(v1, uav, ue + np.array([1000.0, 0.0]), 7)
+    np.testing.assert_allclose(o[:, v1.obs_dim :], ahead[:, 2 * M : 2 * M + 74], rtol=1e-6)
+    assert not np.allclose(o[:, v1.obs_dim :], o[:, 2 * M : 2 * M + 74])
+    # lag 0 (the first instant): no motion known, the forecast is the snapshot
+    still = encode_observation(spec, uav, ue, 0, ue, 0)
+    np.testing.assert_array_equal(still[:, v1.obs_dim :], still[:, 2 * M : 2 * M + 74])
+    # the forecast stays in the area
+    edge = encode_observation(spec, uav, ue, 7, ue - np.array([5000.0, 0.0]), 1)
+    assert np.isfinite(edge).all() and edge[:, v1.obs_dim :].sum() > 0
+    with pytest.raises(ObservationError, match="5 instants ago"):
+        encode_observation(spec, uav, ue, 7)
+    with pytest.raises(ObservationError, match="past_lag_instants"):
+        encode_observation(spec, uav, ue, 7, past, 6)
+    with pytest.raises(ObservationError, match="past UE positions"):
+        encode_observation(spec, uav, ue, 7, past[:10], 5)
+    # the history the controller keeps gives the env's (t − lag) snapshot
+    history = UEHistory(5)
+    for t in range(8):
+        history.push(t, ue + t)
+    snap, lag = history.past(7)
+    assert lag == 5 and np.array_equal(snap, ue + 2)
+    history.push(7, ue)  # a repeated instant is ignored
+    assert np.array_equal(history.past(7)[0], ue + 2)
+    history.push(0, ue)  # an earlier instant starts a new run
+    assert history.past(0)[1] == 0
+    assert history.past(3)[1] == 3  # instants 1, 2 missed: instant 0 is 3 instants back
+    with pytest.raises(ObservationError, match="instant 9"):
+        history.past(9)  # nothing within 5 instants
+
+
+def test_ego_v2_planner_sees_what_training_saw(tmp_path: Path) -> None:
+    """The dqn planner (positions in, positions out, history kept per run) encodes exactly what
+    the training env encoded from the whole trajectory, instant by instant."""
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.scenario import load_scenario
+    from uavctl.train.env import BatchedMovementEnv
+
+    scenario = load_scenario("scenarios/small.toml")
+    obs = ObservationSpec.for_scenario("ego", 2, scenario, motion_lag_instants=3)
+    net = NetworkSpec(scenario.n_uavs, obs.obs_dim, (16,), 5, "relu")
+    start = np.full((scenario.n_uavs, 2), 1000.0)
+    meta = {"step_m": scenario.uav_step_m, "initial_uav_xy_m": start.tolist()}
+    path = save_bundle(tmp_path / "motion", net, obs, _random_weights(net), meta)
+    planner = make_planner(f"dqn:{path}", planning_context(scenario), scenario)
+    env = BatchedMovementEnv(scenario, 1, obs, start, instants=8)
+    traj = scenario.ue_trajectory(8, 5)
+    env_obs = env.set_trajectories(traj[None])
+    uav = start.copy()
+    for t in range(8):
+        np.testing.assert_array_equal(planner.observation(uav, traj[t], t), env_obs[0])
+        actions = planner.bundle.act(env_obs[0])
+        uav = planner.plan(traj[t], uav, t)
+        env_obs, *_ = env.step(actions[None])

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from uavctl.planners.base import ActionArray, FloatArray, PlanningContext, PolicyPlanner
 from uavctl.planners.registry import register_planner
-from uavctl.policy import BundleError, PolicyBundle, encode_observation, load_bundle
+from uavctl.policy import BundleError, PolicyBundle, UEHistory, encode_observation, load_bundle
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -40,6 +40,8 @@ class DQNPlanner(PolicyPlanner):
         self._spec = bundle.observation_for(_ContextScenario(context))
         self._moves_m = bundle.moves * bundle.step_m  # (5, 2) displacement per action
         self._last_actions: ActionArray | None = None
+        # a motion-aware encoding reads the UEs of earlier instants: kept here, per run
+        self._history = UEHistory(self._spec.past_instants)
 
     @classmethod
     def from_spec(
@@ -59,6 +61,9 @@ class DQNPlanner(PolicyPlanner):
             _check_scenario(bundle, scenario)
         return cls(context, bundle)
 
+    def reset(self, initial_uav_xy_m: FloatArray) -> None:
+        self._history = UEHistory(self._spec.past_instants)  # a new horizon: no motion known
+
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         actions = self.bundle.act(self.observation(uav, ue_xy_m, instant))
@@ -75,7 +80,11 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        return encode_observation(self._spec, uav, ue_xy_m, instant)
+        if self._spec.past_instants == 0:
+            return encode_observation(self._spec, uav, ue_xy_m, instant)
+        self._history.push(instant, ue_xy_m)
+        past, lag = self._history.past(instant)
+        return encode_observation(self._spec, uav, ue_xy_m, instant, past, lag)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:
         self._last_actions = np.asarray(actions, dtype=np.int64)

@@ -6,6 +6,9 @@ safetensors and, for the ONNX form, onnxruntime.
     bundle = load_bundle("policies/paper-dqn", n_uavs=4)
     obs = encode_observation(bundle.observation, uav_xy_m, ue_xy_m, instant)   # (M, obs_dim)
     actions = bundle.act(obs)                                                  # (M,)
+    # a motion-aware encoding (`ego` v2) also reads the UEs of a few instants ago:
+    # history.push(instant, ue_xy_m); past, lag = history.past(instant)
+    # obs = encode_observation(bundle.observation, uav_xy_m, ue_xy_m, instant, past, lag)
     targets_xy_m = uav_xy_m + bundle.moves[actions] * bundle.step_m
 """
 
@@ -21,6 +24,7 @@ from uavctl.policy.observation import (
     KNOWN_ENCODINGS,
     ObservationError,
     ObservationSpec,
+    UEHistory,
     encode_batch,
     encode_observation,
 )
@@ -32,6 +36,7 @@ __all__ = [
     "ObservationError",
     "ObservationSpec",
     "PolicyBundle",
+    "UEHistory",
     "action_table",
     "encode_batch",
     "encode_observation",

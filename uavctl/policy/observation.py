@@ -35,6 +35,13 @@ Encodings
     (dx, dy) / (W, H), a fine P×P and a coarse Q×Q egocentric UE-count patch (cells of
     `patch_cell_m` and `coarse_cell_m`), the instant phase; no absolute UE grid, so what is
     learned about a crowd in one place carries to a crowd elsewhere. obs_dim = 2·M + P² + Q² + 1.
+`ego` v2 (motion-aware): v1's values followed by the same fine and coarse patches of where the
+    UEs will be `forecast_instants` ahead if each keeps its mean velocity over the last
+    `motion_lag_instants` (clipped to the area; no motion before the second instant). A snapshot
+    says where the crowd is, not where it goes: this is what a mover needs to leave a hot spot
+    with the crowd instead of after it. The encoder reads the UE positions of `lag` instants ago
+    (`encode_batch(..., ue_past_xy_m=, past_lag_instants=)`; `UEHistory` keeps them at run time).
+    obs_dim = 2·M + 2·(P² + Q²) + 1.
 
 `ego-set` v1 (fleet- and area-agnostic, policy `dqn-fleet`): everything in metres around the UAV,
     nothing normalised by the area or bound to the fleet size, so one network serves any fleet
@@ -105,6 +112,22 @@ class Encoder:
     ) -> FloatArray:
         """(E, M, 2) UAVs, (E, U, 2) UEs, (E,) instants → (E, M, obs_dim) float64."""
         raise NotImplementedError
+
+    def past_instants(self, spec: ObservationSpec) -> int:
+        """How many instants back this encoder reads the UEs (0: the snapshot alone)."""
+        return 0
+
+    def encode_past(
+        self,
+        spec: ObservationSpec,
+        uav_xy_m: FloatArray,
+        ue_xy_m: FloatArray,
+        t: FloatArray,
+        ue_past_xy_m: FloatArray,
+        lag: FloatArray,
+    ) -> FloatArray:
+        """`encode` with the UEs of `lag` (E,) instants ago, (E, U, 2) (lag 0: none known)."""
+        return self.encode(spec, uav_xy_m, ue_xy_m, t)
 
     uses_ues: ClassVar[bool] = True  # whether `encode` reads the UE positions
     uses_gbs: ClassVar[bool] = False  # whether `encode` reads `spec.gbs_xy_m`
@@ -247,6 +270,11 @@ class ObservationSpec:
     @property
     def components(self) -> list[Component]:
         return self.encoder.components(self)
+
+    @property
+    def past_instants(self) -> int:
+        """How many instants back the encoder reads the UEs (0: the current snapshot only)."""
+        return self.encoder.past_instants(self)
 
     @property
     def obs_dim(self) -> int:
@@ -496,6 +524,75 @@ class EgoEncoder(Encoder):
 
 
 @dataclass(frozen=True)
+class EgoMotionParams(EgoParams):
+    motion_lag_instants: int = 5  # velocity = displacement over this many instants / that many
+    forecast_instants: float = 10.0  # the forecast patches show the UEs this far ahead
+
+
+def forecast_ue_xy_m(
+    spec: ObservationSpec,
+    ue_xy_m: FloatArray,
+    ue_past_xy_m: FloatArray,
+    lag: FloatArray,
+    ahead_instants: float,
+) -> FloatArray:
+    """(E, U, 2) where each UE will be `ahead_instants` on at its mean velocity over the last
+    `lag` (E,) instants, clipped to the area; where lag is 0 the UEs stay."""
+    lag = np.asarray(lag, dtype=np.float64).reshape(-1, 1, 1)
+    velocity = np.where(lag > 0, (ue_xy_m - ue_past_xy_m) / np.maximum(lag, 1.0), 0.0)
+    ahead = ue_xy_m + velocity * ahead_instants
+    return np.clip(ahead, 0.0, np.array([spec.width_m, spec.height_m]))
+
+
+@register_encoder
+class EgoMotionEncoder(EgoEncoder):
+    """`ego` v1 and the same two patches of the UEs' constant-velocity forecast."""
+
+    name = "ego"
+    version = 2
+    Params: ClassVar[type] = EgoMotionParams
+    summary = "ego v1 + fine and coarse patches of the UEs forecast from their recent motion"
+
+    def past_instants(self, spec: ObservationSpec) -> int:
+        return int(spec.params.motion_lag_instants)
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        now = super().components(spec)
+        patch, coarse = now[2], now[3]
+        return [
+            *now,
+            Component("ue_patch_forecast", patch.size, patch.low, patch.high),
+            Component("ue_coarse_forecast", coarse.size, coarse.low, coarse.high),
+        ]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        return encode_batch(spec, uav_xy_m, ue_xy_m, t)  # raises: it needs the past UEs
+
+    def encode_past(
+        self,
+        spec: ObservationSpec,
+        uav_xy_m: FloatArray,
+        ue_xy_m: FloatArray,
+        t: FloatArray,
+        ue_past_xy_m: FloatArray,
+        lag: FloatArray,
+    ) -> FloatArray:
+        p = spec.params
+        now = EgoEncoder.encode(self, spec, uav_xy_m, ue_xy_m, t)
+        ahead = forecast_ue_xy_m(spec, ue_xy_m, ue_past_xy_m, lag, p.forecast_instants)
+        return np.concatenate(
+            [
+                now,
+                _ue_patch(p.patch_cells, p.patch_cell_m, spec, uav_xy_m, ahead),
+                _ue_patch(p.coarse_cells, p.coarse_cell_m, spec, uav_xy_m, ahead),
+            ],
+            axis=-1,
+        )
+
+
+@dataclass(frozen=True)
 class EgoSetParams:
     patch_cells: int = 5  # S of each S×S egocentric density patch (three scales)
     fine_cell_m: float = 100.0  # cell side of the fine patch (m): which move gains users
@@ -641,9 +738,17 @@ class EgoSetEncoder(Encoder):
 
 
 def encode_batch(
-    spec: ObservationSpec, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: ArrayLike
+    spec: ObservationSpec,
+    uav_xy_m: ArrayLike,
+    ue_xy_m: ArrayLike,
+    instant: ArrayLike,
+    ue_past_xy_m: ArrayLike | None = None,
+    past_lag_instants: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
-    """(E, M, 2) UAVs, (E, U, 2) UEs and (E,) instants → (E, M, obs_dim) float32."""
+    """(E, M, 2) UAVs, (E, U, 2) UEs and (E,) instants → (E, M, obs_dim) float32.
+
+    An encoder that reads the UEs' recent motion (`spec.past_instants > 0`) also needs their
+    positions (E, U, 2) of `past_lag_instants` (E,) instants ago (0 where none is known yet)."""
     uav = np.asarray(uav_xy_m, dtype=np.float64)
     fleet_ok = spec.encoder.fleet_agnostic and uav.ndim == 3 and uav.shape[1] >= 1
     if uav.ndim != 3 or (uav.shape[1:] != (spec.n_uavs, 2) and not fleet_ok) or uav.shape[2] != 2:
@@ -655,16 +760,78 @@ def encode_batch(
     if spec.encoder.uses_ues and (ue.ndim != 3 or ue.shape[0] != n_env or ue.shape[2] != 2):
         raise ObservationError(f"UE positions must be (E, U, 2), got {ue.shape}")
     t = np.broadcast_to(np.asarray(instant, dtype=np.float64), (n_env,))
-    return spec.encoder.encode(spec, uav, ue, t).astype(np.float32)
+    if spec.past_instants == 0:
+        return spec.encoder.encode(spec, uav, ue, t).astype(np.float32)
+    if ue_past_xy_m is None or past_lag_instants is None:
+        raise ObservationError(
+            f"observation encoding {spec.encoding!r} v{spec.version} reads the UE positions of "
+            f"up to {spec.past_instants} instants ago: pass ue_past_xy_m and past_lag_instants "
+            "(uavctl.policy.UEHistory keeps them)"
+        )
+    past = np.asarray(ue_past_xy_m, dtype=np.float64)
+    if past.shape != ue.shape:
+        raise ObservationError(
+            f"past UE positions must be {ue.shape} like the UEs, got {past.shape}"
+        )
+    lag = np.broadcast_to(np.asarray(past_lag_instants, dtype=np.float64), (n_env,))
+    if np.any(lag < 0) or np.any(lag > spec.past_instants):
+        raise ObservationError(
+            f"past_lag_instants must be in 0..{spec.past_instants}, got {lag.tolist()}"
+        )
+    return spec.encoder.encode_past(spec, uav, ue, t, past, lag).astype(np.float32)
 
 
 def encode_observation(
-    spec: ObservationSpec, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int
+    spec: ObservationSpec,
+    uav_xy_m: ArrayLike,
+    ue_xy_m: ArrayLike,
+    instant: int,
+    ue_past_xy_m: ArrayLike | None = None,
+    past_lag_instants: int | None = None,
 ) -> NDArray[np.float32]:
-    """(M, 2) UAV positions (reported or simulated), (U, 2) UEs, instant t → (M, obs_dim)."""
+    """(M, 2) UAV positions (reported or simulated), (U, 2) UEs, instant t → (M, obs_dim); a
+    motion-aware encoder also takes the UEs of `past_lag_instants` instants ago (U, 2)."""
     uav = np.asarray(uav_xy_m, dtype=np.float64)[..., :2]  # reported (x, y, z): drop z
     ue = np.asarray(ue_xy_m, dtype=np.float64)[..., :2]
-    return encode_batch(spec, uav[None], ue[None], np.array([instant]))[0]
+    if ue_past_xy_m is None or past_lag_instants is None:
+        return encode_batch(spec, uav[None], ue[None], np.array([instant]))[0]
+    past = np.asarray(ue_past_xy_m, dtype=np.float64)[..., :2]
+    return encode_batch(
+        spec, uav[None], ue[None], np.array([instant]), past[None], np.array([past_lag_instants])
+    )[0]
+
+
+class UEHistory:
+    """The UE snapshots of the last instants, for encoders that read the UEs' motion.
+
+    `push(instant, ue)` each instant (a repeated instant is ignored; an earlier one starts a
+    new run), then `past(instant)` → (UEs of `lag` instants ago, lag), lag ≤ `lag_instants`
+    and 0 when no earlier snapshot is known. The UEs must keep their order between instants."""
+
+    def __init__(self, lag_instants: int) -> None:
+        self.lag_instants = int(lag_instants)
+        self._snapshots: dict[int, FloatArray] = {}
+
+    def push(self, instant: int, ue_xy_m: ArrayLike) -> None:
+        instant = int(instant)
+        if self._snapshots and instant < max(self._snapshots):
+            self._snapshots.clear()  # an earlier instant: a new run
+        if instant in self._snapshots:
+            return
+        self._snapshots[instant] = np.array(ue_xy_m, dtype=np.float64)[..., :2]
+        for k in [k for k in self._snapshots if k < instant - self.lag_instants]:
+            del self._snapshots[k]
+
+    def past(self, instant: int) -> tuple[FloatArray, int]:
+        instant = int(instant)
+        known = sorted(k for k in self._snapshots if instant - self.lag_instants <= k <= instant)
+        if not known:
+            raise ObservationError(
+                f"UEHistory: no UE snapshot from the {self.lag_instants} instants up to "
+                f"instant {instant}"
+            )
+        oldest = known[0]
+        return self._snapshots[oldest], instant - oldest
 
 
 # name -> the versions this code can encode (kept for callers of the old constant)
@@ -677,6 +844,7 @@ __all__ = [
     "Encoder",
     "ObservationError",
     "ObservationSpec",
+    "UEHistory",
     "encode_batch",
     "encode_observation",
     "encoder_parameter_names",

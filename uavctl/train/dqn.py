@@ -126,6 +126,10 @@ class Args:
     """Q of the `ego` encoding's coarse egocentric Q×Q UE-count patch"""
     coarse_cell_m: float = 1000.0
     """cell side (m) of the `ego` / `ego-set` coarse patch"""
+    motion_lag_instants: int = 5
+    """`ego` v2: the UEs' velocity is their displacement over this many instants"""
+    forecast_instants: float = 10.0
+    """`ego` v2: its forecast patches show the UEs this many instants ahead"""
     fine_cell_m: float = 100.0
     """cell side (m) of the `ego-set` fine density patch"""
     mid_cell_m: float = 400.0

@@ -182,7 +182,13 @@ class BatchedMovementEnv:
 
     def observe(self) -> NDArray[np.float32]:
         t = min(self.t, self.instants - 1)
-        return encode_batch(self.observation, self.uav_xy_m, self._ue, np.full(self.n_envs, t))
+        instants = np.full(self.n_envs, t)
+        lag = min(t, self.observation.past_instants)
+        if self.observation.past_instants == 0:
+            return encode_batch(self.observation, self.uav_xy_m, self._ue, instants)
+        past = self.ue_traj_m[:, t - lag]
+        lags = np.full(self.n_envs, lag)
+        return encode_batch(self.observation, self.uav_xy_m, self._ue, instants, past, lags)
 
     def move_agent(self, j: int, actions_j: NDArray[np.int64]) -> FloatArray:
         """Apply agent j's moves (E,) on the current snapshot → its rewards (E,)."""
