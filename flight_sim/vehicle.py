@@ -17,7 +17,13 @@ from flight_sim import properties as props
 from flight_sim.autopilot import VehicleState
 from flight_sim.geodesy import LocalFrame
 
-MODEL_NAME = "F450"
+# flight_sim's own copy of JSBSim's F450 without the parts it never uses (sensor systems, the
+# disengaged SCAS and mixer; flight_sim/aircraft/F450_lean/F450_lean.xml says why it flies the
+# same to the bit): about a third less work per physics step.
+MODEL_NAME = "F450_lean"
+AIRCRAFT_DIR = Path(__file__).resolve().parent / "aircraft"
+# JSBSim's own F450 (from the jsbsim package), kept for the side-by-side test of the two.
+STOCK_MODEL_NAME = "F450"
 CONTROL_HZ = 120
 CONTROL_DT_S = 1.0 / CONTROL_HZ
 GROUND_SUBSTEPS = 2
@@ -90,17 +96,21 @@ class Vehicle:
         airborne_alt_m: float | None = None,
         wind: Wind | None = None,
         seed: int = 1,
+        model: str = MODEL_NAME,
     ) -> None:
         silence_jsbsim()
         self.home = home
         # The local frame's origin sits at the CG rest height, so down_m is 0 when landed.
         self.frame = LocalFrame(home.lat_deg, home.lon_deg, home.alt_m + CG_HEIGHT_M)
-        # the root is jsbsim's own package folder (aircraft/, engine/); JSBSim's default guess
-        # looks only in the environment's site-packages and fails when jsbsim is elsewhere
+        # the root is jsbsim's own package folder (aircraft/, engine/, systems/); JSBSim's default
+        # guess looks only in the environment's site-packages and fails when jsbsim is elsewhere.
+        # The lean model's folder replaces aircraft/; engines and systems stay jsbsim's.
         fdm = jsbsim.FGFDMExec(str(Path(jsbsim.__file__).resolve().parent))
         fdm.set_debug_level(0)
-        if not fdm.load_model(MODEL_NAME):
-            raise RuntimeError(f"JSBSim could not load model {MODEL_NAME!r}")
+        if model != STOCK_MODEL_NAME:
+            fdm.set_aircraft_path(str(AIRCRAFT_DIR))
+        if not fdm.load_model(model):
+            raise RuntimeError(f"JSBSim could not load model {model!r}")
         self.fdm = fdm
         fdm[props.IC_LAT_GEOD_DEG] = home.lat_deg
         fdm[props.IC_LON_GC_DEG] = home.lon_deg
