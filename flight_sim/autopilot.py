@@ -110,13 +110,12 @@ class Gains:
     takeoff_speed_mps: float = 1.5
 
 
-def _clamp(value: float, low: float, high: float) -> float:
-    return low if value < low else high if value > high else value
+_TWO_PI = 2.0 * math.pi
 
 
 def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    """Angle wrapped to [-pi, pi) (written out inline in PositionController.compute)."""
+    return (angle_rad + math.pi) % _TWO_PI - math.pi
 
 
 @dataclass(slots=True)
@@ -153,8 +152,9 @@ class PositionController:
     def compute(
         self, dt: float, state: VehicleState, target: Target
     ) -> tuple[float, float, float, float]:
-        # Hot path (every vehicle, every tick): locals and inline clamps instead of attribute
-        # look-ups and _clamp() calls; the arithmetic is the same as the cascade described above.
+        # Hot path (every vehicle, every tick): locals and inline clamps, min() and wrap_pi()
+        # instead of attribute look-ups and calls; the arithmetic is the same as the cascade
+        # described above, float for float.
         # The outer loops run on every OUTER_LOOP_DIVIDER-th call and their command is held.
         g = self.gains
         integ = self._i
@@ -181,10 +181,10 @@ class PositionController:
                 dist_m = math.hypot(err_n, err_e)
                 # P near the target; further out no faster than braking at BRAKE_FRACTION of the
                 # acceleration limit allows, so long hops arrive without overshoot.
-                speed = min(
-                    g.pos_p_h * dist_m,
-                    math.sqrt(2.0 * BRAKE_FRACTION * g.max_accel_h_mps2 * dist_m),
-                )
+                speed = g.pos_p_h * dist_m
+                brake_speed = math.sqrt(2.0 * BRAKE_FRACTION * g.max_accel_h_mps2 * dist_m)
+                if brake_speed < speed:  # min(), inline
+                    speed = brake_speed
                 scale = speed / dist_m if dist_m > 1e-9 else 0.0
                 vn_cmd = err_n * scale + target.v_north_mps
                 ve_cmd = err_e * scale + target.v_east_mps
@@ -215,7 +215,10 @@ class PositionController:
             ae = vel_p_h * ee + integ.v_east
             ad = g.vel_p_v * ed + integ.v_down
             acc_h = math.hypot(an, ae)
-            max_acc_h = min(g.max_accel_h_mps2, GRAVITY_MPS2 * math.tan(max_tilt_rad))
+            max_acc_h = g.max_accel_h_mps2
+            tilt_acc_h = GRAVITY_MPS2 * math.tan(max_tilt_rad)
+            if tilt_acc_h < max_acc_h:
+                max_acc_h = tilt_acc_h
             if acc_h > max_acc_h:
                 scale = max_acc_h / acc_h
                 an *= scale
@@ -226,12 +229,15 @@ class PositionController:
                 # Integrate only near the commanded velocity: during a hop's acceleration the
                 # integrator would otherwise wind up and overshoot the arrival.
                 k = g.vel_i_h * dt_outer
-                integ.v_north = _clamp(integ.v_north + k * en, -3.0, 3.0)
-                integ.v_east = _clamp(integ.v_east + k * ee, -3.0, 3.0)
+                i_n = integ.v_north + k * en
+                i_e = integ.v_east + k * ee
+                integ.v_north = -3.0 if i_n < -3.0 else 3.0 if i_n > 3.0 else i_n
+                integ.v_east = -3.0 if i_e < -3.0 else 3.0 if i_e > 3.0 else i_e
             # Upward specific force needed; never ask for less than a little positive thrust.
             lift_mps2 = GRAVITY_MPS2 - ad
             if _LIFT_MIN_MPS2 < lift_mps2 < _LIFT_MAX_MPS2:
-                integ.v_down = _clamp(integ.v_down + g.vel_i_v * ed * dt_outer, -5.0, 5.0)
+                i_d = integ.v_down + g.vel_i_v * ed * dt_outer
+                integ.v_down = -5.0 if i_d < -5.0 else 5.0 if i_d > 5.0 else i_d
             elif lift_mps2 <= _LIFT_MIN_MPS2:
                 lift_mps2 = _LIFT_MIN_MPS2
             else:
@@ -258,7 +264,7 @@ class PositionController:
         if target.yaw_rate_rps is not None:
             yaw_rate_cmd = target.yaw_rate_rps
         elif target.yaw_rad is not None:
-            yaw_rate_cmd = g.yaw_p * wrap_pi(target.yaw_rad - yaw)
+            yaw_rate_cmd = g.yaw_p * ((target.yaw_rad - yaw + math.pi) % _TWO_PI - math.pi)
         else:
             yaw_rate_cmd = 0.0
         max_yaw_rate = g.max_yaw_rate_rps
@@ -283,9 +289,12 @@ class PositionController:
         integ.roll_rate_err_prev = ep
         integ.pitch_rate_err_prev = eq
         k_rp = g.rate_i_rp * dt
-        integ.roll_rate = _clamp(integ.roll_rate + k_rp * ep, -0.05, 0.05)
-        integ.pitch_rate = _clamp(integ.pitch_rate + k_rp * eq, -0.05, 0.05)
-        integ.yaw_rate = _clamp(integ.yaw_rate + g.rate_i_yaw * er * dt, -0.05, 0.05)
+        i_p = integ.roll_rate + k_rp * ep
+        i_q = integ.pitch_rate + k_rp * eq
+        i_r = integ.yaw_rate + g.rate_i_yaw * er * dt
+        integ.roll_rate = -0.05 if i_p < -0.05 else 0.05 if i_p > 0.05 else i_p
+        integ.pitch_rate = -0.05 if i_q < -0.05 else 0.05 if i_q > 0.05 else i_q
+        integ.yaw_rate = -0.05 if i_r < -0.05 else 0.05 if i_r > 0.05 else i_r
         roll_u = -0.2 if roll_u < -0.2 else 0.2 if roll_u > 0.2 else roll_u
         pitch_u = -0.2 if pitch_u < -0.2 else 0.2 if pitch_u > 0.2 else pitch_u
         yaw_u = -0.1 if yaw_u < -0.1 else 0.1 if yaw_u > 0.1 else yaw_u
@@ -297,7 +306,8 @@ class PositionController:
         collective = g.hover_throttle * math.sqrt(lift_mps2 / (GRAVITY_MPS2 * tilt_cos))
         # Keep room for the torque commands inside [0, 1] (attitude before altitude).
         headroom = abs(roll_u) + abs(pitch_u) + abs(yaw_u)
-        collective = _clamp(collective, headroom, 1.0 - headroom)
+        top = 1.0 - headroom
+        collective = headroom if collective < headroom else top if collective > top else collective
         fr = collective - roll_u + pitch_u + yaw_u
         al = collective + roll_u - pitch_u + yaw_u
         fl = collective + roll_u + pitch_u - yaw_u
@@ -319,6 +329,15 @@ class Phase(enum.Enum):
     TRACK = "track"  # following a target: hold, guided/offboard, reposition
     LAND = "land"
     RTL = "rtl"
+
+
+# The phases as module constants for Autopilot.update (per tick; see there).
+_DISARMED = Phase.DISARMED
+_IDLE = Phase.IDLE
+_TAKEOFF = Phase.TAKEOFF
+_TRACK = Phase.TRACK
+_LAND = Phase.LAND
+_RTL = Phase.RTL
 
 
 # Touchdown: on the ground this long while descending slowly means landed.
@@ -461,14 +480,18 @@ class Autopilot:
         """One control step: phase logic, then the controller. Returns motor commands."""
         self._last_state = state
         phase = self.phase
-        if phase is Phase.DISARMED:
+        # Tracking is the common phase: test it first, against module constants (each
+        # ``Phase.X`` is an enum attribute look-up, ~0.08 us, five of them a tick before).
+        if phase is _TRACK:
+            return self.controller.compute(dt, state, self.target)
+        if phase is _DISARMED:
             return (0.0, 0.0, 0.0, 0.0)
-        if phase is Phase.IDLE:
+        if phase is _IDLE:
             idle = self.gains.idle_throttle
             return (idle, idle, idle, idle)
-        if phase is Phase.TAKEOFF:
+        if phase is _TAKEOFF:
             if abs(state.down_m - self._takeoff_down_m) < TAKEOFF_DONE_TOLERANCE_M:
-                self.phase = Phase.TRACK
+                self.phase = _TRACK
                 self._events.takeoff_complete = True
             target = self.target
             # Climb no faster than the take-off speed.
@@ -482,12 +505,12 @@ class Autopilot:
                 yaw_rad=target.yaw_rad,
             )
             return self.controller.compute(dt, state, target_limited)
-        if phase is Phase.RTL:
+        if phase is _RTL:
             self._step_rtl(state)
-            if self.phase is Phase.LAND:
+            if self.phase is _LAND:
                 return self._step_land(dt, state)
             return self.controller.compute(dt, state, self.target)
-        if phase is Phase.LAND:
+        if phase is _LAND:
             return self._step_land(dt, state)
         return self.controller.compute(dt, state, self.target)
 

@@ -12,6 +12,7 @@ pymavlink message object, ~3x cheaper. Byte for byte the frame pymavlink packs
 from __future__ import annotations
 
 import math
+import operator
 import struct
 import time
 from collections.abc import Callable
@@ -306,8 +307,12 @@ class FastFrame:
         self._id_high = msg_class.id >> 16
         self._crc_extra = bytes((msg_class.crc_extra,))
         self._payload = msg_class.unpacker
-        # encode order -> wire order (MAVLink 2 sorts fields by size, extensions last)
-        self._order = tuple(names.index(n) for n in msg_class.ordered_fieldnames)
+        # encode order -> wire order (MAVLink 2 sorts fields by size, extensions last), as a
+        # C-level itemgetter (cheaper per frame than a list comprehension)
+        order = tuple(names.index(n) for n in msg_class.ordered_fieldnames)
+        if len(order) < 2:  # an itemgetter of one index returns the item, not a tuple
+            raise ValueError(f"{msg_class.msgname}: fewer than two fields")
+        self._order = operator.itemgetter(*order)
         self._fields = fields
         self.n_fields = len(names)
 
@@ -315,7 +320,7 @@ class FastFrame:
         """The frame pymavlink's ``msg.pack(mav)`` gives for these values at ``mav.seq``."""
         if len(values) < self.n_fields:
             values = values + (0,) * (self.n_fields - len(values))
-        payload = self._payload.pack(*[values[i] for i in self._order])
+        payload = self._payload.pack(*self._order(values))
         payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros
         frame = _HEADER_V2.pack(
             253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
