@@ -20,6 +20,12 @@ WGS84_A_M = float(WGS84.semimajor_axis)
 WGS84_B_M = float(WGS84.semiminor_axis)
 WGS84_F = float(WGS84.flattening)
 WGS84_E2 = float(WGS84.eccentricity) ** 2
+# For LocalFrame.ned_from_geodetic, the hot path.
+_ONE_MINUS_E2 = 1.0 - WGS84_E2
+_RAD_PER_DEG = math.pi / 180.0  # CPython's math.radians multiplies by this very constant
+_sin = math.sin
+_cos = math.cos
+_sqrt = math.sqrt
 
 
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
@@ -44,27 +50,37 @@ class LocalFrame:
         self._x0, self._y0, self._z0 = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
         lat = math.radians(lat_deg)
         lon = math.radians(lon_deg)
-        self._sl, self._cl = math.sin(lat), math.cos(lat)
-        self._so, self._co = math.sin(lon), math.cos(lon)
+        sl, cl = math.sin(lat), math.cos(lat)
+        so, co = math.sin(lon), math.cos(lon)
+        # The ECEF -> NED rotation's products, formed once in the order ned_from_geodetic used
+        # to form them per call (the same floats).
+        self._neg_sl_co = -sl * co
+        self._sl_so = sl * so
+        self._cl = cl
+        self._neg_so = -so
+        self._co = co
+        self._cl_co = cl * co
+        self._cl_so = cl * so
+        self._sl = sl
 
     def ned_from_geodetic(
         self, lat_deg: float, lon_deg: float, alt_m: float
     ) -> tuple[float, float, float]:
         """Geodetic point -> (north_m, east_m, down_m) in this frame (the per-tick hot path)."""
-        # geodetic -> ECEF (exact closed form) and the ECEF -> NED rotation, in plain floats
-        lat = math.radians(lat_deg)
-        lon = math.radians(lon_deg)
-        sin_lat = math.sin(lat)
-        cos_lat = math.cos(lat)
-        n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+        # geodetic -> ECEF (exact closed form) and the ECEF -> NED rotation, in plain floats;
+        # x * _RAD_PER_DEG is what math.radians computes, without the call
+        lat = lat_deg * _RAD_PER_DEG
+        lon = lon_deg * _RAD_PER_DEG
+        sin_lat = _sin(lat)
+        cos_lat = _cos(lat)
+        n_m = WGS84_A_M / _sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
         r_cos_lat = (n_m + alt_m) * cos_lat
-        dx = r_cos_lat * math.cos(lon) - self._x0
-        dy = r_cos_lat * math.sin(lon) - self._y0
-        dz = (n_m * (1.0 - WGS84_E2) + alt_m) * sin_lat - self._z0
-        sl, cl, so, co = self._sl, self._cl, self._so, self._co
-        north_m = -sl * co * dx - sl * so * dy + cl * dz
-        east_m = -so * dx + co * dy
-        down_m = -(cl * co * dx + cl * so * dy + sl * dz)
+        dx = r_cos_lat * _cos(lon) - self._x0
+        dy = r_cos_lat * _sin(lon) - self._y0
+        dz = (n_m * _ONE_MINUS_E2 + alt_m) * sin_lat - self._z0
+        north_m = self._neg_sl_co * dx - self._sl_so * dy + self._cl * dz
+        east_m = self._neg_so * dx + self._co * dy
+        down_m = -(self._cl_co * dx + self._cl_so * dy + self._sl * dz)
         return north_m, east_m, down_m
 
     def geodetic_from_ned(
