@@ -5,16 +5,17 @@ UDP at the default rates. Prints the three side by side.
     python bench/flight_sim.py [--sim-seconds 20] [--compare REV] [--repeat 2]
                                [--fleet 64 --processes 4]
 
-Two references beside them: "physics only", JSBSim alone stepping the same number of F450s
-(hover throttle, no autopilot, no MAVLink, in the runner's window order): the ceiling of one
-process on this machine; and, with ``--fleet N``, N vehicles in ``--processes P`` real
-``python -m flight_sim --speed 0`` processes laid out by ``uavctl.simlaunch.fleet_layout``
-(telemetry to the controller ports, hovering), whose rate is that of its slowest process (they
-run at once on the machine's cores).
+Two references beside them: "physics only", JSBSim alone stepping 16 of the F450s that
+flight_sim's ``Vehicle`` loads (hover throttle, no autopilot, no MAVLink, in the runner's window
+order): the ceiling of one process on this machine; and, with ``--fleet N``, N vehicles in
+``--processes P`` real ``python -m flight_sim --speed 0`` processes laid out by
+``uavctl.simlaunch.fleet_layout`` (telemetry to the controller ports, hovering), whose rate is
+that of its slowest process (they run at once on the machine's cores).
 
 ``--compare REV`` also measures flight_sim as committed at git revision REV (exported to a
 temporary folder), alternating old and new runs in child processes so that both see the same
-machine load, and prints the ratio new/old per vehicle count.
+machine load, and prints the ratio new/old per vehicle count, and for "physics only" (the model
+flight_sim loads can differ between the two).
 """
 
 from __future__ import annotations
@@ -228,6 +229,7 @@ def main() -> None:
         old: dict[int, list[tuple[float, float]]] = {n: [] for n in VEHICLE_COUNTS}
         new: dict[int, list[tuple[float, float]]] = {n: [] for n in VEHICLE_COUNTS}
         physics: list[tuple[float, float]] = []
+        old_physics: list[tuple[float, float]] = []
         old_fleet: list[float] = []
         new_fleet: list[float] = []
         for _ in range(args.repeat):
@@ -235,6 +237,8 @@ def main() -> None:
                 # Interleaved, so a load change on the machine hits both sides alike.
                 old[n].append(_child(old_tree, n, args.sim_seconds))
                 new[n].append(_child(_REPO, n, args.sim_seconds))
+            # Both sides: the physics itself can change (flight_sim's own lean F450 model).
+            old_physics.append(_child(old_tree, PHYSICS_VEHICLES, args.sim_seconds, physics=True))
             physics.append(_child(_REPO, PHYSICS_VEHICLES, args.sim_seconds, physics=True))
             if args.fleet:
                 o = measure_fleet(old_tree, args.fleet, args.processes, args.sim_seconds, False)
@@ -259,11 +263,13 @@ def main() -> None:
             f"{n:>8} {o:>8.1f}x {w:>8.1f}x {w / o:>7.2f}x {tgt:>8} {mark:<5} "
             f"[{oc:>7.1f}x {wc:>7.1f}x {wc / oc:>7.2f}x]"
         )
+    o = statistics.median(r[0] for r in old_physics)
     p = statistics.median(r[0] for r in physics)
+    oc = statistics.median(r[1] for r in old_physics)
     pc = statistics.median(r[1] for r in physics)
     print(
-        f"{PHYSICS_VEHICLES:>8} {'':>9} {p:>8.1f}x  JSBSim physics only (the one-process "
-        f"ceiling) [{pc:.1f}x per CPU s]"
+        f"{PHYSICS_VEHICLES:>8} {o:>8.1f}x {p:>8.1f}x {p / o:>7.2f}x  JSBSim physics only "
+        f"(ceiling) [{oc:>7.1f}x {pc:>7.1f}x {pc / oc:>7.2f}x]"
     )
     if args.fleet:
         o, w = statistics.median(old_fleet), statistics.median(new_fleet)
