@@ -11,6 +11,9 @@
     (fcs/ScasEngage 0.0), so its commands are exactly 0 and each motor's ESC command is the
     collective plus the per-motor external command, which is all FlightControl.xml keeps.
 
+  The copied files are JSBSim's (jsbsim 1.3.3, LGPL 2.1: the package's COPYING), as is this
+  model's layout; only FlightControl.xml and this file were cut down.
+
   tests/flight_sim/test_lean_model.py flies this model and the stock F450 side by side (with
   turbulence, take-off, hover, a hop and landing) and requires the same states to the last bit.
 -->
