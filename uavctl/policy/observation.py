@@ -568,7 +568,7 @@ class EgoMotionEncoder(EgoEncoder):
     def encode(
         self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
     ) -> FloatArray:
-        return encode_batch(spec, uav_xy_m, ue_xy_m, t)  # raises: it needs the past UEs
+        raise _needs_past_ues(spec)
 
     def encode_past(
         self,
@@ -737,6 +737,14 @@ class EgoSetEncoder(Encoder):
 # --- entry points ------------------------------------------------------------------------------
 
 
+def _needs_past_ues(spec: ObservationSpec) -> ObservationError:
+    return ObservationError(
+        f"observation encoding {spec.encoding!r} v{spec.version} reads the UE positions of "
+        f"up to {spec.past_instants} instants ago: pass ue_past_xy_m and past_lag_instants "
+        "(uavctl.policy.UEHistory keeps them)"
+    )
+
+
 def encode_batch(
     spec: ObservationSpec,
     uav_xy_m: ArrayLike,
@@ -763,11 +771,7 @@ def encode_batch(
     if spec.past_instants == 0:
         return spec.encoder.encode(spec, uav, ue, t).astype(np.float32)
     if ue_past_xy_m is None or past_lag_instants is None:
-        raise ObservationError(
-            f"observation encoding {spec.encoding!r} v{spec.version} reads the UE positions of "
-            f"up to {spec.past_instants} instants ago: pass ue_past_xy_m and past_lag_instants "
-            "(uavctl.policy.UEHistory keeps them)"
-        )
+        raise _needs_past_ues(spec)
     past = np.asarray(ue_past_xy_m, dtype=np.float64)
     if past.shape != ue.shape:
         raise ObservationError(
