@@ -148,3 +148,36 @@ def test_a_rate_change_bundle_is_not_fine_tuned_on_sign_rewards(tmp_path: Path) 
     bundle = load_bundle(_bundle(tmp_path, reward="rate-change"))
     with pytest.raises(ValueError, match="rate-change"):
         LearnSettings.from_bundle(bundle)
+
+
+def test_shared_weights_train_one_mlp_for_every_uav(tmp_path: Path) -> None:
+    """`share_weights`: one set of parameters, trained by every UAV's transitions (an update on
+    agent 1's data alone moves agent 0's Q-values too), exported as equal per-UAV copies; a
+    bundle whose UAVs differ cannot start a shared run, one with equal UAVs can."""
+    args = make_args("paper", batch_size=8, learning_starts=8, seed=5, share_weights=True)
+    torch.manual_seed(args.seed)
+    td = TDLearner(args, 3, 2)
+    assert all(p.shape[0] == 1 for p in td.q_net.parameters())
+    probe = torch.rand((3, 4, 2), generator=torch.Generator().manual_seed(2))
+    q = td.q_net(probe)
+    # the same observation gives the same Q-values whichever UAV holds it
+    torch.testing.assert_close(q[0], td.q_net(probe[[0, 0, 0]])[1])
+    obs = torch.rand((3, 16, 2), generator=torch.Generator().manual_seed(1))
+    rewards = torch.zeros((3, 16))
+    rewards[1] = 5.0  # only agent 1's transitions carry a reward
+    td.memory.add(obs, torch.zeros((3, 16), dtype=torch.int64), rewards, obs)
+    for _ in range(5):
+        assert td.update()
+    assert not torch.allclose(td.q_net(probe)[0], q[0])
+    weights = td.numpy_weights()
+    for w, b in weights:
+        assert w.shape[0] == 3 and np.array_equal(w[0], w[2]) and np.array_equal(b[0], b[1])
+    # a per-UAV learner with these copies computes exactly the shared one's Q-values
+    per_uav = TDLearner(make_args("paper", seed=5), 3, 2)
+    per_uav.q_net.load_agent_weights(weights)
+    torch.testing.assert_close(per_uav.q_net(probe), td.q_net(probe))
+    path = _bundle(tmp_path)  # random weights, different per UAV
+    spec = load_bundle(path).observation
+    shared = TDLearner(make_args("paper", share_weights=True), 2, 2)
+    with pytest.raises(ValueError, match="different weights"):
+        shared.load_bundle_weights(str(path), spec)

@@ -178,6 +178,9 @@ class Args:
     """hidden layer widths of each UAV's MLP (paper: one layer of 10)"""
     activation: str = "relu"
     """hidden activation: relu or tanh"""
+    share_weights: bool = False
+    """per-UAV MLP: one set of weights trained on every UAV's transitions (parameter sharing;
+    the observation must then be egocentric, e.g. `ego`); the bundle stores a copy per UAV"""
     buffer_size: int = 2000
     """replay memory N per UAV (paper: 2000)"""
     batch_size: int = 50
@@ -444,11 +447,18 @@ def _torch() -> Any:
 
 
 def make_agent_mlps(
-    n_agents: int, obs_dim: int, hidden_sizes: tuple[int, ...], n_actions: int, activation: str
+    n_agents: int,
+    obs_dim: int,
+    hidden_sizes: tuple[int, ...],
+    n_actions: int,
+    activation: str,
+    shared: bool = False,
 ) -> Any:
     """One MLP per agent, stacked: forward (A, B, obs_dim) → (A, B, n_actions) via batched matmul.
 
-    Parameters `w{i}` (A, in, out) and `b{i}` (A, out): exactly the bundle's tensors.
+    Parameters `w{i}` (A, in, out) and `b{i}` (A, out): exactly the bundle's tensors. With
+    `shared`, one MLP for every agent: parameters (1, in, out) / (1, out), expanded to A in the
+    forward pass (so every agent's loss trains them), and `numpy_weights` a copy per agent.
     """
     torch = _torch()
     nn = torch.nn
@@ -459,31 +469,54 @@ def make_agent_mlps(
             sizes = [obs_dim, *hidden_sizes, n_actions]
             self.activation = activation
             self.n_layers = len(sizes) - 1
+            self.shared = shared
+            stacks = 1 if shared else n_agents
             for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
                 bound = 1.0 / np.sqrt(n_in)  # nn.Linear's default init range
                 self.register_parameter(
                     f"w{i}",
-                    nn.Parameter(torch.empty(n_agents, n_in, n_out).uniform_(-bound, bound)),
+                    nn.Parameter(torch.empty(stacks, n_in, n_out).uniform_(-bound, bound)),
                 )
                 self.register_parameter(
-                    f"b{i}", nn.Parameter(torch.empty(n_agents, n_out).uniform_(-bound, bound))
+                    f"b{i}", nn.Parameter(torch.empty(stacks, n_out).uniform_(-bound, bound))
                 )
 
         def forward(self, x: Any) -> Any:
+            agents = x.shape[0]
             for i in range(self.n_layers):
-                x = torch.baddbmm(getattr(self, f"b{i}")[:, None, :], x, getattr(self, f"w{i}"))
+                w, b = getattr(self, f"w{i}"), getattr(self, f"b{i}")
+                if self.shared:
+                    w, b = w.expand(agents, -1, -1), b.expand(agents, -1)
+                x = torch.baddbmm(b[:, None, :], x, w)
                 if i < self.n_layers - 1:
                     x = torch.relu(x) if self.activation == "relu" else torch.tanh(x)
             return x
 
         def numpy_weights(self) -> list[tuple[np.ndarray, np.ndarray]]:
-            return [
-                (
-                    getattr(self, f"w{i}").detach().cpu().numpy().astype(np.float32),
-                    getattr(self, f"b{i}").detach().cpu().numpy().astype(np.float32),
-                )
-                for i in range(self.n_layers)
-            ]
+            out = []
+            for i in range(self.n_layers):
+                w = getattr(self, f"w{i}").detach().cpu().numpy().astype(np.float32)
+                b = getattr(self, f"b{i}").detach().cpu().numpy().astype(np.float32)
+                if self.shared:  # the bundle format holds one MLP per agent
+                    w, b = np.repeat(w, n_agents, axis=0), np.repeat(b, n_agents, axis=0)
+                out.append((w, b))
+            return out
+
+        def load_agent_weights(self, weights: list[tuple[np.ndarray, np.ndarray]]) -> None:
+            """A bundle's per-agent weights; shared nets need every agent's to be equal."""
+            for i, (w, b) in enumerate(weights):
+                w, b = np.asarray(w), np.asarray(b)
+                if self.shared:
+                    if not (np.all(w == w[:1]) and np.all(b == b[:1])):
+                        raise ValueError(
+                            "share_weights: the bundle's UAVs have different weights (layer "
+                            f"{i}); only a bundle trained with shared weights can start a "
+                            "shared run"
+                        )
+                    w, b = w[:1], b[:1]
+                with torch.no_grad():
+                    getattr(self, f"w{i}").copy_(torch.as_tensor(w))
+                    getattr(self, f"b{i}").copy_(torch.as_tensor(b))
 
     return _AgentMLPs()
 

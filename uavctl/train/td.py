@@ -180,7 +180,12 @@ class TDLearner:
 
             def make_net() -> Any:
                 return make_agent_mlps(
-                    n_agents, obs_dim, args.hidden_sizes, n_actions, args.activation
+                    n_agents,
+                    obs_dim,
+                    args.hidden_sizes,
+                    n_actions,
+                    args.activation,
+                    shared=args.share_weights,
                 )
 
         self.q_net = make_net().to(self.device)
@@ -207,7 +212,6 @@ class TDLearner:
         cls, bundle: PolicyBundle, args: Args, device: Any = "cpu", capacity: int | None = None
     ) -> TDLearner:
         """A learner starting from a bundle's weights (online and from-runs fine-tuning)."""
-        torch = _torch()
         from uavctl.policy.bundle import BundleError, NetworkSpec
 
         net = bundle.network
@@ -224,17 +228,13 @@ class TDLearner:
                 args, hidden_sizes=tuple(net.hidden_sizes), activation=net.activation
             )
         learner = cls(args, net.n_agents, net.obs_dim, net.n_actions, device, capacity)
-        with torch.no_grad():
-            for i, (w, b) in enumerate(bundle.weights):
-                getattr(learner.q_net, f"w{i}").copy_(torch.as_tensor(w))
-                getattr(learner.q_net, f"b{i}").copy_(torch.as_tensor(b))
+        learner.q_net.load_agent_weights(bundle.weights)
         learner.target_net.load_state_dict(learner.q_net.state_dict())
         return learner
 
     def load_bundle_weights(self, path: str, observation: Any) -> None:
         """Online and target nets from a bundle's weights (fine-tuning); the bundle's encoding
         and network must be this learner's, else a ValueError names what differs."""
-        torch = _torch()
         from uavctl.policy.bundle import NetworkSpec, load_bundle
 
         bundle = load_bundle(path, n_uavs=self.n_agents)
@@ -251,10 +251,10 @@ class TDLearner:
                 f"activation={net.activation!r}; the run has hidden_sizes={mine[0]}, "
                 f"activation={mine[1]!r}"
             )
-        with torch.no_grad():
-            for i, (w, b) in enumerate(bundle.weights):
-                getattr(self.q_net, f"w{i}").copy_(torch.as_tensor(w))
-                getattr(self.q_net, f"b{i}").copy_(torch.as_tensor(b))
+        try:
+            self.q_net.load_agent_weights(bundle.weights)
+        except ValueError as exc:
+            raise ValueError(f"init_bundle {path}: {exc}") from None
         self.target_net.load_state_dict(self.q_net.state_dict())
 
     def ready(self) -> np.ndarray:
