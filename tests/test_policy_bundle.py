@@ -386,3 +386,40 @@ def test_ego_v2_planner_sees_what_training_saw(tmp_path: Path) -> None:
         actions = planner.bundle.act(env_obs[0])
         uav = planner.plan(traj[t], uav, t)
         env_obs, *_ = env.step(actions[None])
+
+
+def test_dqn_ensemble_takes_the_mean_q_of_its_members() -> None:
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.policy import BundleError
+    from uavctl.scenario import load_scenario
+    from uavctl.train.reference import initial_positions
+
+    scenario = load_scenario("scenarios/paper.toml")
+    context = planning_context(scenario)
+    members = ["policies/dqn-motion", "policies/dqn-motion-seed2", "policies/dqn-motion-seed3"]
+    ensemble = make_planner("dqn-ensemble:" + ",".join(members), context, scenario)
+    singles = [make_planner(f"dqn:{m}", context, scenario) for m in members]
+    same = make_planner("dqn-ensemble:policies/dqn-motion,policies/dqn-motion", context, scenario)
+    traj = scenario.ue_trajectory(12, 7)
+    uav = initial_positions(scenario)
+    ensemble.reset(uav)
+    same.reset(uav)
+    differs = 0
+    for t in range(12):
+        obs = singles[0].observation(uav, traj[t], t)
+        q = [s.bundle.q_values(obs) for s in singles]
+        expected = singles[0].apply_actions(uav, np.argmax(np.mean(q, axis=0), axis=-1))
+        # one bundle twice is that bundle
+        np.testing.assert_array_equal(
+            same.plan(traj[t], uav, t), uav + singles[0].bundle.moves[np.argmax(q[0], axis=-1)] * 50
+        )
+        planned = ensemble.plan(traj[t], uav, t)
+        np.testing.assert_array_equal(planned, expected)
+        differs += int(np.any(np.argmax(q[0], -1) != np.argmax(np.mean(q, axis=0), -1)))
+        uav = planned
+    assert differs > 0  # the mean overrules the first member somewhere: not a copy of it
+    assert ensemble.chosen_actions() is not None
+    with pytest.raises(BundleError, match="field observation"):
+        make_planner("dqn-ensemble:policies/dqn-motion,policies/dqn-crowd", context, scenario)
+    with pytest.raises(BundleError, match="at least two"):
+        make_planner("dqn-ensemble:policies/dqn-motion", context, scenario)

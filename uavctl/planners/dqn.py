@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from uavctl.planners.base import ActionArray, FloatArray, PlanningContext, PolicyPlanner
+from uavctl.planners.base import ActionArray, FloatArray, Planner, PlanningContext, PolicyPlanner
 from uavctl.planners.registry import register_planner
 from uavctl.policy import BundleError, PolicyBundle, UEHistory, encode_observation, load_bundle
 
@@ -124,3 +124,56 @@ def _check_scenario(bundle: PolicyBundle, scenario: Scenario) -> None:
             f"{where}: field step_m = {bundle.step_m:g}, but scenario {scenario.name!r} moves a "
             f"UAV {scenario.uav_step_m:g} m per instant"
         )
+
+
+@register_planner(
+    "dqn-ensemble",
+    "several policy bundles of one encoding: each UAV takes the move of the highest mean Q",
+    argument="A,B[,...]",
+    argument_required=True,
+)
+class DQNEnsemblePlanner(Planner):
+    """Bundles trained alike (e.g. seeds of one recipe) act as one: one observation (the first
+    member's encoder, which they must all share), the members' Q-values averaged, one argmax per
+    UAV. Seeds fail on different crowds, and their mean is steadier than any one of them
+    (docs/dqn.md). Not a `PolicyPlanner`: `run --learn` fine-tunes one bundle, not this."""
+
+    name = "dqn-ensemble"
+
+    def __init__(self, context: PlanningContext, members: list[DQNPlanner]) -> None:
+        super().__init__(context)
+        if len(members) < 2:
+            raise BundleError(f"dqn-ensemble: give at least two bundles, got {len(members)}")
+        lead = members[0]
+        for other in members[1:]:
+            where = f"dqn-ensemble: {other.bundle.path}"
+            if other._spec != lead._spec:
+                raise BundleError(
+                    f"{where}: field observation = {other.bundle.observation.to_json()} is not "
+                    f"{lead.bundle.path}'s {lead.bundle.observation.to_json()}"
+                )
+            if not np.array_equal(other._moves_m, lead._moves_m):
+                raise BundleError(f"{where}: its actions/step_m differ from {lead.bundle.path}'s")
+        self.members = members
+
+    @classmethod
+    def from_spec(
+        cls, context: PlanningContext, scenario: Scenario | None, argument: str | None
+    ) -> DQNEnsemblePlanner:
+        assert argument is not None  # the registry requires the list
+        paths = [p.strip() for p in argument.split(",") if p.strip()]
+        return cls(context, [DQNPlanner.from_bundle(p, context, scenario) for p in paths])
+
+    def reset(self, initial_uav_xy_m: FloatArray) -> None:
+        for member in self.members:
+            member.reset(initial_uav_xy_m)
+
+    def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
+        lead = self.members[0]
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        obs = lead.observation(uav, ue_xy_m, instant)
+        q = np.mean([m.bundle.q_values(obs) for m in self.members], axis=0)
+        return lead.apply_actions(uav, np.argmax(q, axis=-1).astype(np.int64))
+
+    def chosen_actions(self) -> ActionArray | None:
+        return self.members[0].chosen_actions()
