@@ -233,7 +233,9 @@ def test_help_shows_every_field_with_its_docstring_and_default(capsys, monkeypat
             if f.name not in ("settings", "runs"):
                 want.add("--" + f.name.replace("_", "-"))
     got = _help_flags(options) - {"-h", "--help"}
-    bool_pairs = {"--no-double-dqn", "--no-progress"}
+    # every on/off setting comes as --x / --no-x
+    bool_pairs = {"--no-" + f.name.replace("_", "-") for f in fields if f.type in (bool, "bool")}
+    assert {"--no-double-dqn", "--no-progress", "--no-share-weights"} <= bool_pairs
     assert got == want | bool_pairs
     # each field's docstring (its first words) and its default, units included
     assert "Adam learning rate α (paper: 0.01) (default: 0.01)" in by_flag["--learning-rate"]
