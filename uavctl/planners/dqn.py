@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from uavctl.planners.base import ActionArray, FloatArray, Planner, PlanningContext, PolicyPlanner
 from uavctl.planners.registry import register_planner
-from uavctl.policy import BundleError, PolicyBundle, UEHistory, encode_observation, load_bundle
+from uavctl.policy import BundleError, PolicyBundle, UEHistory, load_bundle
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -80,11 +80,7 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        if self._spec.past_instants == 0:
-            return encode_observation(self._spec, uav, ue_xy_m, instant)
-        self._history.push(instant, ue_xy_m)
-        past, lag = self._history.past(instant)
-        return encode_observation(self._spec, uav, ue_xy_m, instant, past, lag)
+        return self._history.encode(self._spec, uav, ue_xy_m, instant)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:
         self._last_actions = np.asarray(actions, dtype=np.int64)

@@ -810,7 +810,8 @@ class UEHistory:
 
     `push(instant, ue)` each instant (a repeated instant is ignored; an earlier one starts a
     new run), then `past(instant)` → (UEs of `lag` instants ago, lag), lag ≤ `lag_instants`
-    and 0 when no earlier snapshot is known. The UEs must keep their order between instants."""
+    and 0 when no earlier snapshot is known; `encode` does both and encodes. The UEs must keep
+    their order between instants."""
 
     def __init__(self, lag_instants: int) -> None:
         self.lag_instants = int(lag_instants)
@@ -836,6 +837,17 @@ class UEHistory:
             )
         oldest = known[0]
         return self._snapshots[oldest], instant - oldest
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int
+    ) -> NDArray[np.float32]:
+        """`encode_observation` at `instant` for a run seen instant by instant: the snapshot is
+        pushed and, for a motion-aware encoder, the past UEs taken from here."""
+        if spec.past_instants == 0:
+            return encode_observation(spec, uav_xy_m, ue_xy_m, instant)
+        self.push(instant, ue_xy_m)
+        past, lag = self.past(instant)
+        return encode_observation(spec, uav_xy_m, ue_xy_m, instant, past, lag)
 
 
 # name -> the versions this code can encode (kept for callers of the old constant)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavctl.policy import PolicyBundle, UEHistory, encode_observation, load_bundle
+from uavctl.policy import PolicyBundle, UEHistory, load_bundle
 from uavctl.recording import RUN_JSON, load_run, sha256_file
 from uavctl.train.online import FlownTransitionLearner, LearnSettings, write_learned_bundle
 
@@ -76,15 +76,7 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     start = record.positions("start")[:n, :, :2]
     spec = bundle.observation
     history = UEHistory(spec.past_instants)
-    obs = []
-    for i in range(n):
-        t, ue = int(instants[i]), record.ue_xy_m[i]
-        if spec.past_instants == 0:
-            obs.append(encode_observation(spec, start[i], ue, t))
-            continue
-        history.push(t, ue)
-        past, lag = history.past(t)
-        obs.append(encode_observation(spec, start[i], ue, t, past, lag))
+    obs = [history.encode(spec, start[i], record.ue_xy_m[i], int(instants[i])) for i in range(n)]
     parts: dict[str, list[Any]] = {f: [] for f in Transitions.fields()}
     for i in range(n - 1):
         if instants[i + 1] != instants[i] + 1:
