@@ -252,3 +252,26 @@ def test_scorer_paths_and_kernels_match_the_shared_formula(spectrum: str, n_gbs:
     # the tie cases do what the docs say: UE 0 is 100 m from the GBS and from candidate 0
     serving, _ = LinkTables.build(net, ues, cand[[0, 1]]).association_sinr()
     assert serving[0] == (2 if n_gbs else 0)  # GBS first, else the lower UAV index
+
+
+@pytest.mark.parametrize("spectrum", ["shared", "split"])
+@pytest.mark.parametrize("n_gbs", [0, 1, 2])
+def test_score_appended_is_the_numpy_score_of_the_full_rows(spectrum: str, n_gbs: int):
+    """Rows [*prefix, c] scored from the prefix's tables: the numpy score of the rows, to the bit
+    (same updates in the same order), with ties, an empty prefix and chunks; torch agrees."""
+    net, ues, cand = _tie_case(n_gbs, spectrum)
+    scorer = CandidateScorer(net, ues, cand)
+    rng = np.random.default_rng(7 + n_gbs)
+    candidates = rng.permutation(len(cand))[:75]
+    candidates[:3] = [0, 1, 2]  # the tie candidates, and one the prefix already holds below
+    for prefix in ([], [1], [0, 4], list(rng.integers(0, len(cand), 6))):
+        rows = np.column_stack([np.tile(prefix, (len(candidates), 1)), candidates]).astype(np.intp)
+        want = scorer._score_numpy(rows)
+        for chunk in (1, 16, 64):
+            got = scorer.score_appended(prefix, candidates, chunk_size=chunk)
+            assert np.array_equal(got, want), (prefix, chunk)
+        torch_eval = pytest.importorskip("uavctl.netmodel.torch_eval")
+        tscorer = torch_eval.TorchCandidateScorer(scorer, device="cpu")
+        np.testing.assert_allclose(tscorer.score_appended(prefix, candidates), want, rtol=1e-12)
+    with pytest.raises(IndexError, match="candidates"):
+        scorer.score_appended([0], [len(cand)])

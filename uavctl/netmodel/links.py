@@ -669,6 +669,63 @@ def candidate_rows_log_rate(
     nearer (ties to the lower index), the GBS keeps ties. One formula for the numpy and the torch
     scorer; on numpy the updates are in place.
     """
+    best_rx, dist, total_uav = _rows_serving(rx_by_candidate, eligible_dist_by_candidate, rows, xp)
+    return _serving_log_rate(
+        best_rx, dist, total_uav, nearest_gbs_dist_m, nearest_gbs_rx_mw, gbs_total_rx_mw,
+        noise_mw, split, xp,
+    )  # fmt: skip
+
+
+def appended_rows_log_rate(
+    rx_by_candidate: Array,
+    eligible_dist_by_candidate: Array,
+    nearest_gbs_dist_m: Array,
+    nearest_gbs_rx_mw: Array,
+    gbs_total_rx_mw: Array,
+    noise_mw: float,
+    split: bool,
+    prefix: Array,
+    candidates: Array,
+    xp: Namespace = NUMPY,
+    chunk_size: int | None = None,
+) -> Array:
+    """`candidate_rows_log_rate` of the rows [*prefix, c] for each of K candidates c → (K,).
+
+    What a coordinate search asks (one UAV re-placed, the others fixed): the prefix's serving
+    power, distance and total power are formed once, (M − 1)·U, and each candidate adds one
+    column, K·U, instead of K·M·U for the full rows. The updates are those of the full rows in
+    the same order, so on numpy the values are the same to the bit. `chunk_size` candidates at
+    a time bound the (chunk, U) temporaries.
+    """
+    gbs = (nearest_gbs_dist_m, nearest_gbs_rx_mw, gbs_total_rx_mw, noise_mw, split, xp)
+    if prefix.shape[0] == 0:
+        pre = None
+    else:
+        pre = _rows_serving(rx_by_candidate, eligible_dist_by_candidate, prefix[None, :], xp)
+    n = candidates.shape[0]
+    step = n if chunk_size is None else max(int(chunk_size), 1)
+    parts = []
+    for start in range(0, max(n, 1), step):
+        part = candidates[start : start + step]
+        if pre is None:
+            best_rx, dist, total_uav = _rows_serving(
+                rx_by_candidate, eligible_dist_by_candidate, part[:, None], xp
+            )
+        else:
+            pre_rx, pre_dist, pre_total = pre
+            rx_c = rx_by_candidate[part]  # fresh gathers: (chunk, U)
+            dist_c = eligible_dist_by_candidate[part]
+            best_rx = xp.where(dist_c < pre_dist, rx_c, pre_rx)
+            dist = xp.minimum_into(dist_c, pre_dist)
+            total_uav = xp.add_into(rx_c, pre_total)  # a + b == b + a in IEEE arithmetic
+        parts.append(_serving_log_rate(best_rx, dist, total_uav, *gbs))
+    return parts[0] if len(parts) == 1 else xp.concat(parts, axis=0)
+
+
+def _rows_serving(
+    rx_by_candidate: Array, eligible_dist_by_candidate: Array, rows: Array, xp: Namespace
+) -> tuple[Array, Array, Array]:
+    """(K, U) serving power, serving distance and total power of the UAVs of each row."""
     n_rows, n_uav = rows.shape
     if n_uav == 0:
         rx = xp.zeros_like_rows(rx_by_candidate, n_rows)
@@ -684,6 +741,20 @@ def candidate_rows_log_rate(
         best_rx = xp.where_into(best_rx, dist_j < dist, rx_j)
         dist = xp.minimum_into(dist, dist_j)
         total_uav = xp.add_into(total_uav, rx_j)
+    return best_rx, dist, total_uav
+
+
+def _serving_log_rate(
+    best_rx: Array,
+    dist: Array,
+    total_uav: Array,
+    nearest_gbs_dist_m: Array,
+    nearest_gbs_rx_mw: Array,
+    gbs_total_rx_mw: Array,
+    noise_mw: float,
+    split: bool,
+    xp: Namespace,
+) -> Array:
     uav_serves = dist < nearest_gbs_dist_m  # strict: ties go to the GBS
     serving = xp.where(uav_serves, best_rx, nearest_gbs_rx_mw)
     if split:

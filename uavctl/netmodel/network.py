@@ -32,7 +32,12 @@ from uavctl.netmodel.channel import (
     GroundPathLoss,
     dbm_to_mw,
 )
-from uavctl.netmodel.links import LinkTables, candidate_rows_log_rate, ground_tables
+from uavctl.netmodel.links import (
+    LinkTables,
+    appended_rows_log_rate,
+    candidate_rows_log_rate,
+    ground_tables,
+)
 
 Spectrum = Literal["shared", "split"]
 FloatArray = NDArray[np.float64]
@@ -237,6 +242,28 @@ class CandidateScorer:
         if _kernels.HAVE_NUMBA:
             return self._score_numba(idx, chunk_size)
         return self._score_numpy(idx, chunk_size)
+
+    def score_appended(
+        self, prefix: ArrayLike, candidates: ArrayLike, chunk_size: int = 64
+    ) -> FloatArray:
+        """Sum rate (bit/s) of each row [*prefix, c], c in `candidates` → (K,).
+
+        A coordinate search's question (one UAV re-placed, the others fixed), answered with the
+        prefix's tables formed once: (M − 1 + K)·U work instead of K·M·U, so a 64-UAV fleet over
+        20 000 UEs re-places a UAV in tens of ms. Always the numpy formula: the same values, to
+        the bit, as the numpy `score` of those rows (the numba one agrees to ~1e-12).
+        """
+        pre = np.asarray(prefix, dtype=np.intp).reshape(-1)
+        cand = np.asarray(candidates, dtype=np.intp).reshape(-1)
+        for name, idx in (("prefix", pre), ("candidates", cand)):
+            if idx.size and (idx.min() < 0 or idx.max() >= self.n_candidates):
+                raise IndexError(f"{name}: candidate index out of range 0..{self.n_candidates - 1}")
+        log_rates = appended_rows_log_rate(
+            self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
+            self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split", pre,
+            cand, chunk_size=chunk_size,
+        )  # fmt: skip
+        return log_rates * (self.network.radio.bandwidth_hz / np.log(2.0))
 
     def _score_numba(self, idx: NDArray[np.intp], chunk_size: int = 1 << 16) -> FloatArray:
         from uavctl.netmodel import _kernels

@@ -18,7 +18,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel._xp import torch_namespace
-from uavctl.netmodel.links import LinkTables, candidate_rows_log_rate, ground_tables
+from uavctl.netmodel.links import (
+    LinkTables,
+    appended_rows_log_rate,
+    candidate_rows_log_rate,
+    ground_tables,
+)
 from uavctl.netmodel.network import CandidateScorer, Network
 
 FloatArray = NDArray[np.float64]
@@ -121,6 +126,19 @@ class TorchCandidateScorer:
             idx = torch.as_tensor(idx_np[start : start + chunk_size], device=self.device)
             out[start : start + len(idx)] = self._score_chunk(idx).cpu().numpy()
         return out
+
+    def score_appended(self, prefix: ArrayLike, candidates: ArrayLike) -> FloatArray:
+        """`CandidateScorer.score_appended` on torch: rows [*prefix, c] → (K,) bit/s."""
+        torch = _torch()
+        pre = torch.as_tensor(np.asarray(prefix, dtype=np.int64).reshape(-1), device=self.device)
+        cand = torch.as_tensor(
+            np.asarray(candidates, dtype=np.int64).reshape(-1), device=self.device
+        )
+        log_rates = appended_rows_log_rate(
+            self._rx, self._dist, self._gbs_dist, self._gbs_serving, self._gbs_total,
+            self._noise_mw, self.network.radio.spectrum == "split", pre, cand, torch_namespace(),
+        )  # fmt: skip
+        return (log_rates * (self.network.radio.bandwidth_hz / math.log(2.0))).cpu().numpy()
 
     def _score_chunk(self, idx: Any) -> Any:
         # the numpy scorer's formula (`links.candidate_rows_log_rate`), on torch

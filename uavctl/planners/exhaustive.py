@@ -100,8 +100,7 @@ def local_search(scorer: CandidateScorer, n_uavs: int, max_sweeps: int = 20) -> 
     chosen: list[int] = []
     for _ in range(n_uavs):
         free = np.setdiff1d(np.arange(n_cand), chosen)
-        rows = np.column_stack([np.tile(chosen, (len(free), 1)), free]).astype(np.intp)
-        chosen.append(int(free[np.argmax(scorer.score(rows))]))
+        chosen.append(int(free[np.argmax(scorer.score_appended(chosen, free))]))
     return coordinate_sweeps(scorer, chosen, max_sweeps)[0]
 
 
@@ -352,14 +351,17 @@ def coordinate_sweeps(
     """
     n_cand = scorer.n_candidates
     chosen = [int(i) for i in np.asarray(start, dtype=np.intp)]
-    current = float(scorer.score(np.array([chosen], dtype=np.intp))[0])
+    if not chosen:
+        return np.zeros(0, dtype=np.intp), float(scorer.score(np.zeros((1, 0), np.intp))[0])
+    # scored as the candidates below are (the numba `score` differs by ~1e-12, which would
+    # read as an improvement)
+    current = float(scorer.score_appended(chosen[:-1], chosen[-1:])[0])
     for _ in range(max_sweeps):
         improved = False
         for slot in range(len(chosen)):
             others = chosen[:slot] + chosen[slot + 1 :]
             free = np.setdiff1d(np.arange(n_cand), others)
-            rows = np.column_stack([np.tile(others, (len(free), 1)), free]).astype(np.intp)
-            scores = scorer.score(rows)
+            scores = scorer.score_appended(others, free)  # the rows [*others, f], f in free
             k = int(np.argmax(scores))
             if scores[k] > current * (1.0 + 1e-12):
                 chosen[slot], current, improved = int(free[k]), float(scores[k]), True
