@@ -257,8 +257,12 @@ def test_scorer_paths_and_kernels_match_the_shared_formula(spectrum: str, n_gbs:
 @pytest.mark.parametrize("spectrum", ["shared", "split"])
 @pytest.mark.parametrize("n_gbs", [0, 1, 2])
 def test_score_appended_is_the_numpy_score_of_the_full_rows(spectrum: str, n_gbs: int):
-    """Rows [*prefix, c] scored from the prefix's tables: the numpy score of the rows, to the bit
-    (same updates in the same order), with ties, an empty prefix and chunks; torch agrees."""
+    """Rows [*prefix, c] scored from the prefix's tables: the numpy score of the rows to the bit
+    (same updates in the same order), the compiled one to ~1e-16 (the same steps; LLVM may
+    reassociate the block products differently in two kernels), with ties, an empty prefix and
+    chunks; torch agrees."""
+    from uavctl.netmodel import _kernels
+
     net, ues, cand = _tie_case(n_gbs, spectrum)
     scorer = CandidateScorer(net, ues, cand)
     rng = np.random.default_rng(7 + n_gbs)
@@ -267,9 +271,15 @@ def test_score_appended_is_the_numpy_score_of_the_full_rows(spectrum: str, n_gbs
     for prefix in ([], [1], [0, 4], list(rng.integers(0, len(cand), 6))):
         rows = np.column_stack([np.tile(prefix, (len(candidates), 1)), candidates]).astype(np.intp)
         want = scorer._score_numpy(rows)
+        pre, cands = np.asarray(prefix, np.intp), np.asarray(candidates, np.intp)
         for chunk in (1, 16, 64):
-            got = scorer.score_appended(prefix, candidates, chunk_size=chunk)
+            got = scorer._score_appended_numpy(pre, cands, chunk_size=chunk)
             assert np.array_equal(got, want), (prefix, chunk)
+        if _kernels.HAVE_NUMBA:
+            for layout_uavs in (len(prefix) + 1, 9):  # a bound for more UAVs holds for fewer
+                got = scorer._score_appended_numba(pre, cands, layout_uavs)
+                np.testing.assert_allclose(got, scorer._score_numba(rows), rtol=1e-14, atol=0)
+        np.testing.assert_allclose(scorer.score_appended(prefix, candidates), want, rtol=1e-10)
         torch_eval = pytest.importorskip("uavctl.netmodel.torch_eval")
         tscorer = torch_eval.TorchCandidateScorer(scorer, device="cpu")
         np.testing.assert_allclose(tscorer.score_appended(prefix, candidates), want, rtol=1e-12)

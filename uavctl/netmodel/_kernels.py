@@ -280,6 +280,35 @@ if HAVE_NUMBA:
                     last_dist = no_dist
                 out[k] = last_uav_log2(D, S, X1, Y1, W, last_rx, last_dist, block_len, split)
 
+    @njit(cache=True, parallel=True, fastmath=_FAST)
+    def score_appended(
+        rx, dist, d0, s0, x1_0, y1_0, w0, block_len, split, prefix, cand, n_tasks, out
+    ):  # pragma: no cover - compiled
+        """out[k] = score_rows of the row [*prefix, cand[k]], the prefix's state built once.
+
+        The same add_uav / last_uav_log2 steps in the same order as `score_rows` (the same values
+        to ~1e-16: LLVM may reassociate the block products differently in the two kernels), at
+        (M − 1 + K)·U instead of K·M·U.
+        """
+        n_ue = rx.shape[1]
+        D = d0.copy()
+        S = s0.copy()
+        X1 = x1_0.copy()
+        Y1 = y1_0.copy()
+        W = w0.copy()
+        for j in range(prefix.shape[0]):
+            p = prefix[j]
+            add_uav(D, S, X1, Y1, W, rx[p], dist[p], D, S, X1, Y1, W)
+        n_rows = cand.shape[0]
+        n_tasks = max(1, min(n_rows, n_tasks))
+        for t in prange(n_tasks):
+            lo = t * n_rows // n_tasks
+            hi = (t + 1) * n_rows // n_tasks
+            for k in range(lo, hi):
+                c = cand[k]
+                out[k] = last_uav_log2(D, S, X1, Y1, W, rx[c], dist[c], block_len, split)
+        return n_ue
+
     @njit(cache=True, fastmath=_FAST, inline="always")
     def completion_bound_log2(S, X1, Y1, best_new, block_len):  # pragma: no cover - compiled
         """Upper bound on Σ_u log2(1 + SINR_u) over every superset of the current state.

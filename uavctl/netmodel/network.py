@@ -244,20 +244,49 @@ class CandidateScorer:
         return self._score_numpy(idx, chunk_size)
 
     def score_appended(
-        self, prefix: ArrayLike, candidates: ArrayLike, chunk_size: int = 64
+        self,
+        prefix: ArrayLike,
+        candidates: ArrayLike,
+        chunk_size: int = 64,
+        layout_uavs: int | None = None,
     ) -> FloatArray:
         """Sum rate (bit/s) of each row [*prefix, c], c in `candidates` → (K,).
 
         A coordinate search's question (one UAV re-placed, the others fixed), answered with the
         prefix's tables formed once: (M − 1 + K)·U work instead of K·M·U, so a 64-UAV fleet over
-        20 000 UEs re-places a UAV in tens of ms. Always the numpy formula: the same values, to
-        the bit, as the numpy `score` of those rows (the numba one agrees to ~1e-12).
+        20 000 UEs re-places a UAV in ~10 ms. The values are `score`'s of those rows: to the bit
+        on numpy, to ~1e-16 with the compiled kernel (numba). `layout_uavs` (≥ the row length):
+        the fleet size the kernel's overflow bound is built for, so that a greedy build over
+        growing prefixes reuses one layout (a bound for more UAVs holds for fewer).
         """
+        from uavctl.netmodel import _kernels
+
         pre = np.asarray(prefix, dtype=np.intp).reshape(-1)
         cand = np.asarray(candidates, dtype=np.intp).reshape(-1)
         for name, idx in (("prefix", pre), ("candidates", cand)):
             if idx.size and (idx.min() < 0 or idx.max() >= self.n_candidates):
                 raise IndexError(f"{name}: candidate index out of range 0..{self.n_candidates - 1}")
+        if _kernels.HAVE_NUMBA:
+            return self._score_appended_numba(pre, cand, max(layout_uavs or 0, len(pre) + 1))
+        return self._score_appended_numpy(pre, cand, chunk_size)
+
+    def _score_appended_numba(
+        self, prefix: NDArray[np.intp], cand: NDArray[np.intp], layout_uavs: int
+    ) -> FloatArray:
+        from uavctl.netmodel import _kernels
+
+        lay = self.kernel_layout(layout_uavs)
+        out = np.empty(len(cand))
+        _kernels.score_appended(
+            lay.rx, lay.dist, lay.d0, lay.s0, lay.x1_0, lay.y1_0, lay.w0, lay.block_len,
+            lay.split, np.ascontiguousarray(prefix, dtype=np.int64),
+            np.ascontiguousarray(cand, dtype=np.int64), _kernels.default_tasks(), out,
+        )  # fmt: skip
+        return out * self.network.radio.bandwidth_hz
+
+    def _score_appended_numpy(
+        self, pre: NDArray[np.intp], cand: NDArray[np.intp], chunk_size: int = 64
+    ) -> FloatArray:
         log_rates = appended_rows_log_rate(
             self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
             self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split", pre,

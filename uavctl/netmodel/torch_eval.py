@@ -127,8 +127,11 @@ class TorchCandidateScorer:
             out[start : start + len(idx)] = self._score_chunk(idx).cpu().numpy()
         return out
 
-    def score_appended(self, prefix: ArrayLike, candidates: ArrayLike) -> FloatArray:
-        """`CandidateScorer.score_appended` on torch: rows [*prefix, c] → (K,) bit/s."""
+    def score_appended(
+        self, prefix: ArrayLike, candidates: ArrayLike, layout_uavs: int | None = None
+    ) -> FloatArray:
+        """`CandidateScorer.score_appended` on torch: rows [*prefix, c] → (K,) bit/s
+        (`layout_uavs` is for the compiled numpy kernel only; accepted and unused here)."""
         torch = _torch()
         pre = torch.as_tensor(np.asarray(prefix, dtype=np.int64).reshape(-1), device=self.device)
         cand = torch.as_tensor(

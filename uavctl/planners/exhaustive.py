@@ -100,7 +100,8 @@ def local_search(scorer: CandidateScorer, n_uavs: int, max_sweeps: int = 20) -> 
     chosen: list[int] = []
     for _ in range(n_uavs):
         free = np.setdiff1d(np.arange(n_cand), chosen)
-        chosen.append(int(free[np.argmax(scorer.score_appended(chosen, free))]))
+        scores = scorer.score_appended(chosen, free, layout_uavs=n_uavs)
+        chosen.append(int(free[np.argmax(scores)]))
     return coordinate_sweeps(scorer, chosen, max_sweeps)[0]
 
 
@@ -353,8 +354,7 @@ def coordinate_sweeps(
     chosen = [int(i) for i in np.asarray(start, dtype=np.intp)]
     if not chosen:
         return np.zeros(0, dtype=np.intp), float(scorer.score(np.zeros((1, 0), np.intp))[0])
-    # scored as the candidates below are (the numba `score` differs by ~1e-12, which would
-    # read as an improvement)
+    # scored by the candidates' own path below, so that staying never reads as an improvement
     current = float(scorer.score_appended(chosen[:-1], chosen[-1:])[0])
     for _ in range(max_sweeps):
         improved = False
