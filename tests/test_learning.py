@@ -23,6 +23,7 @@ from tests.controller.flight_helpers import (
     run_args,
     sim,
 )
+from uavctl.netmodel.reward import paper_reward, rate_change_reward
 from uavctl.policy import (
     NetworkSpec,
     ObservationSpec,
@@ -43,8 +44,9 @@ LEARN_SET = [
 ]
 
 
-def make_e2e_bundle(path: Path) -> Path:
-    """A random-weight `xy` bundle that fits e2e.toml (2 UAVs), with paper training settings."""
+def make_e2e_bundle(path: Path, reward: str = "rate-change") -> Path:
+    """A random-weight `xy` bundle that fits e2e.toml (2 UAVs), with paper training settings and
+    `reward` (the shipped defaults learn with `rate-change`)."""
     from uavctl.train.dqn import make_args
 
     scenario = load_scenario(E2E_SCENARIO)
@@ -63,7 +65,7 @@ def make_e2e_bundle(path: Path) -> Path:
         "step_m": scenario.uav_step_m,
         "scenario": {"name": scenario.name, "content_hash": scenario.content_hash},
         "initial_uav_xy_m": [[700.0, 700.0], [800.0, 700.0]],  # the launch points: no transit
-        "training": asdict(make_args("paper")),
+        "training": {**asdict(make_args("paper")), "reward": reward},
     }
     return save_bundle(path, net, spec, weights, meta)
 
@@ -171,8 +173,24 @@ def test_from_runs_loads_the_flown_transitions_exactly(learned_run: dict[str, Pa
         )
         np.testing.assert_array_equal(data.obs[k], obs[j])
         np.testing.assert_array_equal(data.next_obs[k], nxt[j])
-        assert data.action[k] == int(record.rows[t][f"uav{j}_action"])
-        assert data.reward[k] == np.float32(float(record.rows[t][f"uav{j}_reward"]))
+        row = record.rows[t]
+        assert data.action[k] == int(row[f"uav{j}_action"])
+        # the bundle's own reward (rate-change) of the recorded stages: j's move takes the sum
+        # rate with UAVs 0..j−1 moved to that with 0..j moved
+        stage = "sum_rate_before_moves_bps" if j == 0 else f"uav{j - 1}_sum_rate_after_move_bps"
+        before = row[stage]
+        after = row[f"uav{j}_sum_rate_after_move_bps"]
+        want = rate_change_reward(float(before), float(after))
+        assert data.reward[k] == np.float32(want)
+        # and the recorded paper reward is the paper reward of the same stages
+        assert float(row[f"uav{j}_reward"]) == paper_reward(float(before), float(after))
+    assert np.any(data.reward != np.float32(0.0))
+    # a paper-reward bundle learns from the recorded `uavN_reward`
+    paper_parent = load_bundle(make_e2e_bundle(learned_run["tmp"] / "paper-parent", "paper"))
+    paper_data = load_transitions(learned_run["run"], paper_parent)
+    for k in range(len(paper_data)):
+        t, j = int(paper_data.instant[k]), int(paper_data.agent[k])
+        assert paper_data.reward[k] == np.float32(float(record.rows[t][f"uav{j}_reward"]))
     # fine-tune on it: a loadable bundle with provenance
     out = learned_run["tmp"] / "from-runs"
     result = train_from_runs(
@@ -201,3 +219,31 @@ def test_train_from_runs_cli(learned_run: dict[str, Path]) -> None:
     prov = bundle.metadata["provenance"]
     assert prov["parent"]["path"] == str(learned_run["learned"])
     assert prov["parent_provenance"]["kind"].startswith("online")  # the chain is kept
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_from_runs_refuses_a_run_without_the_stages_for_a_rate_change_bundle(
+    learned_run: dict[str, Path],
+) -> None:
+    """A run recorded before format 3 carries the paper reward only: a rate-change bundle cannot
+    learn from it, and says which column is missing."""
+    import shutil
+
+    from uavctl.recording import INSTANTS_CSV, RUN_JSON
+    from uavctl.train.from_runs import RunTransitionsError, load_transitions
+
+    old = learned_run["tmp"] / "format2-run"
+    shutil.copytree(learned_run["run"], old)
+    with open(old / INSTANTS_CSV, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    keep = [c for c in rows[0] if "sum_rate_before" not in c and "after_move" not in c]
+    with open(old / INSTANTS_CSV, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keep, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    meta = json.loads((old / RUN_JSON).read_text())
+    (old / RUN_JSON).write_text(json.dumps({**meta, "format_version": 2}))
+    parent = load_bundle(learned_run["parent"])
+    with pytest.raises(RunTransitionsError, match="no sum_rate_before_moves_bps"):
+        load_transitions(old, parent)

@@ -151,7 +151,8 @@ def test_incomplete_truncated_and_foreign_runs_are_refused(run_dir: Path, tmp_pa
     meta = json.loads((run2 / RUN_JSON).read_text())
     meta["format_version"] = 99
     (run2 / RUN_JSON).write_text(json.dumps(meta))
-    with pytest.raises(ReplayError, match="format_version = 99; this uavctl reads versions 1, 2"):
+    readable = "format_version = 99; this uavctl reads versions 1, 2, 3"
+    with pytest.raises(ReplayError, match=readable):
         check_run(run2)
 
 

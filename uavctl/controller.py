@@ -461,7 +461,7 @@ class Controller:
 
     def _fly_instants(self) -> None:
         from uavctl.netmodel import evaluate, fading_gains
-        from uavctl.netmodel.reward import sequential_rewards
+        from uavctl.netmodel.reward import REWARDS, sequential_rewards
 
         assert self.streamer is not None and self.fleet is not None
         fleet = self.fleet
@@ -517,7 +517,7 @@ class Controller:
             # network model on the REPORTED positions (3-D: the real heights count)
             h = fading_gains(self.fading_seed, t, len(ue), self.n_bs, self.scenario.fading)
             snap = evaluate(self.network, ue, end_xyz, h)
-            rewards, _stages = sequential_rewards(self.network, ue, start_xyz, end_xyz, h)
+            rewards, stages = sequential_rewards(self.network, ue, start_xyz, end_xyz, h)
             ues_per_bs = snap.ues_per_bs(self.n_bs)
             values: dict[str, Any] = {
                 "instant": t,
@@ -525,6 +525,7 @@ class Controller:
                 "vehicle_time_end_s": end_ms / MS_PER_S,
                 "wall_time_s": time.monotonic() - wall0,
                 "sum_rate_bps": snap.sum_rate_bps,
+                "sum_rate_before_moves_bps": float(stages[0]),
             }
             for v in self.vehicles:
                 j = v.index
@@ -550,6 +551,7 @@ class Controller:
                 values[p + "error_m"] = error
                 values[p + "action"] = "" if actions is None else int(np.asarray(actions)[j])
                 values[p + "reward"] = float(rewards[j])
+                values[p + "sum_rate_after_move_bps"] = float(stages[j + 1])
                 values[p + "link"] = statuses[j].value
                 values[p + "setpoint_rate_hz"] = rate
                 values[p + "echo_rate_hz"] = echo_rate
@@ -573,7 +575,8 @@ class Controller:
                 learn_prev = {
                     "obs": learn_obs,
                     "actions": np.asarray(actions, dtype=np.int64).copy(),
-                    "rewards": np.asarray(rewards, dtype=np.float64).copy(),
+                    # the bundle's own reward of the same stages (the recorded one is paper's)
+                    "rewards": REWARDS[self.learner.settings.args.reward](stages[:-1], stages[1:]),
                     "ok": learn_ok,
                     "explored": self.learner.last_explored.copy(),
                 }

@@ -36,8 +36,10 @@ import numpy as np
 
 from uavctl.io import atomic_write_json
 
-RUN_FORMAT_VERSION = 2  # 2: per-UAV vehicle clock (boot_*_s) and setpoint echo columns
-READABLE_FORMAT_VERSIONS = (1, 2)
+# 2: per-UAV vehicle clock (boot_*_s) and setpoint echo columns; 3: the sequential stages'
+# sum rates (sum_rate_before_moves_bps, uavN_sum_rate_after_move_bps)
+RUN_FORMAT_VERSION = 3
+READABLE_FORMAT_VERSIONS = (1, 2, 3)
 RUN_JSON = "run.json"
 SCENARIO_COPY = "scenario.toml"
 POLICY_COPY = "policy.json"
@@ -67,8 +69,14 @@ def csv_columns(n_uavs: int, n_bs: int, format_version: int = RUN_FORMAT_VERSION
     `setpoint_rate_hz` is what the controller sent (wall Hz); `echo_rate_hz` what the vehicle
     echoed (POSITION_TARGET_LOCAL_NED messages per wall second, empty when it does not echo) and
     `echo_error_m` the distance of its last echoed target from the commanded one.
+    `reward` is the paper's reward of UAV j's move when the UAVs move one after another
+    (`uavctl.netmodel.reward.sequential_rewards`); from version 3 the stages' own sum rates
+    are recorded too (`sum_rate_before_moves_bps`, then `uavN_sum_rate_after_move_bps` after
+    UAV j's move), from which every reward of `REWARDS` is recomputed exactly.
     """
     cols = ["instant", "vehicle_time_start_s", "vehicle_time_end_s", "wall_time_s", "sum_rate_bps"]
+    if format_version >= 3:
+        cols.append("sum_rate_before_moves_bps")
     for j in range(n_uavs):
         p = f"uav{j}_"
         cols += [p + f"start_{a}_m" for a in XYZ]
@@ -78,6 +86,8 @@ def csv_columns(n_uavs: int, n_bs: int, format_version: int = RUN_FORMAT_VERSION
         cols += [p + "error_m", p + "action", p + "reward", p + "link", p + "setpoint_rate_hz"]
         if format_version >= 2:
             cols += [p + "echo_rate_hz", p + "echo_error_m", p + "boot_start_s", p + "boot_end_s"]
+        if format_version >= 3:
+            cols.append(p + "sum_rate_after_move_bps")
     cols += [f"bs{k}_ues" for k in range(n_bs)]
     return cols
 

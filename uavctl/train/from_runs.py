@@ -2,8 +2,10 @@
 
 A run directory holds, per completed instant t, the reported positions at the start of the
 instant (`uavN_start_{x,y}_m`), the action flown (`uavN_action`), the reward from the network
-model on the reported positions (`uavN_reward`), the link state (`uavN_link`) and the UEs
-(`ue_xy_m.npy`). The transitions are exactly those `run --learn` stores:
+model on the reported positions (`uavN_reward`: the paper's; from run format 3 also the
+sequential stages' sum rates, from which the bundle's own reward is recomputed), the link
+state (`uavN_link`) and the UEs (`ue_xy_m.npy`). The transitions are exactly those
+`run --learn` stores:
 
     obs_t      = encode(start_xy[t],   ue[t],   t)
     next_obs_t = encode(start_xy[t+1], ue[t+1], t+1)      for consecutive completed instants,
@@ -15,6 +17,7 @@ Values are read back bit for bit: the CSV stores floats with `repr`, the UEs in 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,9 +25,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uavctl.netmodel.reward import REWARDS
 from uavctl.policy import PolicyBundle, UEHistory, load_bundle
 from uavctl.recording import RUN_JSON, load_run, sha256_file
-from uavctl.train.online import FlownTransitionLearner, LearnSettings, write_learned_bundle
+from uavctl.train.online import (
+    RECORDED_REWARD,
+    FlownTransitionLearner,
+    LearnSettings,
+    write_learned_bundle,
+)
 
 
 class RunTransitionsError(ValueError):
@@ -60,6 +69,33 @@ class Transitions:
         return ("instant", "agent", "obs", "action", "reward", "next_obs")
 
 
+def _reward_reader(
+    run_dir: str | Path, record: Any, bundle: PolicyBundle
+) -> Callable[[dict[str, str], int], float]:
+    """(row, agent) → the bundle's own reward of that agent's move in that recorded instant."""
+    reward = LearnSettings.from_bundle(bundle).args.reward
+    if reward == RECORDED_REWARD:
+        return lambda row, j: float(row[f"uav{j}_reward"])
+    columns = ["sum_rate_before_moves_bps"]
+    columns += [f"uav{j}_sum_rate_after_move_bps" for j in range(record.n_uavs)]
+    recorded = set(record.rows[0]) if record.rows else set(columns)
+    missing = [c for c in columns if c not in recorded]
+    if missing:
+        raise RunTransitionsError(
+            f"{run_dir}: bundle {bundle.path} learns with reward {reward!r}, which needs the "
+            f"stages' sum rates (instants.csv from run format 3); this run has no {missing[0]} "
+            f"(format_version = {record.run.get('format_version')}: the {RECORDED_REWARD!r} "
+            "reward only)"
+        )
+    fn = REWARDS[reward]
+
+    def reward_of(row: dict[str, str], j: int) -> float:
+        before = columns[j]  # the sum rate with UAVs 0..j−1 moved
+        return float(fn(float(row[before]), float(row[columns[j + 1]])))
+
+    return reward_of
+
+
 def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     """The (obs, action, reward, next obs) of every agent and consecutive pair of instants."""
     record = load_run(run_dir)
@@ -72,6 +108,7 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     n = min(len(record.rows), len(record.ue_xy_m))
     if n and any(r[f"uav{j}_action"] == "" for r in record.rows[:n] for j in range(record.n_uavs)):
         raise RunTransitionsError(f"{run_dir}: no actions recorded (not a dqn:PATH run)")
+    reward_of = _reward_reader(run_dir, record, bundle)
     instants = record.instants[:n]
     start = record.positions("start")[:n, :, :2]
     spec = bundle.observation
@@ -89,7 +126,7 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
             parts["agent"].append(j)
             parts["obs"].append(obs[i][j])
             parts["action"].append(int(row[f"uav{j}_action"]))
-            parts["reward"].append(float(row[f"uav{j}_reward"]))
+            parts["reward"].append(reward_of(row, j))
             parts["next_obs"].append(obs[i + 1][j])
     if not parts["instant"]:
         return Transitions.concat([], spec.obs_dim)

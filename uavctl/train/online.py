@@ -6,7 +6,8 @@ controller hands it one transition per agent,
     (obs_t, a_t, r_t, obs_{t+1})   obs from the REPORTED positions at the start of instant t and
                                    of instant t+1 (with the UEs of t and t+1), a_t the action
                                    flown (ε-greedy), r_t the network model's reward on the
-                                   reported positions (`sequential_rewards`),
+                                   reported positions (`sequential_rewards`), the one the
+                                   bundle was trained with (its `training.reward`),
 
 and a worker thread takes the gradient steps (the paper's Algorithm 1: replay memory, target net
 copied every C steps, ε-greedy) within a per-instant compute budget, so the setpoint stream and the
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uavctl.netmodel.reward import REWARDS
 from uavctl.policy.bundle import POLICY_JSON, WEIGHTS_FILE, PolicyBundle, save_bundle
 from uavctl.policy.observation import ENCODERS
 from uavctl.train.dqn import Args, args_from_json, make_args
@@ -50,7 +52,7 @@ TRANSITIONS_NPZ = "transitions.npz"
 # of transitions per agent, so online learning starts after this many unless overridden.
 ONLINE_LEARNING_STARTS = 16
 DEFAULT_BUDGET_MS_PER_INSTANT = 100.0
-FLOWN_REWARD = "paper"  # what the controller records as `uavN_reward` for every flown instant
+RECORDED_REWARD = "paper"  # what the controller records as `uavN_reward` for every flown instant
 # measured on / done to the parent, so never inherited by a bundle learned from it (`files`:
 # the parent's extra files, e.g. its training curve, are not copied)
 PARENT_ONLY_FIELDS = ("results", "command", "export_command", "training_progress", "files")
@@ -121,13 +123,10 @@ class LearnSettings:
         # sized for simulated episodes; a flight has tens of transitions per agent
         overrides.setdefault("learning_starts", min(args.learning_starts, ONLINE_LEARNING_STARTS))
         args = dataclasses.replace(args, **overrides)
-        if args.reward != FLOWN_REWARD:
-            # the controller and recorded runs score flown moves with the paper's reward; learning
-            # a `rate-change` bundle from them would silently change its objective
+        if args.reward not in REWARDS:
             raise ValueError(
-                f"{bundle.path}: trained with reward {args.reward!r}, but flown transitions carry "
-                f"the {FLOWN_REWARD!r} reward (uavctl.netmodel.reward.sequential_rewards); "
-                "in-loop / from-runs learning of this bundle is not supported yet"
+                f"{bundle.path}: training.reward = {args.reward!r} is not a known reward; "
+                f"known: {sorted(REWARDS)}"
             )
         return cls(
             args=args,
