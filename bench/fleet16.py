@@ -24,10 +24,25 @@ import sys
 import time
 from pathlib import Path
 
-from uavctl.scenario import load_scenario
+from uavctl.scenario import Scenario, load_scenario
 from uavctl.simlaunch import fleet_commands, fleet_layout, launch_homes, running_fleet
 
 ON_TIME_S = 0.25  # vehicle seconds an instant's end may be read after its schedule
+
+
+def initial_homes(scenario: Scenario) -> list[tuple[float, float, float]]:
+    """Geodetic homes under the initial positions `uavctl run` computes for a planner without
+    stored ones (`uavctl.planners.initial_uav_positions` at t = 0 of the scenario's own walk,
+    the run's default)."""
+    from uavctl.mavlink import ScenarioFrame
+    from uavctl.planners import initial_uav_positions, planning_context
+
+    t0 = time.monotonic()
+    xy = initial_uav_positions(planning_context(scenario), scenario.ue_trajectory(1)[0])
+    print(f"initial positions (launch points) computed in {time.monotonic() - t0:.1f} s")
+    o = scenario.origin
+    frame = ScenarioFrame(o.latitude_deg, o.longitude_deg, o.altitude_m)
+    return [frame.xy_to_geodetic(float(x), float(y), 0.0) for x, y in xy]
 
 
 def main() -> None:
@@ -44,10 +59,19 @@ def main() -> None:
         help="wall s for the flight to the initial positions (default: 300 s at --speed 4 and "
         "up, scaled as 1200 / speed below: at 1x a 6 km transit takes 10 min)",
     )
+    parser.add_argument(
+        "--launch-at-initial",
+        action="store_true",
+        help="launch every vehicle under its initial position (the controller's own choice at "
+        "t = 0, the grid optimum or the local search), so that the run flies take-off and the "
+        "instant loop, not a transit of up to 18 km from the scenario's launch block (huge.toml)",
+    )
     parser.add_argument("--out", default="runs/bench/fleet")
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
     homes = launch_homes(scenario)
+    if args.launch_at_initial:
+        homes = initial_homes(scenario)
     layout = fleet_layout(len(homes), args.processes)
     out = Path(args.out)
     if (out / "run").exists():
