@@ -116,16 +116,17 @@ class Link:
                 # Nobody listening (ICMP port unreachable) or a full buffer: telemetry is lossy.
                 self.counters.send_errors += 1
 
-    def send_frame(self, frame: bytes) -> None:
-        """Send a frame already packed at the current sequence number (``FAST_FRAMES``)."""
-        mav = self.mav_out
-        mav.seq = (mav.seq + 1) & 0xFF
+    def send_frames(self, frames: list[bytes]) -> None:
+        """Send frames packed at the sequence numbers after ``mav_out.seq``, one datagram each,
+        in order (the caller has advanced ``mav_out.seq`` past them)."""
         sendto = self.sock.sendto
-        for dest in self._destinations:
-            try:
-                sendto(frame, dest)
-            except OSError:
-                self.counters.send_errors += 1
+        destinations = self._destinations
+        for frame in frames:
+            for dest in destinations:
+                try:
+                    sendto(frame, dest)
+                except OSError:
+                    self.counters.send_errors += 1
 
     @property
     def signing(self) -> bool:

@@ -102,13 +102,14 @@ class MissionStore:
         up.requested_at_s = self.clock()
         ep.send(ep.mav_out.mission_request_int_encode(up.peer[0], up.peer[1], seq, up.mission_type))
 
-    def mission_current(self) -> mavlink2.MAVLink_message:
-        ep = self._ep
-        nav = ep.navigator
+    def mission_current_fields(self) -> tuple[int, int, int, int]:
+        """MISSION_CURRENT's values, in the order of ``mission_current_encode``."""
+        nav = self._ep.navigator
         total = len(self.mission)
-        return ep.mav_out.mission_current_encode(
-            nav.current_seq if total else 0, total, nav.mission_state(), nav.in_mission_mode()
-        )
+        return nav.current_seq if total else 0, total, nav.mission_state(), nav.in_mission_mode()
+
+    def mission_current(self) -> mavlink2.MAVLink_message:
+        return self._ep.mav_out.mission_current_encode(*self.mission_current_fields())
 
     # --- messages in ---------------------------------------------------------------------------
     def handle_count(self, msg: mavlink2.MAVLink_message) -> None:

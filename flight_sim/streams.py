@@ -9,11 +9,11 @@ HEARTBEAT interval too).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pymavlink import mavutil
 
-from flight_sim.telemetry import BUILDERS, FAST_FRAMES
+from flight_sim.telemetry import BUILDERS, FAST_FRAMES, MESSAGES, FrameEncoder
 from flight_sim.vehicle import CONTROL_DT_S
 
 if TYPE_CHECKING:
@@ -57,13 +57,45 @@ DATA_STREAMS: dict[int, tuple[int, ...]] = {
 
 
 class Streams:
-    """The stream schedule of one vehicle."""
+    """The stream schedule of one vehicle.
+
+    ``intervals_s`` holds the interval of every stream that is on, in the order they go out
+    when due at once (dict order: that order fixes the sequence numbers). The send loop walks
+    ``_plan``, one mutable row per stream built from it on every change: [next due (sim s),
+    interval (s), message id, fields function, direct encoder, builder].
+    """
 
     def __init__(self, ep: MavlinkVehicle) -> None:
         self._ep = ep
+        link = ep.link
+        self._mav = link.mav_out
+        self._send_frames = link.send_frames
+        # Direct encoders bound to this link's system and component ids (unsigned frames only;
+        # every message in MESSAGES has one).
+        self._encoders: dict[int, FrameEncoder] = {
+            msg_id: f.encoder(self._mav.srcSystem, self._mav.srcComponent)
+            for msg_id, f in FAST_FRAMES.items()
+        }
         self.intervals_s = dict(DEFAULT_INTERVALS_S)
-        self._next_due_s = dict.fromkeys(self.intervals_s, 0.0)
+        self._plan: list[list[Any]] = []
+        self._replan(dict.fromkeys(self.intervals_s, 0.0))
         self.next_any_due_s = 0.0
+
+    def _replan(self, next_due_s: dict[int, float]) -> None:
+        self._plan = [
+            [
+                next_due_s[msg_id],
+                interval_s,
+                msg_id,
+                MESSAGES[msg_id][1],
+                self._encoders[msg_id],
+                BUILDERS[msg_id],
+            ]
+            for msg_id, interval_s in self.intervals_s.items()
+        ]
+
+    def _next_due_s(self) -> dict[int, float]:
+        return {row[2]: row[0] for row in self._plan}
 
     def send_message(self, msg_id: int) -> bool:
         """Send one message now (REQUEST_MESSAGE and the streams). False if not available."""
@@ -76,26 +108,47 @@ class Streams:
 
     def send_due(self, now: float) -> None:
         """Send what is due at ``now``; the caller checks ``now >= next_any_due_s`` first."""
+        mav = self._mav
+        if mav.signing.sign_outgoing:  # a signed frame goes through pymavlink
+            self._send_due_packed(now)
+            return
         next_any = math.inf
-        due = self._next_due_s
         ep = self._ep
-        send = ep.send
-        link = ep.link
-        fast = {} if link.signing else FAST_FRAMES  # a signed frame goes through pymavlink
-        for msg_id, interval_s in self.intervals_s.items():
-            t = due[msg_id]
+        frames = []
+        seq = mav.seq
+        for row in self._plan:
+            t = row[0]
             if now >= t:
-                encoder = fast.get(msg_id)
-                if encoder is not None:
-                    link.send_frame(encoder.frame(ep))
-                else:
-                    msg = BUILDERS[msg_id](ep)
-                    if msg is not None:  # None: nothing to report now, the schedule runs on
-                        send(msg)
+                values = row[3](ep)
+                if values is not None:  # None: nothing to report now, the schedule runs on
+                    frames.append(row[4](values, seq))
+                    seq = (seq + 1) & 0xFF
                 # Keep the phase, but do not burst after a pause.
+                interval_s = row[1]
                 t = t + interval_s if now - t < interval_s else now + interval_s
-                due[msg_id] = t
-            next_any = min(next_any, t)
+                row[0] = t
+            if t < next_any:
+                next_any = t
+        self.next_any_due_s = next_any
+        if frames:
+            mav.seq = seq
+            self._send_frames(frames)
+
+    def _send_due_packed(self, now: float) -> None:
+        """``send_due`` through pymavlink's messages (signed links)."""
+        next_any = math.inf
+        ep = self._ep
+        for row in self._plan:
+            t = row[0]
+            if now >= t:
+                msg = row[5](ep)
+                if msg is not None:
+                    ep.send(msg)
+                interval_s = row[1]
+                t = t + interval_s if now - t < interval_s else now + interval_s
+                row[0] = t
+            if t < next_any:
+                next_any = t
         self.next_any_due_s = next_any
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
@@ -111,8 +164,7 @@ class Streams:
                 return M.MAV_RESULT_ACCEPTED
             return self._ep.profile.essential_interval_result
         if interval_us == -1 or (interval_us == 0 and msg_id in ON_REQUEST):
-            self.intervals_s.pop(msg_id, None)
-            self._next_due_s.pop(msg_id, None)
+            self._stop(msg_id)
         elif interval_us == 0:
             self._set(msg_id, DEFAULT_INTERVALS_S[msg_id])
         elif interval_us > 0:
@@ -130,9 +182,15 @@ class Streams:
 
     def _set(self, msg_id: int, interval_s: float) -> None:
         now = self._ep.sim_time_s
+        next_due_s = self._next_due_s()
         self.intervals_s[msg_id] = interval_s
-        self._next_due_s[msg_id] = now
+        next_due_s[msg_id] = now
+        self._replan(next_due_s)
         self.next_any_due_s = now
+
+    def _stop(self, msg_id: int) -> None:
+        if self.intervals_s.pop(msg_id, None) is not None:
+            self._replan(self._next_due_s())
 
     def handle_data_stream(self, stream_id: int, rate_hz: int, start: int) -> None:
         ids = (
@@ -146,5 +204,4 @@ class Streams:
             if start and rate_hz > 0:
                 self._set(msg_id, max(1.0 / rate_hz, CONTROL_DT_S))
             else:
-                self.intervals_s.pop(msg_id, None)
-                self._next_due_s.pop(msg_id, None)
+                self._stop(msg_id)

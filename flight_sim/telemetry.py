@@ -1,32 +1,35 @@
-"""Message builders: what the vehicle reports, encoded from its state. Pure reads of a
+"""Telemetry messages: what the vehicle reports, read from its state. Pure reads of a
 ``MavlinkVehicle``; the stream scheduler (``flight_sim/streams.py``) decides when.
 
-The four high-rate streams (ATTITUDE, GLOBAL_POSITION_INT and LOCAL_POSITION_NED at 10 Hz,
-GPS_RAW_INT at 5 Hz: 35 of a vehicle's ~43 messages a sim second) also have a direct encoder,
-``FAST_FRAMES``: the same field values packed straight into the MAVLink 2 frame (payload
-struct, trailing zeros cut, header, CRC with the message's CRC extra) without building a
-pymavlink message object, ~3x cheaper. Byte for byte the frame pymavlink packs
-(tests/flight_sim/test_fast_frames.py); used only while not signing.
+Each message is one *fields* function (its values in the order of pymavlink's ``*_encode``
+arguments, or None when there is nothing to report now) and two ways to put them on the wire:
+
+- ``BUILDERS``: the pymavlink message object, packed (and signed) by pymavlink;
+- ``FAST_FRAMES``: a direct encoder to the unsigned MAVLink 2 frame (payload ``struct`` in wire
+  order, trailing zeros cut, header, CRC-16/MCRF4XX with the message's CRC extra), several times
+  cheaper than building and packing a message object. Byte for byte the frame pymavlink packs
+  (tests/flight_sim/test_fast_frames.py); used only while not signing.
 """
 
 from __future__ import annotations
 
+import binascii
 import math
 import operator
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flight_sim.autopilot import wrap_pi
-
 if TYPE_CHECKING:
     from flight_sim.mavlink_endpoint import MavlinkVehicle
 
 M = mavutil.mavlink
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -60,39 +63,42 @@ def time_boot_ms(ep: MavlinkVehicle) -> int:
     return int(ep.sim_time_s * 1000.0) & 0xFFFFFFFF
 
 
-def heartbeat(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+Fields = tuple[Any, ...]
+FieldsFn = Callable[["MavlinkVehicle"], Fields | None]
+
+_BASE_MODE = (
+    M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    | M.MAV_MODE_FLAG_GUIDED_ENABLED
+)
+
+
+def heartbeat_fields(ep: MavlinkVehicle) -> Fields:
     armed = ep.autopilot.armed
-    base_mode = (
-        M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        | M.MAV_MODE_FLAG_GUIDED_ENABLED
-    )
-    if armed:
-        base_mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    base_mode = _BASE_MODE | M.MAV_MODE_FLAG_SAFETY_ARMED if armed else _BASE_MODE
     if ep.failed:
         status = M.MAV_STATE_CRITICAL
     else:
         status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    return ep.mav_out.heartbeat_encode(
+    profile = ep.profile
+    return (
         M.MAV_TYPE_QUADROTOR,
-        ep.profile.autopilot_type,
+        profile.autopilot_type,
         base_mode,
-        ep.profile.custom_mode(ep.mode),
+        profile.custom_mode(ep.mode),
         status,
         3,
     )
 
 
-def sys_status(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def sys_status_fields(ep: MavlinkVehicle) -> Fields:
     health = SENSORS if not ep.failed else 0
     if ep.fence.breached:
         health &= ~M.MAV_SYS_STATUS_GEOFENCE
-    return ep.mav_out.sys_status_encode(
-        SENSORS, SENSORS, health, 100, 16000, -1, 100, 0, 0, 0, 0, 0, 0
-    )
+    return (SENSORS, SENSORS, health, 100, 16000, -1, 100, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
-def _gps_raw_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
+def gps_raw_int_fields(ep: MavlinkVehicle) -> Fields:
     v = ep.vehicle
     s = v.state
     speed_cms = int(math.hypot(s.v_north_mps, s.v_east_mps) * 100)
@@ -108,36 +114,33 @@ def _gps_raw_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
         speed_cms,
         cog_cdeg,
         14,
+        0,  # the extension fields, at pymavlink's defaults
+        0,
+        0,
+        0,
+        0,
+        0,
     )
 
 
-def gps_raw_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.gps_raw_int_encode(*_gps_raw_int_fields(ep))
-
-
-def _attitude_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
+def attitude_fields(ep: MavlinkVehicle) -> Fields:
     s = ep.vehicle.state
     return (
-        time_boot_ms(ep),
+        int(ep.sim_time_s * 1000.0) & 0xFFFFFFFF,
         s.roll_rad,
         s.pitch_rad,
-        wrap_pi(s.yaw_rad),
+        (s.yaw_rad + _PI) % _TWO_PI - _PI,  # wrap_pi, written out (same float ops)
         s.roll_rate_rps,
         s.pitch_rate_rps,
         s.yaw_rate_rps,
     )
 
 
-def attitude(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.attitude_encode(*_attitude_fields(ep))
-
-
-def _global_position_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
+def global_position_int_fields(ep: MavlinkVehicle) -> Fields:
     v = ep.vehicle
     s = v.state
-    heading_cdeg = int(math.degrees(s.yaw_rad) * 100) % 36000
     return (
-        time_boot_ms(ep),
+        int(ep.sim_time_s * 1000.0) & 0xFFFFFFFF,
         int(v.lat_deg * 1e7),
         int(v.lon_deg * 1e7),
         int(v.alt_m * 1000),
@@ -145,18 +148,14 @@ def _global_position_int_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
         int(s.v_north_mps * 100),
         int(s.v_east_mps * 100),
         int(s.v_down_mps * 100),
-        heading_cdeg,
+        int(math.degrees(s.yaw_rad) * 100) % 36000,
     )
 
 
-def global_position_int(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.global_position_int_encode(*_global_position_int_fields(ep))
-
-
-def _local_position_ned_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
+def local_position_ned_fields(ep: MavlinkVehicle) -> Fields:
     s = ep.vehicle.state
     return (
-        time_boot_ms(ep),
+        int(ep.sim_time_s * 1000.0) & 0xFFFFFFFF,
         s.north_m,
         s.east_m,
         s.down_m,
@@ -164,10 +163,6 @@ def _local_position_ned_fields(ep: MavlinkVehicle) -> tuple[Any, ...]:
         s.v_east_mps,
         s.v_down_mps,
     )
-
-
-def local_position_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.local_position_ned_encode(*_local_position_ned_fields(ep))
 
 
 # POSITION_TARGET_LOCAL_NED type_mask bits: accelerations are never set here (nor accepted).
@@ -178,7 +173,7 @@ _ACC_IGNORE = (
 )
 
 
-def position_target_local_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message | None:
+def position_target_local_ned_fields(ep: MavlinkVehicle) -> Fields | None:
     """The target the autopilot follows, local NED (home origin, as LOCAL_POSITION_NED); None
     while it follows no external setpoint (the stream then stays silent)."""
     target = ep.setpoints.followed()
@@ -195,7 +190,7 @@ def position_target_local_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message | 
         mask |= M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     if yaw_rate is None or not ep.profile.position_target_reports_yaw:
         mask |= M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-    return ep.mav_out.position_target_local_ned_encode(
+    return (
         time_boot_ms(ep),
         M.MAV_FRAME_LOCAL_NED,
         mask,
@@ -213,20 +208,20 @@ def position_target_local_ned(ep: MavlinkVehicle) -> mavlink2.MAVLink_message | 
     )
 
 
-def extended_sys_state(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, ep.landed_state)
+def extended_sys_state_fields(ep: MavlinkVehicle) -> Fields:
+    return (M.MAV_VTOL_STATE_UNDEFINED, ep.landed_state)
 
 
-def home_position(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
+def home_position_fields(ep: MavlinkVehicle) -> Fields:
     home = ep.vehicle.home
-    return ep.mav_out.home_position_encode(
+    return (
         int(home.lat_deg * 1e7),
         int(home.lon_deg * 1e7),
         int(home.alt_m * 1000),
         0.0,
         0.0,
         0.0,
-        [1.0, 0.0, 0.0, 0.0],
+        (1.0, 0.0, 0.0, 0.0),
         0.0,
         0.0,
         0.0,
@@ -234,12 +229,12 @@ def home_position(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
     )
 
 
-def system_time(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.system_time_encode(int(time.time() * 1e6), time_boot_ms(ep))
+def system_time_fields(ep: MavlinkVehicle) -> Fields:
+    return (int(time.time() * 1e6), time_boot_ms(ep))
 
 
-def autopilot_version(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.mav_out.autopilot_version_encode(
+def autopilot_version_fields(ep: MavlinkVehicle) -> Fields:
+    return (
         CAPABILITIES,
         0x01000000,
         0,
@@ -251,104 +246,166 @@ def autopilot_version(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
         0,
         0,
         ep.system_id,
-        [0] * 18,
+        (0,) * 18,
     )
 
 
-def mission_current(ep: MavlinkVehicle) -> mavlink2.MAVLink_message:
-    return ep.missions.mission_current()
+def mission_current_fields(ep: MavlinkVehicle) -> Fields:
+    return ep.missions.mission_current_fields()
+
+
+# message class and fields function of every message the streams (and REQUEST_MESSAGE) send
+MESSAGES: dict[int, tuple[type[mavlink2.MAVLink_message], FieldsFn]] = {
+    cls.id: (cls, fields)
+    for cls, fields in (
+        (mavlink2.MAVLink_heartbeat_message, heartbeat_fields),
+        (mavlink2.MAVLink_sys_status_message, sys_status_fields),
+        (mavlink2.MAVLink_gps_raw_int_message, gps_raw_int_fields),
+        (mavlink2.MAVLink_attitude_message, attitude_fields),
+        (mavlink2.MAVLink_global_position_int_message, global_position_int_fields),
+        (mavlink2.MAVLink_local_position_ned_message, local_position_ned_fields),
+        (mavlink2.MAVLink_position_target_local_ned_message, position_target_local_ned_fields),
+        (mavlink2.MAVLink_extended_sys_state_message, extended_sys_state_fields),
+        (mavlink2.MAVLink_home_position_message, home_position_fields),
+        (mavlink2.MAVLink_system_time_message, system_time_fields),
+        (mavlink2.MAVLink_autopilot_version_message, autopilot_version_fields),
+        (mavlink2.MAVLink_mission_current_message, mission_current_fields),
+    )
+}
+
+Builder = Callable[["MavlinkVehicle"], mavlink2.MAVLink_message | None]
+
+
+def _builder(cls: type[mavlink2.MAVLink_message], fields: FieldsFn) -> Builder:
+    def build(ep: MavlinkVehicle) -> mavlink2.MAVLink_message | None:
+        values = fields(ep)
+        return None if values is None else cls(*values)
+
+    build.__name__ = cls.msgname.lower()
+    return build
 
 
 # A builder returns None when there is nothing to report now (the message is then not sent).
-BUILDERS: dict[int, Callable[[MavlinkVehicle], mavlink2.MAVLink_message | None]] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
-    M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
-    M.MAVLINK_MSG_ID_ATTITUDE: attitude,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
-    M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
-    M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
-}
+BUILDERS: dict[int, Builder] = {mid: _builder(cls, f) for mid, (cls, f) in MESSAGES.items()}
 
 
-_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+# --- direct MAVLink 2 encoding -----------------------------------------------------------------
+
+# CRC-16/MCRF4XX (X.25 as MAVLink uses it: reflected poly 0x8408, init 0xFFFF), at C speed.
+# fastcrc's when installed (pymavlink uses it too); else binascii.crc_hqx, the non-reflected
+# CCITT CRC (poly 0x1021): the reflected CRC of some bytes is the bit-reversal of crc_hqx over
+# the bit-reversed bytes, from the bit-reversed init (0xFFFF is its own). Checked against
+# pymavlink's pure-Python x25crc in tests/flight_sim/test_fast_frames.py.
+BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def crc16_mcrf4xx_hqx(data: bytes) -> int:
+    crc = binascii.crc_hqx(data.translate(BIT_REVERSED), 0xFFFF)
+    return (BIT_REVERSED[crc & 0xFF] << 8) | BIT_REVERSED[crc >> 8]
+
+
+_FASTCRC: Callable[[bytes], int] | None = getattr(mavlink2, "mcrf4xx", None)
+crc16_mcrf4xx: Callable[[bytes], int] = (
+    _FASTCRC if _FASTCRC is not None else crc16_mcrf4xx_hqx  # type: ignore[assignment]
+)
+
+# After the 0xFD magic: payload length, incompat flags (0: unsigned), compat flags, sequence.
+_HEAD = struct.Struct("<BxxB")
 _CRC = struct.Struct("<H")
+_MAGIC_V2 = b"\xfd"
+
+FrameEncoder = Callable[[Sequence[Any], int], bytes]
 
 
 class FastFrame:
     """Encoder of one message type straight to its unsigned MAVLink 2 frame (see the module
-    docstring). ``fields(ep)`` gives the values in the order of the pymavlink ``*_encode``
-    arguments; missing trailing ones (MAVLink 2 extension fields) are 0, as there."""
+    docstring). Values come in the order of the pymavlink ``*_encode`` arguments (``fields``);
+    missing trailing ones (MAVLink 2 extension fields) are 0, as there; an array field is one
+    sequence of its elements (bytes for uint8_t arrays), as there."""
 
-    __slots__ = (
-        "_crc_extra",
-        "_fields",
-        "_id_high",
-        "_id_low",
-        "_order",
-        "_payload",
-        "msg_id",
-        "n_fields",
-    )
+    __slots__ = ("_crc_extra", "_id_bytes", "_payload", "_wire", "fields", "msg_id", "n_fields")
 
-    def __init__(
-        self, msg_class: type[mavlink2.MAVLink_message], fields: Callable[[MavlinkVehicle], tuple]
-    ) -> None:
+    def __init__(self, msg_class: type[mavlink2.MAVLink_message], fields: FieldsFn) -> None:
         names = list(msg_class.fieldnames)
-        if any(msg_class.array_lengths):
-            raise ValueError(f"{msg_class.msgname}: array fields are not supported")
         self.msg_id = msg_class.id
-        self._id_low = msg_class.id & 0xFFFF
-        self._id_high = msg_class.id >> 16
+        self.fields = fields
+        self.n_fields = len(names)
+        self._id_bytes = msg_class.id.to_bytes(3, "little")
         self._crc_extra = bytes((msg_class.crc_extra,))
         self._payload = msg_class.unpacker
-        # encode order -> wire order (MAVLink 2 sorts fields by size, extensions last), as a
-        # C-level itemgetter (cheaper per frame than a list comprehension)
-        order = tuple(names.index(n) for n in msg_class.ordered_fieldnames)
-        if len(order) < 2:  # an itemgetter of one index returns the item, not a tuple
-            raise ValueError(f"{msg_class.msgname}: fewer than two fields")
-        self._order = operator.itemgetter(*order)
-        self._fields = fields
-        self.n_fields = len(names)
+        # encode order -> wire order (MAVLink 2 sorts fields by size, extensions last)
+        order = [names.index(n) for n in msg_class.ordered_fieldnames]
+        lengths = dict(zip(msg_class.ordered_fieldnames, msg_class.array_lengths, strict=True))
+        arrays = [(i, lengths[names[i]]) for i in order]
+        self._wire: Callable[[Sequence[Any]], Sequence[Any]] | None
+        if any(n for _, n in arrays):
+            self._wire = _flattener(arrays)  # only HOME_POSITION and AUTOPILOT_VERSION here
+        elif order == sorted(order):
+            self._wire = None  # already in wire order
+        else:
+            # a C-level itemgetter (an itemgetter of one index would return the item alone)
+            self._wire = operator.itemgetter(*order) if len(order) > 1 else None
 
-    def encode(self, mav: mavlink2.MAVLink, values: tuple) -> bytes:
+    def encoder(self, src_system: int, src_component: int) -> FrameEncoder:
+        """``encode(values, seq)`` -> the frame pymavlink packs for these values at sequence
+        number ``seq`` on a link of ``src_system`` / ``src_component``."""
+        pack = self._payload.pack
+        wire = self._wire
+        ids = bytes((src_system, src_component)) + self._id_bytes
+        extra = self._crc_extra
+        n_fields = self.n_fields
+        head = _HEAD.pack
+        crc = crc16_mcrf4xx
+        crc_pack = _CRC.pack
+        magic = _MAGIC_V2
+
+        if wire is None:
+
+            def encode(values: Sequence[Any], seq: int) -> bytes:
+                if len(values) < n_fields:
+                    values = (*values, *(0,) * (n_fields - len(values)))
+                # MAVLink 2 cuts trailing zero bytes, keeping at least one
+                payload = pack(*values).rstrip(b"\0") or b"\0"
+                body = head(len(payload), seq) + ids + payload
+                return magic + body + crc_pack(crc(body + extra))
+
+        else:
+
+            def encode(values: Sequence[Any], seq: int) -> bytes:
+                if len(values) < n_fields:
+                    values = (*values, *(0,) * (n_fields - len(values)))
+                payload = pack(*wire(values)).rstrip(b"\0") or b"\0"
+                body = head(len(payload), seq) + ids + payload
+                return magic + body + crc_pack(crc(body + extra))
+
+        return encode
+
+    def encode(self, mav: mavlink2.MAVLink, values: Sequence[Any]) -> bytes:
         """The frame pymavlink's ``msg.pack(mav)`` gives for these values at ``mav.seq``."""
-        if len(values) < self.n_fields:
-            values = values + (0,) * (self.n_fields - len(values))
-        payload = self._payload.pack(*self._order(values))
-        payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros
-        frame = _HEADER_V2.pack(
-            253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-            self._id_low, self._id_high,
-        ) + payload  # fmt: skip
-        return frame + _CRC.pack(_x25_crc(frame[1:] + self._crc_extra))
+        return self.encoder(mav.srcSystem, mav.srcComponent)(values, mav.seq)
 
-    def frame(self, ep: MavlinkVehicle) -> bytes:
-        return self.encode(ep.mav_out, self._fields(ep))
+    def frame(self, ep: MavlinkVehicle) -> bytes | None:
+        """This message of ``ep`` now, at its link's sequence number; None: nothing to send."""
+        values = self.fields(ep)
+        return None if values is None else self.encode(ep.mav_out, values)
 
 
-# pymavlink's own CRC-16/MCRF4XX: fastcrc's when installed (as pymavlink uses it), else its
-# pure-Python x25crc; the same checksum either way.
-_FAST_CRC: Callable[[bytes, int], int] | None = getattr(mavlink2, "mcrf4xx", None)
+def _flattener(arrays: list[tuple[int, int]]) -> Callable[[Sequence[Any]], tuple[Any, ...]]:
+    """Values in encode order -> the flat wire-order tuple (array fields element by element,
+    the first ``length`` of them, as pymavlink's pack indexes them)."""
 
+    def flat(values: Sequence[Any]) -> tuple[Any, ...]:
+        out: list[Any] = []
+        for i, length in arrays:
+            if length:
+                out.extend(values[i][k] for k in range(length))
+            else:
+                out.append(values[i])
+        return tuple(out)
 
-def _x25_crc(data: bytes) -> int:
-    if _FAST_CRC is not None:
-        return _FAST_CRC(data, 0xFFFF)
-    return int(mavlink2.x25crc(data).crc)  # pragma: no cover - pymavlink without fastcrc
+    return flat
 
 
 FAST_FRAMES: dict[int, FastFrame] = {
-    f.msg_id: f
-    for f in (
-        FastFrame(mavlink2.MAVLink_attitude_message, _attitude_fields),
-        FastFrame(mavlink2.MAVLink_global_position_int_message, _global_position_int_fields),
-        FastFrame(mavlink2.MAVLink_local_position_ned_message, _local_position_ned_fields),
-        FastFrame(mavlink2.MAVLink_gps_raw_int_message, _gps_raw_int_fields),
-    )
+    mid: FastFrame(cls, fields) for mid, (cls, fields) in MESSAGES.items()
 }
