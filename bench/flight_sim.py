@@ -232,14 +232,21 @@ def main() -> None:
         old_physics: list[tuple[float, float]] = []
         old_fleet: list[float] = []
         new_fleet: list[float] = []
-        for _ in range(args.repeat):
+        for r in range(args.repeat):
+            # Interleaved, so a load change on the machine hits both sides alike; the side that
+            # runs first swaps every repeat (with old always first, "physics only", the same
+            # code on both sides, read 1.03-1.11x new/old in three runs).
+            sides = [(old_tree, old, old_physics), (_REPO, new, physics)]
+            if r % 2:
+                sides.reverse()
             for n in VEHICLE_COUNTS:
-                # Interleaved, so a load change on the machine hits both sides alike.
-                old[n].append(_child(old_tree, n, args.sim_seconds))
-                new[n].append(_child(_REPO, n, args.sim_seconds))
+                for tree, results, _ in sides:
+                    results[n].append(_child(tree, n, args.sim_seconds))
             # Both sides: the physics itself can change (flight_sim's own lean F450 model).
-            old_physics.append(_child(old_tree, PHYSICS_VEHICLES, args.sim_seconds, physics=True))
-            physics.append(_child(_REPO, PHYSICS_VEHICLES, args.sim_seconds, physics=True))
+            for tree, _, physics_results in sides:
+                physics_results.append(
+                    _child(tree, PHYSICS_VEHICLES, args.sim_seconds, physics=True)
+                )
             if args.fleet:
                 o = measure_fleet(old_tree, args.fleet, args.processes, args.sim_seconds, False)
                 w = measure_fleet(_REPO, args.fleet, args.processes, args.sim_seconds)
