@@ -342,9 +342,8 @@ class FastFrame:
             self._wire = _flattener(arrays)  # only HOME_POSITION and AUTOPILOT_VERSION here
         elif order == sorted(order):
             self._wire = None  # already in wire order
-        else:
-            # a C-level itemgetter (an itemgetter of one index would return the item alone)
-            self._wire = operator.itemgetter(*order) if len(order) > 1 else None
+        else:  # a C-level itemgetter (out of order, so at least two fields)
+            self._wire = operator.itemgetter(*order)
 
     def encoder(self, src_system: int, src_component: int) -> FrameEncoder:
         """``encode(values, seq)`` -> the frame pymavlink packs for these values at sequence
