@@ -70,16 +70,26 @@ class Streams:
         link = ep.link
         self._mav = link.mav_out
         self._send_frames = link.send_frames
-        # Direct encoders bound to this link's system and component ids (unsigned frames only;
-        # every message in MESSAGES has one).
-        self._encoders: dict[int, FrameEncoder] = {
-            msg_id: f.encoder(self._mav.srcSystem, self._mav.srcComponent)
-            for msg_id, f in FAST_FRAMES.items()
-        }
         self.intervals_s = dict(DEFAULT_INTERVALS_S)
         self._plan: list[list[Any]] = []
+        self._encoders: dict[int, FrameEncoder] = {}
+        self._signed = False
+        self._bind_encoders()
         self._replan(dict.fromkeys(self.intervals_s, 0.0))
         self.next_any_due_s = 0.0
+
+    def _bind_encoders(self) -> None:
+        """Direct encoders bound to this link's ids and, when it signs, its signing state
+        (every message in MESSAGES has one)."""
+        mav = self._mav
+        self._signed = bool(mav.signing.sign_outgoing)
+        signing = mav.signing if self._signed else None
+        self._encoders = {
+            msg_id: f.encoder(mav.srcSystem, mav.srcComponent, signing)
+            for msg_id, f in FAST_FRAMES.items()
+        }
+        if self._plan:
+            self._replan(self._next_due_s())
 
     def _replan(self, next_due_s: dict[int, float]) -> None:
         self._plan = [
@@ -109,9 +119,8 @@ class Streams:
     def send_due(self, now: float) -> None:
         """Send what is due at ``now``; the caller checks ``now >= next_any_due_s`` first."""
         mav = self._mav
-        if mav.signing.sign_outgoing:  # a signed frame goes through pymavlink
-            self._send_due_packed(now)
-            return
+        if bool(mav.signing.sign_outgoing) is not self._signed:  # set after the link was made
+            self._bind_encoders()
         next_any = math.inf
         ep = self._ep
         frames = []
@@ -135,7 +144,8 @@ class Streams:
             self._send_frames(frames)
 
     def _send_due_packed(self, now: float) -> None:
-        """``send_due`` through pymavlink's messages (signed links)."""
+        """``send_due`` through pymavlink's message objects: the same frames, slower (the
+        reference the tests compare the direct encoders with)."""
         next_any = math.inf
         ep = self._ep
         for row in self._plan:

@@ -5,15 +5,16 @@ Each message is one *fields* function (its values in the order of pymavlink's ``
 arguments, or None when there is nothing to report now) and two ways to put them on the wire:
 
 - ``BUILDERS``: the pymavlink message object, packed (and signed) by pymavlink;
-- ``FAST_FRAMES``: a direct encoder to the unsigned MAVLink 2 frame (payload ``struct`` in wire
-  order, trailing zeros cut, header, CRC-16/MCRF4XX with the message's CRC extra), several times
-  cheaper than building and packing a message object. Byte for byte the frame pymavlink packs
-  (tests/flight_sim/test_fast_frames.py); used only while not signing.
+- ``FAST_FRAMES``: a direct encoder to the MAVLink 2 frame (payload ``struct`` in wire order,
+  trailing zeros cut, header, CRC-16/MCRF4XX with the message's CRC extra, and the signature on a
+  signing link), several times cheaper than building and packing a message object. Byte for
+  byte the frame pymavlink packs (tests/flight_sim/test_fast_frames.py); the streams use it.
 """
 
 from __future__ import annotations
 
 import binascii
+import hashlib
 import math
 import operator
 import struct
@@ -309,8 +310,10 @@ crc16_mcrf4xx: Callable[[bytes], int] = (
     _FASTCRC if _FASTCRC is not None else crc16_mcrf4xx_hqx  # type: ignore[assignment]
 )
 
-# After the 0xFD magic: payload length, incompat flags (0: unsigned), compat flags, sequence.
-_HEAD = struct.Struct("<BxxB")
+# After the 0xFD magic: payload length, incompat flags (MAVLINK_IFLAG_SIGNED or 0), compat
+# flags (0), sequence.
+_HEAD = struct.Struct("<BBxB")
+_LINK_STAMP = struct.Struct("<BQ")  # link id, timestamp (its low 6 bytes go on the wire)
 _CRC = struct.Struct("<H")
 _MAGIC_V2 = b"\xfd"
 
@@ -345,43 +348,62 @@ class FastFrame:
         else:  # a C-level itemgetter (out of order, so at least two fields)
             self._wire = operator.itemgetter(*order)
 
-    def encoder(self, src_system: int, src_component: int) -> FrameEncoder:
+    def encoder(
+        self,
+        src_system: int,
+        src_component: int,
+        signing: mavlink2.MAVLinkSigning | None = None,
+    ) -> FrameEncoder:
         """``encode(values, seq)`` -> the frame pymavlink packs for these values at sequence
-        number ``seq`` on a link of ``src_system`` / ``src_component``."""
+        number ``seq`` on a link of ``src_system`` / ``src_component``. With ``signing`` (the
+        link's pymavlink signing state, shared with its other sends), the signed frame, as
+        pymavlink's ``sign_packet``: link id, 48-bit timestamp, the first 6 bytes of
+        SHA-256(key + frame); the timestamp then advances by one."""
         pack = self._payload.pack
         wire = self._wire
         ids = bytes((src_system, src_component)) + self._id_bytes
         extra = self._crc_extra
         n_fields = self.n_fields
         head = _HEAD.pack
+        flags = 0 if signing is None else mavlink2.MAVLINK_IFLAG_SIGNED
         crc = crc16_mcrf4xx
         crc_pack = _CRC.pack
         magic = _MAGIC_V2
 
-        if wire is None:
+        def unsigned(values: Sequence[Any], seq: int) -> bytes:
+            if len(values) < n_fields:
+                values = (*values, *(0,) * (n_fields - len(values)))
+            # MAVLink 2 cuts trailing zero bytes, keeping at least one
+            payload = pack(*values).rstrip(b"\0") or b"\0"
+            body = head(len(payload), flags, seq) + ids + payload
+            return magic + body + crc_pack(crc(body + extra))
 
-            def encode(values: Sequence[Any], seq: int) -> bytes:
-                if len(values) < n_fields:
-                    values = (*values, *(0,) * (n_fields - len(values)))
-                # MAVLink 2 cuts trailing zero bytes, keeping at least one
-                payload = pack(*values).rstrip(b"\0") or b"\0"
-                body = head(len(payload), seq) + ids + payload
-                return magic + body + crc_pack(crc(body + extra))
+        def unsigned_reordered(values: Sequence[Any], seq: int) -> bytes:
+            if len(values) < n_fields:
+                values = (*values, *(0,) * (n_fields - len(values)))
+            payload = pack(*wire(values)).rstrip(b"\0") or b"\0"
+            body = head(len(payload), flags, seq) + ids + payload
+            return magic + body + crc_pack(crc(body + extra))
 
-        else:
+        frame = unsigned if wire is None else unsigned_reordered
+        if signing is None:
+            return frame
+        state = signing
+        link_stamp = _LINK_STAMP.pack
+        sha256 = hashlib.sha256
 
-            def encode(values: Sequence[Any], seq: int) -> bytes:
-                if len(values) < n_fields:
-                    values = (*values, *(0,) * (n_fields - len(values)))
-                payload = pack(*wire(values)).rstrip(b"\0") or b"\0"
-                body = head(len(payload), seq) + ids + payload
-                return magic + body + crc_pack(crc(body + extra))
+        def signed(values: Sequence[Any], seq: int) -> bytes:
+            out = frame(values, seq) + link_stamp(state.link_id, state.timestamp)[:7]
+            state.timestamp += 1
+            return out + sha256(state.secret_key + out).digest()[:6]
 
-        return encode
+        return signed
 
     def encode(self, mav: mavlink2.MAVLink, values: Sequence[Any]) -> bytes:
-        """The frame pymavlink's ``msg.pack(mav)`` gives for these values at ``mav.seq``."""
-        return self.encoder(mav.srcSystem, mav.srcComponent)(values, mav.seq)
+        """The frame pymavlink's ``msg.pack(mav)`` gives for these values at ``mav.seq`` (signed
+        while ``mav`` signs, advancing its signing timestamp as that does)."""
+        signing = mav.signing if mav.signing.sign_outgoing else None
+        return self.encoder(mav.srcSystem, mav.srcComponent, signing)(values, mav.seq)
 
     def frame(self, ep: MavlinkVehicle) -> bytes | None:
         """This message of ``ep`` now, at its link's sequence number; None: nothing to send."""

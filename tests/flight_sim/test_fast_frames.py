@@ -12,6 +12,7 @@ import types
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+import flight_sim.link
 from flight_sim import telemetry
 from flight_sim.autopilot import Target
 from flight_sim.runner import Runner, SimConfig
@@ -115,6 +116,11 @@ def test_fast_frames_equal_pymavlink_frames_at_edge_values(msg_id: int) -> None:
     cls = MESSAGES[msg_id][0]
     rng = random.Random(msg_id)
     mavs = [mavlink2.MAVLink(None, srcSystem=s, srcComponent=c) for s, c in ((1, 1), (255, 0))]
+    signer = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    signer.signing.secret_key = bytes(range(100, 132))
+    signer.signing.link_id = 7
+    signer.signing.sign_outgoing = True
+    mavs.append(signer)
     cases = [_edge_values(cls, k, rng) for k in ("min", "max", "zero", "special", "special")]
     cases += [_edge_values(cls, "random", rng) for _ in range(20)]
     # trailing zeros cut: only the first wire field set, then only the last one
@@ -126,10 +132,17 @@ def test_fast_frames_equal_pymavlink_frames_at_edge_values(msg_id: int) -> None:
         cases.append(values)
     fast = FAST_FRAMES[msg_id]
     for k, values in enumerate(cases):
+        # the signing timestamp: pymavlink's start, then near the 48-bit wrap, then past it
+        signer.signing.timestamp = (0x1234_5678_9A, (1 << 48) - 1, 1 << 48)[k % 3]
         for mav in mavs:
             mav.seq = (k * 37) & 0xFF if k % 3 else 255
+            stamp = mav.signing.timestamp
             expected = cls(*values).pack(mav)
+            stamp_after = mav.signing.timestamp
+            mav.signing.timestamp = stamp
             assert fast.encode(mav, values) == expected, (cls.msgname, values)
+            assert mav.signing.timestamp == stamp_after
+    assert len(expected) == len(fast.encode(mavs[0], values)) + 13  # signed: 13 bytes more
     zero_frame = fast.encode(mavs[0], _edge_values(cls, "zero", rng))
     assert zero_frame[1] == 1  # an all-zero payload keeps one byte, as pymavlink's
 
@@ -146,11 +159,16 @@ def test_zero_payload_and_extension_defaults_match() -> None:
     assert gps.encode(mav, (*values, 0, 0, 0, 0, 0, 5)) != gps.encode(mav, values)
 
 
-def _flight_datagrams(packed: bool, monkeypatch: pytest.MonkeyPatch) -> list[bytes]:
+def _flight_datagrams(
+    packed: bool, monkeypatch: pytest.MonkeyPatch, signing_key: bytes | None = None
+) -> list[bytes]:
     """Every datagram two vehicles send in 6 sim s of flight, with a POSITION_TARGET stream
-    asked for and an ATTITUDE rate change half way; ``packed``: through pymavlink's messages."""
+    asked for and an ATTITUDE rate change half way; ``packed``: through pymavlink's messages.
+    The wall clock (SYSTEM_TIME, the first signing timestamp) is held still."""
     with monkeypatch.context() as patch:
-        patch.setattr(telemetry, "time", types.SimpleNamespace(time=lambda: 1.75e9))
+        clock = types.SimpleNamespace(time=lambda: 1.75e9)
+        patch.setattr(telemetry, "time", clock)
+        patch.setattr(flight_sim.link, "time", clock)
         if packed:
             patch.setattr(Streams, "send_due", Streams._send_due_packed)
         sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -164,6 +182,7 @@ def _flight_datagrams(packed: bool, monkeypatch: pytest.MonkeyPatch) -> list[byt
             bind_port=0,
             gcs_port=sink.getsockname()[1],
             base_port=0,
+            signing_key=signing_key,
         )
         out: list[bytes] = []
         with Runner(config) as runner:
@@ -186,24 +205,34 @@ def _flight_datagrams(packed: bool, monkeypatch: pytest.MonkeyPatch) -> list[byt
     return out
 
 
+@pytest.mark.parametrize("signing_key", [None, bytes(range(32))], ids=["unsigned", "signed"])
 def test_streams_put_the_same_bytes_on_the_wire_as_pymavlink(
-    monkeypatch: pytest.MonkeyPatch,
+    monkeypatch: pytest.MonkeyPatch, signing_key: bytes | None
 ) -> None:
-    fast = _flight_datagrams(False, monkeypatch)
-    packed = _flight_datagrams(True, monkeypatch)
+    fast = _flight_datagrams(False, monkeypatch, signing_key)
+    packed = _flight_datagrams(True, monkeypatch, signing_key)
     assert len(fast) == len(packed) > 2 * 256  # each link's sequence number wrapped
     assert fast == packed
-    # one frame per datagram, each link's sequence numbers consecutive modulo 256
+    # one frame per datagram, each link's sequence numbers consecutive modulo 256, signed
+    # frames with a valid signature and timestamps one apart
     parser = mavlink2.MAVLink(None)
+    parser.signing.secret_key = signing_key
+    last_stamp: dict[int, int] = {}
     last_seq: dict[int, int] = {}
     kinds = set()
     for data in fast:
         (msg,) = parser.parse_buffer(data)
         kinds.add(msg.get_type())
+        assert msg.get_type() != "BAD_DATA", msg
         sysid, seq = msg.get_srcSystem(), msg.get_seq()
         if sysid in last_seq:
             assert seq == (last_seq[sysid] + 1) & 0xFF
         last_seq[sysid] = seq
+        assert msg.get_signed() == (signing_key is not None)
+        if signing_key is not None:
+            stamp = int.from_bytes(data[-12:-6], "little")
+            assert stamp == last_stamp.get(sysid, stamp - 1) + 1
+            last_stamp[sysid] = stamp
     assert {"POSITION_TARGET_LOCAL_NED", "HOME_POSITION", "SYSTEM_TIME", "HEARTBEAT"} <= kinds
 
 
