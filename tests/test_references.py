@@ -32,7 +32,7 @@ from uavctl.planners.route_oracle import (
 )
 from uavctl.ratios import window_bounds, window_ratios
 from uavctl.scenario import parse_scenario
-from uavctl.train.evaluate import compare, run_trace
+from uavctl.train.evaluate import compare, run_trace, table_markdown
 from uavctl.train.reference import initial_positions
 
 SMALL = Path(__file__).resolve().parent.parent / "scenarios" / "small.toml"
@@ -296,3 +296,17 @@ def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
     assert make_planner("route-oracle:3", ctx, small).oracle.max_passes == 3
     with pytest.raises(ValueError, match="passes"):
         make_planner("route-oracle:x", ctx, small)
+
+
+def test_table_without_a_reference_shows_sum_rates_not_ratios(small):
+    """With reference=False there is nothing to divide by: the table gives each walk's mean
+    sum rate and the ratio to k-means, never a column of 1.000 'to the None reference'."""
+    result = compare(small, ["fixed", "kmeans"], [2, 3], instants=6, reference=False)
+    table = table_markdown(result)
+    assert "None" not in table
+    fixed = result["planners"]["fixed"]
+    row = next(line for line in table.splitlines() if line.startswith("| fixed |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    want = [f"{r / 1e6:.1f}" for r in fixed["mean_sum_rate_bps_per_seed"]]
+    assert cells[1:3] == want
+    assert cells[4] == f"{fixed['ratio_to_kmeans']:.3f}"

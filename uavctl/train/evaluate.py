@@ -342,6 +342,23 @@ def table_markdown(result: dict[str, Any]) -> str:
     """The full-horizon and worst-window ratios of every planner, one row each (Markdown)."""
     ref = result["reference"]
     seeds = result["seeds"]
+    if ref is None:  # no reference planner ran: the sum rates themselves, no ratio column
+        lines = [
+            f"# `{result['scenario']}`, T = {result['instants']}, walks {seeds} "
+            "(mean sum rate, Mbit/s, faded rates; no reference planner)",
+            "",
+            f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean | / k-means |",
+            "|---|" + "---:|" * (len(seeds) + 2),
+        ]
+        for name, e in result["planners"].items():
+            per_seed = e.get("mean_sum_rate_bps_per_seed") or []
+            to_kmeans = e.get("ratio_to_kmeans")
+            lines.append(
+                f"| {name} | {' | '.join(f'{r / 1e6:.1f}' for r in per_seed)} | "
+                f"{e['mean_sum_rate_bps'] / 1e6:.1f} | "
+                f"{'' if to_kmeans is None else f'{to_kmeans:.3f}'} |"
+            )
+        return "\n".join(lines) + "\n"
     head = (
         f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean / {ref} "
         f"| worst {result['window']}-instant window | mean sum rate (Mbit/s) |"
