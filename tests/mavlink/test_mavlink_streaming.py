@@ -129,3 +129,36 @@ def test_tlog_readable_by_mavutil_and_mavlogdump(tmp_path: Path, udp_port: int, 
     )
     interval_cmd = f"command : {mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL},"
     assert "COMMAND_ACK" in out.stdout and interval_cmd in out.stdout, out.stdout
+
+
+def test_tlog_writer_keeps_every_record_from_many_threads(tmp_path: Path) -> None:
+    """Eight threads write at once: after close every record is in the file, whole, once, in each
+    thread's own order; writes after close are ignored, a second close is harmless."""
+    import threading
+
+    from uavctl.mavlink import TlogWriter
+
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    per_thread = 400
+    writer = TlogWriter(tmp_path / "t.tlog")
+
+    def send(k: int) -> None:
+        for i in range(per_thread):
+            msg = mav.named_value_int_encode(i, f"t{k}".encode(), i)
+            writer.write(msg.pack(mavlink2.MAVLink(None, srcSystem=k + 1, srcComponent=1)))
+
+    threads = [threading.Thread(target=send, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    writer.close()
+    writer.write(b"late")
+    writer.close()
+    assert writer.records_written == 8 * per_thread
+    log = mavutil.mavlink_connection(str(tmp_path / "t.tlog"))
+    seen: dict[int, list[int]] = {}
+    while (m := log.recv_match(type="NAMED_VALUE_INT")) is not None:
+        seen.setdefault(m.get_srcSystem(), []).append(m.value)
+    assert sorted(seen) == list(range(1, 9))
+    assert all(v == list(range(per_thread)) for v in seen.values())
