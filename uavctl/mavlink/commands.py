@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -36,6 +37,13 @@ POSITION_YAW_MASK = (
 """Position + yaw; velocity, acceleration and yaw rate ignored."""
 POSITION_ONLY_MASK = POSITION_YAW_MASK | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 """Position only; the vehicle keeps its own heading."""
+POSITION_VELOCITY_MASK = (
+    _IGNORE_ACCELERATION
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+"""Position + velocity feed-forward (a trajectory sample); the vehicle keeps its own heading.
+ArduPilot GUIDED and PX4 OFFBOARD both fly position with velocity feed-forward."""
 
 
 def mode_name(flavour: Flavour | None, custom_mode: int) -> str:
@@ -144,15 +152,25 @@ def send_position_target_local_ned(
     east_m: float,
     down_m: float,
     yaw_deg: float | None = None,
+    velocity_ned_m_s: tuple[float, float, float] | None = None,
 ) -> None:
     """One SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) to the vehicle.
 
     `yaw_deg` (0 = north, clockwise) selects POSITION_YAW_MASK; None selects POSITION_ONLY_MASK.
+    `velocity_ned_m_s` (north, east, down) adds the velocity as feed-forward
+    (POSITION_VELOCITY_MASK; the heading is then the vehicle's own, `yaw_deg` must be None).
     """
     system_id = link.system_id
     if system_id is None:
         raise LinkError(f"vehicle at {link.url}: system id unknown (wait_heartbeat() first)")
-    mask = POSITION_ONLY_MASK if yaw_deg is None else POSITION_YAW_MASK
+    vn = ve = vd = 0.0
+    if velocity_ned_m_s is not None:
+        if yaw_deg is not None:
+            raise ValueError("a velocity feed-forward keeps the vehicle's heading: no yaw_deg")
+        mask = POSITION_VELOCITY_MASK
+        vn, ve, vd = velocity_ned_m_s
+    else:
+        mask = POSITION_ONLY_MASK if yaw_deg is None else POSITION_YAW_MASK
     yaw_rad = 0.0 if yaw_deg is None else math.radians(yaw_deg)
     msg = link.mav.set_position_target_local_ned_encode(
         link.boot_time_ms(),
@@ -163,9 +181,9 @@ def send_position_target_local_ned(
         north_m,
         east_m,
         down_m,
-        0.0,
-        0.0,
-        0.0,
+        vn,
+        ve,
+        vd,
         0.0,
         0.0,
         0.0,
@@ -175,29 +193,13 @@ def send_position_target_local_ned(
     link.send(msg)
 
 
-def set_parameter(
-    link: VehicleLink, name: str, value: float, *, timeout_s: float = 1.0, attempts: int = 3
+def _await_param_value(
+    link: VehicleLink, name: str, send: Callable[[], None], *, timeout_s: float, attempts: int
 ) -> float:
-    """PARAM_SET a REAL32 parameter and wait for the vehicle's PARAM_VALUE; returns its value.
-
-    The vehicle answers a PARAM_SET with the value it now holds (unchanged if it refused), so the
-    caller compares. Raises `LinkError` if it never answers.
-    """
-    system_id = link.system_id
-    if system_id is None:
-        raise LinkError(f"vehicle at {link.url}: system id unknown (wait_heartbeat() first)")
-    param_id = name.encode("ascii")
+    """send() until a PARAM_VALUE for `name` comes back; its value."""
     for _ in range(attempts):
         seen = link.message_count("PARAM_VALUE")
-        link.send(
-            link.mav.param_set_encode(
-                system_id,
-                mavlink2.MAV_COMP_ID_AUTOPILOT1,
-                param_id,
-                float(value),
-                mavlink2.MAV_PARAM_TYPE_REAL32,
-            )
-        )
+        send()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if link.message_count("PARAM_VALUE") > seen:
@@ -210,3 +212,44 @@ def set_parameter(
                 seen = link.message_count("PARAM_VALUE")
             time.sleep(0.01)
     raise LinkError(f"vehicle {link.name}: no PARAM_VALUE for {name} after {attempts} tries")
+
+
+def _system_id(link: VehicleLink) -> int:
+    if link.system_id is None:
+        raise LinkError(f"vehicle at {link.url}: system id unknown (wait_heartbeat() first)")
+    return link.system_id
+
+
+def set_parameter(
+    link: VehicleLink, name: str, value: float, *, timeout_s: float = 1.0, attempts: int = 3
+) -> float:
+    """PARAM_SET a REAL32 parameter and wait for the vehicle's PARAM_VALUE; returns its value.
+
+    The vehicle answers a PARAM_SET with the value it now holds (unchanged if it refused), so the
+    caller compares. Raises `LinkError` if it never answers.
+    """
+    system_id = _system_id(link)
+    msg = link.mav.param_set_encode(
+        system_id,
+        mavlink2.MAV_COMP_ID_AUTOPILOT1,
+        name.encode("ascii"),
+        float(value),
+        mavlink2.MAV_PARAM_TYPE_REAL32,
+    )
+    return _await_param_value(
+        link, name, lambda: link.send(msg), timeout_s=timeout_s, attempts=attempts
+    )
+
+
+def get_parameter(
+    link: VehicleLink, name: str, *, timeout_s: float = 1.0, attempts: int = 3
+) -> float:
+    """PARAM_REQUEST_READ one parameter by name; returns the vehicle's value. Raises `LinkError`
+    if it never answers (e.g. a parameter this autopilot does not have)."""
+    system_id = _system_id(link)
+    msg = link.mav.param_request_read_encode(
+        system_id, mavlink2.MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), -1
+    )
+    return _await_param_value(
+        link, name, lambda: link.send(msg), timeout_s=timeout_s, attempts=attempts
+    )

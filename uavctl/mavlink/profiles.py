@@ -60,7 +60,8 @@ class ModeSetting:
 
 @dataclass(frozen=True)
 class SpeedParam:
-    """The horizontal speed limit parameter and its unit."""
+    """A horizontal limit parameter (speed, or acceleration) and its unit: the SI value (m/s,
+    m/s²) is the parameter's value × `m_s_per_unit`."""
 
     name: str
     m_s_per_unit: float
@@ -79,6 +80,9 @@ class AutopilotProfile:
     modes: Mapping[FlightMode, ModeSetting]
     takeoff: TakeoffSequence
     speed_limit: SpeedParam
+    # the horizontal acceleration limit of its position controller (m/s² per unit); the
+    # controller's trajectories read it and never ask for more
+    accel_limit: SpeedParam
     # geofence altitude parameters (max, min or None), metres above home
     fence_alt_params: tuple[str, str | None]
     prestream_setpoints: int = 0  # sent before asking for the position mode
@@ -145,6 +149,7 @@ PX4 = AutopilotProfile(
     },
     takeoff=TakeoffSequence.PRESTREAM_THEN_POSITION_MODE,
     speed_limit=SpeedParam("MPC_XY_VEL_MAX", 1.0),
+    accel_limit=SpeedParam("MPC_ACC_HOR_MAX", 1.0),
     fence_alt_params=("GF_MAX_VER_DIST", None),
     prestream_setpoints=10,  # PX4 wants > 2 Hz before OFFBOARD: 0.5 s at 20 Hz
 )
@@ -161,6 +166,7 @@ ARDUPILOT = AutopilotProfile(
     },
     takeoff=TakeoffSequence.POSITION_MODE_THEN_NAV_TAKEOFF,
     speed_limit=SpeedParam("WPNAV_SPEED", 0.01),  # cm/s
+    accel_limit=SpeedParam("WPNAV_ACCEL", 0.01),  # cm/s²
     fence_alt_params=("FENCE_ALT_MAX", "FENCE_ALT_MIN"),
 )
 

@@ -1,4 +1,5 @@
-"""Background setpoint streaming: re-send each vehicle's latest position target at a fixed rate.
+"""Background setpoint streaming: re-send each vehicle's latest position target at a fixed rate,
+or sample a moving target (a trajectory, `set_source`) at that rate.
 
 PX4 leaves OFFBOARD (failsafe) when setpoints stop for ~0.5 s and refuses OFFBOARD unless they
 arrive at > 2 Hz; ArduPilot GUIDED keeps the last target, but streaming also keeps the link's
@@ -10,6 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from uavctl.mavlink.commands import send_position_target_local_ned
@@ -21,17 +23,24 @@ DEFAULT_RATE_WINDOW_S = 2.0
 
 @dataclass(frozen=True)
 class PositionTarget:
-    """A position setpoint in the vehicle's local NED frame; yaw_deg None = keep heading."""
+    """A position setpoint in the vehicle's local NED frame; yaw_deg None = keep heading.
+    `velocity_ned_m_s` (north, east, down) is sent as the velocity feed-forward (then no yaw)."""
 
     north_m: float
     east_m: float
     down_m: float
     yaw_deg: float | None = None
+    velocity_ned_m_s: tuple[float, float, float] | None = None
+
+
+TargetSource = Callable[[], PositionTarget]
+"""The target to send now (called by the streaming thread at every send)."""
 
 
 @dataclass
 class _Track:
     target: PositionTarget | None = None
+    source: TargetSource | None = None
     sent_count: int = 0
     send_errors: int = 0
     started_s: float | None = None  # when the current streaming episode began
@@ -62,12 +71,28 @@ class SetpointStreamer:
 
     def set_target(self, link: VehicleLink, target: PositionTarget) -> None:
         with self._lock:
-            track = self._tracks.setdefault(link, _Track(recent_s=deque()))
-            if track.target is None:
-                track.started_s = time.monotonic()
-                track.recent_s = deque()
+            track = self._track(link)
             track.target = target
+            track.source = None
         self._send(link, track, target)
+
+    def set_source(self, link: VehicleLink, source: TargetSource) -> None:
+        """Stream `source()` (sampled at every send, e.g. a trajectory) instead of a fixed target;
+        sends its first sample now. `set_target` or `clear` ends it."""
+        target = source()
+        with self._lock:
+            track = self._track(link)
+            track.target = target
+            track.source = source
+        self._send(link, track, target)
+
+    def _track(self, link: VehicleLink) -> _Track:
+        """The link's track (lock held); a new streaming episode starts if it was idle."""
+        track = self._tracks.setdefault(link, _Track(recent_s=deque()))
+        if track.target is None:
+            track.started_s = time.monotonic()
+            track.recent_s = deque()
+        return track
 
     def clear(self, link: VehicleLink) -> None:
         """Stop streaming to `link` (e.g. before HOLD/LAND or an ArduPilot NAV_TAKEOFF)."""
@@ -75,6 +100,7 @@ class SetpointStreamer:
             track = self._tracks.get(link)
             if track is not None:
                 track.target = None
+                track.source = None
 
     def target(self, link: VehicleLink) -> PositionTarget | None:
         with self._lock:
@@ -105,7 +131,12 @@ class SetpointStreamer:
     def _send(self, link: VehicleLink, track: _Track, target: PositionTarget) -> None:
         try:
             send_position_target_local_ned(
-                link, target.north_m, target.east_m, target.down_m, target.yaw_deg
+                link,
+                target.north_m,
+                target.east_m,
+                target.down_m,
+                target.yaw_deg,
+                velocity_ned_m_s=target.velocity_ned_m_s,
             )
         except (LinkError, OSError):
             with self._lock:
@@ -124,9 +155,23 @@ class SetpointStreamer:
         while not self._stop.is_set():
             with self._lock:
                 work = [
-                    (link, t, t.target) for link, t in self._tracks.items() if t.target is not None
+                    (link, t, t.target, t.source)
+                    for link, t in self._tracks.items()
+                    if t.target is not None
                 ]
-            for link, track, target in work:
+            for link, track, target, source in work:
+                if source is not None:
+                    try:  # outside the lock: a trajectory sample is pure
+                        target = source()
+                    except Exception:  # the thread must live: resend the last target
+                        with self._lock:
+                            track.send_errors += 1
+                        source = None
+                if source is not None:
+                    with self._lock:
+                        if track.source is not source:  # replaced meanwhile: send the new one
+                            continue
+                        track.target = target
                 self._send(link, track, target)
             next_s += period_s
             now = time.monotonic()
