@@ -1,7 +1,7 @@
 """A fleet of JSBSim vehicles in several flight_sim processes flown by `uavctl run`.
 
     python bench/fleet16.py [--scenario scenarios/large.toml] [--processes P] [--speed 1]
-                            [--instants 12] [--planner kmeans]
+                            [--instants 12] [--planner kmeans] [--setpoints trajectory|step]
     python bench/fleet16.py --scenario scenarios/huge.toml --processes 4   # 64 vehicles
 
 The vehicles (one per UAV of the scenario, at its launch points) are split over P processes by
@@ -9,7 +9,9 @@ The vehicles (one per UAV of the scenario, at its launch points) are split over 
 controller port BASE + i. Prints the run's summary: instants completed and on time (an instant
 is on time when the controller read its end within 0.25 s of vehicle time of the schedule, i.e.
 planning and streaming kept up), mean sum rate, setpoint rates (wall Hz, per vehicle) and the
-end-of-instant tracking error (reported position vs commanded, m), and the load average.
+end-of-instant tracking error (reported position vs commanded, m: the mean, the range of the
+per-instant means over the vehicles, the max), the hops flown as trajectories, and the load
+average.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ def main() -> None:
     parser.add_argument("--instants", type=int, default=12)
     parser.add_argument("--planner", default="kmeans")
     parser.add_argument(
+        "--setpoints", default=None, help="uavctl run --setpoints (default: the run's default)"
+    )
+    parser.add_argument(
         "--transit-timeout-s",
         type=float,
         default=None,
@@ -65,6 +70,8 @@ def main() -> None:
         ]  # fmt: skip
         for url in layout.vehicle_urls():
             run += ["--vehicle", url]
+        if args.setpoints is not None:
+            run += ["--setpoints", args.setpoints]
         transit_s = args.transit_timeout_s or max(300.0, 1200.0 / args.speed)
         run += ["--transit-timeout-s", f"{transit_s:g}"]
         start = time.monotonic()
@@ -79,6 +86,14 @@ def main() -> None:
         for r in rows
     ]
     errors = [r["mean"] for r in summary["position_error_m"] if r["mean"] is not None]
+    per_instant = [
+        statistics.mean(
+            float(r[f"uav{j}_error_m"])
+            for j in range(layout.n_vehicles)
+            if r[f"uav{j}_link"] == "ok" and r[f"uav{j}_error_m"] != ""
+        )
+        for r in rows
+    ]
     rates = [r["min"] for r in summary["setpoint_rate_hz"] if r["min"] is not None]
     print(
         json.dumps(
@@ -96,7 +111,14 @@ def main() -> None:
                 "instant_end_late_s_max": round(max(late_s), 3) if late_s else None,
                 "mean_sum_rate_bps": summary["mean_sum_rate_bps"],
                 "setpoint_rate_min_hz": min(rates) if rates else None,
+                "setpoints": summary.get("setpoints"),
+                "trajectory_hops": summary.get("trajectory_hops"),
                 "position_error_mean_m": statistics.mean(errors) if errors else None,
+                "position_error_per_instant_m": (
+                    [round(min(per_instant), 2), round(max(per_instant), 2)]
+                    if per_instant
+                    else None
+                ),
                 "position_error_max_m": max(
                     (r["max"] for r in summary["position_error_m"] if r["max"] is not None),
                     default=None,

@@ -7,7 +7,10 @@ positions → for each instant, timed in VEHICLE time (`time_boot_ms`, so sim sp
 
 1. read the reported positions (start of the instant), advance the UEs to instant t;
 2. planner(UEs_t, reported xy, t) → clamped setpoints (area, altitude band, max step), streamed
-   at `setpoint_rate_hz` until the instant ends;
+   at `setpoint_rate_hz` until the instant ends: with `setpoints="trajectory"` (the default) a
+   hop that continues a vehicle's motion is streamed as a position + velocity trajectory that
+   ends at rest on the setpoint by the instant's end where the limits allow (`uavctl.trajectory`),
+   any other as the setpoint itself (`"step"`: always the setpoint itself);
 3. at the end of the instant read the reported positions again and score them: sum rate with
    the scenario's fading at t, per-UAV rewards (`sequential_rewards`, before = reported at the
    start, after = reported at the end), UEs per base station; write the row.
@@ -66,6 +69,7 @@ from uavctl.mavlink import (
     land,
 )
 from uavctl.recording import TLOG, RunRecorder, row_dict, run_metadata
+from uavctl.trajectory import MotionLimits, continues_motion
 
 __all__ = [
     "Controller",
@@ -88,6 +92,13 @@ STALL_TIMEOUT_S = 30.0  # wall, while ticking: vehicle time did not advance (all
 TICK_S = 0.02  # wall period of the control loop (lost checks, clock, live view)
 MAX_STEP_FACTOR = 1.0  # per-instant max step = factor × scenario step (what 1 instant can fly)
 MS_PER_S = 1000.0
+SETPOINT_MODES = ("trajectory", "step")
+# Trajectory setpoints (docs/controller.md, "Trajectory setpoints"): sampled this far ahead of
+# the vehicle clock (the autopilot's velocity/attitude lag), cruising at the scenario's mean speed
+# (one step per instant: faster arrives early and leaves more speed to kill at the next turn).
+TRAJECTORY_LEAD_S = 0.6
+TRAJECTORY_SPEED_FACTOR = 1.0
+TRAJECTORY_MAX_SPEED_V_M_S = 2.0
 
 
 class StopRequested(Exception):  # noqa: N818 - a signal, not an error
@@ -116,6 +127,8 @@ class RunConfig:
     land_at_end: bool = False
     require_fence: bool = True  # a vehicle refusing the area geofence stops the run before take-off
     setpoint_rate_hz: float = DEFAULT_SETPOINT_RATE_HZ
+    setpoints: str = "trajectory"  # SETPOINT_MODES
+    trajectory_lead_s: float = TRAJECTORY_LEAD_S
     heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S
     lost_timeout_s: float = DEFAULT_LOST_TIMEOUT_S
     takeoff_timeout_s: float = DEFAULT_TAKEOFF_TIMEOUT_S
@@ -141,6 +154,8 @@ class Controller:
         from uavctl.scenario import load_scenario
 
         self.config = config
+        if config.setpoints not in SETPOINT_MODES:
+            raise ValueError(f"setpoints must be one of {SETPOINT_MODES}, got {config.setpoints!r}")
         self.scenario = scenario = load_scenario(config.scenario_path)
         if len(config.vehicles) != scenario.n_uavs:
             raise ValueError(
@@ -160,6 +175,10 @@ class Controller:
         self.area = AreaBox(0.0, scenario.width_m, 0.0, scenario.height_m)
         self.band_m = tuple(scenario.uav_altitude_band_m)
         self.max_step_m = MAX_STEP_FACTOR * scenario.uav_step_m
+        self.trajectory_speed_m_s = (
+            TRAJECTORY_SPEED_FACTOR * scenario.uav_step_m / scenario.instant_s
+        )
+        self.trajectory_hops = 0  # hops flown on a trajectory (the others: step setpoints)
         self.altitude_m = float(scenario.uav_altitude_m)
         self.frame = ScenarioFrame(
             scenario.origin.latitude_deg, scenario.origin.longitude_deg, scenario.origin.altitude_m
@@ -292,6 +311,18 @@ class Controller:
             initial_uav_xy_source=self.initial_source,
             setpoint_rate_hz=cfg.setpoint_rate_hz,
             extra={
+                "setpoints": cfg.setpoints,
+                **(
+                    {
+                        "trajectory": {
+                            "lead_s": cfg.trajectory_lead_s,
+                            "speed_m_s": self.trajectory_speed_m_s,
+                            "accel": "each vehicle's own limit (events.jsonl: accel_limit)",
+                        }
+                    }
+                    if cfg.setpoints == "trajectory"
+                    else {}
+                ),
                 **(
                     {"learning": {"out": str(self.learner.out_dir), **self.learner.stats()}}
                     if self.learner is not None
@@ -313,6 +344,41 @@ class Controller:
     def _send(self, v: FleetVehicle, xyz_m: tuple[float, float, float]) -> None:
         assert self.fleet is not None
         self.fleet.send(v, xyz_m)
+
+    def _send_hop(
+        self,
+        v: FleetVehicle,
+        goal_xyz_m: tuple[float, float, float],
+        start_xyz_m: tuple[float, float, float],
+        end_ms: float,
+    ) -> bool:
+        """Stream one instant's setpoint; True when it went as a trajectory.
+
+        A trajectory needs the vehicle's acceleration limit (read at connect: nothing is
+        assumed) and a hop that continues its motion (`uavctl.trajectory.continues_motion`)."""
+        assert self.fleet is not None
+        fleet = self.fleet
+        accel = v.accel_limit_m_s2
+        if self.config.setpoints == "trajectory" and accel is not None:
+            start_ned = v.frame.xyz_to_ned(*start_xyz_m)
+            goal_ned = v.frame.xyz_to_ned(*goal_xyz_m)
+            if continues_motion(fleet.reported_velocity_ned(v), start_ned, goal_ned):
+                limits = MotionLimits(
+                    max_speed_h_m_s=min(self.trajectory_speed_m_s, fleet.speed_limit_m_s),
+                    max_accel_m_s2=accel,
+                    max_speed_v_m_s=TRAJECTORY_MAX_SPEED_V_M_S,
+                )
+                fleet.send_trajectory(
+                    v,
+                    goal_xyz_m,
+                    start_xyz_m,
+                    limits=limits,
+                    arrive_by_s=end_ms / MS_PER_S,
+                    lead_s=self.config.trajectory_lead_s,
+                )
+                return True
+        fleet.send(v, goal_xyz_m)
+        return False
 
     def _tick(self) -> float:
         """One control-loop tick: supervise links, advance the vehicle clock."""
@@ -508,7 +574,9 @@ class Controller:
                     max_step_m=self.max_step_m,
                 )
                 commanded[j] = setpoint.xyz_m
-                self._send(v, setpoint.xyz_m)
+                start_j = (float(start_xyz[j, 0]), float(start_xyz[j, 1]), float(start_xyz[j, 2]))
+                on_path = self._send_hop(v, setpoint.xyz_m, start_j, t_start_ms + instant_ms)
+                self.trajectory_hops += on_path
             end_ms = self._wait_vehicle_time(
                 t_start_ms + instant_ms, lambda s=last_sum: self._refresh_view(s)
             )
@@ -627,6 +695,8 @@ class Controller:
             "setpoint_echo_rate_hz": [stats(r) for r in self.echo_rates_hz],
             "setpoint_echo_error_m": [stats(e) for e in self.echo_errors_m],
             "position_error_m": [stats(e) for e in self.errors_m],
+            "setpoints": self.config.setpoints,
+            "trajectory_hops": self.trajectory_hops,
             "lost_events": 0 if self.fleet is None else self.fleet.lost_events,
             **({"learning": self.learner.stats()} if self.learner is not None else {}),
         }

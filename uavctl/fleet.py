@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -28,11 +29,12 @@ from uavctl.mavlink import (
     VehicleLink,
     set_parameter,
 )
-from uavctl.mavlink.commands import mode_name
+from uavctl.mavlink.commands import get_parameter, mode_name
 from uavctl.mavlink.profiles import FlightMode, profile_for
 from uavctl.mavlink.takeoff import start_take_off
 from uavctl.mavlink.telemetry import Flavour
 from uavctl.recording import RunRecorder
+from uavctl.trajectory import MotionLimits, SegmentTrajectory
 
 TELEMETRY_RATE_HZ = 10.0  # LOCAL_POSITION_NED, GLOBAL_POSITION_INT (vehicle time)
 ECHO_RATE_HZ = 10.0  # POSITION_TARGET_LOCAL_NED: the target the vehicle follows (vehicle time)
@@ -91,6 +93,8 @@ class VehicleClock:
 
     REBOOT_BACKSTEP_MS = 1000
     SWITCH_AFTER_S = 0.5  # wall: > a few telemetry periods at any sim speed
+    RATE_WINDOW_S = 2.0  # wall, over which `now_s` measures vehicle seconds per wall second
+    MAX_EXTRAPOLATION_S = 0.5  # vehicle s: `now_s` never runs further ahead of the last update
 
     def __init__(self) -> None:
         self.elapsed_ms = 0.0
@@ -100,6 +104,10 @@ class VehicleClock:
         self._was_alive: dict[int, bool] = {}
         self._reference_step_s = time.monotonic()
         self.last_advance_monotonic_s: float | None = None
+        # (elapsed vehicle s, monotonic s of that update, vehicle s per wall s): one tuple, so
+        # the streaming thread reads a consistent anchor without a lock
+        self._anchor = (0.0, time.monotonic(), 1.0)
+        self._advances: deque[tuple[float, float]] = deque()  # (monotonic s, elapsed ms)
 
     def start_stall_timer(self) -> None:
         self.last_advance_monotonic_s = None
@@ -135,7 +143,28 @@ class VehicleClock:
                 self._reference_step_s = now_s
         if self.elapsed_ms > before or self.last_advance_monotonic_s is None:
             self.last_advance_monotonic_s = now_s
+        if self.elapsed_ms > before:
+            self._set_anchor(now_s)
         return self.elapsed_ms
+
+    def _set_anchor(self, now_s: float) -> None:
+        advances = self._advances
+        advances.append((now_s, self.elapsed_ms))
+        while len(advances) > 2 and advances[0][0] < now_s - self.RATE_WINDOW_S:
+            advances.popleft()
+        rate = self._anchor[2]
+        span_s = now_s - advances[0][0]
+        if span_s > 0.1 * self.RATE_WINDOW_S:
+            rate = (self.elapsed_ms - advances[0][1]) / MS_PER_S / span_s
+        self._anchor = (self.elapsed_ms / MS_PER_S, now_s, rate)
+
+    def now_s(self) -> float:
+        """Elapsed vehicle time now (s), between updates extrapolated at the measured sim speed
+        (at most `MAX_EXTRAPOLATION_S` ahead): telemetry gives the vehicle clock at 10 Hz, the
+        setpoint stream samples trajectories at 20 Hz of wall time. Safe from other threads."""
+        elapsed_s, at_s, rate = self._anchor
+        ahead_s = rate * (time.monotonic() - at_s)
+        return elapsed_s + min(max(ahead_s, 0.0), self.MAX_EXTRAPOLATION_S)
 
     def _advance(self, step_ms: float, now_s: float) -> None:
         self.elapsed_ms += step_ms
@@ -161,6 +190,7 @@ class FleetVehicle:
     commanded_xyz_m: tuple[float, float, float] | None = None
     rejoin_target_height_m: float = math.nan
     echoes: bool = False  # the vehicle streams POSITION_TARGET_LOCAL_NED
+    accel_limit_m_s2: float | None = None  # its horizontal acceleration limit (None: unread)
     out_of_mode_since_s: float | None = None  # wall, first heartbeat in another mode
     goal_xyz_m: tuple[float, float, float] | None = None  # transit goal (progress check)
     best_goal_distance_m: float = math.inf
@@ -210,6 +240,7 @@ class Fleet:
             echoes = self._setup(j, link, flavour)
             frame = self.frame.vehicle_frame(self._home(link))
             v = FleetVehicle(j, link, frame, flavour, echoes=echoes)
+            v.accel_limit_m_s2 = self._read_accel_limit(j, link, flavour)
             self.vehicles.append(v)
             self.recorder.event(
                 "connected",
@@ -268,6 +299,18 @@ class Fleet:
         if now_m_s < wanted_m_s - 1e-3:
             self.note(f"{link.name}: {param.name} stays at {now_m_s:g} m/s (< {wanted_m_s:g})")
 
+    def _read_accel_limit(self, index: int, link: VehicleLink, flavour: Flavour) -> float | None:
+        """The vehicle's horizontal acceleration limit (m/s²), or None when it does not answer
+        (its trajectories are then flown as step setpoints: nothing is assumed)."""
+        param = profile_for(flavour).accel_limit
+        try:
+            value = param.to_m_s(get_parameter(link, param.name, timeout_s=0.5, attempts=2))
+        except LinkError as exc:
+            self.recorder.event("accel_limit", vehicle=index, param=param.name, error=str(exc))
+            return None
+        self.recorder.event("accel_limit", vehicle=index, param=param.name, value_m_s2=value)
+        return value if value > 0 else None
+
     # --- telemetry ---
     def reported_xyz(self, v: FleetVehicle) -> tuple[float, float, float]:
         """Scenario (x, y, z) of the latest LOCAL_POSITION_NED; the last known one if lost."""
@@ -295,6 +338,54 @@ class Fleet:
     def send(self, v: FleetVehicle, xyz_m: tuple[float, float, float]) -> None:
         v.commanded_xyz_m = xyz_m
         self.streamer.set_target(v.link, PositionTarget(*v.frame.xyz_to_ned(*xyz_m)))
+
+    def reported_velocity_ned(self, v: FleetVehicle) -> tuple[float, float, float]:
+        """The latest LOCAL_POSITION_NED velocity (vehicle NED, m/s); NaN until one came."""
+        s = v.link.state()
+        return (s.vn_m_s, s.ve_m_s, s.vd_m_s)
+
+    def send_trajectory(
+        self,
+        v: FleetVehicle,
+        goal_xyz_m: tuple[float, float, float],
+        start_xyz_m: tuple[float, float, float],
+        *,
+        limits: MotionLimits,
+        arrive_by_s: float,
+        lead_s: float,
+    ) -> SegmentTrajectory:
+        """Stream a `SegmentTrajectory` start → goal (position + velocity feed-forward), planned
+        in the vehicle's own NED frame on the vehicle clock; the commanded point is the goal.
+
+        Sampled `lead_s` ahead of the vehicle clock: the autopilot's velocity and attitude loops
+        follow a reference with a lag of a few tenths of a second, which the lead takes out
+        (the reference ends at rest on the goal either way)."""
+        v.commanded_xyz_m = goal_xyz_m
+        start = v.frame.xyz_to_ned(*start_xyz_m)
+        goal = v.frame.xyz_to_ned(*goal_xyz_m)
+        velocity = self.reported_velocity_ned(v)
+        distance_m = math.dist(start, goal)
+        v0_along = 0.0
+        if distance_m > 0 and all(math.isfinite(c) for c in velocity):
+            v0_along = (
+                sum((g - s) * c for g, s, c in zip(goal, start, velocity, strict=True)) / distance_m
+            )
+        clock = self.clock
+        trajectory = SegmentTrajectory(
+            start,
+            goal,
+            t0_s=clock.now_s(),
+            limits=limits,
+            arrive_by_s=arrive_by_s,
+            v0_along_m_s=v0_along,
+        )
+
+        def sample() -> PositionTarget:
+            at = trajectory.sample(clock.now_s() + lead_s)
+            return PositionTarget(*at.position_m, velocity_ned_m_s=at.velocity_m_s)
+
+        self.streamer.set_source(v.link, sample)
+        return trajectory
 
     def position_errors_m(self) -> list[float]:
         out = []

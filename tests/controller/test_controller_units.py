@@ -64,6 +64,39 @@ def test_vehicle_clock_goes_on_when_vehicle_0_falls_silent(monkeypatch: pytest.M
     assert clock.reference == 1
 
 
+def test_vehicle_clock_now_extrapolates_at_the_measured_sim_speed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """`now_s` (trajectory sampling, 20 Hz wall) between the 10 Hz vehicle-time updates: at a
+    4× simulator a vehicle step of 100 ms arrives every 25 ms of wall time."""
+    import uavctl.fleet as fleet
+
+    now = [50.0]
+    monkeypatch.setattr(fleet.time, "monotonic", lambda: now[0])
+    clock = VehicleClock()
+    clock.update([0], [True])
+    for k in range(1, 41):  # 1 s of wall time at 4×
+        now[0] += 0.025
+        clock.update([100 * k], [True])
+    assert clock.now_s() == pytest.approx(4.0)
+    now[0] += 0.0125  # half-way to the next update
+    assert clock.now_s() == pytest.approx(4.05)
+    now[0] += 10.0  # the vehicles stopped answering: capped, not run away
+    assert clock.now_s() == pytest.approx(4.0 + VehicleClock.MAX_EXTRAPOLATION_S)
+
+
+def test_run_command_repeats_the_controller_defaults() -> None:
+    """uavctl/commands/run.py repeats the controller's defaults (its --help imports no
+    controller); they must stay the same."""
+    import uavctl.commands.run as run_command
+    import uavctl.controller as controller
+
+    assert run_command.SETPOINT_MODES == controller.SETPOINT_MODES
+    assert run_command.TRAJECTORY_LEAD_S == controller.TRAJECTORY_LEAD_S
+    assert run_command.SETPOINT_RATE_HZ == controller.DEFAULT_SETPOINT_RATE_HZ
+    assert run_command.SETPOINT_MODES[0] == controller.RunConfig.setpoints  # the default
+
+
 def test_vehicle_clock_stall_timer_starts_when_ticking_starts(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -29,6 +29,8 @@ HEARTBEAT_TIMEOUT_S = 15.0
 LOST_TIMEOUT_S = 3.0
 TAKEOFF_TIMEOUT_S = 180.0
 TRANSIT_TIMEOUT_S = 300.0
+SETPOINT_MODES = ("trajectory", "step")
+TRAJECTORY_LEAD_S = 0.6
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -74,6 +76,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=SETPOINT_RATE_HZ,
         metavar="HZ",
         help="setpoint stream rate per vehicle, Hz of wall-clock time",
+    )
+    parser.add_argument(
+        "--setpoints",
+        choices=SETPOINT_MODES,
+        default=SETPOINT_MODES[0],
+        help="trajectory: a hop that continues a vehicle's motion is streamed as position + "
+        "velocity feed-forward along a profile within the vehicle's own acceleration limit "
+        "(read from it; a vehicle that does not answer gets step setpoints), the others as the "
+        "setpoint; step: always the setpoint itself, the autopilot brakes to it "
+        "(docs/controller.md)",
+    )
+    parser.add_argument(
+        "--trajectory-lead-s",
+        type=float,
+        default=TRAJECTORY_LEAD_S,
+        metavar="S",
+        help="trajectories are sampled this far ahead of the vehicle clock (vehicle s): the "
+        "autopilot's response lag",
     )
     parser.add_argument(
         "--heartbeat-timeout-s",
@@ -157,6 +177,8 @@ def main(args: argparse.Namespace) -> int:
                 f"{scenario.n_uavs} UAVs (one --vehicle each, in UAV order)"
             )
         check_positive(args.setpoint_rate_hz, "--setpoint-rate-hz")
+        if not 0 <= args.trajectory_lead_s <= 2:
+            raise InputError(f"--trajectory-lead-s {args.trajectory_lead_s}: must be in [0, 2]")
         check_positive(args.heartbeat_timeout_s, "--heartbeat-timeout-s")
         check_positive(args.lost_timeout_s, "--lost-timeout-s")
         check_positive(args.takeoff_timeout_s, "--takeoff-timeout-s")
@@ -207,6 +229,8 @@ def main(args: argparse.Namespace) -> int:
         land_at_end=args.land,
         require_fence=not args.fly_unfenced,
         setpoint_rate_hz=args.setpoint_rate_hz,
+        setpoints=args.setpoints,
+        trajectory_lead_s=args.trajectory_lead_s,
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         lost_timeout_s=args.lost_timeout_s,
         takeoff_timeout_s=args.takeoff_timeout_s,
