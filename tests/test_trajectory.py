@@ -134,3 +134,40 @@ def test_continues_motion(
     velocity: tuple[float, float, float], goal: tuple[float, float, float], expected: bool
 ) -> None:
     assert continues_motion(velocity, (0.0, 0.0, 0.0), goal) is expected
+
+
+def test_tlog_counts_a_trajectory_once_not_every_sample() -> None:
+    """`replay --tlog` finds instants from setpoint changes: the samples of one trajectory
+    (velocity feed-forward, every 50 ms) are one change, a step setpoint is one too."""
+    from dataclasses import dataclass
+
+    from uavctl.mavlink.commands import POSITION_ONLY_MASK, POSITION_VELOCITY_MASK
+    from uavctl.tlog_track import setpoint_change_times_ms
+
+    @dataclass
+    class Msg:
+        kind: str
+        src: int = 1
+        time_boot_ms: int = 0
+        target_system: int = 1
+        x: float = 0.0
+        y: float = 0.0
+        z: float = -200.0
+        type_mask: int = POSITION_ONLY_MASK
+
+        def get_type(self) -> str:
+            return self.kind
+
+        def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
+            return self.src
+
+    msgs: list[Msg] = []
+    for k in range(200):  # 10 s at 20 Hz: a step hop, then a 50 m trajectory
+        ms = 50 * k
+        msgs.append(Msg("LOCAL_POSITION_NED", time_boot_ms=ms))
+        if k < 100:
+            msgs.append(Msg("SET_POSITION_TARGET_LOCAL_NED", x=50.0))
+        else:
+            x = 50.0 + min(50.0, 0.5 * (k - 100))
+            msgs.append(Msg("SET_POSITION_TARGET_LOCAL_NED", x=x, type_mask=POSITION_VELOCITY_MASK))
+    assert setpoint_change_times_ms(msgs, [1]) == [0.0, 5000.0]

@@ -23,6 +23,8 @@ from uavctl.scenario import Scenario
 
 MS_PER_S = 1000.0
 SETPOINT_CHANGE_M = 0.5  # a new target this far from the previous one is a new setpoint
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits of a target without velocity feed-forward
+_VELOCITY_IGNORED = 8 | 16 | 32  # POSITION_TARGET_TYPEMASK_VX/VY/VZ_IGNORE
 GRID_TOLERANCE = 0.2  # of an instant: a change counts as "one instant later" within this
 END_GRACE_FRACTION = 0.04  # of an instant: a log ending this close to its last end covers it
 
@@ -69,10 +71,14 @@ def setpoint_change_times_ms(msgs: Sequence[Any], sysids: Sequence[int]) -> list
 
     Targets are the controller's SET_POSITION_TARGET_LOCAL_NED (to `target_system`) or, when the
     log has none, the vehicles' POSITION_TARGET_LOCAL_NED echo; times are the reference vehicle's
-    (first of `sysids`) latest time_boot_ms before the message, in log order."""
+    (first of `sysids`) latest time_boot_ms before the message, in log order. A target with
+    velocity feed-forward right after another one is a sample of one trajectory
+    (`uavctl run --setpoints trajectory`), not a new setpoint: of the controller's targets only
+    the switch to a trajectory counts (the echo does not say which targets had one)."""
     kinds = [("SET_POSITION_TARGET_LOCAL_NED", "target_system"), ("POSITION_TARGET_LOCAL_NED", "")]
     for mtype, target_field in kinds:
         last: dict[int, tuple[float, float, float]] = {}
+        following: dict[int, bool] = {}  # the last target had velocity feed-forward
         ref_ms: float | None = None
         changes: list[float] = []
         for m in msgs:
@@ -88,7 +94,11 @@ def setpoint_change_times_ms(msgs: Sequence[Any], sysids: Sequence[int]) -> list
                     continue
                 xyz = (float(m.x), float(m.y), float(m.z))
                 prev = last.get(sysid)
-                if prev is None or math.dist(prev, xyz) > SETPOINT_CHANGE_M:
+                on_path = target_field != "" and not (m.type_mask & _VELOCITY_IGNORED)
+                was_on_path = following.get(sysid, False)
+                following[sysid] = on_path
+                moved = prev is None or math.dist(prev, xyz) > SETPOINT_CHANGE_M
+                if (on_path and not was_on_path) or (not on_path and moved):
                     changes.append(ref_ms)
                 last[sysid] = xyz
         if changes:
