@@ -7,10 +7,10 @@ positions → for each instant, timed in VEHICLE time (`time_boot_ms`, so sim sp
 
 1. read the reported positions (start of the instant), advance the UEs to instant t;
 2. planner(UEs_t, reported xy, t) → clamped setpoints (area, altitude band, max step), streamed
-   at `setpoint_rate_hz` until the instant ends: with `setpoints="trajectory"` (the default) a
-   hop that continues a vehicle's motion is streamed as a position + velocity trajectory that
-   ends at rest on the setpoint by the instant's end where the limits allow (`uavctl.trajectory`),
-   any other as the setpoint itself (`"step"`: always the setpoint itself);
+   at `setpoint_rate_hz` until the instant ends (`setpoints="step"`, the default); with
+   `"trajectory"` a hop that continues a vehicle's motion is streamed as a position + velocity
+   trajectory that ends at rest on the setpoint by the instant's end where the limits allow
+   (`uavctl.trajectory`), any other as the setpoint itself;
 3. at the end of the instant read the reported positions again and score them: sum rate with
    the scenario's fading at t, per-UAV rewards (`sequential_rewards`, before = reported at the
    start, after = reported at the end), UEs per base station; write the row.
@@ -92,7 +92,7 @@ STALL_TIMEOUT_S = 30.0  # wall, while ticking: vehicle time did not advance (all
 TICK_S = 0.02  # wall period of the control loop (lost checks, clock, live view)
 MAX_STEP_FACTOR = 1.0  # per-instant max step = factor × scenario step (what 1 instant can fly)
 MS_PER_S = 1000.0
-SETPOINT_MODES = ("trajectory", "step")
+SETPOINT_MODES = ("step", "trajectory")  # the first is the default
 # Trajectory setpoints (docs/controller.md, "Trajectory setpoints"): sampled this far ahead of
 # the vehicle clock (the autopilot's velocity/attitude lag), cruising at the scenario's mean speed
 # (one step per instant: faster arrives early and leaves more speed to kill at the next turn).
@@ -127,7 +127,7 @@ class RunConfig:
     land_at_end: bool = False
     require_fence: bool = True  # a vehicle refusing the area geofence stops the run before take-off
     setpoint_rate_hz: float = DEFAULT_SETPOINT_RATE_HZ
-    setpoints: str = "trajectory"  # SETPOINT_MODES
+    setpoints: str = SETPOINT_MODES[0]
     trajectory_lead_s: float = TRAJECTORY_LEAD_S
     heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S
     lost_timeout_s: float = DEFAULT_LOST_TIMEOUT_S

@@ -71,11 +71,13 @@ def test_echoed_setpoints_are_reported_beside_the_sent_rate(tmp_path: Path) -> N
 @pytest.mark.slow
 def test_real_vehicles_echo_the_target_they_fly(tmp_path: Path) -> None:
     """flight_sim (PX4, airborne) streams POSITION_TARGET_LOCAL_NED when the controller asks:
-    the echo columns are filled and the echoed target is the commanded one."""
+    the echo columns are filled and the echoed target is the commanded one. Step setpoints: a hop
+    flown on a trajectory echoes the moving reference, not the commanded point
+    (tests/controller/test_trajectory_flight.py checks that echo)."""
     out = tmp_path / "run"
     with sim(tmp_path, airborne_alt_m=120.0) as s:
         proc = subprocess.run(
-            run_args(s.urls, out, instants=2),
+            run_args(s.urls, out, "--setpoints", "step", instants=2),
             capture_output=True,
             text=True,
             timeout=RUN_TIMEOUT_S,

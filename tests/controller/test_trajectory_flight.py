@@ -49,7 +49,7 @@ def test_vehicle_flies_the_streamed_trajectory_and_arrives(tmp_path: Path) -> No
             fleet.connect()
             (v,) = fleet.vehicles
             assert v.accel_limit_m_s2 == pytest.approx(5.0)  # flight_sim's MPC_ACC_HOR_MAX
-            v.link.request_message_interval("POSITION_TARGET_LOCAL_NED", 10.0)
+            assert v.echoes  # it streams the target it follows (POSITION_TARGET_LOCAL_NED)
             take_off(fleet, streamer, ALTITUDE_M, timeout_s=60.0, tick=fleet.tick)
             for _ in range(20):  # a few ticks: the clock has a rate
                 fleet.tick()
@@ -97,7 +97,7 @@ def test_vehicle_flies_the_streamed_trajectory_and_arrives(tmp_path: Path) -> No
 
 
 def test_run_streams_trajectories_and_scores_the_commanded_goal(tmp_path: Path) -> None:
-    """`uavctl run --setpoints trajectory` (the default) end to end: hops that continue a
+    """`uavctl run --setpoints trajectory` end to end: hops that continue a
     vehicle's motion go out as position + velocity, the rows still score the clamped setpoint."""
     import subprocess
 

@@ -29,7 +29,7 @@ HEARTBEAT_TIMEOUT_S = 15.0
 LOST_TIMEOUT_S = 3.0
 TAKEOFF_TIMEOUT_S = 180.0
 TRANSIT_TIMEOUT_S = 300.0
-SETPOINT_MODES = ("trajectory", "step")
+SETPOINT_MODES = ("step", "trajectory")
 TRAJECTORY_LEAD_S = 0.6
 
 
@@ -81,11 +81,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--setpoints",
         choices=SETPOINT_MODES,
         default=SETPOINT_MODES[0],
-        help="trajectory: a hop that continues a vehicle's motion is streamed as position + "
-        "velocity feed-forward along a profile within the vehicle's own acceleration limit "
-        "(read from it; a vehicle that does not answer gets step setpoints), the others as the "
-        "setpoint; step: always the setpoint itself, the autopilot brakes to it "
-        "(docs/controller.md)",
+        help="step: the setpoint itself, the autopilot brakes to it; trajectory: a hop that "
+        "continues a vehicle's motion is streamed as position + velocity feed-forward along a "
+        "profile within the vehicle's own acceleration limit (read from it; a vehicle that does "
+        "not answer gets step setpoints), the others as the setpoint (docs/controller.md)",
     )
     parser.add_argument(
         "--trajectory-lead-s",
