@@ -445,6 +445,7 @@ class Controller:
                     flavour=cfg.flavour,
                     speed_limit_m_s=SPEED_LIMIT_MARGIN * s.uav_step_m / s.instant_s,
                     note=self._note,
+                    read_accel_limit=cfg.setpoints == "trajectory",
                 )
                 self.fleet.connect()
                 self._install_fences()

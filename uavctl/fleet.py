@@ -219,6 +219,7 @@ class Fleet:
         flavour: Flavour | None,
         speed_limit_m_s: float,
         note: Callable[[str], None],
+        read_accel_limit: bool = False,
     ) -> None:
         self.fleet_link = fleet_link
         self.streamer = streamer
@@ -229,6 +230,7 @@ class Fleet:
         self.flavour = flavour
         self.speed_limit_m_s = speed_limit_m_s
         self.note = note
+        self.read_accel_limit = read_accel_limit  # for trajectories: costs a read per vehicle
         self.vehicles: list[FleetVehicle] = []
         self.clock = VehicleClock()
         self.lost_events = 0
@@ -240,7 +242,8 @@ class Fleet:
             echoes = self._setup(j, link, flavour)
             frame = self.frame.vehicle_frame(self._home(link))
             v = FleetVehicle(j, link, frame, flavour, echoes=echoes)
-            v.accel_limit_m_s2 = self._read_accel_limit(j, link, flavour)
+            if self.read_accel_limit:
+                v.accel_limit_m_s2 = self._read_accel_limit(j, link, flavour)
             self.vehicles.append(v)
             self.recorder.event(
                 "connected",

@@ -45,6 +45,7 @@ def test_vehicle_flies_the_streamed_trajectory_and_arrives(tmp_path: Path) -> No
                 flavour=None,
                 speed_limit_m_s=15.0,
                 note=lambda _text: None,
+                read_accel_limit=True,
             )
             fleet.connect()
             (v,) = fleet.vehicles
