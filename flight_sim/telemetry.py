@@ -378,14 +378,18 @@ class FastFrame:
             body = head(len(payload), flags, seq) + ids + payload
             return magic + body + crc_pack(crc(body + extra))
 
-        def unsigned_reordered(values: Sequence[Any], seq: int) -> bytes:
-            if len(values) < n_fields:
-                values = (*values, *(0,) * (n_fields - len(values)))
-            payload = pack(*wire(values)).rstrip(b"\0") or b"\0"
-            body = head(len(payload), flags, seq) + ids + payload
-            return magic + body + crc_pack(crc(body + extra))
+        frame = unsigned
+        if wire is not None:
+            reorder = wire  # not None inside the closure either
 
-        frame = unsigned if wire is None else unsigned_reordered
+            def unsigned_reordered(values: Sequence[Any], seq: int) -> bytes:
+                if len(values) < n_fields:
+                    values = (*values, *(0,) * (n_fields - len(values)))
+                payload = pack(*reorder(values)).rstrip(b"\0") or b"\0"
+                body = head(len(payload), flags, seq) + ids + payload
+                return magic + body + crc_pack(crc(body + extra))
+
+            frame = unsigned_reordered
         if signing is None:
             return frame
         state = signing
