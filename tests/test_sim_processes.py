@@ -203,3 +203,30 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def test_port_block_lies_below_the_ephemeral_range(tmp_path: Path, monkeypatch) -> None:
+    """The controller's block is drawn where no ephemeral bind (the vehicles' own sockets) can
+    land; every port of it binds; without a readable range it still returns a free block."""
+    count = 64
+    ephemeral = simlaunch.ephemeral_port_range()
+    for _ in range(5):
+        base = simlaunch.free_consecutive_udp_ports(count)
+        if ephemeral is not None:
+            assert base >= simlaunch.LOWEST_BLOCK_PORT and base + count <= ephemeral[0]
+        socks = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+        finally:
+            for s in socks:
+                s.close()
+    fake = tmp_path / "range"
+    fake.write_text("20050 60999\n")  # too little room below: a kernel-chosen start instead
+    monkeypatch.setattr(simlaunch, "EPHEMERAL_RANGE_FILE", fake)
+    assert simlaunch.ephemeral_port_range() == (20050, 60999)
+    assert 1024 <= simlaunch.free_consecutive_udp_ports(count) <= 65535 - count
+    monkeypatch.setattr(simlaunch, "EPHEMERAL_RANGE_FILE", tmp_path / "missing")
+    assert simlaunch.ephemeral_port_range() is None

@@ -17,6 +17,7 @@ so the controller's `udpin:127.0.0.1:BASE+i` URL of vehicle i does not depend on
 from __future__ import annotations
 
 import math
+import random
 import select
 import socket
 import subprocess
@@ -46,12 +47,37 @@ VEHICLES_PER_PROCESS = 16
 MAX_SYSTEM_ID = 255
 
 
+EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+LOWEST_BLOCK_PORT = 10_000  # below: well-known and registered services
+
+
+def ephemeral_port_range() -> tuple[int, int] | None:
+    """The kernel's range for ephemeral ports (Linux), None where it cannot be read."""
+    try:
+        low, high = (int(v) for v in EPHEMERAL_RANGE_FILE.read_text().split())
+    except (OSError, ValueError):
+        return None
+    return low, high
+
+
 def free_consecutive_udp_ports(count: int, host: str = "127.0.0.1") -> int:
-    """A base port such that base..base+count−1 are free on `host` right now."""
-    for _ in range(100):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind((host, 0))
-            base = int(probe.getsockname()[1])
+    """A base port such that base..base+count−1 are free on `host` right now.
+
+    The block is drawn below the kernel's ephemeral range where that is known: the vehicles (and
+    any other process) bind ephemeral ports after this returns and before the controller binds
+    the block, and one of them landing inside it aborted a 64-vehicle run ("Address already in
+    use"). Elsewhere, a block starting at a port the kernel hands out."""
+    ephemeral = ephemeral_port_range()
+    below = ephemeral is not None and ephemeral[0] - count > LOWEST_BLOCK_PORT
+    rng = random.Random()
+    for _ in range(200):
+        if below:
+            assert ephemeral is not None
+            base = rng.randrange(LOWEST_BLOCK_PORT, ephemeral[0] - count)
+        else:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.bind((host, 0))
+                base = int(probe.getsockname()[1])
         if base + count > 65535:
             continue
         socks: list[socket.socket] = []
