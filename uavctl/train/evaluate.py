@@ -343,20 +343,24 @@ def table_markdown(result: dict[str, Any]) -> str:
     ref = result["reference"]
     seeds = result["seeds"]
     if ref is None:  # no reference planner ran: the sum rates themselves, no ratio column
+        bases = ["kmeans", *(b for b in result.get("ratio_to", []) if b != "kmeans")]
         lines = [
             f"# `{result['scenario']}`, T = {result['instants']}, walks {seeds} "
             "(mean sum rate, Mbit/s, faded rates; no reference planner)",
             "",
-            f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean | / k-means |",
-            "|---|" + "---:|" * (len(seeds) + 2),
+            f"| planner | {' | '.join(f'walk {s}' for s in seeds)} | mean | "
+            + " | ".join(f"/ {b}" for b in bases)
+            + " |",
+            "|---|" + "---:|" * (len(seeds) + 1 + len(bases)),
         ]
         for name, e in result["planners"].items():
             per_seed = e.get("mean_sum_rate_bps_per_seed") or []
-            to_kmeans = e.get("ratio_to_kmeans")
+            ratios = [e.get(f"ratio_to_{b}") for b in bases]
             lines.append(
                 f"| {name} | {' | '.join(f'{r / 1e6:.1f}' for r in per_seed)} | "
                 f"{e['mean_sum_rate_bps'] / 1e6:.1f} | "
-                f"{'' if to_kmeans is None else f'{to_kmeans:.3f}'} |"
+                + " | ".join("" if r is None else f"{r:.3f}" for r in ratios)
+                + " |"
             )
         return "\n".join(lines) + "\n"
     head = (
@@ -571,6 +575,7 @@ def main(argv: list[str] | None = None) -> int:
                 ratios = [a / b for a, b in zip(e["mean_sum_rate_bps_per_seed"], den, strict=True)]
                 e[f"ratio_to_{label}_per_seed"] = ratios
                 e[f"ratio_to_{label}"] = float(np.mean(ratios))
+    result["ratio_to"] = [planner_label(b) for b in ns.ratio_to]
     result["command"] = ["python", "-m", "uavctl.train.evaluate", *(argv or sys.argv[1:])]
     text = json.dumps(result, indent=2)
     if ns.out:
