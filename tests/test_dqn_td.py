@@ -142,12 +142,18 @@ def test_offline_learner_is_seeded() -> None:
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-def test_a_rate_change_bundle_is_not_fine_tuned_on_sign_rewards(tmp_path: Path) -> None:
-    """Flown transitions carry the paper reward: learning a `rate-change` bundle from them
-    would change its objective silently, so the settings refuse it."""
+def test_a_bundle_is_fine_tuned_on_its_own_reward(tmp_path: Path) -> None:
+    """In-loop and from-runs learning keep the bundle's training reward (the controller scores
+    the recorded stages with it, tests/test_learning.py); an unknown reward is refused."""
+    import json
+
     bundle = load_bundle(_bundle(tmp_path, reward="rate-change"))
-    with pytest.raises(ValueError, match="rate-change"):
-        LearnSettings.from_bundle(bundle)
+    assert LearnSettings.from_bundle(bundle).args.reward == "rate-change"
+    doc = json.loads((bundle.path / "policy.json").read_text())
+    doc["training"]["reward"] = "bogus"
+    (bundle.path / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"training\.reward = 'bogus'"):
+        LearnSettings.from_bundle(load_bundle(bundle.path))
 
 
 def test_shared_weights_train_one_mlp_for_every_uav(tmp_path: Path) -> None:
