@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import select
-import socket
 import subprocess
 import sys
 import time
@@ -27,6 +26,7 @@ from uavctl.mavlink import (
     set_mode,
     take_off,
 )
+from uavctl.simlaunch import free_consecutive_udp_ports
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("flight_sim.cli") is None
@@ -39,29 +39,9 @@ READY_TIMEOUT_S = 30.0
 KEY = bytes(range(100, 132))
 
 
-def _free_consecutive_ports(count: int) -> int:
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind(("127.0.0.1", 0))
-            base = int(probe.getsockname()[1])
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no consecutive free UDP ports")
-
-
 @contextmanager
 def flight_sim(tmp_path: Path, vehicles: int, *extra: str) -> Iterator[int]:
-    base = _free_consecutive_ports(vehicles)
+    base = free_consecutive_udp_ports(vehicles)
     cmd = [sys.executable, "-m", "flight_sim", "--vehicles", str(vehicles), "--speed", str(SPEED)]
     cmd += ["--base-port", str(base), "--bind-port", "0", "--duration", "300", *extra]
     with open(tmp_path / "flight_sim.err", "w") as err:
