@@ -1,0 +1,80 @@
+"""`hill-climb`: the myopic one-step mover (a causal baseline for the learned policies)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.network import sum_rate, sum_rate_batch
+from uavctl.planners import make_planner, planning_context
+from uavctl.planners.hill_climb import STAY, HillClimbPlanner
+from uavctl.train.evaluate import run_trace
+from uavctl.train.reference import initial_positions
+
+from .test_references import _check_route, small_scenario
+
+
+@pytest.fixture(scope="module")
+def small():
+    return small_scenario(time__instants=30)
+
+
+def _sequential_best(ctx, ue, uav):
+    """The rule by brute force: UAV j tries its five moves with 0..j−1 already moved, each
+    layout scored afresh; a move only if it beats staying."""
+    uav = np.array(uav, dtype=np.float64)
+    for j in range(len(uav)):
+        layouts = np.repeat(uav[None], len(MOVES), axis=0)
+        layouts[:, j] = ctx.clamp_to_area(uav[j] + MOVES * ctx.step_m)
+        rates = sum_rate_batch(ctx.network, ue, layouts)
+        best = int(np.argmax(rates))
+        if rates[best] > rates[STAY] * (1 + 1e-9):
+            uav[j] = layouts[best, j]
+    return uav
+
+
+def test_each_uav_takes_its_best_move_in_turn_and_the_rate_never_falls(small):
+    ctx = planning_context(small)
+    walk = small.ue_trajectory(None, 5)
+    planner = make_planner("hill-climb", ctx, small)
+    assert isinstance(planner, HillClimbPlanner)
+    rng = np.random.default_rng(3)
+    for t in (0, 7, 19):
+        uav = rng.uniform(0.0, small.width_m, size=(small.n_uavs, 2))
+        got = planner.plan(walk[t], uav.copy(), t)
+        np.testing.assert_allclose(got, _sequential_best(ctx, walk[t], uav), atol=1e-9)
+        assert sum_rate(ctx.network, walk[t], got) >= sum_rate(ctx.network, walk[t], uav)
+        actions = planner.chosen_actions()
+        assert actions is not None
+        np.testing.assert_allclose(got, ctx.clamp_to_area(uav + MOVES[actions] * ctx.step_m))
+
+
+def test_hill_climb_moves_one_step_is_causal_and_beats_staying_put(small):
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(None, 7)
+    other = walk.copy()
+    cut = 12
+    other[cut:] = small.ue_trajectory(None, 8)[cut:]  # same past, another future
+    mine = run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7)
+    b = run_trace(make_planner("hill-climb", ctx, small), small, other, init, 7)["uav_xy_m"]
+    np.testing.assert_array_equal(mine["uav_xy_m"][:cut], b[:cut])
+    _check_route(mine["uav_xy_m"], init, small.uav_step_m)
+    fixed = run_trace(make_planner("fixed", ctx, small), small, walk, init, 7)
+    assert mine["sum_rate_bps"].mean() > fixed["sum_rate_bps"].mean()
+
+
+def test_a_uav_at_the_optimum_of_a_static_crowd_stays(small):
+    ctx = planning_context(small)
+    ue = small.ue_trajectory(1, 3)[0]
+    planner = make_planner("hill-climb", ctx, small)
+    uav = initial_positions(small, use_disk_cache=False)
+    for t in range(40):  # climb on one snapshot until no move gains
+        moved = planner.plan(ue, uav, t)
+        if np.array_equal(moved, uav):
+            break
+        uav = moved
+    else:
+        pytest.fail("no local optimum within 40 instants")
+    assert (planner.chosen_actions() == STAY).all()
