@@ -247,3 +247,28 @@ def test_from_runs_refuses_a_run_without_the_stages_for_a_rate_change_bundle(
     parent = load_bundle(learned_run["parent"])
     with pytest.raises(RunTransitionsError, match="no sum_rate_before_moves_bps"):
         load_transitions(old, parent)
+
+
+def test_from_runs_refuses_a_bundle_that_scores_moves_with_the_network_model(
+    tmp_path: Path,
+) -> None:
+    """`ego` v3 needs the scenario's network model to encode; from-runs does not rebuild it
+    from a run, and says so before reading the run."""
+    from uavctl.policy.bundle import NetworkSpec, save_bundle
+    from uavctl.policy.observation import ObservationSpec
+    from uavctl.scenario import load_scenario
+    from uavctl.train.from_runs import RunTransitionsError, load_transitions
+
+    scenario = load_scenario("scenarios/small.toml")
+    obs = ObservationSpec.for_scenario("ego", 3, scenario)
+    net = NetworkSpec(scenario.n_uavs, obs.obs_dim, (4,), 5, "relu")
+    weights = [
+        (
+            np.zeros((net.n_agents, n_in, n_out), np.float32),
+            np.zeros((net.n_agents, n_out), np.float32),
+        )
+        for n_in, n_out in net.layer_shapes()
+    ]
+    path = save_bundle(tmp_path / "v3", net, obs, weights, {"step_m": scenario.uav_step_m})
+    with pytest.raises(RunTransitionsError, match=r"observation\.encoding = 'ego' v3"):
+        load_transitions(tmp_path / "no-such-run", load_bundle(path))

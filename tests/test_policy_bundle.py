@@ -388,6 +388,58 @@ def test_ego_v2_planner_sees_what_training_saw(tmp_path: Path) -> None:
         env_obs, *_ = env.step(actions[None])
 
 
+def test_ego_v3_planner_sees_what_training_saw_and_the_gains_are_each_moves(
+    tmp_path: Path,
+) -> None:
+    """`ego` v3 = `ego` v2 + each move's gain: the planner (network model bound from the
+    scenario flown) encodes what the training env encoded, and the gains are the rate-change
+    of that move alone, scored afresh."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.network import sum_rate
+    from uavctl.netmodel.reward import rate_change_reward
+    from uavctl.planners import make_planner, planning_context
+    from uavctl.policy.observation import ObservationError, encode_batch
+    from uavctl.scenario import load_scenario
+    from uavctl.train.env import BatchedMovementEnv
+
+    scenario = load_scenario("scenarios/small.toml")
+    obs = ObservationSpec.for_scenario("ego", 3, scenario, motion_lag_instants=3)
+    assert obs.network is not None and obs.step_m == scenario.uav_step_m
+    v2 = ObservationSpec.for_scenario("ego", 2, scenario, motion_lag_instants=3)
+    assert obs.obs_dim == v2.obs_dim + 5
+    net = NetworkSpec(scenario.n_uavs, obs.obs_dim, (16,), 5, "relu")
+    start = np.full((scenario.n_uavs, 2), 1000.0)
+    start[0] = [0.0, 500.0]  # on the edge: its "left" move is clamped, a stay (gain 0)
+    meta = {"step_m": scenario.uav_step_m, "initial_uav_xy_m": start.tolist()}
+    path = save_bundle(tmp_path / "gain", net, obs, _random_weights(net), meta)
+    saved = load_bundle(path)
+    assert saved.observation.network is None  # the model is bound at run time, never saved
+    planner = make_planner(f"dqn:{path}", planning_context(scenario), scenario)
+    env = BatchedMovementEnv(scenario, 1, obs, start, instants=6)
+    traj = scenario.ue_trajectory(6, 5)
+    env_obs = env.set_trajectories(traj[None])
+    uav = start.copy()
+    network = scenario.network()
+    for t in range(6):
+        mine = planner.observation(uav, traj[t], t)
+        np.testing.assert_array_equal(mine, env_obs[0])
+        if t == 0:
+            assert mine[0, v2.obs_dim] == 0.0  # "left" from x = 0 is clamped: a stay
+        for j in range(scenario.n_uavs):
+            stay = sum_rate(network, traj[t], uav)
+            for a, move in enumerate(MOVES):
+                moved = uav.copy()
+                moved[j] = np.clip(uav[j] + move * scenario.uav_step_m, 0.0, scenario.width_m)
+                want = rate_change_reward(stay, sum_rate(network, traj[t], moved)) / 10.0
+                assert mine[j, v2.obs_dim + a] == pytest.approx(float(want), abs=1e-9)
+        actions = planner.bundle.act(env_obs[0])
+        uav = planner.plan(traj[t], uav, t)
+        env_obs, *_ = env.step(actions[None])
+    with pytest.raises(ObservationError, match="network model"):
+        encode_batch(saved.observation, start[None], traj[:1], np.array([0]),
+                     traj[:1], np.array([0]))  # fmt: skip
+
+
 def test_dqn_ensemble_takes_the_mean_q_of_its_members() -> None:
     from uavctl.planners import make_planner, planning_context
     from uavctl.policy import BundleError

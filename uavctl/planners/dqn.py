@@ -100,6 +100,8 @@ class _ContextScenario:
         self.height_m = context.area_height_m
         self.instants = context.instants
         self.gbs_xy_m = np.asarray(context.network.gbs_xy_m, dtype=np.float64).reshape(-1, 2)
+        self.network = context.network
+        self.uav_step_m = context.step_m
 
 
 def _check_scenario(bundle: PolicyBundle, scenario: Scenario) -> None:

@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from uavctl.netmodel._xp import NUMPY
-from uavctl.netmodel.links import LinkTables
 from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.network import CandidateScorer
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.registry import register_planner
 
@@ -41,26 +40,23 @@ class HillClimbPlanner(Planner):
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.array(uav_xy_m, dtype=np.float64)[:, :2]
-        links = LinkTables.build(self.context.network, ue_xy_m, uav, xp=NUMPY)
-        current_bps = float(links.sum_rate_bps())
-        actions = np.full(len(uav), STAY, dtype=np.int64)
-        for j in range(len(uav)):
-            candidates = self.context.clamp_to_area(uav[j] + self._moves_m)
-            rates = np.full(len(candidates), -np.inf)
-            rates[STAY] = current_bps
-            for a, xy in enumerate(candidates):
-                if a != STAY and not np.array_equal(xy, uav[j]):  # a clamped move is a stay
-                    links.move_uav(j, xy)
-                    rates[a] = float(links.sum_rate_bps())
+        m, n_moves = len(uav), len(self._moves_m)
+        # every UAV's five positions as candidates of one scorer (path losses once); UAV j's
+        # moves are scored with the UAVs before it at their chosen positions, the rest in place
+        points = self.context.clamp_to_area(uav[:, None, :] + self._moves_m[None])
+        scorer = CandidateScorer(self.context.network, ue_xy_m, points.reshape(-1, 2))
+        chosen = np.arange(m) * n_moves + STAY
+        actions = np.full(m, STAY, dtype=np.int64)
+        for j in range(m):
+            mine = np.arange(j * n_moves, (j + 1) * n_moves)
+            rates = scorer.score_appended(np.delete(chosen, j), mine, layout_uavs=m)
             best = int(np.argmax(rates))
-            if rates[best] <= current_bps * (1.0 + MIN_RELATIVE_GAIN):
-                best = STAY
-            links.move_uav(j, candidates[best] if best != STAY else uav[j])
-            uav[j] = candidates[best] if best != STAY else uav[j]
-            current_bps = rates[best]
+            if rates[best] <= rates[STAY] * (1.0 + MIN_RELATIVE_GAIN):
+                best = STAY  # ties and clamped moves (at the area's edge) stay
             actions[j] = best
+            chosen[j] = mine[best]
         self._last_actions = actions
-        return uav
+        return points[np.arange(m), actions].copy()
 
     def chosen_actions(self) -> np.ndarray | None:
         """The move index each UAV took at the last instant (`MOVES` order)."""

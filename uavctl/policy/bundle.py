@@ -133,8 +133,11 @@ class PolicyBundle:
 
     def observation_for(self, scenario: Any) -> ObservationSpec:
         """The observation spec to encode with on `scenario`: a fleet-agnostic bundle's encoder
-        bound to the scenario's fleet, area, horizon and ground stations; else its own."""
-        return self.observation.bind(scenario) if self.fleet_agnostic else self.observation
+        bound to the scenario's fleet, area, horizon and ground stations; else its own, with
+        the scenario's network model where the encoder scores moves (`ego` v3)."""
+        if self.fleet_agnostic:
+            return self.observation.bind(scenario)
+        return self.observation.with_scenario_model(scenario)
 
     def torch_policy(self, device: str = "auto") -> Any:
         """The fleet-agnostic network as a torch module on `device` (auto: CUDA when present)."""

@@ -131,6 +131,8 @@ class Encoder:
 
     uses_ues: ClassVar[bool] = True  # whether `encode` reads the UE positions
     uses_gbs: ClassVar[bool] = False  # whether `encode` reads `spec.gbs_xy_m`
+    # whether `encode` scores moves with the network model (`spec.network`, `spec.step_m`)
+    uses_network: ClassVar[bool] = False
     fleet_agnostic: ClassVar[bool] = False  # obs_dim does not depend on the fleet or the area
 
 
@@ -185,7 +187,9 @@ class ObservationSpec:
         "height_m",
         "instants",
         "n_uavs",
+        "network",
         "params",
+        "step_m",
         "version",
         "width_m",
     )
@@ -199,6 +203,10 @@ class ObservationSpec:
     instants: int
     params: Any  # the encoder's own `Params` dataclass
     gbs_xy_m: tuple[tuple[float, float], ...]  # ground stations (encoders with `uses_gbs`)
+    # the scenario's network model and step length (encoders with `uses_network`); bound at run
+    # time from the scenario flown, never saved: not part of the spec's identity
+    network: Any
+    step_m: float | None
 
     def __init__(
         self,
@@ -236,6 +244,26 @@ class ObservationSpec:
         setattr_(self, "params", values)
         gbs = np.asarray(gbs_xy_m, dtype=np.float64).reshape(-1, 2)
         setattr_(self, "gbs_xy_m", tuple((float(x), float(y)) for x, y in gbs))
+        setattr_(self, "network", None)
+        setattr_(self, "step_m", None)
+
+    def with_model(self, network: Any, step_m: float) -> ObservationSpec:
+        """This spec with the network model and step length an encoder that scores moves
+        (`uses_network`) needs; the same spec for any other encoder."""
+        if not self.encoder.uses_network:
+            return self
+        out = ObservationSpec.from_json(self.to_json())
+        object.__setattr__(out, "network", network)
+        object.__setattr__(out, "step_m", float(step_m))
+        return out
+
+    def with_scenario_model(self, scenario: Any) -> ObservationSpec:
+        """`with_model` from a `Scenario` (its `network()` and `uav_step_m`) or any object
+        with `network` and `uav_step_m` attributes."""
+        if not self.encoder.uses_network:
+            return self
+        network = scenario.network() if callable(scenario.network) else scenario.network
+        return self.with_model(network, scenario.uav_step_m)
 
     def bind(self, scenario: Any) -> ObservationSpec:
         """This encoding with its parameters, on another scenario's fleet, area, horizon and
@@ -249,7 +277,7 @@ class ObservationSpec:
             scenario.instants,
             gbs_xy_m=scenario.gbs_xy_m if self.encoder.uses_gbs else (),
             **dataclasses.asdict(self.params),
-        )
+        ).with_scenario_model(scenario)
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("ObservationSpec is immutable")
@@ -330,7 +358,7 @@ class ObservationSpec:
             scenario.instants,
             gbs_xy_m=scenario.gbs_xy_m if get_encoder(encoding, version).uses_gbs else (),
             **params,
-        )
+        ).with_scenario_model(scenario)
 
 
 def observation_space(spec: ObservationSpec) -> Any:
@@ -590,6 +618,67 @@ class EgoMotionEncoder(EgoEncoder):
             ],
             axis=-1,
         )
+
+
+def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+    """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, 5): the mean-channel sum-rate change if the UAV
+    alone took each of the five moves (`MOVES` order, clamped to the area; the others stay),
+    on the `rate-change` reward's scale (100 × relative change, clipped to ±10) / 10."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
+
+    if spec.network is None or spec.step_m is None:
+        raise ObservationError(
+            f"observation encoding {spec.encoding!r} v{spec.version} scores each move with the "
+            "network model: bind the spec to the scenario flown (ObservationSpec.with_model)"
+        )
+    from uavctl.netmodel.network import CandidateScorer
+
+    n_env, m, _ = uav_xy_m.shape
+    n_moves = len(MOVES)
+    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
+    high = np.array([spec.width_m, spec.height_m])
+    out = np.empty((n_env, m, n_moves))
+    staying = np.arange(m) * n_moves + stay  # candidate index of each UAV where it is
+    for e in range(n_env):
+        # every UAV's five positions as candidates of one scorer: the path losses once, then
+        # each UAV's moves scored against the others in place, (M − 1 + 5)·U work per UAV
+        points = np.clip(uav_xy_m[e][:, None, :] + MOVES * spec.step_m, 0.0, high)
+        scorer = CandidateScorer(spec.network, ue_xy_m[e], points.reshape(-1, 2))
+        for j in range(m):
+            mine = np.arange(j * n_moves, (j + 1) * n_moves)
+            rates = scorer.score_appended(np.delete(staying, j), mine, layout_uavs=m)
+            out[e, j] = rate_change_reward(rates[stay], rates)
+    return out / RATE_CHANGE_CLIP
+
+
+@register_encoder
+class EgoGainEncoder(EgoMotionEncoder):
+    """`ego` v2 and what each of the UAV's five moves would gain now: the mean-channel sum-rate
+    change of that move alone on the current snapshot, scored by the scenario's network model
+    (`spec.network`, bound from the scenario flown). The snapshot patches say where the users
+    are; these say exactly which move serves them better, in any crowd (docs/dqn.md)."""
+
+    name = "ego"
+    version = 3
+    Params: ClassVar[type] = EgoMotionParams
+    summary = "ego v2 + each move's immediate sum-rate gain (network model)"
+    uses_network = True
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        return [*super().components(spec), Component("move_gain", 5, -1.0, 1.0)]
+
+    def encode_past(
+        self,
+        spec: ObservationSpec,
+        uav_xy_m: FloatArray,
+        ue_xy_m: FloatArray,
+        t: FloatArray,
+        ue_past_xy_m: FloatArray,
+        lag: FloatArray,
+    ) -> FloatArray:
+        motion = super().encode_past(spec, uav_xy_m, ue_xy_m, t, ue_past_xy_m, lag)
+        return np.concatenate([motion, move_gains(spec, uav_xy_m, ue_xy_m)], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -98,6 +98,13 @@ def _reward_reader(
 
 def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     """The (obs, action, reward, next obs) of every agent and consecutive pair of instants."""
+    if bundle.observation.encoder.uses_network:
+        spec = bundle.observation
+        raise RunTransitionsError(
+            f"{bundle.path}: field observation.encoding = {spec.encoding!r} v{spec.version} "
+            "scores moves with the network model, which train --from-runs does not rebuild from "
+            "a run yet; fine-tune it in the loop (`uavctl run --learn`) instead"
+        )
     record = load_run(run_dir)
     if record.n_uavs != bundle.n_uavs:
         raise RunTransitionsError(
