@@ -187,3 +187,40 @@ def test_shared_weights_train_one_mlp_for_every_uav(tmp_path: Path) -> None:
     shared = TDLearner(make_args("paper", share_weights=True), 2, 2)
     with pytest.raises(ValueError, match="different weights"):
         shared.load_bundle_weights(str(path), spec)
+
+
+def test_a_bundle_starts_a_run_whose_encoding_extends_its_own(tmp_path: Path) -> None:
+    """`ego` v3 appends the move gains to `ego` v2: a v2 bundle starts a v3 run with zero
+    weights on the new inputs, so the start acts exactly as the bundle did; an observation
+    that is not an extension (other parameters) is refused, naming both."""
+    from uavctl.policy.bundle import NetworkSpec, save_bundle
+    from uavctl.policy.observation import ObservationSpec
+    from uavctl.scenario import load_scenario
+    from uavctl.train.td import observation_extension
+
+    scenario = load_scenario("scenarios/small.toml")
+    v2 = ObservationSpec.for_scenario("ego", 2, scenario)
+    v3 = ObservationSpec.for_scenario("ego", 3, scenario)
+    assert observation_extension(v2, v3) == 5 and observation_extension(v3, v3) == 0
+    assert observation_extension(v3, v2) is None
+    other = ObservationSpec.for_scenario("ego", 3, scenario, patch_cells=5)
+    assert observation_extension(v2, other) is None
+    net = NetworkSpec(scenario.n_uavs, v2.obs_dim, (8,), 5, "relu")
+    rng = np.random.default_rng(4)
+    weights = [
+        (rng.normal(size=(net.n_agents, a, b)).astype(np.float32),
+         rng.normal(size=(net.n_agents, b)).astype(np.float32))
+        for a, b in net.layer_shapes()
+    ]  # fmt: skip
+    path = save_bundle(tmp_path / "v2", net, v2, weights, {"step_m": scenario.uav_step_m})
+    args = make_args("dqn-grid", hidden_sizes=(8,))
+    learner = TDLearner(args, scenario.n_uavs, v3.obs_dim)
+    learner.load_bundle_weights(str(path), v3)
+    obs3 = torch.rand((scenario.n_uavs, 6, v3.obs_dim), generator=torch.Generator().manual_seed(3))
+    parent = TDLearner(args, scenario.n_uavs, v2.obs_dim)
+    parent.load_bundle_weights(str(path), v2)
+    with torch.no_grad():
+        torch.testing.assert_close(learner.q_net(obs3), parent.q_net(obs3[..., : v2.obs_dim]))
+        torch.testing.assert_close(learner.target_net(obs3), learner.q_net(obs3))
+    with pytest.raises(ValueError, match="is not the run's"):
+        TDLearner(args, scenario.n_uavs, other.obs_dim).load_bundle_weights(str(path), other)

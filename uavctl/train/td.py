@@ -238,8 +238,9 @@ class TDLearner:
         from uavctl.policy.bundle import NetworkSpec, load_bundle
 
         bundle = load_bundle(path, n_uavs=self.n_agents)
-        theirs, ours = bundle.observation.to_json(), observation.to_json()
-        if theirs != ours:
+        extra_inputs = observation_extension(bundle.observation, observation)
+        if extra_inputs is None:
+            theirs, ours = bundle.observation.to_json(), observation.to_json()
             raise ValueError(f"init_bundle {path}: observation {theirs} is not the run's {ours}")
         net = bundle.network
         if not isinstance(net, NetworkSpec):
@@ -251,8 +252,13 @@ class TDLearner:
                 f"activation={net.activation!r}; the run has hidden_sizes={mine[0]}, "
                 f"activation={mine[1]!r}"
             )
+        weights = list(bundle.weights)
+        if extra_inputs:  # the inputs the bundle did not see start with no effect
+            w0, b0 = weights[0]
+            pad = np.zeros((w0.shape[0], extra_inputs, w0.shape[2]), dtype=w0.dtype)
+            weights[0] = (np.concatenate([w0, pad], axis=1), b0)
         try:
-            self.q_net.load_agent_weights(bundle.weights)
+            self.q_net.load_agent_weights(weights)
         except ValueError as exc:
             raise ValueError(f"init_bundle {path}: {exc}") from None
         self.target_net.load_state_dict(self.q_net.state_dict())
@@ -362,3 +368,30 @@ class TDLearner:
         self.memory.load_state_dict(state["replay"])
         self.generator.set_state(state["torch_generator"])
         self.update_step = int(state["update_step"])
+
+
+def observation_extension(parent: Any, run: Any) -> int | None:
+    """How many inputs the run's observation appends to the parent bundle's (0: the same), or
+    None when it is not an extension: an encoding whose components start with all of the
+    parent's, with the same sizes and the same normalisation (e.g. `ego` v3 over `ego` v2 with
+    equal parameters). Fine-tuning then starts with zero weights on the new inputs, so the
+    starting policy is the parent's exactly."""
+    import dataclasses
+
+    if parent.to_json() == run.to_json():
+        return 0
+    same_frame = (
+        all(
+            getattr(parent, f) == getattr(run, f)
+            for f in ("encoding", "n_uavs", "width_m", "height_m")
+        )
+        and parent.instants == run.instants
+    )
+    theirs, ours = parent.components, run.components
+    prefix = [(c.name, c.size) for c in ours[: len(theirs)]] == [(c.name, c.size) for c in theirs]
+    shared = dataclasses.asdict(parent.params)
+    mine = dataclasses.asdict(run.params)
+    params_agree = all(mine.get(k) == v for k, v in shared.items())
+    if not (same_frame and prefix and params_agree and len(ours) > len(theirs)):
+        return None
+    return run.obs_dim - parent.obs_dim
