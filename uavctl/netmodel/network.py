@@ -139,6 +139,12 @@ def sum_rate_batch(
     return out
 
 
+# `score_appended` of at most this many (candidate, UE) pairs runs on numpy: a UAV's five moves
+# over 1000 UEs take ~0.08 ms there, while the parallel kernel's thread wake-up costs 0.3–2 ms
+# on a loaded 2-core machine (from ~50 candidates on, the kernel is faster)
+APPENDED_NUMPY_MAX_WORK = 10_000
+
+
 class CandidateScorer:
     """Scores many UAV configurations drawn from P fixed candidate positions on the mean channel.
 
@@ -266,7 +272,7 @@ class CandidateScorer:
         for name, idx in (("prefix", pre), ("candidates", cand)):
             if idx.size and (idx.min() < 0 or idx.max() >= self.n_candidates):
                 raise IndexError(f"{name}: candidate index out of range 0..{self.n_candidates - 1}")
-        if _kernels.HAVE_NUMBA:
+        if _kernels.HAVE_NUMBA and len(cand) * self.links.n_ues > APPENDED_NUMPY_MAX_WORK:
             return self._score_appended_numba(pre, cand, max(layout_uavs or 0, len(pre) + 1))
         return self._score_appended_numpy(pre, cand, chunk_size)
 
