@@ -269,7 +269,7 @@ def test_exported_bundle_carries_its_training_curve(trained) -> None:
     )
 
 
-@pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid", "dqn-crowd", "dqn-motion"])
+@pytest.mark.parametrize("name", ["paper-dqn", "dqn-grid", "dqn-crowd", "dqn-motion", "dqn-gain"])
 def test_shipped_bundles_carry_their_training_curve(name) -> None:
     import hashlib
     import json
