@@ -12,7 +12,7 @@ from uavctl.planners.hill_climb import STAY, HillClimbPlanner
 from uavctl.train.evaluate import run_trace
 from uavctl.train.reference import initial_positions
 
-from .test_references import _check_route, small_scenario
+from .test_references import _check_causal_one_step, small_scenario
 
 
 @pytest.fixture(scope="module")
@@ -51,16 +51,8 @@ def test_each_uav_takes_its_best_move_in_turn_and_the_rate_never_falls(small):
 
 
 def test_hill_climb_moves_one_step_is_causal_and_beats_staying_put(small):
+    mine, walk, init = _check_causal_one_step("hill-climb", small)
     ctx = planning_context(small)
-    init = initial_positions(small, use_disk_cache=False)
-    walk = small.ue_trajectory(None, 7)
-    other = walk.copy()
-    cut = 12
-    other[cut:] = small.ue_trajectory(None, 8)[cut:]  # same past, another future
-    mine = run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7)
-    b = run_trace(make_planner("hill-climb", ctx, small), small, other, init, 7)["uav_xy_m"]
-    np.testing.assert_array_equal(mine["uav_xy_m"][:cut], b[:cut])
-    _check_route(mine["uav_xy_m"], init, small.uav_step_m)
     fixed = run_trace(make_planner("fixed", ctx, small), small, walk, init, 7)
     assert mine["sum_rate_bps"].mean() > fixed["sum_rate_bps"].mean()
 

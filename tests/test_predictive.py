@@ -14,7 +14,7 @@ from uavctl.planners.predictive import PredictivePlanner, forecast_ues
 from uavctl.train.evaluate import run_trace
 from uavctl.train.reference import initial_positions
 
-from .test_references import _check_route, small_scenario
+from .test_references import _check_causal_one_step, small_scenario
 
 
 @pytest.fixture(scope="module")
@@ -61,17 +61,7 @@ def test_one_uav_static_crowd_plan_is_the_brute_force_optimum():
 
 def test_predictive_moves_one_step_and_is_causal(small):
     """Its positions up to instant t are the same on two walks that agree up to t."""
-    ctx = planning_context(small)
-    init = initial_positions(small, use_disk_cache=False)
-    walk = small.ue_trajectory(None, 7)
-    other = walk.copy()
-    cut = 12
-    other[cut:] = small.ue_trajectory(None, 8)[cut:]  # same past, another future
-    a = run_trace(make_planner("predictive:5", ctx, small), small, walk, init, 7)["uav_xy_m"]
-    b = run_trace(make_planner("predictive:5", ctx, small), small, other, init, 7)["uav_xy_m"]
-    np.testing.assert_array_equal(a[:cut], b[:cut])
-    _check_route(a, init, small.uav_step_m)
-    _check_route(b, init, small.uav_step_m)
+    _check_causal_one_step("predictive:5", small)
 
 
 def test_predictive_beats_staying_put(small):

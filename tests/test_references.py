@@ -105,6 +105,23 @@ def _check_route(route, initial, step_m):
     assert max_step_m(initial, route) <= step_m + 1e-9
 
 
+def _check_causal_one_step(spec, scenario, cut=12):
+    """The planner's positions up to instant `cut` are the same on two walks that agree up to
+    there (causal), every move is one step or a stay; → (its trace on the first walk, that
+    walk, the start)."""
+    ctx = planning_context(scenario)
+    init = initial_positions(scenario, use_disk_cache=False)
+    walk = scenario.ue_trajectory(None, 7)
+    other = walk.copy()
+    other[cut:] = scenario.ue_trajectory(None, 8)[cut:]  # same past, another future
+    a = run_trace(make_planner(spec, ctx, scenario), scenario, walk, init, 7)
+    b = run_trace(make_planner(spec, ctx, scenario), scenario, other, init, 7)["uav_xy_m"]
+    np.testing.assert_array_equal(a["uav_xy_m"][:cut], b[:cut])
+    _check_route(a["uav_xy_m"], init, scenario.uav_step_m)
+    _check_route(b, init, scenario.uav_step_m)
+    return a, walk, init
+
+
 def test_route_oracle_moves_one_step_at_most_and_never_scores_below_its_start(small):
     ctx = planning_context(small)
     init = initial_positions(small, use_disk_cache=False)
