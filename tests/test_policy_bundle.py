@@ -220,9 +220,15 @@ def test_grid_v2_patch_counts_and_v1_still_loads(tmp_path: Path) -> None:
 
 
 def _all_specs() -> list[ObservationSpec]:
+    """Every registered encoder; those that score moves bound to the paper's network model."""
     from uavctl.policy.observation import ENCODERS
+    from uavctl.scenario import load_scenario
 
-    return [ObservationSpec(name, version, M, W_M, H_M, T) for name, version in ENCODERS]
+    paper = load_scenario("scenarios/paper.toml")
+    return [
+        ObservationSpec(name, version, M, W_M, H_M, T).with_scenario_model(paper)
+        for name, version in ENCODERS
+    ]
 
 
 def test_every_encoder_stays_within_its_declared_space() -> None:
