@@ -139,6 +139,39 @@ def sum_rate_batch(
     return out
 
 
+class MoveScorer:
+    """Mean-channel sum rates of each UAV's one-step moves with the others at chosen moves.
+
+    Every UAV's K candidate positions (its position + each move in `moves_m`, clamped to
+    [0, area]) are the candidates of one `CandidateScorer`, so the path losses are computed once;
+    `rates(j, chosen)` then scores UAV j's K moves with UAV i ≠ j at its move `chosen[i]`:
+    (M − 1 + K)·U work. What the `hill-climb` planner (UAVs one after another) and the `ego` v3
+    move gains (the others in place) both ask.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        ue_xy_m: ArrayLike,
+        uav_xy_m: ArrayLike,
+        moves_m: ArrayLike,
+        area_m: tuple[float, float],
+    ) -> None:
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        moves = np.asarray(moves_m, dtype=np.float64)
+        self.n_uavs, self.n_moves = len(uav), len(moves)
+        # (M, K, 2) where each move takes each UAV
+        self.points_xy_m = np.clip(uav[:, None, :] + moves[None], 0.0, np.asarray(area_m))
+        self._scorer = CandidateScorer(network, ue_xy_m, self.points_xy_m.reshape(-1, 2))
+
+    def rates(self, j: int, chosen_moves: ArrayLike) -> FloatArray:
+        """(K,) sum rates, bit/s, of UAV j's moves; `chosen_moves` (M,) the others' move index
+        (entry j is ignored)."""
+        chosen = np.asarray(chosen_moves, dtype=np.intp) + np.arange(self.n_uavs) * self.n_moves
+        mine = np.arange(j * self.n_moves, (j + 1) * self.n_moves)
+        return self._scorer.score_appended(np.delete(chosen, j), mine, layout_uavs=self.n_uavs)
+
+
 # `score_appended` of at most this many (candidate, UE) pairs runs on numpy: a UAV's five moves
 # over 1000 UEs take ~0.08 ms there, while the parallel kernel's thread wake-up costs 0.3–2 ms
 # on a loaded 2-core machine (from ~50 candidates on, the kernel is faster)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from uavctl.netmodel.mobility import MOVES
-from uavctl.netmodel.network import CandidateScorer
+from uavctl.netmodel.network import MoveScorer
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.registry import register_planner
 
@@ -39,24 +39,19 @@ class HillClimbPlanner(Planner):
         self._last_actions: np.ndarray | None = None
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
-        uav = np.array(uav_xy_m, dtype=np.float64)[:, :2]
-        m, n_moves = len(uav), len(self._moves_m)
-        # every UAV's five positions as candidates of one scorer (path losses once); UAV j's
-        # moves are scored with the UAVs before it at their chosen positions, the rest in place
-        points = self.context.clamp_to_area(uav[:, None, :] + self._moves_m[None])
-        scorer = CandidateScorer(self.context.network, ue_xy_m, points.reshape(-1, 2))
-        chosen = np.arange(m) * n_moves + STAY
-        actions = np.full(m, STAY, dtype=np.int64)
-        for j in range(m):
-            mine = np.arange(j * n_moves, (j + 1) * n_moves)
-            rates = scorer.score_appended(np.delete(chosen, j), mine, layout_uavs=m)
+        ctx = self.context
+        area = (ctx.area_width_m, ctx.area_height_m)
+        moves = MoveScorer(ctx.network, ue_xy_m, uav_xy_m, self._moves_m, area)
+        # UAV j's moves are scored with the UAVs before it at their chosen moves, the rest staying
+        actions = np.full(moves.n_uavs, STAY, dtype=np.int64)
+        for j in range(moves.n_uavs):
+            rates = moves.rates(j, actions)
             best = int(np.argmax(rates))
             if rates[best] <= rates[STAY] * (1.0 + MIN_RELATIVE_GAIN):
                 best = STAY  # ties and clamped moves (at the area's edge) stay
             actions[j] = best
-            chosen[j] = mine[best]
         self._last_actions = actions
-        return points[np.arange(m), actions].copy()
+        return moves.points_xy_m[np.arange(moves.n_uavs), actions].copy()
 
     def chosen_actions(self) -> np.ndarray | None:
         """The move index each UAV took at the last instant (`MOVES` order)."""

@@ -632,22 +632,22 @@ def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray)
             f"observation encoding {spec.encoding!r} v{spec.version} scores each move with the "
             "network model: bind the spec to the scenario flown (ObservationSpec.with_model)"
         )
-    from uavctl.netmodel.network import CandidateScorer
+    from uavctl.netmodel.network import MoveScorer
 
     n_env, m, _ = uav_xy_m.shape
-    n_moves = len(MOVES)
     stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
-    high = np.array([spec.width_m, spec.height_m])
-    out = np.empty((n_env, m, n_moves))
-    staying = np.arange(m) * n_moves + stay  # candidate index of each UAV where it is
+    out = np.empty((n_env, m, len(MOVES)))
+    staying = np.full(m, stay)
     for e in range(n_env):
-        # every UAV's five positions as candidates of one scorer: the path losses once, then
-        # each UAV's moves scored against the others in place, (M − 1 + 5)·U work per UAV
-        points = np.clip(uav_xy_m[e][:, None, :] + MOVES * spec.step_m, 0.0, high)
-        scorer = CandidateScorer(spec.network, ue_xy_m[e], points.reshape(-1, 2))
+        moves = MoveScorer(
+            spec.network,
+            ue_xy_m[e],
+            uav_xy_m[e],
+            MOVES * spec.step_m,
+            (spec.width_m, spec.height_m),
+        )
         for j in range(m):
-            mine = np.arange(j * n_moves, (j + 1) * n_moves)
-            rates = scorer.score_appended(np.delete(staying, j), mine, layout_uavs=m)
+            rates = moves.rates(j, staying)  # the others in place
             out[e, j] = rate_change_reward(rates[stay], rates)
     return out / RATE_CHANGE_CLIP
 
