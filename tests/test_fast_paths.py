@@ -215,3 +215,7 @@ def test_uav_links_kernels_are_the_reference(path: Path) -> None:
         fast = links.uav_links(radio, ue, xy, height, links.NUMPY)
         ref = links.uav_links_reference(radio, ue, xy, height, links.NUMPY)
         _assert_same(fast, ref)
+        # one unbatched configuration (a CandidateScorer's tables) takes the kernels on B = 1
+        fast = links.uav_links(radio, ue[0], xy[0], height[0], links.NUMPY)
+        ref = links.uav_links_reference(radio, ue[0], xy[0], height[0], links.NUMPY)
+        _assert_same(fast, ref)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from uavctl.netmodel import network
 from uavctl.netmodel.mobility import MOVES
-from uavctl.netmodel.network import sum_rate, sum_rate_batch
+from uavctl.netmodel.network import MoveScorer, sum_rate, sum_rate_batch
 from uavctl.planners import make_planner, planning_context
 from uavctl.planners.hill_climb import STAY, HillClimbPlanner
 from uavctl.train.evaluate import run_trace
@@ -70,3 +71,28 @@ def test_a_uav_at_the_optimum_of_a_static_crowd_stays(small):
     else:
         pytest.fail("no local optimum within 40 instants")
     assert (planner.chosen_actions() == STAY).all()
+
+
+@pytest.mark.parametrize("vectorised", [True, False])
+@pytest.mark.parametrize("n_uavs", [1, 2, 4, 12])
+def test_move_scorer_rates_alone_are_each_uavs_rates_with_the_others_in_place(
+    small, n_uavs, vectorised, monkeypatch
+):
+    """The vectorised path (small fleets), the UAV-by-UAV one (larger) and coincident UAVs
+    (a tie in the others' nearest) give `rates(j, stay)` to the bit."""
+    monkeypatch.setattr(network, "ALONE_NUMPY_MAX_WORK", 10**9 if vectorised else 0)
+    net = small.network()
+    ue = small.ue_trajectory(1, 4)[0]
+    rng = np.random.default_rng(n_uavs)
+    uav = rng.uniform(0.0, [small.width_m, small.height_m], (n_uavs, 2))
+    if n_uavs > 2:
+        uav[2] = uav[1]
+    scorer = MoveScorer(net, ue, uav, MOVES * 50.0, (small.width_m, small.height_m))
+    got = scorer.rates_alone(STAY)
+    want = np.stack([scorer.rates(j, np.full(n_uavs, STAY)) for j in range(n_uavs)])
+    assert got.shape == (n_uavs, len(MOVES))
+    assert got.tobytes() == want.tobytes()
+    for j in range(n_uavs):  # and they are the sum rates of those layouts
+        layouts = np.repeat(uav[None], len(MOVES), axis=0)
+        layouts[:, j] = np.clip(uav[j] + MOVES * 50.0, 0.0, [small.width_m, small.height_m])
+        np.testing.assert_allclose(got[j], sum_rate_batch(net, ue, layouts), rtol=1e-12)

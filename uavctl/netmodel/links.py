@@ -65,6 +65,14 @@ def uav_links(
 ) -> tuple[Array, Array, Array]:
     """(…, U, M) horizontal distance, mean received power (mW) and PL ≤ PL_max eligibility."""
     if xp is NUMPY and _links_kernels is not None and FAST_LINKS:
+        if getattr(ue_xy_m, "ndim", 0) == 2 and getattr(uav_xy_m, "ndim", 0) == 2:
+            # one unbatched configuration (a `CandidateScorer`'s): the batched kernels on B = 1
+            fast = _uav_links_compiled(
+                radio, ue_xy_m[None], uav_xy_m[None], np.asarray(uav_height_m)[None]
+            )
+            if fast is not None:
+                dist, rx, ok = fast
+                return dist[0], rx[0], ok[0]
         fast = _uav_links_compiled(radio, ue_xy_m, uav_xy_m, uav_height_m)
         if fast is not None:
             return fast
@@ -720,6 +728,54 @@ def appended_rows_log_rate(
             total_uav = xp.add_into(rx_c, pre_total)  # a + b == b + a in IEEE arithmetic
         parts.append(_serving_log_rate(best_rx, dist, total_uav, *gbs))
     return parts[0] if len(parts) == 1 else xp.concat(parts, axis=0)
+
+
+def each_alone_log_rate(
+    rx_by_candidate: Array,
+    eligible_dist_by_candidate: Array,
+    nearest_gbs_dist_m: Array,
+    nearest_gbs_rx_mw: Array,
+    gbs_total_rx_mw: Array,
+    noise_mw: float,
+    split: bool,
+    n_moves: int,
+    stay: int,
+) -> Array:
+    """(M, K) log-rate sums of each UAV's K moves with every other UAV at its `stay` move.
+
+    The candidates are M UAVs × K moves, UAV-major (candidate i·K + k). Row (j, k) is
+    `appended_rows_log_rate` of prefix [i·K + stay for i ≠ j, in fleet order] and candidate
+    j·K + k, for all j at once: the others' serving UAV is the first nearest (ties to the lower
+    index, as the prefix's strict update) and their total power is summed in fleet order with j's
+    term an exact 0, so on numpy the values are those of `appended_rows_log_rate` to the bit.
+    numpy only (no `xp`): M·(M + K)·U work in a handful of array operations.
+    """
+    n_uavs = rx_by_candidate.shape[0] // n_moves
+    n_ues = rx_by_candidate.shape[1]
+    rx = rx_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    dist = eligible_dist_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    rx_stay, dist_stay = rx[:, stay], dist[:, stay]  # (M, U)
+    others = ~np.eye(n_uavs, dtype=bool)  # others[j, i]: UAV i is one of j's others
+    if n_uavs > 1:
+        # (M, M, U) the others' distances, own one at +inf → first nearest of the others
+        masked = np.where(others[:, :, None], dist_stay[None], np.inf)
+        best = np.argmin(masked, axis=1)  # (M, U)
+        pre_dist = np.take_along_axis(masked, best[:, None], axis=1)[:, 0]
+        pre_rx = np.where(np.isfinite(pre_dist), rx_stay[best, np.arange(n_ues)], 0.0)
+        pre_total = np.zeros((n_uavs, n_ues))
+        for i in range(n_uavs):  # fleet order; + 0.0 for j itself is exact
+            pre_total += np.where(others[:, i, None], rx_stay[i], 0.0)
+        best_rx = np.where(dist < pre_dist[:, None], rx, pre_rx[:, None])
+        serving_dist = np.minimum(dist, pre_dist[:, None])
+        total_uav = rx + pre_total[:, None]
+    else:
+        best_rx, serving_dist, total_uav = rx.copy(), dist.copy(), rx.copy()
+    log_rates = _serving_log_rate(
+        best_rx.reshape(-1, n_ues), serving_dist.reshape(-1, n_ues),
+        total_uav.reshape(-1, n_ues), nearest_gbs_dist_m, nearest_gbs_rx_mw, gbs_total_rx_mw,
+        noise_mw, split, NUMPY,
+    )  # fmt: skip
+    return log_rates.reshape(n_uavs, n_moves)
 
 
 def _rows_serving(

@@ -36,6 +36,7 @@ from uavctl.netmodel.links import (
     LinkTables,
     appended_rows_log_rate,
     candidate_rows_log_rate,
+    each_alone_log_rate,
     ground_tables,
 )
 
@@ -170,6 +171,20 @@ class MoveScorer:
         chosen = np.asarray(chosen_moves, dtype=np.intp) + np.arange(self.n_uavs) * self.n_moves
         mine = np.arange(j * self.n_moves, (j + 1) * self.n_moves)
         return self._scorer.score_appended(np.delete(chosen, j), mine, layout_uavs=self.n_uavs)
+
+    def rates_alone(self, stay: int) -> FloatArray:
+        """(M, K) sum rates, bit/s: row j is `rates(j, [stay] * M)`, each UAV's moves with the
+        others in place (the `ego` v3 move gains ask this every decision). Small fleets all at
+        once on numpy (the same values to the bit, M²·U work: 0.12 against 0.21 ms for the paper's
+        4 UAVs / 500 UEs); larger ones UAV by UAV (16 UAVs / 5000 UEs: 1.0 against 10 ms)."""
+        if self.n_uavs**2 * self._scorer.links.n_ues <= ALONE_NUMPY_MAX_WORK:
+            return self._scorer.rates_alone(self.n_moves, stay)
+        staying = np.full(self.n_uavs, stay)
+        return np.stack([self.rates(j, staying) for j in range(self.n_uavs)])
+
+
+# `MoveScorer.rates_alone` of at most this many (UAV, UAV, UE) triples runs vectorised
+ALONE_NUMPY_MAX_WORK = 100_000
 
 
 # `score_appended` of at most this many (candidate, UE) pairs runs on numpy: a UAV's five moves
@@ -308,6 +323,16 @@ class CandidateScorer:
         if _kernels.HAVE_NUMBA and len(cand) * self.links.n_ues > APPENDED_NUMPY_MAX_WORK:
             return self._score_appended_numba(pre, cand, max(layout_uavs or 0, len(pre) + 1))
         return self._score_appended_numpy(pre, cand, chunk_size)
+
+    def rates_alone(self, n_moves: int, stay: int) -> FloatArray:
+        """(M, K) `score_appended` of each UAV-major block's K candidates with the other blocks
+        at candidate `stay` (see `MoveScorer.rates_alone`)."""
+        log_rates = each_alone_log_rate(
+            self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
+            self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split",
+            n_moves, stay,
+        )  # fmt: skip
+        return log_rates * (self.network.radio.bandwidth_hz / np.log(2.0))
 
     def _score_appended_numba(
         self, prefix: NDArray[np.intp], cand: NDArray[np.intp], layout_uavs: int

@@ -401,9 +401,9 @@ def _ue_patch(
     n_env, m = uav_xy_m.shape[:2]
     n_ue = ue_xy_m.shape[1]
     rel = (ue_xy_m[:, None, :, :] - uav_xy_m[:, :, None, :]) / c + p / 2.0  # (E, M, U, 2)
-    cell = np.floor(rel).astype(np.int64)
-    inside = np.all((cell >= 0) & (cell < p), axis=-1)
-    flat = cell[..., 1] * p + cell[..., 0] + (np.arange(n_env * m) * p * p).reshape(n_env, m, 1)
+    cx, cy = np.floor(rel[..., 0]), np.floor(rel[..., 1])
+    inside = (cx >= 0) & (cx < p) & (cy >= 0) & (cy < p)  # not np.all(axis=-1): half the time
+    flat = (cy * p + cx).astype(np.int64) + (np.arange(n_env * m) * p * p).reshape(n_env, m, 1)
     counts = np.bincount(flat[inside], minlength=n_env * m * p * p).reshape(n_env, m, p * p)
     expected = max(n_ue, 1) * c * c / (spec.width_m * spec.height_m)
     return np.log1p(counts / expected)
@@ -637,7 +637,6 @@ def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray)
     n_env, m, _ = uav_xy_m.shape
     stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
     out = np.empty((n_env, m, len(MOVES)))
-    staying = np.full(m, stay)
     for e in range(n_env):
         moves = MoveScorer(
             spec.network,
@@ -646,9 +645,8 @@ def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray)
             MOVES * spec.step_m,
             (spec.width_m, spec.height_m),
         )
-        for j in range(m):
-            rates = moves.rates(j, staying)  # the others in place
-            out[e, j] = rate_change_reward(rates[stay], rates)
+        rates = moves.rates_alone(stay)  # (M, 5), the others in place
+        out[e] = rate_change_reward(rates[:, stay : stay + 1], rates)
     return out / RATE_CHANGE_CLIP
 
 
