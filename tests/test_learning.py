@@ -272,3 +272,54 @@ def test_from_runs_refuses_a_bundle_that_scores_moves_with_the_network_model(
     path = save_bundle(tmp_path / "v3", net, obs, weights, {"step_m": scenario.uav_step_m})
     with pytest.raises(RunTransitionsError, match=r"observation\.encoding = 'ego' v3"):
         load_transitions(tmp_path / "no-such-run", load_bundle(path))
+
+
+def _fine_tune_drift(tmp_path: Path, anchor_weight: float) -> tuple[np.ndarray, float]:
+    """Mean |Q − Q_parent| on a state off the data and one like it, and the last anchor loss,
+    after 200 updates on a handful of transitions that always reward "stay"."""
+    import torch
+
+    from uavctl.train.online import FlownTransitionLearner, LearnSettings
+    from uavctl.train.td import TDLearner
+
+    parent = load_bundle(make_e2e_bundle(tmp_path / f"p{anchor_weight}"))
+    settings = LearnSettings.from_bundle(
+        parent, learning_starts=1, batch_size=8, anchor_weight=anchor_weight, learning_rate=1e-2
+    )
+    learner = FlownTransitionLearner(parent, settings)
+    rng = np.random.default_rng(1)
+    spec = parent.observation
+    for t in range(6):  # a short flight in one corner, always rewarded for "stay"
+        xy = rng.uniform(0.0, 100.0, (2, 2))
+        obs = encode_observation(spec, xy, np.zeros((1, 2)), t)
+        for j in range(2):
+            learner.add(t, j, obs[j], 4, 1.0, obs[j])
+    for _ in range(200):
+        assert learner.update()
+    probe = [encode_observation(spec, rng.uniform(0.0, 1400.0, (2, 2)), np.zeros((1, 2)), 0)]
+    probe += [encode_observation(spec, rng.uniform(0.0, 100.0, (2, 2)), np.zeros((1, 2)), 0)]
+    x = torch.as_tensor(np.stack(probe, axis=1))  # (agents, 2 states: off / on the data, D)
+    start_net = TDLearner.from_bundle(parent, settings.args).q_net  # the parent's Q, fresh
+    with torch.no_grad():
+        drift = np.abs((learner.td.q_net(x) - start_net(x)).numpy()).mean(axis=(0, 2))
+    return drift, learner.td.last_anchor_loss
+
+
+def test_the_anchor_keeps_a_fine_tuned_q_near_its_parent(
+    tmp_path: Path,
+) -> None:
+    free, free_anchor_loss = _fine_tune_drift(tmp_path, 0.0)
+    anchored, anchor_loss = _fine_tune_drift(tmp_path, 10.0)
+    assert np.isnan(free_anchor_loss) and np.isfinite(anchor_loss)
+    # on states like the flown ones the TD loss pulls hardest: the anchor holds them; off them
+    # it bounds how far the shared weights move (measured: 0.11 against 0.61, 0.13 against 0.23)
+    assert anchored[1] < 0.3 * free[1], (anchored, free)
+    assert anchored[0] < 0.8 * free[0], (anchored, free)
+
+
+def test_a_negative_anchor_weight_is_refused(tmp_path: Path) -> None:
+    from uavctl.train.online import FlownTransitionLearner, LearnSettings
+
+    parent = load_bundle(make_e2e_bundle(tmp_path / "p"))
+    with pytest.raises(ValueError, match=r"anchor_weight must be ≥ 0, got -1\.0"):
+        FlownTransitionLearner(parent, LearnSettings.from_bundle(parent, anchor_weight=-1.0))

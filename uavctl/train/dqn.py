@@ -241,6 +241,12 @@ class Args:
     only the present"""
     shaping_share: float = 0.5
     """share of training episodes that fly a demonstration walk with shaping"""
+    anchor_weight: float = 0.0
+    """fine-tuning (`init_bundle`, `run --learn`, `--from-runs`): weight β of an anchor loss
+    β·mean_a (Q(s, a) − Q_parent(s, a))² on every replayed sample: the starting weights' values
+    hold on the new data except where its TD targets disagree, which bounds how far the shared
+    weights move (a few flown transitions otherwise overwrite what training over many crowds
+    taught; docs/learning.md). 0: off"""
     init_bundle: str = ""
     """start from this policy bundle's weights (a shipped name or a folder) instead of a random
     init: fine-tuning; its network and observation encoding must be the run's own"""

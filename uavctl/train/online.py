@@ -429,6 +429,7 @@ class OnlineLearner:
             "behind",
             "learner_ms",
             "td_loss",
+            "anchor_loss",
             "epsilon",
             *[f"uav{j}_explored" for j in range(n_agents)],
             "bundle_written",
@@ -443,6 +444,7 @@ class OnlineLearner:
     ) -> None:
         if self._csv is None:
             return
+        anchor = self.updater.td.last_anchor_loss  # mean (Q − Q_parent)², NaN without an anchor
         row = {
             "instant": instant,
             "transitions": self.transitions,
@@ -450,6 +452,7 @@ class OnlineLearner:
             "gradient_steps": self.updater.update_step,
             **window,
             "td_loss": "" if not np.isfinite(self.updater.last_loss) else self.updater.last_loss,
+            "anchor_loss": "" if not np.isfinite(anchor) else anchor,
             "epsilon": self.settings.epsilon,
             "bundle_written": bundle_written,
         }

@@ -200,6 +200,24 @@ class TDLearner:
         self.demo_memory: ReplayMemory | None = None
         self.last_margin_loss = float("nan")
         self.last_demo_agreement = float("nan")  # share of demo samples where argmax Q = a_E
+        # fine-tuning anchor: a frozen copy of the starting weights (`anchor_weight` > 0)
+        self.anchor_net: Any = None
+        self.last_anchor_loss = float("nan")
+
+    def freeze_anchor(self) -> None:
+        """The current weights become the anchor that `anchor_weight` pulls toward (a no-op
+        with `anchor_weight` 0)."""
+        weight = float(getattr(self.args, "anchor_weight", 0.0))
+        if not weight >= 0.0:
+            raise ValueError(f"anchor_weight must be ≥ 0, got {weight}")
+        if weight == 0.0:
+            self.anchor_net = None
+            return
+        import copy
+
+        self.anchor_net = copy.deepcopy(self.q_net).eval()
+        for param in self.anchor_net.parameters():
+            param.requires_grad_(False)
 
     def set_demonstrations(self, obs: Any, actions: Any, returns: Any, next_obs: Any) -> None:
         """Fixed demonstration transitions, per agent: obs (A, K, D), actions/returns (A, K)."""
@@ -230,6 +248,7 @@ class TDLearner:
         learner = cls(args, net.n_agents, net.obs_dim, net.n_actions, device, capacity)
         learner.q_net.load_agent_weights(bundle.weights)
         learner.target_net.load_state_dict(learner.q_net.state_dict())
+        learner.freeze_anchor()
         return learner
 
     def load_bundle_weights(self, path: str, observation: Any) -> None:
@@ -262,6 +281,7 @@ class TDLearner:
         except ValueError as exc:
             raise ValueError(f"init_bundle {path}: {exc}") from None
         self.target_net.load_state_dict(self.q_net.state_dict())
+        self.freeze_anchor()
 
     def ready(self) -> np.ndarray:
         """(A,) bool: agents whose memory holds `learning_starts` transitions (at least one)."""
@@ -296,7 +316,8 @@ class TDLearner:
 
         With demonstrations, part of the batch (`demo_batch_share`; all of it when `demo_only`)
         comes from them and adds the DQfD margin loss
-        λ·(max_a [Q(s,a) + ℓ·(a ≠ a_E)] − Q(s,a_E))."""
+        λ·(max_a [Q(s,a) + ℓ·(a ≠ a_E)] − Q(s,a_E)). With an anchor (`anchor_weight` β > 0)
+        every sample adds β·mean_a (Q(s,a) − Q_anchor(s,a))²."""
         torch = _torch()
         args = self.args
         if demo_only:
@@ -334,6 +355,12 @@ class TDLearner:
             self.last_margin_loss = float(margin.mean().detach())
             agree = (q_demo.argmax(-1) == a_demo).float().mean()
             self.last_demo_agreement = float(agree.detach())
+        if self.anchor_net is not None:
+            with torch.no_grad():
+                q_anchor = self.anchor_net(s)
+            anchor = ((q_all - q_anchor) ** 2).mean(dim=(1, 2))
+            per_agent = per_agent + float(args.anchor_weight) * anchor
+            self.last_anchor_loss = float(anchor.mean().detach())
         if not mask_np.all():
             per_agent = per_agent * torch.as_tensor(mask_np, dtype=per.dtype, device=per.device)
         loss = per_agent.sum()
@@ -359,12 +386,15 @@ class TDLearner:
             "replay": self.memory.state_dict(),
             "torch_generator": self.generator.get_state(),
             "update_step": self.update_step,
+            **({} if self.anchor_net is None else {"anchor_net": self.anchor_net.state_dict()}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.q_net.load_state_dict(state["q_net"])
         self.target_net.load_state_dict(state["target_net"])
         self.optimizer.load_state_dict(state["optimizer"])
+        if self.anchor_net is not None and "anchor_net" in state:
+            self.anchor_net.load_state_dict(state["anchor_net"])
         self.memory.load_state_dict(state["replay"])
         self.generator.set_state(state["torch_generator"])
         self.update_step = int(state["update_step"])
