@@ -249,17 +249,10 @@ def test_from_runs_refuses_a_run_without_the_stages_for_a_rate_change_bundle(
         load_transitions(old, parent)
 
 
-def test_from_runs_refuses_a_bundle_that_scores_moves_with_the_network_model(
-    tmp_path: Path,
-) -> None:
-    """`ego` v3 needs the scenario's network model to encode; from-runs does not rebuild it
-    from a run, and says so before reading the run."""
-    from uavctl.policy.bundle import NetworkSpec, save_bundle
-    from uavctl.policy.observation import ObservationSpec
-    from uavctl.scenario import load_scenario
-    from uavctl.train.from_runs import RunTransitionsError, load_transitions
+def _zero_v3_bundle(path: Path, scenario_path: Path) -> Path:
+    from uavctl.policy.bundle import NetworkSpec
 
-    scenario = load_scenario("scenarios/small.toml")
+    scenario = load_scenario(scenario_path)
     obs = ObservationSpec.for_scenario("ego", 3, scenario)
     net = NetworkSpec(scenario.n_uavs, obs.obs_dim, (4,), 5, "relu")
     weights = [
@@ -269,9 +262,49 @@ def test_from_runs_refuses_a_bundle_that_scores_moves_with_the_network_model(
         )
         for n_in, n_out in net.layer_shapes()
     ]
-    path = save_bundle(tmp_path / "v3", net, obs, weights, {"step_m": scenario.uav_step_m})
-    with pytest.raises(RunTransitionsError, match=r"observation\.encoding = 'ego' v3"):
-        load_transitions(tmp_path / "no-such-run", load_bundle(path))
+    return save_bundle(path, net, obs, weights, {"step_m": scenario.uav_step_m})
+
+
+@needs_flight_sim
+@pytest.mark.slow
+def test_from_runs_scores_the_moves_of_an_ego_v3_bundle_on_the_scenario_flown(
+    learned_run: dict[str, Path],
+) -> None:
+    """`ego` v3 encodes each move's gain with the network model: from-runs rebuilds it from the
+    run's scenario copy, so the observations are those the planner encodes on that scenario,
+    and a copy that is not the scenario flown is refused with the hash it should have."""
+    import re
+    import shutil
+
+    from uavctl.policy import UEHistory
+    from uavctl.recording import SCENARIO_COPY
+    from uavctl.train.from_runs import RunTransitionsError, load_transitions
+
+    bundle = load_bundle(_zero_v3_bundle(learned_run["tmp"] / "v3", E2E_SCENARIO))
+    data = load_transitions(learned_run["run"], bundle)
+    assert len(data) == 2 * (INSTANTS - 1)
+    record = load_run(learned_run["run"])
+    start = record.positions("start")
+    spec = bundle.observation_for(load_scenario(E2E_SCENARIO))
+    history = UEHistory(spec.past_instants)
+    want = [history.encode(spec, start[t, :, :2], record.ue_xy_m[t], t) for t in range(INSTANTS)]
+    for k in range(len(data)):
+        t, j = int(data.instant[k]), int(data.agent[k])
+        np.testing.assert_array_equal(data.obs[k], want[t][j])
+        np.testing.assert_array_equal(data.next_obs[k], want[t + 1][j])
+    gains = data.obs[:, -5:]
+    assert np.any(gains != 0.0)  # the move gains are there, not zeros
+    # a run whose scenario copy is not the one flown
+    other = learned_run["tmp"] / "other-scenario-run"
+    shutil.copytree(learned_run["run"], other)
+    text = (other / SCENARIO_COPY).read_text()
+    assert "count = 60" in text
+    (other / SCENARIO_COPY).write_text(text.replace("count = 60", "count = 61", 1))
+    with pytest.raises(RunTransitionsError, match=r"is not run\.json scenario\.content_hash"):
+        load_transitions(other, bundle)
+    (other / SCENARIO_COPY).unlink()
+    with pytest.raises(RunTransitionsError, match=f"no {re.escape(SCENARIO_COPY)}"):
+        load_transitions(other, bundle)
 
 
 def _fine_tune_drift(tmp_path: Path, anchor_weight: float) -> tuple[np.ndarray, float]:

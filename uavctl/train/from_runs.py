@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from uavctl.netmodel.reward import REWARDS
 from uavctl.policy import PolicyBundle, UEHistory, load_bundle
-from uavctl.recording import RUN_JSON, load_run, sha256_file
+from uavctl.recording import RUN_JSON, SCENARIO_COPY, load_run, sha256_file
 from uavctl.train.online import (
     RECORDED_REWARD,
     FlownTransitionLearner,
@@ -96,15 +96,31 @@ def _reward_reader(
     return reward_of
 
 
+def run_scenario(run_dir: str | Path, run: dict[str, Any], bundle: PolicyBundle) -> Any:
+    """The scenario a run flew, from its copy (`scenario.toml`), checked against the content
+    hash in its run.json: what an encoder that scores moves with the network model needs."""
+    from uavctl.scenario import load_scenario
+
+    spec = bundle.observation
+    path = Path(run_dir) / SCENARIO_COPY
+    why = (
+        f"bundle {bundle.path} (observation.encoding = {spec.encoding!r} v{spec.version}) scores "
+        "moves with the flown scenario's network model"
+    )
+    if not path.is_file():
+        raise RunTransitionsError(f"{run_dir}: no {SCENARIO_COPY}, and {why}")
+    scenario = load_scenario(path)
+    recorded = (run.get("scenario") or {}).get("content_hash")
+    if recorded != scenario.content_hash:
+        raise RunTransitionsError(
+            f"{path}: content hash {scenario.content_hash} is not run.json scenario.content_hash "
+            f"= {recorded!r}; {why}, so it must be the scenario flown"
+        )
+    return scenario
+
+
 def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     """The (obs, action, reward, next obs) of every agent and consecutive pair of instants."""
-    if bundle.observation.encoder.uses_network:
-        spec = bundle.observation
-        raise RunTransitionsError(
-            f"{bundle.path}: field observation.encoding = {spec.encoding!r} v{spec.version} "
-            "scores moves with the network model, which train --from-runs does not rebuild from "
-            "a run yet; fine-tune it in the loop (`uavctl run --learn`) instead"
-        )
     record = load_run(run_dir)
     if record.n_uavs != bundle.n_uavs:
         raise RunTransitionsError(
@@ -119,6 +135,8 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     instants = record.instants[:n]
     start = record.positions("start")[:n, :, :2]
     spec = bundle.observation
+    if spec.encoder.uses_network:  # `ego` v3: the moves scored as in flight, on its scenario
+        spec = spec.with_scenario_model(run_scenario(run_dir, record.run, bundle))
     history = UEHistory(spec.past_instants)
     obs = [history.encode(spec, start[i], record.ue_xy_m[i], int(instants[i])) for i in range(n)]
     parts: dict[str, list[Any]] = {f: [] for f in Transitions.fields()}
