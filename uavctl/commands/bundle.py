@@ -1,9 +1,11 @@
-"""`uavctl bundle verify PATH` / `uavctl bundle measure PATH`: honest results in policy.json.
+"""`uavctl bundle verify PATH` / `measure PATH` / `merge A B … --out DIR`.
 
 `verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
 reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
 not reproduce, with both values. `measure` measures them on the bundle now and rewrites them
 through the export code path (`uavctl.train.evaluate.record_results`), recording the command.
+`merge` writes one bundle that acts as the `dqn-ensemble` of its members
+(`uavctl.train.export.merge_bundles`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     verify.add_argument(
         "--cache-dir", default=None, help="reference traces cache (default: the user cache)"
     )
+    merge = sub.add_parser(
+        "merge",
+        help="several bundles as one: an MLP whose Q is the mean of theirs (dqn-ensemble)",
+    )
+    merge.add_argument("paths", nargs="+", metavar="PATH", help="member bundles (≥ 2)")
+    merge.add_argument("--out", required=True, help="new bundle directory (must not exist)")
+    merge.add_argument("--onnx", action="store_true", help="also write policy.onnx")
     measure = sub.add_parser("measure", help="measure a bundle's results and store them")
     measure.add_argument("path", metavar="PATH", help="bundle directory")
     measure.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -75,6 +84,19 @@ def main(args: argparse.Namespace) -> int:
         verify_bundle,
     )
 
+    if args.bundle_command == "merge":
+        from uavctl.policy.bundle import BundleError
+        from uavctl.train.export import merge_bundles
+
+        command = ["uavctl", "bundle", "merge", *args.paths, "--out", args.out]
+        command += ["--onnx"] if args.onnx else []
+        try:
+            out = merge_bundles(args.paths, args.out, command, write_onnx=args.onnx)
+        except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
+            print(f"uavctl bundle merge: {exc}", file=sys.stderr)
+            return 2
+        print(f"{out}: {len(args.paths)} members as one bundle (measure: uavctl bundle measure)")
+        return 0
     if args.bundle_command == "measure":
         from uavctl.train.evaluate import record_results
 

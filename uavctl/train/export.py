@@ -316,3 +316,132 @@ def _verify_quick(
                 checked += _diff(entry[mean_key], float(np.mean(expect)),
                                  f"results.{prefix}{mean_key}", rtol, mismatches)  # fmt: skip
     return mismatches, checked
+
+
+# --- ensembles: several bundles as one ---------------------------------------------------------
+
+
+def merge_weights(
+    members: list[list[tuple[np.ndarray, np.ndarray]]],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """K per-agent MLPs of one depth and activation → one MLP whose Q is the mean of theirs.
+
+    The first layer's units are the members' side by side (they share the input), each hidden
+    layer is block-diagonal (member k's units feed only member k's), and the output layer sums
+    the blocks with weight 1/K and averages the biases. An elementwise activation keeps the
+    blocks apart, so Q(s) = mean_k Q_k(s) up to float32 rounding."""
+    k = len(members)
+    depth = len(members[0])
+    if k < 2 or any(len(m) != depth for m in members):
+        raise ValueError("merge: give at least two MLPs of one depth")
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i in range(depth):
+        ws = [np.asarray(m[i][0], np.float32) for m in members]
+        bs = [np.asarray(m[i][1], np.float32) for m in members]
+        if i == 0:
+            w = np.concatenate(ws, axis=2)  # (A, D, ΣH)
+            b = np.concatenate(bs, axis=1)
+        elif i < depth - 1:
+            n_agents = ws[0].shape[0]
+            rows, cols = sum(x.shape[1] for x in ws), sum(x.shape[2] for x in ws)
+            w = np.zeros((n_agents, rows, cols), np.float32)
+            r = c = 0
+            for x in ws:
+                w[:, r : r + x.shape[1], c : c + x.shape[2]] = x
+                r, c = r + x.shape[1], c + x.shape[2]
+            b = np.concatenate(bs, axis=1)
+        else:
+            w = np.concatenate(ws, axis=1) / np.float32(k)  # (A, ΣH, n_actions)
+            b = np.mean(np.stack(bs), axis=0, dtype=np.float32)
+        out.append((w.astype(np.float32), b.astype(np.float32)))
+    return out
+
+
+def merge_bundles(
+    paths: list[str | Path],
+    out_dir: str | Path,
+    command: list[str] | None = None,
+    write_onnx: bool = False,
+) -> Path:
+    """Write bundle `out_dir` that acts as `dqn-ensemble:A,B,…` (mean Q of the members) in one
+    MLP (`merge_weights`). The members must share observation encoding, fleet, actions, step,
+    scenario and initial positions; policy.json lists each member (path, hash, training command
+    and wall time) under `ensemble`, and its `results` start empty (`uavctl bundle measure`)."""
+    from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+
+    if len(paths) < 2:
+        raise ValueError(f"merge: give at least two bundles, got {len(paths)}")
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"merge: --out {out} exists and is not empty")
+    bundles = [load_bundle(p) for p in paths]
+    lead = bundles[0]
+    checks = {
+        "network type": lambda b: type(b.network).__name__,
+        "observation": lambda b: b.observation.to_json(),
+        "n_uavs": lambda b: b.network.n_agents,
+        "network.activation": lambda b: b.network.activation,
+        "network.n_actions": lambda b: b.network.n_actions,
+        "actions": lambda b: b.metadata.get("actions"),
+        "step_m": lambda b: b.metadata.get("step_m"),
+        "scenario.content_hash": lambda b: (b.metadata.get("scenario") or {}).get("content_hash"),
+        "initial_uav_xy_m": lambda b: b.metadata.get("initial_uav_xy_m"),
+    }
+    if not isinstance(lead.network, NetworkSpec):
+        raise BundleError(f"{lead.path}: a deep-set bundle; merge takes per-agent MLP bundles")
+    for other in bundles[1:]:
+        for name, value in checks.items():
+            if value(other) != value(lead):
+                raise BundleError(
+                    f"merge: {other.path}: field {name} = {value(other)!r} is not {lead.path}'s "
+                    f"{value(lead)!r}"
+                )
+    nets = [b.network for b in bundles if isinstance(b.network, NetworkSpec)]
+    if len({len(n.hidden_sizes) for n in nets}) != 1:
+        sizes = [n.hidden_sizes for n in nets]
+        raise BundleError(f"merge: the members' network depths differ: {sizes}")
+    weights = merge_weights([list(b.weights) for b in bundles])
+    network = NetworkSpec(
+        n_agents=nets[0].n_agents,
+        obs_dim=nets[0].obs_dim,
+        hidden_sizes=tuple(int(w.shape[2]) for w, _ in weights[:-1]),
+        n_actions=nets[0].n_actions,
+        activation=nets[0].activation,
+    )
+    members = []
+    for path, b, net in zip(paths, bundles, nets, strict=True):
+        progress = b.metadata.get("training_progress") or {}
+        members.append(
+            {
+                "path": str(path),
+                "policy_json_sha256": _sha256_file(Path(b.path or path) / POLICY_JSON),
+                "hidden_sizes": list(net.hidden_sizes),
+                "command": b.metadata.get("command") or [],
+                "export_command": b.metadata.get("export_command") or [],
+                "training_wall_s": progress.get("wall_s"),
+                "parent": (b.metadata.get("training") or {}).get("init_bundle") or None,
+            }
+        )
+    meta: dict[str, Any] = {
+        "preset": lead.metadata.get("preset"),
+        "step_m": lead.metadata["step_m"],
+        "scenario": lead.metadata.get("scenario"),
+        "initial_uav_xy_m": lead.metadata.get("initial_uav_xy_m"),
+        # online learning fine-tunes the merged MLP with the first member's settings
+        "training": lead.metadata.get("training"),
+        "ensemble": {
+            "combination": "mean of the members' Q-values (one block-diagonal MLP)",
+            "members": members,
+        },
+        "results": {},
+        "command": command or [],
+        "export_command": command or [],
+        "packages": package_versions(),
+    }
+    return save_bundle(out, network, lead.observation, weights, meta, write_onnx=write_onnx)
+
+
+def _sha256_file(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -1,0 +1,104 @@
+"""`uavctl bundle merge`: several per-agent MLP bundles as one whose Q is the mean of theirs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavctl.policy import NetworkSpec, ObservationSpec, load_bundle, save_bundle
+from uavctl.policy.bundle import BundleError
+from uavctl.scenario import load_scenario
+from uavctl.train.export import merge_bundles, merge_weights
+
+SCENARIO = "scenarios/paper.toml"
+
+
+def _bundle(path: Path, seed: int, hidden: tuple[int, ...], encoding=("grid", 1), **meta) -> Path:
+    scenario = load_scenario(SCENARIO)
+    spec = ObservationSpec.for_scenario(*encoding, scenario)
+    net = NetworkSpec(scenario.n_uavs, spec.obs_dim, hidden, 5, meta.pop("activation", "relu"))
+    rng = np.random.default_rng(seed)
+    weights = [
+        (
+            rng.normal(0, 0.5, (net.n_agents, n_in, n_out)).astype(np.float32),
+            rng.normal(0, 0.5, (net.n_agents, n_out)).astype(np.float32),
+        )
+        for n_in, n_out in net.layer_shapes()
+    ]
+    base = {
+        "step_m": scenario.uav_step_m,
+        "scenario": {"name": scenario.name, "content_hash": scenario.content_hash},
+        "initial_uav_xy_m": [[1000.0, 1000.0]] * scenario.n_uavs,
+        "command": ["uavctl", "train", "--seed", str(seed)],
+        "training_progress": {"wall_s": 10.0 * seed},
+    }
+    return save_bundle(path, net, spec, weights, {**base, **meta})
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_the_merged_q_is_the_mean_of_the_members(tmp_path: Path, activation: str) -> None:
+    paths = [
+        _bundle(tmp_path / f"m{k}", k, hidden, activation=activation)
+        for k, hidden in enumerate([(8, 6), (5, 7), (8, 6)])
+    ]
+    out = merge_bundles(paths, tmp_path / "merged", ["uavctl", "bundle", "merge"])
+    merged = load_bundle(out, n_uavs=4)
+    members = [load_bundle(p) for p in paths]
+    assert merged.network.hidden_sizes == (21, 19)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-1.0, 1.0, (4, merged.network.obs_dim)).astype(np.float32)
+    want = np.mean([m.q_values(obs) for m in members], axis=0)
+    np.testing.assert_allclose(merged.q_values(obs), want, rtol=1e-5, atol=1e-6)
+    record = merged.metadata["ensemble"]
+    assert [m["path"] for m in record["members"]] == [str(p) for p in paths]
+    assert record["members"][1]["command"] == ["uavctl", "train", "--seed", "1"]
+    assert record["members"][2]["training_wall_s"] == 20.0
+    assert merged.metadata["results"] == {}  # measured afterwards, never copied
+
+
+def test_merge_weights_is_block_diagonal_so_members_do_not_mix() -> None:
+    rng = np.random.default_rng(1)
+
+    def mlp() -> list[tuple[np.ndarray, np.ndarray]]:
+        shapes = [(3, 4), (4, 4), (4, 2)]
+        return [
+            (rng.normal(size=(1, a, b)).astype(np.float32), np.zeros((1, b), np.float32))
+            for a, b in shapes
+        ]
+
+    w = merge_weights([mlp(), mlp()])
+    hidden = w[1][0][0]
+    assert not hidden[:4, 4:].any() and not hidden[4:, :4].any()
+
+
+def test_merge_refuses_members_that_see_differently(tmp_path: Path) -> None:
+    a = _bundle(tmp_path / "a", 1, (8, 6))
+    b = _bundle(tmp_path / "b", 2, (8, 6), encoding=("ego", 1))
+    with pytest.raises(BundleError, match=r"field observation = .* is not"):
+        merge_bundles([a, b], tmp_path / "out")
+    c = _bundle(tmp_path / "c", 3, (8, 6), initial_uav_xy_m=[[0.0, 0.0]] * 4)
+    with pytest.raises(BundleError, match="field initial_uav_xy_m"):
+        merge_bundles([a, c], tmp_path / "out")
+    d = _bundle(tmp_path / "d", 4, (8,))
+    with pytest.raises(BundleError, match="depths differ"):
+        merge_bundles([a, d], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_bundle_merge_cli_writes_a_bundle_and_never_overwrites(tmp_path: Path) -> None:
+    a, b = _bundle(tmp_path / "a", 1, (8, 6)), _bundle(tmp_path / "b", 2, (8, 6))
+    out = tmp_path / "merged"
+    cmd = [sys.executable, "-m", "uavctl", "bundle", "merge", str(a), str(b), "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((out / "policy.json").read_text())
+    assert doc["command"][:3] == ["uavctl", "bundle", "merge"]
+    before = (out / "policy.json").read_bytes()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and "exists and is not empty" in again.stderr
+    assert (out / "policy.json").read_bytes() == before
