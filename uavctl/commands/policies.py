@@ -38,9 +38,12 @@ def main(args: argparse.Namespace) -> int:
             if isinstance(ranges, dict) and isinstance(ranges.get("n_uavs"), list)
             else f"{doc.get('n_uavs', '?')} UAVs"
         )
+        ensemble = doc.get("ensemble")
+        members = ensemble.get("members") if isinstance(ensemble, dict) else None
+        merged = f", {len(members)} members merged" if isinstance(members, list) else ""
         print(
             f"{name:<16} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "
-            f"v{obs.get('version', '?')}  {path}"
+            f"v{obs.get('version', '?')}{merged}  {path}"
         )
     return 0
