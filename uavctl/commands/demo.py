@@ -1,9 +1,9 @@
 """`uavctl demo`: the main job on embedded defaults.
 
 Starts `python -m flight_sim` with the paper scenario's vehicles at their launch points (homes from
-the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped `dqn-gain-ens`
-(kmeans when no bundle is shipped, saying so) for a short horizon, stops the simulator and prints
-where the run directory and its plots are.
+the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped
+`dqn-gain-ens` (kmeans when no bundle is shipped, saying so) for a short horizon, stops the
+simulator and prints where the run directory and its plots are.
 """
 
 from __future__ import annotations
