@@ -96,3 +96,35 @@ def test_move_scorer_rates_alone_are_each_uavs_rates_with_the_others_in_place(
         layouts = np.repeat(uav[None], len(MOVES), axis=0)
         layouts[:, j] = np.clip(uav[j] + MOVES * 50.0, 0.0, [small.width_m, small.height_m])
         np.testing.assert_allclose(got[j], sum_rate_batch(net, ue, layouts), rtol=1e-12)
+
+
+def test_reach_fraction_moves_the_uavs_part_of_each_planned_hop(small):
+    """`run_trace(..., reach_fraction=f)`: the planner's hop from where the UAVs are, covered
+    f of the way, is where they are scored and where the next plan starts; f = 1 is the
+    default trace exactly; f outside (0, 1] is refused."""
+    ctx = planning_context(small)
+    walk = small.ue_trajectory(None, 5)[:12]
+    init = initial_positions(small, use_disk_cache=False)
+    full = run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7)
+    same = run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7, 1.0)
+    assert same["sum_rate_bps"].tobytes() == full["sum_rate_bps"].tobytes()
+    half = run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7, 0.5)
+    planner = make_planner("hill-climb", ctx, small)
+    planner.reset(init)
+    uav = np.array(init, dtype=np.float64)
+    for t in range(len(walk)):
+        planned = planner.plan(walk[t], uav, t)
+        uav = uav + 0.5 * (planned - uav)
+        np.testing.assert_array_equal(half["uav_xy_m"][t], uav)
+    assert not np.array_equal(half["uav_xy_m"], full["uav_xy_m"])
+    with pytest.raises(ValueError, match=r"reach_fraction must be in \(0, 1\], got 0"):
+        run_trace(make_planner("hill-climb", ctx, small), small, walk, init, 7, 0.0)
+
+
+def test_evaluate_cli_refuses_a_reach_fraction_outside_0_1(capsys):
+    from uavctl.train.evaluate import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--reach-fraction", "1.5", "--planner", "fixed", "--no-reference"])
+    assert exc.value.code == 2
+    assert "--reach-fraction must be in (0, 1], got 1.5" in capsys.readouterr().err

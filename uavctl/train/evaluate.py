@@ -46,13 +46,23 @@ def build_planner(spec: str, context: Any, scenario: Scenario) -> Any:
 
 
 def run_trace(
-    planner: Any, scenario: Scenario, trajectory: np.ndarray, initial: np.ndarray, fading_seed: int
+    planner: Any,
+    scenario: Scenario,
+    trajectory: np.ndarray,
+    initial: np.ndarray,
+    fading_seed: int,
+    reach_fraction: float = 1.0,
 ) -> dict[str, Any]:
     """Sum rate per instant (with fading), decision times and UAV positions of one planner.
 
     A hindsight reference (`route-oracle`) is handed the whole walk first (its solve time is
-    then outside the per-instant decision times, in `extra`).
+    then outside the per-instant decision times, in `extra`). `reach_fraction` f < 1: a
+    kinematic stand-in for vehicles that lag their setpoints (flown ones stop short, docs/dqn.md):
+    each instant the UAVs cover f of the hop the planner asked for, are scored there and plan
+    the next instant from there.
     """
+    if not 0.0 < reach_fraction <= 1.0:
+        raise ValueError(f"reach_fraction must be in (0, 1], got {reach_fraction}")
     network = scenario.network()
     planner.reset(initial)
     give_future_walk(planner, trajectory)
@@ -62,8 +72,9 @@ def run_trace(
     tracks = np.empty((len(trajectory), *uav.shape))
     for t in range(len(trajectory)):
         start = time.perf_counter()
-        uav = np.asarray(planner.plan(trajectory[t], uav, t), dtype=np.float64)
+        planned = np.asarray(planner.plan(trajectory[t], uav, t), dtype=np.float64)
         decision_s[t] = time.perf_counter() - start
+        uav = planned if reach_fraction == 1.0 else uav + reach_fraction * (planned - uav)
         tracks[t] = uav
         rates[t], _ = score_positions(network, trajectory[t], uav, t, fading_seed, scenario.fading)
     return {
@@ -208,8 +219,12 @@ def compare(
     progress: bool = False,
     use_stored: tuple[str, ...] = (),
     reference_stride: int = 1,
+    reach_fraction: float = 1.0,
 ) -> dict[str, Any]:
     """Mean sum rates per planner and seed, and ratios to the reference, fixed and k-means.
+
+    `reach_fraction` < 1: the planners' UAVs cover that share of each hop (`run_trace`); the
+    reference stays the per-instant optimum.
 
     `use_stored`: baselines (e.g. `kmeans`) whose shipped traces (scenarios/references/) stand
     in for running them, where such a trace exists (no decision time then).
@@ -233,6 +248,7 @@ def compare(
         "seeds": seeds,
         "window": window,
         "reference_stride": int(reference_stride),
+        "reach_fraction": float(reach_fraction),
         "planners": {},
     }
     k = int(reference_stride)
@@ -263,7 +279,11 @@ def compare(
                 per.setdefault(label + "/sub", []).append(float(ref[::exhaustive_stride].mean()))
         for spec in specs:
             started = time.perf_counter()
-            stored = read_stored_trace(spec, scenario, seed, n_t) if spec in use_stored else None
+            stored = (
+                read_stored_trace(spec, scenario, seed, n_t)
+                if spec in use_stored and reach_fraction == 1.0
+                else None
+            )
             if stored is not None:  # a shipped trace of a history-free baseline (verify)
                 per.setdefault(spec, []).append(float(stored.mean()))
                 per_ref.setdefault(spec, []).append(float(stored[::k].mean()))
@@ -279,7 +299,7 @@ def compare(
                 trace = per_instant_trace(planner, scenario, trajectory, seed, k)
                 per.setdefault(name, []).append(float(trace["sum_rate_bps"][::k].mean()))
             else:
-                trace = run_trace(planner, scenario, trajectory, initial, seed)
+                trace = run_trace(planner, scenario, trajectory, initial, seed, reach_fraction)
                 per.setdefault(name, []).append(float(trace["sum_rate_bps"].mean()))
             per_ref.setdefault(name, []).append(float(trace["sum_rate_bps"][::k].mean()))
             rates_per.setdefault(name, []).append(trace["sum_rate_bps"][::k])
@@ -555,7 +575,17 @@ def main(argv: list[str] | None = None) -> int:
         metavar="SPEC",
         help="also each planner's ratio to this one (one of --planner; repeatable), per walk",
     )
+    parser.add_argument(
+        "--reach-fraction",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="the UAVs cover F of each planned hop, then plan from there: vehicles that lag "
+        "their setpoints, kinematically (default 1: they arrive)",
+    )
     ns = parser.parse_args(argv)
+    if not 0.0 < ns.reach_fraction <= 1.0:
+        parser.error(f"--reach-fraction must be in (0, 1], got {ns.reach_fraction}")
     scenario = load_variant(ns.scenario)
     specs = [*ns.planners, "fixed", "kmeans"]
     specs = list(dict.fromkeys(specs))
@@ -565,7 +595,7 @@ def main(argv: list[str] | None = None) -> int:
     result = compare(
         scenario, specs, ns.seeds, ns.instants, not ns.no_reference, ns.exhaustive,
         ns.exhaustive_stride, ns.window, ns.cache_dir, ns.progress,
-        reference_stride=ns.reference_stride,
+        reference_stride=ns.reference_stride, reach_fraction=ns.reach_fraction,
     )  # fmt: skip
     for base in ns.ratio_to:  # the same per-walk means, divided walk by walk
         label = planner_label(base)
