@@ -137,3 +137,22 @@ def test_the_runs_tracks_legend_hides_no_uav(
     fig = drawn(monkeypatch, plotting.plot_run_tracks, record, tmp_path / "tracks.png")
     labels = assert_legend_outside_the_area(fig, fig.axes[0])
     assert [f"UAV {j}" for j in range(record.n_uavs)] == [x for x in labels if x.startswith("UAV")]
+
+
+def test_the_demo_run_records_the_shipped_policy_it_flew(demo_run: tuple[Path, str]) -> None:
+    """The default is given by name (`dqn:dqn-gain-ens`), not as a path: run.json must still
+    name the bundle and its hash, and the run keeps a copy of its policy.json."""
+    import hashlib
+
+    from uavctl.commands.demo import DEFAULT_POLICY
+    from uavctl.resources import resolve_policy
+
+    out, _ = demo_run
+    record = load_run(out)
+    shipped = resolve_policy(DEFAULT_POLICY) / "policy.json"
+    assert record.run["planner"]["spec"] == f"dqn:{DEFAULT_POLICY}"
+    assert record.run["policy"]["path"] == str(shipped.parent)
+    assert record.run["policy"]["policy_json_sha256"] == hashlib.sha256(
+        shipped.read_bytes()
+    ).hexdigest()
+    assert (out / "policy.json").read_bytes() == shipped.read_bytes()

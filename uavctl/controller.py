@@ -271,6 +271,11 @@ class Controller:
 
     # --- metadata ---
     def _policy_json(self) -> Path | None:
+        # the bundle the planner loaded: a shipped name (`dqn:dqn-gain-ens`) resolves elsewhere
+        # than the working directory
+        bundle_path = getattr(getattr(self.planner, "bundle", None), "path", None)
+        if bundle_path is not None:
+            return Path(bundle_path) / "policy.json"
         spec = self.config.planner_spec
         if spec.startswith("dqn:"):
             return Path(spec[4:]) / "policy.json"
