@@ -224,3 +224,12 @@ def test_a_bundle_starts_a_run_whose_encoding_extends_its_own(tmp_path: Path) ->
         torch.testing.assert_close(learner.target_net(obs3), learner.q_net(obs3))
     with pytest.raises(ValueError, match="is not the run's"):
         TDLearner(args, scenario.n_uavs, other.obs_dim).load_bundle_weights(str(path), other)
+    # `--anchor-weight` with `--init-bundle`: the anchor is the starting (padded) weights, and
+    # a checkpoint's state carries it
+    anchored = TDLearner(make_args("dqn-grid", hidden_sizes=(8,), anchor_weight=2.0),
+                         scenario.n_uavs, v3.obs_dim)  # fmt: skip
+    assert learner.anchor_net is None  # anchor_weight 0: none kept
+    anchored.load_bundle_weights(str(path), v3)
+    with torch.no_grad():
+        torch.testing.assert_close(anchored.anchor_net(obs3), learner.q_net(obs3))
+    assert "anchor_net" in anchored.state_dict()
