@@ -152,7 +152,8 @@ def test_the_demo_run_records_the_shipped_policy_it_flew(demo_run: tuple[Path, s
     shipped = resolve_policy(DEFAULT_POLICY) / "policy.json"
     assert record.run["planner"]["spec"] == f"dqn:{DEFAULT_POLICY}"
     assert record.run["policy"]["path"] == str(shipped.parent)
-    assert record.run["policy"]["policy_json_sha256"] == hashlib.sha256(
-        shipped.read_bytes()
-    ).hexdigest()
+    assert (
+        record.run["policy"]["policy_json_sha256"]
+        == hashlib.sha256(shipped.read_bytes()).hexdigest()
+    )
     assert (out / "policy.json").read_bytes() == shipped.read_bytes()

@@ -761,7 +761,7 @@ def each_alone_log_rate(
         masked = np.where(others[:, :, None], dist_stay[None], np.inf)
         best = np.argmin(masked, axis=1)  # (M, U)
         pre_dist = np.min(masked, axis=1)  # the value at `best`, without a gather
-        pre_rx = np.where(np.isfinite(pre_dist), rx_stay[best, np.arange(n_ues)], 0.0)
+        pre_rx = rx_stay[best, np.arange(n_ues)]  # where no other is eligible, never serving
         pre_total = np.zeros((n_uavs, n_ues))
         for i in range(n_uavs):  # fleet order; + 0.0 for j itself is exact
             pre_total += np.where(others[:, i, None], rx_stay[i], 0.0)

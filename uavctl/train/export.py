@@ -368,6 +368,7 @@ def merge_bundles(
     scenario and initial positions; policy.json lists each member (path, hash, training command
     and wall time) under `ensemble`, and its `results` start empty (`uavctl bundle measure`)."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+    from uavctl.recording import sha256_file
 
     if len(paths) < 2:
         raise ValueError(f"merge: give at least two bundles, got {len(paths)}")
@@ -414,7 +415,7 @@ def merge_bundles(
         members.append(
             {
                 "path": str(path),
-                "policy_json_sha256": _sha256_file(Path(b.path or path) / POLICY_JSON),
+                "policy_json_sha256": sha256_file(Path(b.path or path) / POLICY_JSON),
                 "hidden_sizes": list(net.hidden_sizes),
                 "command": b.metadata.get("command") or [],
                 "export_command": b.metadata.get("export_command") or [],
@@ -439,9 +440,3 @@ def merge_bundles(
         "packages": package_versions(),
     }
     return save_bundle(out, network, lead.observation, weights, meta, write_onnx=write_onnx)
-
-
-def _sha256_file(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -209,6 +209,11 @@ class FlownTransitionLearner:
     def last_loss(self) -> float:
         return self.td.last_loss
 
+    @property
+    def last_anchor_loss(self) -> float:
+        """Mean (Q − Q_parent)² of the last update; NaN without an anchor."""
+        return self.td.last_anchor_loss
+
     def replay_size_min(self) -> int:
         return int(self.td.memory.size.min())
 
@@ -444,7 +449,7 @@ class OnlineLearner:
     ) -> None:
         if self._csv is None:
             return
-        anchor = self.updater.td.last_anchor_loss  # mean (Q − Q_parent)², NaN without an anchor
+        anchor = self.updater.last_anchor_loss
         row = {
             "instant": instant,
             "transitions": self.transitions,

@@ -207,7 +207,7 @@ class TDLearner:
     def freeze_anchor(self) -> None:
         """The current weights become the anchor that `anchor_weight` pulls toward (a no-op
         with `anchor_weight` 0)."""
-        weight = float(getattr(self.args, "anchor_weight", 0.0))
+        weight = float(self.args.anchor_weight)
         if not weight >= 0.0:
             raise ValueError(f"anchor_weight must be ≥ 0, got {weight}")
         if weight == 0.0:
