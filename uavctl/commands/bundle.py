@@ -1,11 +1,13 @@
-"""`uavctl bundle verify PATH` / `measure PATH` / `merge A B … --out DIR`.
+"""`uavctl bundle verify PATH` / `measure PATH` / `merge A B … --out DIR` / `guard PATH --out DIR`.
 
 `verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
 reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
 not reproduce, with both values. `measure` measures them on the bundle now and rewrites them
 through the export code path (`uavctl.train.evaluate.record_results`), recording the command.
 `merge` writes one bundle that acts as the `dqn-ensemble` of its members
-(`uavctl.train.export.merge_bundles`).
+(`uavctl.train.export.merge_bundles`). `guard` writes a copy of a bundle whose greedy move is
+chosen only among the moves within a margin of the best immediate gain
+(`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`).
 """
 
 from __future__ import annotations
@@ -43,6 +45,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     merge.add_argument("paths", nargs="+", metavar="PATH", help="member bundles (≥ 2)")
     merge.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     merge.add_argument("--onnx", action="store_true", help="also write policy.onnx")
+    guard = sub.add_parser(
+        "guard",
+        help="a copy of a bundle that moves only within a margin of the best immediate gain",
+    )
+    guard.add_argument("path", metavar="PATH", help="the bundle to guard (ego v3 observation)")
+    guard.add_argument(
+        "--max-loss-pct",
+        type=float,
+        required=True,
+        help="a move may gain at most this many percentage points of the sum rate less than "
+        "the UAV's best move now (e.g. 0.5)",
+    )
+    guard.add_argument("--out", required=True, help="new bundle directory (must not exist)")
+    guard.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
     measure = sub.add_parser("measure", help="measure a bundle's results and store them")
     measure.add_argument("path", metavar="PATH", help="bundle directory")
     measure.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -96,6 +112,23 @@ def main(args: argparse.Namespace) -> int:
             print(f"uavctl bundle merge: {exc}", file=sys.stderr)
             return 2
         print(f"{out}: {len(args.paths)} members as one bundle (measure: uavctl bundle measure)")
+        return 0
+    if args.bundle_command == "guard":
+        from uavctl.policy.bundle import BundleError
+        from uavctl.train.export import guard_bundle
+
+        command = ["uavctl", "bundle", "guard", args.path, "--max-loss-pct"]
+        command += [f"{args.max_loss_pct:g}", "--out", args.out]
+        command += ["--onnx"] if args.onnx else []
+        try:
+            out = guard_bundle(args.path, args.out, args.max_loss_pct, command, args.onnx)
+        except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
+            print(f"uavctl bundle guard: {exc}", file=sys.stderr)
+            return 2
+        print(
+            f"{out}: {args.path} within {args.max_loss_pct:g} points of the best move's gain "
+            "(measure: uavctl bundle measure)"
+        )
         return 0
     if args.bundle_command == "measure":
         from uavctl.train.evaluate import record_results

@@ -41,6 +41,9 @@ def main(args: argparse.Namespace) -> int:
         ensemble = doc.get("ensemble")
         members = ensemble.get("members") if isinstance(ensemble, dict) else None
         merged = f", {len(members)} members merged" if isinstance(members, list) else ""
+        guard = doc.get("action_filter")
+        if isinstance(guard, dict):
+            merged += f", moves within {guard.get('max_loss_pct', '?')} points of the best gain"
         print(
             f"{name:<16} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "

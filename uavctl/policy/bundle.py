@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
+from uavctl.policy.action_filter import ActionFilterError, GainMargin
 from uavctl.policy.deepset import DeepSetSpec
 from uavctl.policy.observation import ObservationError, ObservationSpec
 
@@ -101,6 +102,64 @@ def mlp_forward(
     return h
 
 
+@dataclass(frozen=True)
+class BlockMLP:
+    """A merged ensemble's MLP (`uavctl bundle merge`) kept as its K members' blocks: the hidden
+    layers hold only the (A, K, H, H) diagonal blocks, not the (A, K·H, K·H) zeros around them,
+    so a decision reads 1/K of those weights. First and last layers are the dense ones."""
+
+    first: tuple[NDArray[np.float32], NDArray[np.float32]]  # (A, D, K·H), (A, K·H)
+    hidden: tuple[tuple[NDArray[np.float32], NDArray[np.float32]], ...]  # (A, K, H, H), (A, K, H)
+    last: tuple[NDArray[np.float32], NDArray[np.float32]]  # (A, K·H, n_actions), (A, n_actions)
+    n_members: int
+
+    @classmethod
+    def from_weights(
+        cls, weights: list[tuple[NDArray[np.float32], NDArray[np.float32]]], n_members: int
+    ) -> BlockMLP | None:
+        """The blocks, or None unless every hidden layer is K equal blocks with exact zeros
+        outside them (a bundle fine-tuned after merging is dense again)."""
+        k = int(n_members)
+        if k < 2 or len(weights) < 3:
+            return None
+        hidden = []
+        for w, b in weights[1:-1]:
+            n_agents, rows, cols = w.shape
+            if rows % k or cols % k:
+                return None
+            h_in, h_out = rows // k, cols // k
+            blocks = w.reshape(n_agents, k, h_in, k, h_out)
+            diagonal = blocks[:, np.arange(k), :, np.arange(k), :]  # (K, A, H_in, H_out)
+            outside = blocks.copy()
+            outside[:, np.arange(k), :, np.arange(k), :] = 0.0
+            if np.any(outside):
+                return None  # something outside the blocks
+            hidden.append(
+                (
+                    np.ascontiguousarray(diagonal.transpose(1, 0, 2, 3)),
+                    np.ascontiguousarray(b.reshape(n_agents, k, h_out)),
+                )
+            )
+        return cls(weights[0], tuple(hidden), weights[-1], k)
+
+    def forward(self, activation: str, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """obs (A, B, D) → Q (A, B, n_actions), as `mlp_forward` on the dense weights."""
+
+        def act(x: NDArray[np.float32]) -> NDArray[np.float32]:
+            return np.maximum(x, 0.0) if activation == "relu" else np.tanh(x)
+
+        n_agents, batch = obs.shape[:2]
+        w, b = self.first
+        h = act(np.matmul(obs, w) + b[:, None, :])  # (A, B, K·H)
+        for w, b in self.hidden:
+            k, h_in = w.shape[1], w.shape[2]
+            x = h.reshape(n_agents, batch, k, h_in).transpose(0, 2, 1, 3)  # (A, K, B, H)
+            h = act(np.matmul(x, w) + b[:, :, None, :]).transpose(0, 2, 1, 3)
+            h = h.reshape(n_agents, batch, -1)
+        w, b = self.last
+        return np.matmul(h, w) + b[:, None, :]
+
+
 @dataclass
 class PolicyBundle:
     """A loaded bundle: `act()` for the controller, metadata for records and online learning."""
@@ -111,6 +170,16 @@ class PolicyBundle:
     # per-agent MLP: [(w, b)] per layer; deep set: tensor name → array
     weights: Any
     metadata: dict[str, Any] = field(default_factory=dict)
+    # moves the greedy choice may pick from (`uavctl.policy.action_filter`); None: all five
+    action_filter: GainMargin | None = None
+    # a merged ensemble's blocks (`BlockMLP`), valid while `weights` is the list they came from
+    _blocks: tuple[Any, BlockMLP] | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        members = (self.metadata.get("ensemble") or {}).get("members")
+        if isinstance(self.network, NetworkSpec) and isinstance(members, list):
+            blocks = BlockMLP.from_weights(self.weights, len(members))
+            self._blocks = None if blocks is None else (self.weights, blocks)
 
     @property
     def fleet_agnostic(self) -> bool:
@@ -181,11 +250,17 @@ class PolicyBundle:
                 f"{self._where()}: observations must be ({self.network.n_agents}, "
                 f"{self.network.obs_dim}) (UAVs, obs_dim), got {obs.shape}"
             )
+        if self._blocks is not None and self._blocks[0] is self.weights:
+            return self._blocks[1].forward(self.network.activation, obs[:, None, :])[:, 0, :]
         return mlp_forward(self.weights, self.network.activation, obs[:, None, :])[:, 0, :]
 
     def act(self, observations: ArrayLike) -> NDArray[np.int64]:
-        """Greedy action index per UAV → (M,); `moves[a] * step_m` is the displacement."""
-        return np.argmax(self.q_values(observations), axis=1).astype(np.int64)
+        """Greedy action index per UAV → (M,); `moves[a] * step_m` is the displacement. With
+        an `action_filter`, greedy among the moves it allows."""
+        q = self.q_values(observations)
+        if self.action_filter is not None:
+            return self.action_filter.choose(q, np.asarray(observations, dtype=np.float32))
+        return np.argmax(q, axis=1).astype(np.int64)
 
     def check_compatible(
         self,
@@ -353,6 +428,19 @@ def _observation_field(doc: dict[str, Any], where: str) -> ObservationSpec:
         raise BundleError(f"{where}: field observation is malformed: {exc!r}") from None
 
 
+def _action_filter_field(
+    doc: dict[str, Any], observation: ObservationSpec, where: str
+) -> GainMargin | None:
+    """The bundle's `action_filter` (absent or null: none), or a BundleError naming it."""
+    data = doc.get("action_filter")
+    if data is None:
+        return None
+    try:
+        return GainMargin.from_json(data, observation)
+    except ActionFilterError as exc:
+        raise BundleError(f"{where}: {exc}") from None
+
+
 def load_bundle(
     path: str | Path,
     n_uavs: int | None = None,
@@ -457,7 +545,9 @@ def load_bundle(
                 f"({network.n_agents}, {n_out})"
             )
         weights.append((w.astype(np.float32), b.astype(np.float32)))
-    bundle = PolicyBundle(root, network, observation, weights, doc)
+    bundle = PolicyBundle(
+        root, network, observation, weights, doc, _action_filter_field(doc, observation, where)
+    )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
@@ -525,7 +615,9 @@ def _load_deep_set(
                 f"policy.json field network expects {shape}"
             )
         weights[name] = tensors[name].astype(np.float32)
-    bundle = PolicyBundle(root, network, observation, weights, doc)
+    bundle = PolicyBundle(
+        root, network, observation, weights, doc, _action_filter_field(doc, observation, where)
+    )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
     return bundle
@@ -552,6 +644,7 @@ def _read_weights(root: Path, doc: dict[str, Any], where: str) -> dict[str, Any]
 
 __all__ = [
     "BUNDLE_FORMAT",
+    "BlockMLP",
     "BundleError",
     "DeepSetSpec",
     "NetworkSpec",

@@ -119,6 +119,10 @@ def export_checkpoint(
         "export_command": export_command or [],
         "packages": package_versions(),
     }
+    if args.get("max_loss_pct"):  # trained within the filter: it acts within it
+        from uavctl.policy.action_filter import GainMargin
+
+        meta["action_filter"] = GainMargin.for_observation(args["max_loss_pct"], obs).to_json()
     # the training curve travels with the bundle (the paper's Fig. 4 from a shipped policy)
     scalars_csv = Path(checkpoint).parent / TRAINING_SCALARS_FILE_IN_RUN
     extra = {TRAINING_SCALARS_FILE: scalars_csv.read_bytes()} if scalars_csv.exists() else None
@@ -440,3 +444,60 @@ def merge_bundles(
         "packages": package_versions(),
     }
     return save_bundle(out, network, lead.observation, weights, meta, write_onnx=write_onnx)
+
+
+def guard_bundle(
+    path: str | Path,
+    out_dir: str | Path,
+    max_loss_pct: float,
+    command: list[str] | None = None,
+    write_onnx: bool = False,
+) -> Path:
+    """Write bundle `out_dir`: `path`'s network and weights with a `gain-margin` action filter
+    (`uavctl.policy.action_filter`): each UAV's greedy move among those within `max_loss_pct`
+    points of its best move's immediate gain. policy.json names the source (`derived_from`:
+    path, policy.json SHA-256, its commands); its `results` start empty (`uavctl bundle
+    measure`), since the filter changes what the bundle does."""
+    from uavctl.policy.action_filter import ActionFilterError, GainMargin
+    from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+    from uavctl.recording import sha256_file
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"guard: --out {out} exists and is not empty")
+    source = load_bundle(path)
+    if source.action_filter is not None:
+        raise BundleError(
+            f"{Path(source.path or path) / POLICY_JSON}: field action_filter = "
+            f"{source.action_filter.to_json()} is set already; guard the unfiltered bundle"
+        )
+    try:
+        action_filter = GainMargin.for_observation(max_loss_pct, source.observation)
+    except ActionFilterError as exc:
+        raise BundleError(f"{Path(source.path or path) / POLICY_JSON}: {exc}") from None
+    keep = (
+        "preset",
+        "step_m",
+        "scenario",
+        "initial_uav_xy_m",
+        "training",
+        "ensemble",
+        "trained_ranges",
+    )
+    meta: dict[str, Any] = {k: source.metadata[k] for k in keep if k in source.metadata}
+    progress = source.metadata.get("training_progress") or {}
+    meta["derived_from"] = {
+        "path": str(path),
+        "policy_json_sha256": sha256_file(Path(source.path or path) / POLICY_JSON),
+        "command": source.metadata.get("command") or [],
+        "export_command": source.metadata.get("export_command") or [],
+        "training_wall_s": progress.get("wall_s"),
+    }
+    meta["action_filter"] = action_filter.to_json()
+    meta["results"] = {}
+    meta["command"] = command or []
+    meta["export_command"] = command or []
+    meta["packages"] = package_versions()
+    return save_bundle(
+        out, source.network, source.observation, source.weights, meta, write_onnx=write_onnx
+    )

@@ -1,0 +1,104 @@
+"""A bundle's action filter: which of the five moves its greedy choice may pick from.
+
+`gain-margin` (the only kind): a UAV may take only a move whose immediate sum-rate gain is
+within `max_loss_pct` percentage points of its best move's gain. The gains are the ones the
+policy already sees (`ego` v3's `move_gain` component: each move alone, the others in place, on
+the mean channel, as 100 × the relative change clipped to ±10, / 10). Among the moves left, the
+Q-values choose as before.
+
+Why: a Q-network trained on one crowd schedule also learns moves that only pay on that schedule
+(to fly toward where that crowd would gather). On a crowd it never saw, those moves cost sum rate
+now and never pay back. The margin lets the network give up a little now to be in place later,
+as it has to where a crowd gathers, and stops it giving up a lot (docs/dqn.md).
+
+policy.json: `"action_filter": {"kind": "gain-margin", "max_loss_pct": 0.5}`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavctl.netmodel.reward import RATE_CHANGE_CLIP, RATE_CHANGE_SCALE
+from uavctl.policy.observation import ObservationSpec
+
+GAIN_COMPONENT = "move_gain"
+KINDS = ("gain-margin",)
+
+
+class ActionFilterError(ValueError):
+    """An action filter that is malformed or does not fit the bundle's observation."""
+
+
+@dataclass(frozen=True)
+class GainMargin:
+    """Moves within `max_loss_pct` points of the best move's immediate gain."""
+
+    max_loss_pct: float
+    gain_start: int  # where the five move gains sit in the observation row
+
+    kind = "gain-margin"
+
+    @classmethod
+    def for_observation(cls, max_loss_pct: float, observation: ObservationSpec) -> GainMargin:
+        loss = float(max_loss_pct)
+        if not (math.isfinite(loss) and loss > 0.0):
+            raise ActionFilterError(
+                f"field action_filter.max_loss_pct = {max_loss_pct!r}: must be a number > 0"
+            )
+        start = 0
+        for component in observation.components:
+            if component.name == GAIN_COMPONENT:
+                if component.size != 5:
+                    break
+                return cls(loss, start)
+            start += component.size
+        raise ActionFilterError(
+            f"field action_filter.kind = 'gain-margin' needs the move gains in the observation, "
+            f"but encoding {observation.encoding!r} v{observation.version} has no "
+            f"{GAIN_COMPONENT!r} component (ego v3 has)"
+        )
+
+    @classmethod
+    def from_json(cls, data: Any, observation: ObservationSpec) -> GainMargin:
+        if not isinstance(data, dict):
+            raise ActionFilterError(f"field action_filter = {data!r} must be an object")
+        if data.get("kind") not in KINDS:
+            raise ActionFilterError(
+                f"field action_filter.kind = {data.get('kind')!r} is not known (known: "
+                f"{list(KINDS)})"
+            )
+        unknown = set(data) - {"kind", "max_loss_pct"}
+        if unknown:
+            raise ActionFilterError(f"field action_filter has unknown key(s) {sorted(unknown)}")
+        value = data.get("max_loss_pct")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ActionFilterError(
+                f"field action_filter.max_loss_pct = {value!r}: must be a number > 0"
+            )
+        return cls.for_observation(value, observation)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "max_loss_pct": self.max_loss_pct}
+
+    @property
+    def margin(self) -> float:
+        """The margin on the observation's gain scale (RATE_CHANGE_SCALE × relative change /
+        RATE_CHANGE_CLIP): 0.5 points = 0.05."""
+        return self.max_loss_pct / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+
+    def allowed(self, observations: NDArray[np.float32]) -> NDArray[np.bool_]:
+        """(M, obs_dim) → (M, 5): True where a move is within the margin (the best always is)."""
+        gain = np.asarray(observations[:, self.gain_start : self.gain_start + 5], np.float32)
+        return gain >= gain.max(axis=1, keepdims=True) - np.float32(self.margin)
+
+    def choose(
+        self, q_values: NDArray[np.float32], observations: NDArray[np.float32]
+    ) -> NDArray[np.int64]:
+        """The greedy action per UAV among the allowed moves."""
+        masked = np.where(self.allowed(observations), q_values, -np.inf)
+        return np.argmax(masked, axis=1).astype(np.int64)
