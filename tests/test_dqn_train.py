@@ -297,3 +297,50 @@ def test_resume_with_crowd_variants_continues_identically(tmp_path: Path) -> Non
     assert a["variant_rng_json"] == b["variant_rng_json"]
     for k in a["q_net"]:
         assert torch.equal(a["q_net"][k], b["q_net"][k]), k
+
+
+def test_a_run_within_the_gain_margin_exports_a_guarded_bundle(tmp_path: Path) -> None:
+    """`max_loss_pct`: the run acts within the filter (rollouts, validation) and the bundle it
+    exports carries it; flown, no UAV gives up more than the margin of its best move's gain."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.policy.observation import move_gains
+
+    args = make_args(
+        "dqn-grid",
+        scenario=SMALL,
+        seed=6,
+        episodes=8,
+        n_envs=8,
+        instants=10,
+        progress=False,
+        out_dir=str(tmp_path),
+        run_name="g",
+        encoding="ego",
+        encoding_version=3,
+        reward="rate-change",
+        hidden_sizes=(16, 16),
+        validation_seeds=(101,),
+        eval_every_episodes=8,
+        max_loss_pct=0.3,
+    )
+    result = train(args)
+    out = export_checkpoint(result.checkpoint, tmp_path / "b")
+    bundle = load_bundle(out)
+    assert bundle.metadata["action_filter"] == {"kind": "gain-margin", "max_loss_pct": 0.3}
+    sc = load_scenario(SMALL)
+    planner = make_planner(f"dqn:{out}", planning_context(sc), sc)
+    spec = bundle.observation_for(sc)
+    walk = sc.ue_trajectory(10, 1)
+    uav = initial_positions(sc)
+    planner.reset(uav)
+    for t in range(len(walk)):
+        gains = move_gains(spec, uav[None], walk[t][None])[0] * 10.0
+        planned = planner.plan(walk[t], uav, t)
+        step = np.rint((planned - uav) / sc.uav_step_m)
+        moved = [int(np.flatnonzero((s == MOVES).all(axis=1))[0]) for s in step]
+        assert (gains.max(axis=1) - gains[np.arange(len(moved)), moved] <= 0.3 + 1e-6).all()
+        uav = planned
+    with pytest.raises(ValueError, match="move_gain"):
+        train(make_args("dqn-grid", scenario=SMALL, episodes=1, instants=2, progress=False,
+                        out_dir=str(tmp_path), run_name="v2", encoding="ego",
+                        encoding_version=2, max_loss_pct=0.3))  # fmt: skip

@@ -247,6 +247,11 @@ class Args:
     hold on the new data except where its TD targets disagree, which bounds how far the shared
     weights move (a few flown transitions otherwise overwrite what training over many crowds
     taught; docs/learning.md). 0: off"""
+    max_loss_pct: float = 0.0
+    """train within the `gain-margin` action filter the bundle will act with
+    (`uavctl.policy.action_filter`, `ego` v3 only): the greedy move, in the rollouts, the
+    validation and the TD target's max, is taken among the moves whose immediate gain is within
+    this many points of the best move's; the exported bundle carries the filter. 0: off"""
     init_bundle: str = ""
     """start from this policy bundle's weights (a shipped name or a folder) instead of a random
     init: fine-tuning; its network and observation encoding must be the run's own"""
@@ -550,16 +555,23 @@ def resolve_device(name: str) -> Any:
 
 
 def greedy_eval(
-    q_net: Any, env: Any, trajectories: np.ndarray, device: Any
+    q_net: Any,
+    env: Any,
+    trajectories: np.ndarray,
+    device: Any,
+    gain_margin: tuple[int, float] | None = None,
 ) -> tuple[float, np.ndarray]:
-    """Greedy rollout on fixed UE trajectories (E, T, U, 2), mean channel → (mean bps, (T, E))."""
+    """Greedy rollout on fixed UE trajectories (E, T, U, 2), mean channel → (mean bps, (T, E)).
+    `gain_margin` (gain start, margin in observation units): greedy among the moves it allows."""
+    from uavctl.train.td import masked_argmax
+
     torch = _torch()
     obs = env.set_trajectories(trajectories)
     rates = []
     with torch.no_grad():
         while True:
-            q = q_net(torch.as_tensor(obs.transpose(1, 0, 2), device=device))
-            actions = q.argmax(-1).cpu().numpy().T
+            obs_t = torch.as_tensor(obs.transpose(1, 0, 2), device=device)
+            actions = masked_argmax(q_net(obs_t), obs_t, gain_margin).cpu().numpy().T
             obs, _, sr, done = env.step(actions)
             rates.append(sr)
             if done:
@@ -653,6 +665,16 @@ def train(args: Args) -> TrainResult:
     # the one TD learner (uavctl.train.td): nets, target net, Adam, replay, sampling generator
     learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
     q_net = learner.q_net
+    gain_margin = None
+    if args.max_loss_pct:
+        from uavctl.policy.action_filter import ActionFilterError, GainMargin
+
+        try:
+            guard = GainMargin.for_observation(args.max_loss_pct, obs_spec)
+        except ActionFilterError as exc:
+            raise ValueError(f"max_loss_pct: {exc}") from None
+        gain_margin = (guard.gain_start, guard.margin)
+        learner.gain_margin = gain_margin
 
     if args.init_bundle and checkpoint_in is None:
         learner.load_bundle_weights(args.init_bundle, obs_spec)
@@ -807,10 +829,10 @@ def train(args: Args) -> TrainResult:
     def evaluate() -> None:
         """Greedy evaluation, and validation (keeping the best weights)."""
         nonlocal last_eval, best_val, best_episode, best_state
-        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
+        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device, gain_margin)
         log("charts/eval_sum_rate_bps", last_eval)
         if val_seeds:
-            val, _ = greedy_eval(q_net, val_env, val_traj, device)
+            val, _ = greedy_eval(q_net, val_env, val_traj, device, gain_margin)
             log("charts/val_sum_rate_bps", val)
             if val > best_val:
                 best_val, best_episode = val, episode
@@ -818,7 +840,7 @@ def train(args: Args) -> TrainResult:
 
     if args.init_bundle and checkpoint_in is None and val_seeds:
         # the starting bundle is a candidate too: fine-tuning exports it if nothing beats it
-        val, _ = greedy_eval(q_net, val_env, val_traj, device)
+        val, _ = greedy_eval(q_net, val_env, val_traj, device, gain_margin)
         log("charts/init_val_sum_rate_bps", val)
         log("charts/val_sum_rate_bps", val)
         best_val, best_episode = val, 0
@@ -841,7 +863,7 @@ def train(args: Args) -> TrainResult:
         global_step_pre = learner.update_step
         log("pretrain/steps", float(global_step_pre))
         if val_seeds:  # the demonstrations alone may already be the best weights
-            val, _ = greedy_eval(q_net, val_env, val_traj, device)
+            val, _ = greedy_eval(q_net, val_env, val_traj, device, gain_margin)
             log("charts/val_sum_rate_bps", val)
             if val > best_val:
                 best_val, best_episode = val, 0
@@ -934,7 +956,7 @@ def train(args: Args) -> TrainResult:
     if args.eval_every_episodes and not evaluates_at(episode):
         evaluate()
     if not args.eval_every_episodes:
-        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device)
+        last_eval, _ = greedy_eval(q_net, eval_env, eval_traj, device, gain_margin)
     checkpoint = save_checkpoint(loop_end, stopped_on)
     csv_file.close()
     if tb is not None:

@@ -27,6 +27,18 @@ if TYPE_CHECKING:
     from uavctl.train.dqn import Args
 
 
+def masked_argmax(q: Any, obs: Any, gain_margin: tuple[int, float] | None) -> Any:
+    """argmax over the last axis of Q (…, n_actions), among the moves the `gain-margin` filter
+    allows when `gain_margin` = (start of the five move gains in obs, margin) is given: the same
+    rule as `uavctl.policy.action_filter.GainMargin.allowed`, in torch."""
+    if gain_margin is None:
+        return q.argmax(-1)
+    start, margin = gain_margin
+    gain = obs[..., start : start + q.shape[-1]].float()
+    allowed = gain >= gain.max(-1, keepdim=True).values - float(margin)
+    return q.masked_fill(~allowed, float("-inf")).argmax(-1)
+
+
 def _torch() -> Any:
     import torch
 
@@ -195,6 +207,9 @@ class TDLearner:
         self.memory = ReplayMemory(n_agents, capacity or args.buffer_size, obs_dim, self.device)
         self.generator = torch.Generator().manual_seed(args.seed + 7)
         self.update_step = 0
+        # (gain start, margin): greedy moves and the TD target's max within the `gain-margin`
+        # filter (`Args.max_loss_pct`); None: over all moves
+        self.gain_margin: tuple[int, float] | None = None
         self.last_loss = float("nan")  # mean TD loss per ready agent of the last update
         # demonstrations (DQfD): a fixed memory, TD + large-margin loss on its samples
         self.demo_memory: ReplayMemory | None = None
@@ -249,6 +264,9 @@ class TDLearner:
         learner.q_net.load_agent_weights(bundle.weights)
         learner.target_net.load_state_dict(learner.q_net.state_dict())
         learner.freeze_anchor()
+        guard = bundle.action_filter  # the bundle acts within it: so do the learner's targets
+        if guard is not None:
+            learner.gain_margin = (guard.gain_start, guard.margin)
         return learner
 
     def load_bundle_weights(self, path: str, observation: Any) -> None:
@@ -291,7 +309,7 @@ class TDLearner:
         """obs (A, B, D) → greedy actions (A, B) (torch, no gradient)."""
         torch = _torch()
         with torch.no_grad():
-            return self.q_net(obs).argmax(-1)
+            return masked_argmax(self.q_net(obs), obs, self.gain_margin)
 
     def _batch(self, demo_only: bool) -> tuple[Any, Any, Any, Any, int]:
         """A mini-batch (A, B, …); its first `n_demo` samples come from the demonstrations."""
@@ -332,10 +350,11 @@ class TDLearner:
         with torch.no_grad():
             q_next_target = self.target_net(s2)
             if args.double_dqn:
-                a2 = self.q_net(s2).argmax(-1, keepdim=True)
+                a2 = masked_argmax(self.q_net(s2), s2, self.gain_margin).unsqueeze(-1)
                 q_next = q_next_target.gather(-1, a2).squeeze(-1)
             else:
-                q_next = q_next_target.max(-1).values
+                a2 = masked_argmax(q_next_target, s2, self.gain_margin).unsqueeze(-1)
+                q_next = q_next_target.gather(-1, a2).squeeze(-1)
             # episodes end by a time limit only: always bootstrap
             td_target = r + args.gamma**args.n_step * q_next
         q_all = self.q_net(s)
