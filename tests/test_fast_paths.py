@@ -219,3 +219,36 @@ def test_uav_links_kernels_are_the_reference(path: Path) -> None:
         fast = links.uav_links(radio, ue[0], xy[0], height[0], links.NUMPY)
         ref = links.uav_links_reference(radio, ue[0], xy[0], height[0], links.NUMPY)
         _assert_same(fast, ref)
+
+
+@needs_numba
+def test_patch_count_kernel_is_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The egocentric UE-count patches (every `ego` encoding) from the compiled counter equal
+    the array code's, cell for cell, with UEs exactly on cell edges and outside the patch."""
+    import uavctl.policy.observation as observation
+
+    rng = np.random.default_rng(11)
+    uav = rng.uniform(0, 5000, (3, 4, 2))
+    ue = rng.uniform(-100, 5100, (3, 700, 2))
+    ue[:, :50] = np.round(ue[:, :50] / 250.0) * 250.0  # on the lattice of the cells' edges
+    uav[:, 0] = [2500.0, 2500.0]
+    for p, c in ((7, 250.0), (5, 1000.0), (3, 50.0)):
+        fast = observation._ue_patch_counts(p, c, uav, ue)
+        monkeypatch.setattr(observation, "FAST_PATCHES", False)
+        ref = observation._ue_patch_counts(p, c, uav, ue)
+        monkeypatch.setattr(observation, "FAST_PATCHES", True)
+        assert fast.shape == ref.shape == (3, 4, p * p)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast.sum() > 0
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    spec = observation.ObservationSpec.for_scenario("ego", 2, sc)
+    walk = sc.ue_trajectory(8, 1)
+    uavs = rng.uniform(0, 5000, (8, sc.n_uavs, 2))
+    history_fast = observation.UEHistory(spec.past_instants)
+    history_ref = observation.UEHistory(spec.past_instants)
+    for t in range(8):
+        fast = history_fast.encode(spec, uavs[t], walk[t], t)
+        monkeypatch.setattr(observation, "FAST_PATCHES", False)
+        ref = history_ref.encode(spec, uavs[t], walk[t], t)
+        monkeypatch.setattr(observation, "FAST_PATCHES", True)
+        np.testing.assert_array_equal(fast, ref)

@@ -69,6 +69,11 @@ from typing import Any, ClassVar, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uavctl.netmodel._kernels import HAVE_NUMBA
+
+if HAVE_NUMBA:
+    from numba import njit
+
 FloatArray = NDArray[np.float64]
 
 # fields older bundles wrote for every encoding (an `xy` bundle carried `grid_cells: 8`): read
@@ -394,17 +399,55 @@ def _ue_count_grid(g: int, spec: ObservationSpec, ue_xy_m: FloatArray) -> FloatA
     return np.log1p(counts * (g * g / max(n_ue, 1)))
 
 
-def _ue_patch(
-    p: int, c: float, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray
-) -> FloatArray:
-    """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, P²) egocentric log-count patch per UAV."""
+def _ue_patch_counts(p: int, c: float, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+    """(E, M, P²) how many UEs fall in each cell of each UAV's P×P patch of side-c cells."""
+    if HAVE_NUMBA and FAST_PATCHES and uav_xy_m.dtype == np.float64 and ue_xy_m.dtype == np.float64:
+        return _patch_counts_kernel(
+            int(p), float(c), np.ascontiguousarray(uav_xy_m), np.ascontiguousarray(ue_xy_m)
+        )
     n_env, m = uav_xy_m.shape[:2]
-    n_ue = ue_xy_m.shape[1]
     rel = (ue_xy_m[:, None, :, :] - uav_xy_m[:, :, None, :]) / c + p / 2.0  # (E, M, U, 2)
     cx, cy = np.floor(rel[..., 0]), np.floor(rel[..., 1])
     inside = (cx >= 0) & (cx < p) & (cy >= 0) & (cy < p)  # not np.all(axis=-1): half the time
     flat = (cy * p + cx).astype(np.int64) + (np.arange(n_env * m) * p * p).reshape(n_env, m, 1)
     counts = np.bincount(flat[inside], minlength=n_env * m * p * p).reshape(n_env, m, p * p)
+    return counts.astype(np.float64)
+
+
+# FAST_PATCHES = False forces the array code of `_ue_patch_counts` (tests/test_fast_paths.py
+# compares the two): the kernel does the same float64 operations per UE, so the same counts
+FAST_PATCHES = True
+
+if HAVE_NUMBA:
+
+    @njit(cache=True)
+    def _patch_counts_kernel(
+        p: int, c: float, uav_xy_m: FloatArray, ue_xy_m: FloatArray
+    ) -> FloatArray:  # pragma: no cover - compiled
+        n_env, m = uav_xy_m.shape[0], uav_xy_m.shape[1]
+        n_ue = ue_xy_m.shape[1]
+        half = p / 2.0
+        out = np.zeros((n_env, m, p * p))
+        for e in range(n_env):
+            for j in range(m):
+                ux, uy = uav_xy_m[e, j, 0], uav_xy_m[e, j, 1]
+                for u in range(n_ue):
+                    cx = np.floor((ue_xy_m[e, u, 0] - ux) / c + half)
+                    cy = np.floor((ue_xy_m[e, u, 1] - uy) / c + half)
+                    if cx >= 0 and cx < p and cy >= 0 and cy < p:
+                        out[e, j, int(cy * p + cx)] += 1.0
+        return out
+
+else:  # pragma: no cover - without numba the array code runs
+    _patch_counts_kernel = None  # type: ignore[assignment]
+
+
+def _ue_patch(
+    p: int, c: float, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray
+) -> FloatArray:
+    """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, P²) egocentric log-count patch per UAV."""
+    n_ue = ue_xy_m.shape[1]
+    counts = _ue_patch_counts(p, c, uav_xy_m, ue_xy_m)
     expected = max(n_ue, 1) * c * c / (spec.width_m * spec.height_m)
     return np.log1p(counts / expected)
 
