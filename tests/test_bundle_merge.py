@@ -102,3 +102,31 @@ def test_bundle_merge_cli_writes_a_bundle_and_never_overwrites(tmp_path: Path) -
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert again.returncode == 2 and "exists and is not empty" in again.stderr
     assert (out / "policy.json").read_bytes() == before
+
+
+def test_a_merged_bundle_acts_through_its_blocks(tmp_path: Path) -> None:
+    """A merged bundle keeps its members' hidden blocks (`BlockMLP`): the same Q-values as the
+    dense block-diagonal matmul, from 1/K of the hidden weights; members of unequal widths, or
+    weights with anything outside the blocks (a fine-tune after merging), use the dense path."""
+    from uavctl.policy.bundle import BlockMLP, mlp_forward
+
+    paths = [_bundle(tmp_path / f"m{k}", k, (8, 6, 6)) for k in range(3)]
+    merged = load_bundle(merge_bundles(paths, tmp_path / "merged"))
+    assert merged._blocks is not None and merged._blocks[1].n_members == 3
+    assert [w.shape for w, _ in merged._blocks[1].hidden] == [(4, 3, 8, 6), (4, 3, 6, 6)]
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        obs = rng.uniform(-1.0, 1.0, (4, merged.network.obs_dim)).astype(np.float32)
+        dense = mlp_forward(merged.weights, "relu", obs[:, None, :])[:, 0, :]
+        np.testing.assert_allclose(merged.q_values(obs), dense, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(merged.act(obs), dense.argmax(axis=1))
+    uneven = [_bundle(tmp_path / f"u{k}", k, hidden) for k, hidden in enumerate([(8, 6), (5, 7)])]
+    assert load_bundle(merge_bundles(uneven, tmp_path / "uneven"))._blocks is None
+    touched = [(w.copy(), b.copy()) for w, b in merged.weights]
+    touched[1][0][0, 0, -1] = 0.5  # one weight outside the blocks
+    assert BlockMLP.from_weights(touched, 3) is None
+    merged.weights = touched  # what online learning does: the dense path from now on
+    obs = rng.uniform(-1.0, 1.0, (4, merged.network.obs_dim)).astype(np.float32)
+    want = mlp_forward(touched, "relu", obs[:, None, :])[:, 0, :]
+    np.testing.assert_array_equal(merged.q_values(obs), want)
+    assert load_bundle(paths[0])._blocks is None  # a single member: no blocks
