@@ -140,7 +140,7 @@ def test_the_runs_tracks_legend_hides_no_uav(
 
 
 def test_the_demo_run_records_the_shipped_policy_it_flew(demo_run: tuple[Path, str]) -> None:
-    """The default is given by name (`dqn:dqn-gain-ens`), not as a path: run.json must still
+    """The default is given by name (`dqn:dqn-gain-guard`), not as a path: run.json must still
     name the bundle and its hash, and the run keeps a copy of its policy.json."""
     import hashlib
 
