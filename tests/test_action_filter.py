@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.bundle_helpers import random_bundle
 from uavctl.netmodel.mobility import MOVES
 from uavctl.planners import make_planner, planning_context
-from uavctl.policy import NetworkSpec, ObservationSpec, load_bundle, save_bundle
+from uavctl.policy import ObservationSpec, load_bundle
 from uavctl.policy.action_filter import ActionFilterError, GainMargin
 from uavctl.policy.bundle import BundleError
 from uavctl.scenario import load_scenario
@@ -26,25 +27,7 @@ def _spec(version: int = 3) -> ObservationSpec:
 
 
 def _bundle(path: Path, version: int = 3, seed: int = 0) -> Path:
-    scenario = load_scenario(SCENARIO)
-    spec = _spec(version)
-    net = NetworkSpec(scenario.n_uavs, spec.obs_dim, (8,), 5, "relu")
-    rng = np.random.default_rng(seed)
-    weights = [
-        (
-            rng.normal(0, 0.5, (net.n_agents, n_in, n_out)).astype(np.float32),
-            rng.normal(0, 0.5, (net.n_agents, n_out)).astype(np.float32),
-        )
-        for n_in, n_out in net.layer_shapes()
-    ]
-    meta = {
-        "step_m": scenario.uav_step_m,
-        "scenario": {"name": scenario.name, "content_hash": scenario.content_hash},
-        "initial_uav_xy_m": [[1000.0, 1000.0]] * scenario.n_uavs,
-        "command": ["uavctl", "train", "--seed", str(seed)],
-        "results": {"mean_sum_rate_bps": 1.0},
-    }
-    return save_bundle(path, net, spec, weights, meta)
+    return random_bundle(path, seed, (8,), ("ego", version), results={"mean_sum_rate_bps": 1.0})
 
 
 def _gain_slice(spec: ObservationSpec) -> slice:

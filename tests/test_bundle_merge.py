@@ -10,34 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uavctl.policy import NetworkSpec, ObservationSpec, load_bundle, save_bundle
+from tests.bundle_helpers import random_bundle
+from uavctl.policy import load_bundle
 from uavctl.policy.bundle import BundleError
-from uavctl.scenario import load_scenario
 from uavctl.train.export import merge_bundles, merge_weights
 
 SCENARIO = "scenarios/paper.toml"
 
 
-def _bundle(path: Path, seed: int, hidden: tuple[int, ...], encoding=("grid", 1), **meta) -> Path:
-    scenario = load_scenario(SCENARIO)
-    spec = ObservationSpec.for_scenario(*encoding, scenario)
-    net = NetworkSpec(scenario.n_uavs, spec.obs_dim, hidden, 5, meta.pop("activation", "relu"))
-    rng = np.random.default_rng(seed)
-    weights = [
-        (
-            rng.normal(0, 0.5, (net.n_agents, n_in, n_out)).astype(np.float32),
-            rng.normal(0, 0.5, (net.n_agents, n_out)).astype(np.float32),
-        )
-        for n_in, n_out in net.layer_shapes()
-    ]
-    base = {
-        "step_m": scenario.uav_step_m,
-        "scenario": {"name": scenario.name, "content_hash": scenario.content_hash},
-        "initial_uav_xy_m": [[1000.0, 1000.0]] * scenario.n_uavs,
-        "command": ["uavctl", "train", "--seed", str(seed)],
-        "training_progress": {"wall_s": 10.0 * seed},
-    }
-    return save_bundle(path, net, spec, weights, {**base, **meta})
+_bundle = random_bundle
 
 
 @pytest.mark.parametrize("activation", ["relu", "tanh"])
