@@ -103,3 +103,30 @@ def test_rate_change_reward_is_the_size_of_the_own_move_change(small) -> None:
     assert r0[1] == 0.0  # staying changes nothing: no ±0.2 sign reward
     with pytest.raises(ValueError, match="unknown reward"):
         BatchedMovementEnv(sc, 1, spec, init, instants=3, reward="sign")
+
+
+def test_vehicles_that_stop_short_cover_their_share_of_each_hop() -> None:
+    """`reach_fraction` f per env: a UAV ends f of its hop along it (clipped hops too), and its
+    reward is scored there; f = 1 is the plain move."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.policy.observation import ObservationSpec
+    from uavctl.scenario import load_scenario
+    from uavctl.train.env import BatchedMovementEnv
+
+    sc = load_scenario("scenarios/small.toml")
+    spec = ObservationSpec.for_scenario("xy", 1, sc)
+    start = np.tile([[sc.width_m / 2, sc.height_m / 2]], (sc.n_uavs, 1))
+    start[0] = [10.0, sc.height_m / 2]  # a hop west is clipped at the edge
+    envs = [BatchedMovementEnv(sc, 2, spec, start, 5) for _ in range(2)]
+    for env in envs:
+        env.reset([1, 2])
+    envs[1].reach_fraction = np.array([0.5, 1.0])
+    west = int(np.flatnonzero((MOVES == [-1, 0]).all(axis=1))[0])
+    actions = np.full((2, sc.n_uavs), west)
+    _, r_full, _, _ = envs[0].step(actions)
+    _, r_part, _, _ = envs[1].step(actions)
+    full_hop = envs[0].uav_xy_m - start
+    np.testing.assert_allclose(envs[1].uav_xy_m[0], start + 0.5 * full_hop[0])
+    np.testing.assert_array_equal(envs[1].uav_xy_m[1], envs[0].uav_xy_m[1])
+    np.testing.assert_array_equal(r_part[1], r_full[1])
+    assert full_hop[0, 0, 0] == -10.0  # the clipped hop, then half of it

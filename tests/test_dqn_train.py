@@ -344,3 +344,25 @@ def test_a_run_within_the_gain_margin_exports_a_guarded_bundle(tmp_path: Path) -
         train(make_args("dqn-grid", scenario=SMALL, episodes=1, instants=2, progress=False,
                         out_dir=str(tmp_path), run_name="v2", encoding="ego",
                         encoding_version=2, max_loss_pct=0.3))  # fmt: skip
+
+
+def test_a_run_with_lagging_vehicles_is_seeded_and_checks_its_range(tmp_path: Path) -> None:
+    """`reach_fraction_min`: the same seed gives the same weights; the episodes' UAVs stop
+    short (other weights than arriving ones); a share outside (0, 1] is refused."""
+
+    def run(name: str, reach_min: float) -> np.ndarray:
+        args = make_args(
+            "dqn-grid", scenario=SMALL, seed=4, episodes=8, n_envs=8, instants=12,
+            progress=False, out_dir=str(tmp_path), run_name=name, hidden_sizes=(16,),
+            validation_seeds=(), eval_every_episodes=0, reach_fraction_min=reach_min,
+            learning_starts=16, batch_size=16,
+        )  # fmt: skip
+        result = train(args)
+        return torch.load(result.checkpoint, weights_only=True)["q_net"]["w0"].numpy()
+
+    first, again, arriving = run("a", 0.5), run("b", 0.5), run("c", 1.0)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, arriving)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="reach_fraction_min"):
+            run(f"bad{bad}", bad)

@@ -252,6 +252,11 @@ class Args:
     (`uavctl.policy.action_filter`, `ego` v3 only): the greedy move, in the rollouts, the
     validation and the TD target's max, is taken among the moves whose immediate gain is within
     this many points of the best move's; the exported bundle carries the filter. 0: off"""
+    reach_fraction_min: float = 1.0
+    """vehicles that lag their setpoints: in each training episode the UAVs cover a share f of
+    every hop, f drawn per episode uniformly in [this, 1] (a flown vehicle ends most hops a few
+    metres short; `evaluate --reach-fraction` scores the same model). Validation keeps f = 1.
+    1: they arrive"""
     init_bundle: str = ""
     """start from this policy bundle's weights (a shipped name or a folder) instead of a random
     init: fine-tuning; its network and observation encoding must be the run's own"""
@@ -665,6 +670,8 @@ def train(args: Args) -> TrainResult:
     # the one TD learner (uavctl.train.td): nets, target net, Adam, replay, sampling generator
     learner = TDLearner(args, m, obs_spec.obs_dim, n_actions, device)
     q_net = learner.q_net
+    if not 0.0 < args.reach_fraction_min <= 1.0:
+        raise ValueError(f"reach_fraction_min = {args.reach_fraction_min}: must be in (0, 1]")
     gain_margin = None
     if args.max_loss_pct:
         from uavctl.policy.action_filter import ActionFilterError, GainMargin
@@ -892,6 +899,9 @@ def train(args: Args) -> TrainResult:
             obs = env.set_trajectories(mixed_trajectories(seeds))
         else:
             obs = env.reset(seeds)
+        if args.reach_fraction_min < 1.0:  # its own generator per batch: resume draws the same
+            reach_rng = np.random.default_rng([args.seed, 0x2EAC, episode])
+            env.reach_fraction = reach_rng.uniform(args.reach_fraction_min, 1.0, args.n_envs)
         ep_rates = np.zeros(args.n_envs)
         ep_rewards = np.zeros(args.n_envs)
         done = False

@@ -130,6 +130,9 @@ class BatchedMovementEnv:
         self.ue_traj_m = np.zeros((self.n_envs, self.instants, scenario.n_ues, 2))
         self._potential: Potential | None = None
         self._potential_rows = np.full(self.n_envs, -1, np.int64)  # −1: no shaping
+        # share of each hop a UAV covers, per env (vehicles that stop short of their setpoint;
+        # 1: they arrive, the paper's model)
+        self.reach_fraction = np.ones(self.n_envs)
 
     def set_potential(self, potential: Potential | None, rows: NDArray[np.int64]) -> None:
         """Potential-based shaping for the next episodes: env e uses row `rows[e]` of
@@ -199,6 +202,8 @@ class BatchedMovementEnv:
             self.area_hi_m,
         )
         old = self.uav_xy_m[:, j].copy()
+        if (self.reach_fraction != 1.0).any():  # as `evaluate --reach-fraction`: f of the hop
+            new = old + self.reach_fraction[:, None] * (new - old)
         self.uav_xy_m[:, j] = new
         self._links.move_uav(j, new)
         self._current_bps = self._sum_rate()
