@@ -220,3 +220,32 @@ def test_training_within_the_filter_uses_the_same_rule() -> None:
     # without (MSE, the paper preset's loss)
     assert within == pytest.approx((1.0 - 0.9 * 2.0) ** 2, rel=1e-5)
     assert free == pytest.approx((1.0 - 0.9 * 9.0) ** 2, rel=1e-5)
+
+
+def test_an_ensemble_of_guarded_bundles_acts_within_their_filter(tmp_path: Path) -> None:
+    """`dqn-ensemble` keeps the filter its members share (it acts as their merged, guarded
+    bundle would) and refuses members whose filters differ, naming the field."""
+    scenario = load_scenario(SCENARIO)
+    context = planning_context(scenario)
+    guarded = [
+        guard_bundle(_bundle(tmp_path / f"m{k}", seed=k), tmp_path / f"g{k}", 0.5) for k in range(2)
+    ]
+    planner = make_planner(f"dqn-ensemble:{guarded[0]},{guarded[1]}", context, scenario)
+    lead = load_bundle(guarded[0])
+    members = [load_bundle(g) for g in guarded]
+    spec = lead.observation_for(scenario)
+    walk = scenario.ue_trajectory(6, 1)
+    uav = np.array([[1000.0, 1000.0], [4000.0, 1000.0], [1000.0, 4000.0], [4000.0, 4000.0]])
+    planner.reset(uav)
+    from uavctl.policy import UEHistory
+
+    history = UEHistory(spec.past_instants)
+    for t in range(len(walk)):
+        obs = history.encode(spec, uav, walk[t], t)
+        q = np.mean([m.q_values(obs) for m in members], axis=0)
+        want = lead.action_filter.choose(q, obs)  # type: ignore[union-attr]
+        planned = planner.plan(walk[t], uav, t)
+        np.testing.assert_array_equal(planner.chosen_actions(), want)
+        uav = planned
+    with pytest.raises(BundleError, match="field action_filter"):
+        make_planner(f"dqn-ensemble:{guarded[0]},{tmp_path / 'm1'}", context, scenario)

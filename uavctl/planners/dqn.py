@@ -152,6 +152,13 @@ class DQNEnsemblePlanner(Planner):
                 )
             if not np.array_equal(other._moves_m, lead._moves_m):
                 raise BundleError(f"{where}: its actions/step_m differ from {lead.bundle.path}'s")
+            if other.bundle.action_filter != lead.bundle.action_filter:
+                show = [m.bundle.action_filter for m in (other, lead)]
+                raise BundleError(
+                    f"{where}: field action_filter = "
+                    f"{show[0].to_json() if show[0] else None} is not {lead.bundle.path}'s "
+                    f"{show[1].to_json() if show[1] else None}"
+                )
         self.members = members
 
     @classmethod
@@ -171,7 +178,9 @@ class DQNEnsemblePlanner(Planner):
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         obs = lead.observation(uav, ue_xy_m, instant)
         q = np.mean([m.bundle.q_values(obs) for m in self.members], axis=0)
-        return lead.apply_actions(uav, np.argmax(q, axis=-1).astype(np.int64))
+        guard = lead.bundle.action_filter  # the members' shared filter, if any
+        actions = np.argmax(q, axis=-1) if guard is None else guard.choose(q, obs)
+        return lead.apply_actions(uav, actions.astype(np.int64))
 
     def chosen_actions(self) -> ActionArray | None:
         return self.members[0].chosen_actions()
