@@ -78,8 +78,9 @@ def test_a_uav_at_the_optimum_of_a_static_crowd_stays(small):
 def test_move_scorer_rates_alone_are_each_uavs_rates_with_the_others_in_place(
     small, n_uavs, vectorised, monkeypatch
 ):
-    """The vectorised path (small fleets), the UAV-by-UAV one (larger) and coincident UAVs
-    (a tie in the others' nearest) give `rates(j, stay)` to the bit."""
+    """The vectorised path (small fleets) gives `rates(j, stay)` to the bit, the one by the
+    fleet's two nearest UAVs (larger fleets) to 1e-12 with the same best move, coincident UAVs
+    (a tie in the others' nearest) included."""
     monkeypatch.setattr(network, "ALONE_NUMPY_MAX_WORK", 10**9 if vectorised else 0)
     net = small.network()
     ue = small.ue_trajectory(1, 4)[0]
@@ -91,7 +92,11 @@ def test_move_scorer_rates_alone_are_each_uavs_rates_with_the_others_in_place(
     got = scorer.rates_alone(STAY)
     want = np.stack([scorer.rates(j, np.full(n_uavs, STAY)) for j in range(n_uavs)])
     assert got.shape == (n_uavs, len(MOVES))
-    assert got.tobytes() == want.tobytes()
+    if vectorised:
+        assert got.tobytes() == want.tobytes()
+    else:
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+        np.testing.assert_array_equal(got.argmax(axis=1), want.argmax(axis=1))
     for j in range(n_uavs):  # and they are the sum rates of those layouts
         layouts = np.repeat(uav[None], len(MOVES), axis=0)
         layouts[:, j] = np.clip(uav[j] + MOVES * 50.0, 0.0, [small.width_m, small.height_m])

@@ -778,6 +778,61 @@ def each_alone_log_rate(
     return log_rates.reshape(n_uavs, n_moves)
 
 
+def each_alone_log_rate_large(
+    rx_by_candidate: Array,
+    eligible_dist_by_candidate: Array,
+    nearest_gbs_dist_m: Array,
+    nearest_gbs_rx_mw: Array,
+    gbs_total_rx_mw: Array,
+    noise_mw: float,
+    split: bool,
+    n_moves: int,
+    stay: int,
+    chunk_uavs: int = 8,
+) -> Array:
+    """`each_alone_log_rate` in M·K·U work instead of M·(M + K)·U, for large fleets.
+
+    The others' first nearest UAV is the fleet's first nearest, or its second for that UAV
+    itself (ties to the lower index either way, as there), and their total power is the fleet's
+    total less the UAV's own term. The subtraction rounds differently from the fleet-order sum:
+    the same values to ~1e-12 relative, not to the bit. numpy only; UAVs in chunks of
+    `chunk_uavs` bound the memory to a few (chunk, K, U) arrays.
+    """
+    n_uavs = rx_by_candidate.shape[0] // n_moves
+    n_ues = rx_by_candidate.shape[1]
+    rx = rx_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    dist = eligible_dist_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    rx_stay, dist_stay = rx[:, stay], dist[:, stay]  # (M, U)
+    ues = np.arange(n_ues)
+    first = np.argmin(dist_stay, axis=0)  # (U,) first nearest, ties to the lower index
+    d_first = dist_stay[first, ues]
+    without_first = dist_stay.copy()
+    without_first[first, ues] = np.inf
+    second = np.argmin(without_first, axis=0)
+    d_second = without_first[second, ues]
+    total_stay = rx_stay.sum(axis=0)
+    out = np.empty((n_uavs, n_moves))
+    for start in range(0, n_uavs, chunk_uavs):
+        js = np.arange(start, min(start + chunk_uavs, n_uavs))
+        is_first = first[None, :] == js[:, None]  # (C, U)
+        if n_uavs > 1:
+            pre_dist = np.where(is_first, d_second, d_first)
+            pre_rx = np.where(is_first, rx_stay[second, ues], rx_stay[first, ues])
+            pre_total = total_stay - rx_stay[js]
+            best_rx = np.where(dist[js] < pre_dist[:, None], rx[js], pre_rx[:, None])
+            serving_dist = np.minimum(dist[js], pre_dist[:, None])
+            total_uav = rx[js] + pre_total[:, None]
+        else:
+            best_rx, serving_dist, total_uav = rx[js].copy(), dist[js].copy(), rx[js].copy()
+        log_rates = _serving_log_rate(
+            best_rx.reshape(-1, n_ues), serving_dist.reshape(-1, n_ues),
+            total_uav.reshape(-1, n_ues), nearest_gbs_dist_m, nearest_gbs_rx_mw,
+            gbs_total_rx_mw, noise_mw, split, NUMPY,
+        )  # fmt: skip
+        out[js] = log_rates.reshape(len(js), n_moves)
+    return out
+
+
 def _rows_serving(
     rx_by_candidate: Array, eligible_dist_by_candidate: Array, rows: Array, xp: Namespace
 ) -> tuple[Array, Array, Array]:

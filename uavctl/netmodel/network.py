@@ -37,6 +37,7 @@ from uavctl.netmodel.links import (
     appended_rows_log_rate,
     candidate_rows_log_rate,
     each_alone_log_rate,
+    each_alone_log_rate_large,
     ground_tables,
 )
 
@@ -174,13 +175,12 @@ class MoveScorer:
 
     def rates_alone(self, stay: int) -> FloatArray:
         """(M, K) sum rates, bit/s: row j is `rates(j, [stay] * M)`, each UAV's moves with the
-        others in place (the `ego` v3 move gains ask this every decision). Small fleets all at
-        once on numpy (the same values to the bit, M²·U work: 0.12 against 0.21 ms for the paper's
-        4 UAVs / 500 UEs); larger ones UAV by UAV (16 UAVs / 5000 UEs: 1.0 against 10 ms)."""
-        if self.n_uavs**2 * self._scorer.links.n_ues <= ALONE_NUMPY_MAX_WORK:
-            return self._scorer.rates_alone(self.n_moves, stay)
-        staying = np.full(self.n_uavs, stay)
-        return np.stack([self.rates(j, staying) for j in range(self.n_uavs)])
+        others in place (the `ego` v3 and `ego-set` v2 move gains ask this every decision).
+        Small fleets all at once (the same values to the bit, M²·U work: 0.12 against 0.21 ms
+        for the paper's 4 UAVs / 500 UEs); larger ones by the fleet's two nearest UAVs per UE
+        (M·K·U work, to ~1e-12; `python bench/fast_paths.py`)."""
+        large = self.n_uavs**2 * self._scorer.links.n_ues > ALONE_NUMPY_MAX_WORK
+        return self._scorer.rates_alone(self.n_moves, stay, large=large)
 
 
 # `MoveScorer.rates_alone` of at most this many (UAV, UAV, UE) triples runs vectorised
@@ -324,10 +324,12 @@ class CandidateScorer:
             return self._score_appended_numba(pre, cand, max(layout_uavs or 0, len(pre) + 1))
         return self._score_appended_numpy(pre, cand, chunk_size)
 
-    def rates_alone(self, n_moves: int, stay: int) -> FloatArray:
+    def rates_alone(self, n_moves: int, stay: int, large: bool = False) -> FloatArray:
         """(M, K) `score_appended` of each UAV-major block's K candidates with the other blocks
-        at candidate `stay` (see `MoveScorer.rates_alone`)."""
-        log_rates = each_alone_log_rate(
+        at candidate `stay` (see `MoveScorer.rates_alone`); `large`: by the fleet's first and
+        second nearest UAV (M·K·U work, to ~1e-12 rather than to the bit)."""
+        alone = each_alone_log_rate_large if large else each_alone_log_rate
+        log_rates = alone(
             self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
             self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split",
             n_moves, stay,

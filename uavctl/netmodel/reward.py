@@ -46,6 +46,19 @@ def rate_change_reward(previous_bps: ArrayLike, current_bps: ArrayLike) -> NDArr
     return np.clip(RATE_CHANGE_SCALE * change, -RATE_CHANGE_CLIP, RATE_CHANGE_CLIP)
 
 
+# the paper's fleet size: fleet-agnostic policies see rate changes on its scale
+REFERENCE_FLEET_UAVS = 4
+
+
+def fleet_scaled(rate_change: ArrayLike, n_uavs: int) -> NDArray[np.float64]:
+    """A `rate_change_reward` × M / 4, clipped again to ±10: one UAV's move changes the sum rate
+    of an M-UAV fleet by about 4/M of what it does in the paper's fleet of 4, so this puts every
+    fleet on the paper's scale (M = 4 unchanged). The `dqn-fleet` reward and `ego-set` v2's move
+    gains."""
+    scaled = np.asarray(rate_change, dtype=np.float64) * (n_uavs / REFERENCE_FLEET_UAVS)
+    return np.clip(scaled, -RATE_CHANGE_CLIP, RATE_CHANGE_CLIP)
+
+
 # reward name (a bundle's `training.reward`) -> function of (sum rate before, after)
 REWARDS = {"paper": paper_reward, "rate-change": rate_change_reward}
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from uavctl.netmodel.reward import fleet_scaled
 from uavctl.scenario import SCENARIO_DIR, Scenario, parse_scenario
 
 # 2: + the learner's optimizer, target net, replay and generator, the numpy generator, the loop's
@@ -215,6 +216,12 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
         raise ValueError(f"n_step = {args.n_step}: the deep-set trainer uses 1-step returns")
     if args.encoding != "ego-set":
         raise ValueError(f"encoding {args.encoding!r}: the deep-set network needs `ego-set`")
+    if args.encoding_version != 1:
+        # v2's move gains are for an action filter (`uavctl bundle guard`); the network skips them
+        raise ValueError(
+            f"encoding_version = {args.encoding_version}: the deep-set trainer trains on "
+            "`ego-set` v1 (guard the exported bundle for v2's move gains)"
+        )
     torch.set_num_threads(max(1, args.torch_threads))
     device = resolve_device(args.device)
     torch.manual_seed(args.seed)
@@ -368,9 +375,7 @@ def train_fleet(args: Any, checkpoint_in: dict[str, Any] | None = None) -> Any:
             explore = rng.random(greedy.shape) < eps
             actions = np.where(explore, rng.integers(0, 5, greedy.shape), greedy)
             next_obs, rewards, sum_rate_bps, done = env.step(actions)
-            # a move's relative change shrinks with the fleet: × M/4 puts every fleet on the
-            # paper fleet's scale (M = 4 unchanged), clipped like the reward itself
-            rewards = np.clip(rewards * (m / 4.0), -10.0, 10.0)
+            rewards = fleet_scaled(rewards, m)  # on the paper fleet's scale
             rates += sum_rate_bps
             d = obs.shape[-1]
             learner.memory.add(
