@@ -3,13 +3,18 @@ side by side with K-means, in one run, on real scenario snapshots.
 
     python bench/fleet_policy.py                                   # huge (64 UAVs, 20 000 UEs)
     python bench/fleet_policy.py --scenario scenarios/large.toml --policy policies/dqn-fleet
+    python bench/fleet_policy.py --scenario scenarios/large.toml --also policies/dqn-fleet-guard
 
 One decision = what the `dqn:` planner does per instant: encode the `ego-set` observation of
 every UAV (summed-area density patches, nearest-neighbour slots) and pick each UAV's greedy move,
 through the numpy path (the controller's) and the torch path (`device`: auto = CUDA when
 present). Target (issue 13): ≤ 5 ms per decision for 64 UAVs / 20 000 UEs on the CPU.
 Prints medians and p95 over `--instants` instants of the scenario's walk and the ratio of
-K-means to the policy.
+K-means to the policy. `--also POLICY` times another bundle's `dqn:` decisions in the same
+run (e.g. `dqn-fleet-guard`, whose encoding scores every UAV's five moves). `--gains` times
+those move gains apart: the candidates' link tables, then the gains by the fleet's two nearest
+UAVs per UE (`MoveScorer.rates_alone`) and UAV by UAV (`rates(j, stay)`, what they replaced),
+alternating, with the largest relative difference between the two.
 """
 
 from __future__ import annotations
@@ -32,6 +37,37 @@ def _times(fn, repeats: int) -> tuple[np.ndarray, np.ndarray]:
     return wall * 1e3, cpu * 1e3
 
 
+def _gain_rows(scenario, walk, uav, n: int) -> list:
+    """Link tables, then the move gains by two nearest UAVs and UAV by UAV, alternating."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.network import MoveScorer
+
+    net = scenario.network()
+    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
+    area = (scenario.width_m, scenario.height_m)
+    k = max(3, n // 5)
+    tables, fast, slow = np.empty(k), np.empty(k), np.empty(k)
+    worst = 0.0
+    for i in range(k):
+        start = time.perf_counter()
+        scorer = MoveScorer(net, walk[i], uav, MOVES * scenario.uav_step_m, area)
+        tables[i] = time.perf_counter() - start
+        start = time.perf_counter()
+        a = scorer.rates_alone(stay)
+        fast[i] = time.perf_counter() - start
+        start = time.perf_counter()
+        b = np.stack([scorer.rates(j, np.full(len(uav), stay)) for j in range(len(uav))])
+        slow[i] = time.perf_counter() - start
+        worst = max(worst, float(np.max(np.abs(a / b - 1.0))))
+    print(f"  move gains, two nearest vs UAV by UAV: largest relative difference {worst:.1e}")
+    cpu = np.full(k, np.nan)  # wall only here
+    return [
+        ("gains: link tables", (tables * 1e3, cpu)),
+        ("gains: two nearest UAVs", (fast * 1e3, cpu)),
+        ("gains: UAV by UAV", (slow * 1e3, cpu)),
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     from uavctl.planners import make_planner, planning_context
     from uavctl.policy import encode_observation, load_bundle
@@ -43,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--instants", type=int, default=50, help="snapshots timed (walk 1)")
     parser.add_argument("--device", default="auto", help="torch path device (auto: CUDA if any)")
     parser.add_argument("--no-kmeans", action="store_true", help="skip the K-means baseline")
+    parser.add_argument(
+        "--also", action="append", default=[], metavar="POLICY", help="another bundle's decisions"
+    )
+    parser.add_argument("--gains", action="store_true", help="time the move gains apart")
     ns = parser.parse_args(argv)
 
     scenario = load_scenario(ns.scenario)
@@ -74,6 +114,12 @@ def main(argv: list[str] | None = None) -> int:
             _times(lambda t: torch_policy.act(encode_observation(spec, uav, walk[t], t)), n),
         )
     )
+    for other in ns.also:
+        also = make_planner(f"dqn:{other}", context, scenario)
+        plan = also.plan
+        rows.append((f"decision dqn:{other}", _times(lambda t, p=plan: p(walk[t], uav, t), n)))
+    if ns.gains:
+        rows += _gain_rows(scenario, walk, uav, n)
     if not ns.no_kmeans:
         kmeans = make_planner("kmeans", context, scenario)
         kmeans.reset(uav)

@@ -111,3 +111,96 @@ def test_a_merged_bundle_acts_through_its_blocks(tmp_path: Path) -> None:
     want = mlp_forward(touched, "relu", obs[:, None, :])[:, 0, :]
     np.testing.assert_array_equal(merged.q_values(obs), want)
     assert load_bundle(paths[0])._blocks is None  # a single member: no blocks
+
+
+def test_a_merged_bundle_stores_its_hidden_layers_as_blocks(tmp_path: Path) -> None:
+    """Equal members: the hidden layers go to disk as their diagonal blocks only, and load back
+    to the dense block-diagonal layers exactly (the same Q-values as the dense weights)."""
+    from safetensors.numpy import load_file
+
+    from uavctl.policy.bundle import mlp_forward
+
+    paths = [_bundle(tmp_path / f"m{k}", k, (8, 8, 8)) for k in range(4)]
+    out = merge_bundles(paths, tmp_path / "merged", ["uavctl", "bundle", "merge"])
+    doc = json.loads((out / "policy.json").read_text())
+    assert doc["weights"]["hidden_blocks"] == 4
+    tensors = load_file(str(out / "weights.safetensors"))
+    assert {"layers.1.weight_blocks", "layers.2.weight_blocks"} <= set(tensors)
+    assert "layers.1.weight" not in tensors and tensors["layers.1.weight_blocks"].shape == (
+        4,
+        4,
+        8,
+        8,
+    )
+    merged = load_bundle(out, n_uavs=4)
+    dense = merge_weights([load_bundle(p).weights for p in paths])
+    for (w, b), (w_want, b_want) in zip(merged.weights, dense, strict=True):
+        assert w.tobytes() == w_want.tobytes() and b.tobytes() == b_want.tobytes()
+    obs = np.random.default_rng(2).uniform(-1, 1, (4, 1, merged.network.obs_dim))
+    want = mlp_forward(dense, "relu", obs.astype(np.float32))[:, 0]
+    np.testing.assert_allclose(merged.q_values(obs[:, 0]), want, rtol=1e-5, atol=1e-6)
+    # unequal members have no equal blocks: stored dense, as before
+    uneven = [_bundle(tmp_path / f"u{k}", k, h) for k, h in enumerate([(8, 6), (5, 7)])]
+    out2 = merge_bundles(uneven, tmp_path / "uneven", ["uavctl", "bundle", "merge"])
+    assert "hidden_blocks" not in json.loads((out2 / "policy.json").read_text())["weights"]
+
+
+@pytest.mark.parametrize("value", [1, 3, "4", True])
+def test_a_bad_hidden_blocks_field_is_refused_naming_it(tmp_path: Path, value: object) -> None:
+    paths = [_bundle(tmp_path / f"m{k}", k, (8, 8)) for k in range(4)]
+    out = merge_bundles(paths, tmp_path / "merged", ["uavctl", "bundle", "merge"])
+    doc = json.loads((out / "policy.json").read_text())
+    doc["weights"]["hidden_blocks"] = value
+    (out / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"weights\.hidden_blocks"):
+        load_bundle(out)
+
+
+def test_repack_writes_an_old_dense_merge_as_blocks_with_its_results(tmp_path: Path) -> None:
+    """A merged bundle stored dense (as before the blocks) repacks to the same weights,
+    metadata and results, smaller, and says so."""
+    from uavctl.policy.bundle import save_bundle
+    from uavctl.train.export import repack_bundle
+
+    paths = [_bundle(tmp_path / f"m{k}", k, (16, 16)) for k in range(4)]
+    merged = load_bundle(merge_bundles(paths, tmp_path / "merged", ["uavctl", "bundle", "merge"]))
+    meta = {k: v for k, v in merged.metadata.items() if k not in ("ensemble", "weights")}
+    meta["results"] = {"mean_sum_rate_bps": 1.0}
+    old = save_bundle(tmp_path / "old", merged.network, merged.observation, merged.weights, meta)
+    doc = json.loads((old / "policy.json").read_text())
+    assert "hidden_blocks" not in doc["weights"]
+    doc["ensemble"] = merged.metadata["ensemble"]  # the old format: dense, members listed
+    (old / "policy.json").write_text(json.dumps(doc))
+    command = ["uavctl", "bundle", "repack", str(old), "--out", "new"]
+    new = repack_bundle(old, tmp_path / "new", command)
+    got = json.loads((new / "policy.json").read_text())
+    assert got["weights"]["hidden_blocks"] == 4
+    assert got["results"] == {"mean_sum_rate_bps": 1.0} and got["ensemble"] == doc["ensemble"]
+    assert got["repacked"] == {
+        "command": command,
+        "weights_sha256_before": doc["weights"]["sha256"],
+    }
+    saved = (old / "weights.safetensors").stat().st_size - (
+        new / "weights.safetensors"
+    ).stat().st_size
+    zeros = 4 * (64 * 64 - 4 * 16 * 16) * 4  # agents × off-block entries × float32 bytes
+    assert zeros - 200 <= saved <= zeros  # (the header names the tensors a little differently)
+    for (w, b), (w_old, b_old) in zip(load_bundle(new).weights, merged.weights, strict=True):
+        assert w.tobytes() == w_old.tobytes() and b.tobytes() == b_old.tobytes()
+    with pytest.raises(FileExistsError):
+        repack_bundle(old, tmp_path / "new")
+
+
+def test_bundle_repack_cli_in_place(tmp_path: Path) -> None:
+    paths = [_bundle(tmp_path / f"m{k}", k, (8, 8)) for k in range(2)]
+    merged = merge_bundles(paths, tmp_path / "merged", ["uavctl", "bundle", "merge"])
+    before = load_bundle(merged).weights
+    cli = [sys.executable, "-m", "uavctl", "bundle", "repack", str(merged)]
+    done = subprocess.run(cli, capture_output=True, text=True)
+    assert done.returncode == 2 and "--out" in done.stderr  # one of --out / --in-place
+    done = subprocess.run([*cli, "--in-place"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads((merged / "policy.json").read_text())
+    assert doc["name"] == "merged" and doc["repacked"]["command"][-1] == "--in-place"
+    for (w, _), (w_old, _) in zip(load_bundle(merged).weights, before, strict=True):
+        assert w.tobytes() == w_old.tobytes()

@@ -1,4 +1,4 @@
-"""`uavctl bundle verify PATH` / `measure PATH` / `merge A B … --out DIR` / `guard PATH --out DIR`.
+"""`uavctl bundle verify|measure PATH`, `merge A B … --out DIR`, `guard|repack PATH --out DIR`.
 
 `verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
 reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
@@ -7,7 +7,9 @@ through the export code path (`uavctl.train.evaluate.record_results`), recording
 `merge` writes one bundle that acts as the `dqn-ensemble` of its members
 (`uavctl.train.export.merge_bundles`). `guard` writes a copy of a bundle whose greedy move is
 chosen only among the moves within a margin of the best immediate gain
-(`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`).
+(`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`). `repack` writes a bundle
+again in the current storage format (`uavctl.train.export.repack_bundle`: a merged ensemble's
+hidden layers as blocks), the same weights and results.
 """
 
 from __future__ import annotations
@@ -49,7 +51,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "guard",
         help="a copy of a bundle that moves only within a margin of the best immediate gain",
     )
-    guard.add_argument("path", metavar="PATH", help="the bundle to guard (ego v3 observation)")
+    guard.add_argument(
+        "path", metavar="PATH", help="the bundle to guard (ego v3, or an ego-set v1 deep set)"
+    )
     guard.add_argument(
         "--max-loss-pct",
         type=float,
@@ -59,6 +63,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     guard.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     guard.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
+    repack = sub.add_parser(
+        "repack", help="a bundle again in the current storage format (same weights and results)"
+    )
+    repack.add_argument("path", metavar="PATH", help="bundle directory")
+    where = repack.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", help="new bundle directory (must not exist)")
+    where.add_argument(
+        "--in-place", action="store_true", help="replace PATH (atomically; results kept)"
+    )
     measure = sub.add_parser("measure", help="measure a bundle's results and store them")
     measure.add_argument("path", metavar="PATH", help="bundle directory")
     measure.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -129,6 +142,20 @@ def main(args: argparse.Namespace) -> int:
             f"{out}: {args.path} within {args.max_loss_pct:g} points of the best move's gain "
             "(measure: uavctl bundle measure)"
         )
+        return 0
+    if args.bundle_command == "repack":
+        from uavctl.policy.bundle import BundleError
+        from uavctl.train.export import repack_bundle
+
+        command = ["uavctl", "bundle", "repack", args.path]
+        command += ["--in-place"] if args.in_place else ["--out", args.out]
+        try:
+            out = repack_bundle(args.path, None if args.in_place else args.out, command)
+        except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
+            print(f"uavctl bundle repack: {exc}", file=sys.stderr)
+            return 2
+        size = sum(p.stat().st_size for p in Path(out).iterdir())
+        print(f"{out}: {args.path} repacked, {size / 1e6:.2f} MB (check: uavctl bundle verify)")
         return 0
     if args.bundle_command == "measure":
         from uavctl.train.evaluate import record_results

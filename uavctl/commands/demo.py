@@ -34,11 +34,13 @@ from uavctl.simlaunch import (
 )
 
 if TYPE_CHECKING:
-    pass
+    from uavctl.scenario import Scenario
 
 DEFAULT_SCENARIO = "paper"  # shipped, found wherever uavctl is installed (uavctl.resources)
 # the best shipped policy on the paper walks and on held-out crowd motions (docs/dqn.md)
 DEFAULT_POLICY = "dqn-gain-guard"
+# for a fleet or area the default was not trained for: the fleet-agnostic policy
+FLEET_POLICY = "dqn-fleet-guard"
 DEFAULT_INSTANTS = 30
 DEFAULT_SPEED = 20.0  # sim s per wall s: 4 vehicles run ≈ 65× on a loaded 2-core machine
 
@@ -53,7 +55,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="SPEC",
         help=f"the planner flown: {planner_choices()} (listed below; default: "
-        f"dqn:{DEFAULT_POLICY} when this installation ships it, else kmeans)",
+        f"dqn:{DEFAULT_POLICY} where it fits the scenario, else dqn:{FLEET_POLICY} within its "
+        "trained ranges, else kmeans)",
     )
     parser.add_argument(
         "--instants",
@@ -80,7 +83,6 @@ def main(args: argparse.Namespace) -> int:
     from uavctl.plotting.animation import AnimationError, animate_run
     from uavctl.recording import load_run
     from uavctl.replay import ReplayError
-    from uavctl.resources import shipped_policy
 
     planner = args.planner
     try:
@@ -88,11 +90,7 @@ def main(args: argparse.Namespace) -> int:
         check_instants(args.instants, scenario)
         check_positive(args.speed, "--speed")
         if planner is None:
-            if shipped_policy(DEFAULT_POLICY) is not None:
-                planner = f"dqn:{DEFAULT_POLICY}"
-            else:
-                planner = "kmeans"
-                print(f"uavctl demo: no shipped policy {DEFAULT_POLICY}; flying kmeans")
+            planner = default_planner(scenario)
         check_planners([planner], scenario)
         out = make_output(args.out, "demo")
     except InputError as exc:
@@ -141,3 +139,26 @@ def main(args: argparse.Namespace) -> int:
     for p in plots:
         print(f"plot: {p}")
     return 0 if s["completed"] else 1
+
+
+def default_planner(scenario: Scenario) -> str:
+    """`dqn:DEFAULT_POLICY` where it can fly `scenario` (its fleet size, area and step), else
+    the fleet-agnostic `dqn:FLEET_POLICY` inside its trained ranges, else `kmeans`; says why
+    when it is not the first."""
+    from uavctl.resources import shipped_policy
+
+    why = []
+    for name in (DEFAULT_POLICY, FLEET_POLICY):
+        if shipped_policy(name) is None:
+            why.append(f"no shipped policy {name}")
+            continue
+        try:
+            check_planners([f"dqn:{name}"], scenario)
+        except InputError as exc:
+            why.append(str(exc))
+            continue
+        if why:
+            print(f"uavctl demo: {'; '.join(why)}; flying dqn:{name}")
+        return f"dqn:{name}"
+    print(f"uavctl demo: {'; '.join(why)}; flying kmeans")
+    return "kmeans"

@@ -3,7 +3,10 @@
 A bundle is everything the controller needs to act, with no training code and no pickles:
 
 - `weights.safetensors`: per-agent MLP weights `layers.{i}.weight` (A, in, out) and
-  `layers.{i}.bias` (A, out), float32. A = number of agents (one DQN per UAV).
+  `layers.{i}.bias` (A, out), float32. A = number of agents (one DQN per UAV). A merged
+  ensemble of K members (`uavctl bundle merge`) stores each hidden layer as its diagonal blocks
+  `layers.{i}.weight_blocks` (A, K, in/K, out/K) instead (policy.json `weights.hidden_blocks`
+  = K): the zeros around them are not stored, and loading rebuilds the dense layer exactly.
 - `policy.json`: format + version, network constructor args, observation spec (encoding, version,
   normalisation), action table, step length, number of UAVs, scenario name + content hash,
   training settings, package versions, results (sum rate reached, ratios), initial UAV positions,
@@ -339,6 +342,7 @@ def save_bundle(
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         tensors: dict[str, NDArray[np.float32]] = {}
+        blocks: BlockMLP | None = None  # a merged ensemble's hidden layers, stored as blocks
         if isinstance(network, DeepSetSpec):
             if write_onnx:
                 raise ValueError("deep-set bundles have no ONNX form (numpy and torch paths)")
@@ -346,10 +350,20 @@ def save_bundle(
             for name in network.tensor_shapes():
                 tensors[name] = np.ascontiguousarray(weights[name], dtype=np.float32)
         else:
+            members = (metadata.get("ensemble") or {}).get("members")
+            blocks = (
+                BlockMLP.from_weights(list(weights), len(members))
+                if isinstance(members, list)
+                else None
+            )
             for i, (w, b) in enumerate(weights):
-                tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
+                if blocks is not None and 0 < i < len(weights) - 1:
+                    tensors[f"layers.{i}.weight_blocks"] = blocks.hidden[i - 1][0]
+                else:
+                    tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w, dtype=np.float32)
                 tensors[f"layers.{i}.bias"] = np.ascontiguousarray(b, dtype=np.float32)
         save_file(tensors, str(tmp / WEIGHTS_FILE))
+        stored = {"hidden_blocks": blocks.n_members} if blocks is not None else {}
         doc: dict[str, Any] = {
             "format": BUNDLE_FORMAT,
             "format_version": BUNDLE_FORMAT_VERSION,
@@ -359,7 +373,7 @@ def save_bundle(
             "observation": observation.to_json(),
             "actions": action_table(),
             "n_uavs": None if isinstance(network, DeepSetSpec) else network.n_agents,
-            "weights": {"file": WEIGHTS_FILE, "sha256": _sha256(tmp / WEIGHTS_FILE)},
+            "weights": {"file": WEIGHTS_FILE, "sha256": _sha256(tmp / WEIGHTS_FILE), **stored},
         }
         if write_onnx:
             from uavctl.policy.onnx_export import write_onnx as _write_onnx
@@ -532,10 +546,19 @@ def load_bundle(
         tensors = load_file(str(wfile))
     except (SafetensorError, OSError, ValueError) as exc:
         raise BundleError(f"{wfile}: corrupt safetensors file: {exc}") from None
+    n_blocks = _hidden_blocks_field(wmeta, network, where)
     weights = []
     for i, (n_in, n_out) in enumerate(network.layer_shapes()):
+        hidden = 0 < i < len(network.layer_shapes()) - 1
         try:
-            w, b = tensors[f"layers.{i}.weight"], tensors[f"layers.{i}.bias"]
+            if n_blocks and hidden:
+                w = _dense_from_blocks(
+                    tensors[f"layers.{i}.weight_blocks"], network.n_agents, n_blocks, n_in, n_out,
+                    f"{wfile}: tensor layers.{i}.weight_blocks",
+                )  # fmt: skip
+            else:
+                w = tensors[f"layers.{i}.weight"]
+            b = tensors[f"layers.{i}.bias"]
         except KeyError as exc:
             raise BundleError(f"{wfile}: missing tensor {exc.args[0]}") from None
         if w.shape != (network.n_agents, n_in, n_out) or b.shape != (network.n_agents, n_out):
@@ -595,7 +618,8 @@ def _load_deep_set(
         != network
     ):
         raise BundleError(
-            f"{where}: field network (own_dim/slots) does not match the observation's layout"
+            f"{where}: field network (own_dim/slots/unread_dim) does not match the "
+            "observation's layout"
         )
     _check_ranges_field(doc.get("trained_ranges"), where)
     actions = _field(doc, "actions", where, list)
@@ -621,6 +645,37 @@ def _load_deep_set(
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
     return bundle
+
+
+def _hidden_blocks_field(wmeta: dict[str, Any], network: NetworkSpec, where: str) -> int:
+    """K of `weights.hidden_blocks` (0: the hidden layers are stored dense)."""
+    k = wmeta.get("hidden_blocks")
+    if k is None:
+        return 0
+    n_hidden = len(network.hidden_sizes)
+    ok = isinstance(k, int) and not isinstance(k, bool) and k >= 2
+    if not ok or n_hidden < 2 or any(h % k for h in network.hidden_sizes):
+        raise BundleError(
+            f"{where}: field weights.hidden_blocks = {k!r}: must be an integer ≥ 2 dividing "
+            f"every hidden size {list(network.hidden_sizes)} (a network with ≥ 2 hidden layers)"
+        )
+    return k
+
+
+def _dense_from_blocks(
+    blocks: NDArray[np.float32], n_agents: int, k: int, n_in: int, n_out: int, what: str
+) -> NDArray[np.float32]:
+    """(A, K, in/K, out/K) diagonal blocks → the dense (A, in, out) layer, zeros elsewhere."""
+    h_in, h_out = n_in // k, n_out // k
+    if blocks.shape != (n_agents, k, h_in, h_out):
+        raise BundleError(
+            f"{what} has shape {blocks.shape}, policy.json fields network and "
+            f"weights.hidden_blocks expect ({n_agents}, {k}, {h_in}, {h_out})"
+        )
+    dense = np.zeros((n_agents, n_in, n_out), dtype=np.float32)
+    for m in range(k):
+        dense[:, m * h_in : (m + 1) * h_in, m * h_out : (m + 1) * h_out] = blocks[:, m]
+    return dense
 
 
 def _read_weights(root: Path, doc: dict[str, Any], where: str) -> dict[str, Any]:

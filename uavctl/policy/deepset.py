@@ -44,11 +44,19 @@ class DeepSetSpec:
     head_hidden: tuple[int, ...] = (128, 128)
     n_actions: int = 5
     activation: str = "relu"
+    # trailing observation values the network does not read: `ego-set` v2's move gains, which
+    # only the bundle's action filter reads (a v1 network guarded by `uavctl bundle guard`)
+    unread_dim: int = 0
 
     kind = "deep-set"
 
     @property
     def obs_dim(self) -> int:
+        return self.read_dim + self.unread_dim
+
+    @property
+    def read_dim(self) -> int:
+        """The observation values the network reads: own part, then the slots."""
         return self.own_dim + SLOT_FEATURES * (self.n_uav_slots + self.n_gbs_slots)
 
     @property
@@ -72,6 +80,8 @@ class DeepSetSpec:
         return out
 
     def to_json(self) -> dict[str, Any]:
+        # `unread_dim` only where set, so bundles written before it read back unchanged
+        unread = {"unread_dim": self.unread_dim} if self.unread_dim else {}
         return {
             "kind": self.kind,
             "own_dim": self.own_dim,
@@ -83,6 +93,7 @@ class DeepSetSpec:
             "n_actions": self.n_actions,
             "activation": self.activation,
             "obs_dim": self.obs_dim,
+            **unread,
         }
 
     @classmethod
@@ -96,6 +107,7 @@ class DeepSetSpec:
             head_hidden=tuple(int(h) for h in data["head_hidden"]),
             n_actions=int(data["n_actions"]),
             activation=str(data["activation"]),
+            unread_dim=int(data.get("unread_dim", 0)),
         )
 
     @classmethod
@@ -104,6 +116,8 @@ class DeepSetSpec:
         from uavctl.policy.observation import ego_set_layout
 
         own, n_uav, n_gbs = ego_set_layout(observation.params)
+        read = own + SLOT_FEATURES * (n_uav + n_gbs)
+        sizes.setdefault("unread_dim", observation.obs_dim - read)
         return cls(own, n_uav, n_gbs, **sizes)
 
     # --- numpy forward (runtime) ---------------------------------------------------------------
@@ -139,7 +153,7 @@ class DeepSetSpec:
         return (
             obs[..., :a],
             obs[..., a:b].reshape(*lead, self.n_uav_slots, SLOT_FEATURES),
-            obs[..., b:].reshape(*lead, self.n_gbs_slots, SLOT_FEATURES),
+            obs[..., b : self.read_dim].reshape(*lead, self.n_gbs_slots, SLOT_FEATURES),
         )
 
 

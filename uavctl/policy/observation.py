@@ -56,6 +56,9 @@ Encodings
     cost is O(U + area / base_cell²) per instant, not O(M·U). The ground stations are a property
     of the scenario, bound with `ObservationSpec.bind`.
 
+`ego-set` v2 (policy `dqn-fleet-guard`): v1 and the five move gains of `ego` v3, each × M/4
+    (the paper fleet's scale, as the `dqn-fleet` reward), for a `gain-margin` action filter.
+
 Gymnasium is not needed at run time: `components` and `bounds` are numpy; only
 `observation_space` imports `gymnasium.spaces` (the `rl` extra), for RL libraries.
 """
@@ -663,12 +666,16 @@ class EgoMotionEncoder(EgoEncoder):
         )
 
 
-def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+def move_gains(
+    spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, fleet_scaled: bool = False
+) -> FloatArray:
     """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, 5): the mean-channel sum-rate change if the UAV
     alone took each of the five moves (`MOVES` order, clamped to the area; the others stay),
-    on the `rate-change` reward's scale (100 × relative change, clipped to ±10) / 10."""
+    on the `rate-change` reward's scale (100 × relative change, clipped to ±10) / 10; with
+    `fleet_scaled`, on the paper fleet's scale (`uavctl.netmodel.reward.fleet_scaled`)."""
     from uavctl.netmodel.mobility import MOVES
     from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
+    from uavctl.netmodel.reward import fleet_scaled as to_fleet_scale
 
     if spec.network is None or spec.step_m is None:
         raise ObservationError(
@@ -690,6 +697,8 @@ def move_gains(spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray)
         )
         rates = moves.rates_alone(stay)  # (M, 5), the others in place
         out[e] = rate_change_reward(rates[:, stay : stay + 1], rates)
+        if fleet_scaled:
+            out[e] = to_fleet_scale(out[e], m)
     return out / RATE_CHANGE_CLIP
 
 
@@ -862,6 +871,29 @@ class EgoSetEncoder(Encoder):
         )
         parts.append(_nearest_slots(uav_xy_m, gbs, p.n_gbs, p.neighbour_range_m, False))
         return np.concatenate(parts, axis=-1)
+
+
+@register_encoder
+class EgoSetGainEncoder(EgoSetEncoder):
+    """`ego-set` v1 and each move's immediate gain (as `ego` v3's, network model), on the paper
+    fleet's scale (× M/4), so that a `gain-margin` action filter means the same share of one
+    UAV's contribution in any fleet. The v1 network of `dqn-fleet` does not read them: its
+    `unread_dim` skips them (`uavctl bundle guard`)."""
+
+    name = "ego-set"
+    version = 2
+    summary = "ego-set v1 + each move's immediate sum-rate gain, fleet-scaled (network model)"
+    uses_network = True
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        return [*super().components(spec), Component("move_gain", 5, -1.0, 1.0)]
+
+    def encode(
+        self, spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, t: FloatArray
+    ) -> FloatArray:
+        own = super().encode(spec, uav_xy_m, ue_xy_m, t)
+        gains = move_gains(spec, uav_xy_m, ue_xy_m, fleet_scaled=True)
+        return np.concatenate([own, gains], axis=-1)
 
 
 # --- entry points ------------------------------------------------------------------------------

@@ -471,8 +471,9 @@ def guard_bundle(
             f"{Path(source.path or path) / POLICY_JSON}: field action_filter = "
             f"{source.action_filter.to_json()} is set already; guard the unfiltered bundle"
         )
+    observation, network = _with_move_gains(source.observation, source.network)
     try:
-        action_filter = GainMargin.for_observation(max_loss_pct, source.observation)
+        action_filter = GainMargin.for_observation(max_loss_pct, observation)
     except ActionFilterError as exc:
         raise BundleError(f"{Path(source.path or path) / POLICY_JSON}: {exc}") from None
     keep = (
@@ -482,6 +483,7 @@ def guard_bundle(
         "initial_uav_xy_m",
         "training",
         "ensemble",
+        "fleet_agnostic",
         "trained_ranges",
     )
     meta: dict[str, Any] = {k: source.metadata[k] for k in keep if k in source.metadata}
@@ -498,6 +500,65 @@ def guard_bundle(
     meta["command"] = command or []
     meta["export_command"] = command or []
     meta["packages"] = package_versions()
+    return save_bundle(out, network, observation, source.weights, meta, write_onnx=write_onnx)
+
+
+# policy.json fields that `save_bundle` writes itself from the network, weights and files
+STRUCTURAL_FIELDS = (
+    "format", "format_version", "name", "network", "observation", "actions", "n_uavs",
+    "weights", "onnx", "files",
+)  # fmt: skip
+
+
+def repack_bundle(
+    path: str | Path, out_dir: str | Path | None, command: list[str] | None = None
+) -> Path:
+    """Write bundle `out_dir` (None: `path` itself, swapped in atomically by `save_bundle`):
+    `path` again in the current storage format (a merged ensemble's
+    hidden layers as their blocks, `uavctl.policy.bundle`), with the same network, weights,
+    metadata, results and extra files. The weights load back to the same arrays, so the
+    results still hold: `uavctl bundle verify` re-measures them. policy.json records the repack
+    (`repacked`: the command, the previous weights file's SHA-256)."""
+    from uavctl.policy.bundle import load_bundle
+
+    source = load_bundle(path)
+    out = Path(source.path or path) if out_dir is None else Path(out_dir)
+    if out_dir is not None and out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"repack: --out {out} exists and is not empty")
+    root = Path(source.path or path)
+    doc = source.metadata
+    meta = {k: v for k, v in doc.items() if k not in STRUCTURAL_FIELDS}
+    meta["repacked"] = {
+        "command": command or [],
+        "weights_sha256_before": (doc.get("weights") or {}).get("sha256"),
+    }
+    extra = {name: (root / name).read_bytes() for name in doc.get("files") or {}}
     return save_bundle(
-        out, source.network, source.observation, source.weights, meta, write_onnx=write_onnx
+        out,
+        source.network,
+        source.observation,
+        source.weights,
+        meta,
+        write_onnx="onnx" in doc,
+        extra_files=extra,
     )
+
+
+# encodings whose next version is the same values followed by the move gains, which a network
+# of the first version can be told to skip (deep-set `unread_dim`)
+GAIN_VERSIONS = {("ego-set", 1): 2}
+
+
+def _with_move_gains(observation: Any, network: Any) -> tuple[Any, Any]:
+    """The observation and network a `gain-margin` filter can run on: unchanged where the
+    encoding has move gains (or has no version with them: the filter refuses it); an `ego-set`
+    v1 deep set reads v2 (v1 + the fleet-scaled move gains) and skips the gains."""
+    import dataclasses
+
+    from uavctl.policy.deepset import DeepSetSpec
+
+    version = GAIN_VERSIONS.get((observation.encoding, observation.version))
+    if version is None or not isinstance(network, DeepSetSpec) or network.unread_dim:
+        return observation, network
+    upgraded = ObservationSpec.from_json({**observation.to_json(), "version": version})
+    return upgraded, dataclasses.replace(network, unread_dim=upgraded.obs_dim - network.read_dim)

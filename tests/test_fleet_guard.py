@@ -1,0 +1,125 @@
+"""`ego-set` v2 (move gains on the paper fleet's scale) and a guarded deep-set bundle."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.test_fleet_policy import RANGES, _bundle
+from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.reward import RATE_CHANGE_CLIP, fleet_scaled, rate_change_reward
+from uavctl.planners import make_planner, planning_context
+from uavctl.policy import BundleError, ObservationSpec, encode_observation, load_bundle
+from uavctl.policy.deepset import DeepSetSpec, init_weights
+from uavctl.scenario import load_scenario
+from uavctl.train.export import guard_bundle
+
+STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
+
+
+@pytest.fixture(scope="module")
+def large():
+    return load_scenario("scenarios/large.toml")
+
+
+def _v1_bundle(tmp_path: Path, large) -> Path:
+    obs = ObservationSpec.for_scenario("ego-set", 1, large)
+    net = DeepSetSpec.for_observation(obs)
+    assert net.unread_dim == 0
+    return _bundle(tmp_path, net, obs, init_weights(net, 3), RANGES)
+
+
+def test_fleet_scaled_puts_a_fleet_on_the_paper_fleets_scale() -> None:
+    change = np.array([-3.0, -0.2, 0.0, 0.5, 4.0])
+    np.testing.assert_array_equal(fleet_scaled(change, 4), change)
+    np.testing.assert_allclose(fleet_scaled(change, 16), [-10.0, -0.8, 0.0, 2.0, 10.0])
+
+
+def test_ego_set_v2_is_v1_and_the_fleet_scaled_move_gains(large) -> None:
+    v1 = ObservationSpec.for_scenario("ego-set", 1, large)
+    v2 = ObservationSpec.for_scenario("ego-set", 2, large)
+    assert v2.obs_dim == v1.obs_dim + 5
+    assert [c.name for c in v2.components][-1] == "move_gain"
+    ue = large.ue_trajectory(2, walk_seed=1)[0]
+    uav = np.random.default_rng(0).uniform(0, large.width_m, (large.n_uavs, 2))
+    o1 = encode_observation(v1, uav, ue, 3)
+    o2 = encode_observation(v2, uav, ue, 3)
+    np.testing.assert_array_equal(o2[:, : v1.obs_dim], o1)
+    # each UAV's five moves scored alone, the others in place, × M/4 on the reward's scale
+    net = large.network()
+    from uavctl.netmodel.network import sum_rate_batch
+
+    want = np.empty((large.n_uavs, 5))
+    for j in range(large.n_uavs):
+        layouts = np.repeat(uav[None], 5, axis=0)
+        layouts[:, j] = np.clip(uav[j] + MOVES * large.uav_step_m, 0.0, large.width_m)
+        rates = sum_rate_batch(net, ue, layouts)
+        want[j] = fleet_scaled(rate_change_reward(rates[STAY], rates), large.n_uavs)
+    np.testing.assert_allclose(o2[:, v1.obs_dim :], want / RATE_CHANGE_CLIP, atol=1e-6)
+
+
+def test_guarding_a_deep_set_reads_v2_and_skips_the_gains(tmp_path: Path, large) -> None:
+    src = _v1_bundle(tmp_path, large)
+    out = guard_bundle(src, tmp_path / "guard", 0.25)
+    doc = json.loads((out / "policy.json").read_text())
+    assert doc["observation"]["version"] == 2
+    assert doc["network"]["unread_dim"] == 5 and doc["network"]["obs_dim"] == 133
+    assert doc["trained_ranges"] == RANGES
+    assert (out / "weights.safetensors").read_bytes() == (src / "weights.safetensors").read_bytes()
+    source = load_bundle(src, n_uavs=16)
+    guarded = load_bundle(out, n_uavs=16)
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(16, 133)).astype(np.float32)
+    # the network reads the v1 values only: the same Q-values whatever the gains say
+    np.testing.assert_array_equal(guarded.q_values(obs), source.q_values(obs[:, :128]))
+    gains = obs[:, 128:]
+    allowed = gains >= gains.max(axis=1, keepdims=True) - 0.025
+    acts = guarded.act(obs)
+    assert allowed[np.arange(16), acts].all()
+    want = np.argmax(np.where(allowed, source.q_values(obs[:, :128]), -np.inf), axis=1)
+    np.testing.assert_array_equal(acts, want)
+
+
+def test_a_deep_set_whose_unread_dim_does_not_fit_is_refused(tmp_path: Path, large) -> None:
+    out = guard_bundle(_v1_bundle(tmp_path, large), tmp_path / "guard", 0.25)
+    doc = json.loads((out / "policy.json").read_text())
+    doc["network"]["unread_dim"] = 0
+    doc["network"]["obs_dim"] = 128
+    (out / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match="network"):
+        load_bundle(out)
+
+
+def test_a_guarded_fleet_policy_flies_large_within_its_margin(tmp_path: Path, large) -> None:
+    """The `dqn:` planner of the guarded shipped `dqn-fleet` on 16 UAVs: no UAV takes a move
+    that gives up more than the margin (× 4/M of the sum rate) against its best move."""
+    out = guard_bundle("policies/dqn-fleet", tmp_path / "guard", 0.25)
+    ctx = planning_context(large)
+    planner = make_planner(f"dqn:{out}", ctx, large)
+    net = large.network()
+    from uavctl.netmodel.network import MoveScorer
+
+    traj = large.ue_trajectory(4, walk_seed=1)
+    uav = np.random.default_rng(2).uniform(0.0, large.width_m, (large.n_uavs, 2))
+    for t in range(4):
+        nxt = planner.plan(traj[t], uav, t)
+        acts = planner.chosen_actions()
+        area = (large.width_m, large.height_m)
+        rates = MoveScorer(net, traj[t], uav, MOVES * large.uav_step_m, area).rates_alone(STAY)
+        rel_pct = 100.0 * (rates - rates[:, STAY : STAY + 1]) / rates[:, STAY : STAY + 1]
+        scaled = rel_pct * large.n_uavs / 4
+        taken = scaled[np.arange(large.n_uavs), acts]
+        assert (taken >= scaled.max(axis=1) - 0.25 - 1e-4).all()
+        uav = nxt
+
+
+def test_demo_flies_the_fleet_policy_where_the_default_cannot(large, capsys) -> None:
+    from uavctl.commands.demo import DEFAULT_POLICY, FLEET_POLICY, default_planner
+
+    assert default_planner(load_scenario("scenarios/paper.toml")) == f"dqn:{DEFAULT_POLICY}"
+    assert default_planner(large) == f"dqn:{FLEET_POLICY}"
+    said = capsys.readouterr().out
+    assert f"dqn:{DEFAULT_POLICY}" in said and "16" in said and f"flying dqn:{FLEET_POLICY}" in said
