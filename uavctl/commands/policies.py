@@ -43,7 +43,10 @@ def main(args: argparse.Namespace) -> int:
         merged = f", {len(members)} members merged" if isinstance(members, list) else ""
         guard = doc.get("action_filter")
         if isinstance(guard, dict):
-            merged += f", moves within {guard.get('max_loss_pct', '?')} points of the best gain"
+            scale = " × 4/M" if obs.get("encoding") == "ego-set" else ""  # fleet-scaled gains
+            merged += (
+                f", moves within {guard.get('max_loss_pct', '?')} points{scale} of the best gain"
+            )
         print(
             f"{name:<16} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "
