@@ -740,6 +740,7 @@ def each_alone_log_rate(
     split: bool,
     n_moves: int,
     stay: int,
+    two_nearest: bool = False,
 ) -> Array:
     """(M, K) log-rate sums of each UAV's K moves with every other UAV at its `stay` move.
 
@@ -749,11 +750,19 @@ def each_alone_log_rate(
     index, as the prefix's strict update) and their total power is summed in fleet order with j's
     term an exact 0, so on numpy the values are those of `appended_rows_log_rate` to the bit.
     numpy only (no `xp`): M·(M + K)·U work in a handful of array operations.
+
+    `two_nearest` (large fleets): M·K·U work. The others' first nearest UAV is the fleet's
+    first nearest, or its second for that UAV itself (ties to the lower index either way), and
+    their total power is the fleet's total less the UAV's own term, which rounds differently
+    from the fleet-order sum: the same values to ~1e-12 relative, not to the bit.
     """
     n_uavs = rx_by_candidate.shape[0] // n_moves
     n_ues = rx_by_candidate.shape[1]
     rx = rx_by_candidate.reshape(n_uavs, n_moves, n_ues)
     dist = eligible_dist_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    gbs = (nearest_gbs_dist_m, nearest_gbs_rx_mw, gbs_total_rx_mw, noise_mw, split, NUMPY)
+    if two_nearest:
+        return _each_alone_by_two_nearest(rx, dist, stay, gbs)
     rx_stay, dist_stay = rx[:, stay], dist[:, stay]  # (M, U)
     others = ~np.eye(n_uavs, dtype=bool)  # others[j, i]: UAV i is one of j's others
     if n_uavs > 1:
@@ -772,36 +781,17 @@ def each_alone_log_rate(
         best_rx, serving_dist, total_uav = rx.copy(), dist.copy(), rx.copy()
     log_rates = _serving_log_rate(
         best_rx.reshape(-1, n_ues), serving_dist.reshape(-1, n_ues),
-        total_uav.reshape(-1, n_ues), nearest_gbs_dist_m, nearest_gbs_rx_mw, gbs_total_rx_mw,
-        noise_mw, split, NUMPY,
+        total_uav.reshape(-1, n_ues), *gbs,
     )  # fmt: skip
     return log_rates.reshape(n_uavs, n_moves)
 
 
-def each_alone_log_rate_large(
-    rx_by_candidate: Array,
-    eligible_dist_by_candidate: Array,
-    nearest_gbs_dist_m: Array,
-    nearest_gbs_rx_mw: Array,
-    gbs_total_rx_mw: Array,
-    noise_mw: float,
-    split: bool,
-    n_moves: int,
-    stay: int,
-    chunk_uavs: int = 8,
+def _each_alone_by_two_nearest(
+    rx: Array, dist: Array, stay: int, gbs: tuple[Any, ...], chunk_uavs: int = 8
 ) -> Array:
-    """`each_alone_log_rate` in M·K·U work instead of M·(M + K)·U, for large fleets.
-
-    The others' first nearest UAV is the fleet's first nearest, or its second for that UAV
-    itself (ties to the lower index either way, as there), and their total power is the fleet's
-    total less the UAV's own term. The subtraction rounds differently from the fleet-order sum:
-    the same values to ~1e-12 relative, not to the bit. numpy only; UAVs in chunks of
-    `chunk_uavs` bound the memory to a few (chunk, K, U) arrays.
-    """
-    n_uavs = rx_by_candidate.shape[0] // n_moves
-    n_ues = rx_by_candidate.shape[1]
-    rx = rx_by_candidate.reshape(n_uavs, n_moves, n_ues)
-    dist = eligible_dist_by_candidate.reshape(n_uavs, n_moves, n_ues)
+    """`each_alone_log_rate(two_nearest=True)` on the (M, K, U) tables; UAVs in chunks of
+    `chunk_uavs` bound the memory to a few (chunk, K, U) arrays."""
+    n_uavs, n_moves, n_ues = rx.shape
     rx_stay, dist_stay = rx[:, stay], dist[:, stay]  # (M, U)
     ues = np.arange(n_ues)
     first = np.argmin(dist_stay, axis=0)  # (U,) first nearest, ties to the lower index
@@ -826,8 +816,7 @@ def each_alone_log_rate_large(
             best_rx, serving_dist, total_uav = rx[js].copy(), dist[js].copy(), rx[js].copy()
         log_rates = _serving_log_rate(
             best_rx.reshape(-1, n_ues), serving_dist.reshape(-1, n_ues),
-            total_uav.reshape(-1, n_ues), nearest_gbs_dist_m, nearest_gbs_rx_mw,
-            gbs_total_rx_mw, noise_mw, split, NUMPY,
+            total_uav.reshape(-1, n_ues), *gbs,
         )  # fmt: skip
         out[js] = log_rates.reshape(len(js), n_moves)
     return out

@@ -37,7 +37,6 @@ from uavctl.netmodel.links import (
     appended_rows_log_rate,
     candidate_rows_log_rate,
     each_alone_log_rate,
-    each_alone_log_rate_large,
     ground_tables,
 )
 
@@ -328,11 +327,10 @@ class CandidateScorer:
         """(M, K) `score_appended` of each UAV-major block's K candidates with the other blocks
         at candidate `stay` (see `MoveScorer.rates_alone`); `large`: by the fleet's first and
         second nearest UAV (M·K·U work, to ~1e-12 rather than to the bit)."""
-        alone = each_alone_log_rate_large if large else each_alone_log_rate
-        log_rates = alone(
+        log_rates = each_alone_log_rate(
             self._rx_mw, self._eff_dist_m, self._gbs_dist_m, self._gbs_serving_mw,
             self._gbs_total_mw, self._noise_mw, self.network.radio.spectrum == "split",
-            n_moves, stay,
+            n_moves, stay, two_nearest=large,
         )  # fmt: skip
         return log_rates * (self.network.radio.bandwidth_hz / np.log(2.0))
 
