@@ -3,8 +3,9 @@
 `gain-margin` (the only kind): a UAV may take only a move whose immediate sum-rate gain is
 within `max_loss_pct` percentage points of its best move's gain. The gains are the ones the
 policy already sees (`ego` v3's `move_gain` component: each move alone, the others in place, on
-the mean channel, as 100 × the relative change clipped to ±10, / 10). Among the moves left, the
-Q-values choose as before.
+the mean channel, as 100 × the relative change clipped to ±10, / 10; `ego-set` v2's are × M/4
+first, so that for a fleet-agnostic policy the margin is in points × 4/M). Among the moves
+left, the Q-values choose as before.
 
 Why: a Q-network trained on one crowd schedule also learns moves that only pay on that schedule
 (to fly toward where that crowd would gather). On a crowd it never saw, those moves cost sum rate
@@ -60,7 +61,7 @@ class GainMargin:
         raise ActionFilterError(
             f"field action_filter.kind = 'gain-margin' needs the move gains in the observation, "
             f"but encoding {observation.encoding!r} v{observation.version} has no "
-            f"{GAIN_COMPONENT!r} component (ego v3 has)"
+            f"{GAIN_COMPONENT!r} component (ego v3 and ego-set v2 have it)"
         )
 
     @classmethod
