@@ -90,8 +90,9 @@ def main(args: argparse.Namespace) -> int:
         check_instants(args.instants, scenario)
         check_positive(args.speed, "--speed")
         if planner is None:
-            planner = default_planner(scenario)
-        check_planners([planner], scenario)
+            planner = default_planner(scenario)  # built and checked there
+        else:
+            check_planners([planner], scenario)
         out = make_output(args.out, "demo")
     except InputError as exc:
         return refuse("demo", exc)

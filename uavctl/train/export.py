@@ -514,18 +514,18 @@ def repack_bundle(
     path: str | Path, out_dir: str | Path | None, command: list[str] | None = None
 ) -> Path:
     """Write bundle `out_dir` (None: `path` itself, swapped in atomically by `save_bundle`):
-    `path` again in the current storage format (a merged ensemble's
-    hidden layers as their blocks, `uavctl.policy.bundle`), with the same network, weights,
+    `path` again in the current storage format (a merged ensemble's hidden layers as their
+    blocks, `uavctl.policy.bundle`), with the same network, weights,
     metadata, results and extra files. The weights load back to the same arrays, so the
     results still hold: `uavctl bundle verify` re-measures them. policy.json records the repack
     (`repacked`: the command, the previous weights file's SHA-256)."""
     from uavctl.policy.bundle import load_bundle
 
     source = load_bundle(path)
-    out = Path(source.path or path) if out_dir is None else Path(out_dir)
+    root = Path(source.path or path)
+    out = root if out_dir is None else Path(out_dir)
     if out_dir is not None and out.exists() and any(out.iterdir()):
         raise FileExistsError(f"repack: --out {out} exists and is not empty")
-    root = Path(source.path or path)
     doc = source.metadata
     meta = {k: v for k, v in doc.items() if k not in STRUCTURAL_FIELDS}
     meta["repacked"] = {
