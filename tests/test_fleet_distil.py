@@ -1,0 +1,74 @@
+"""Distilling the gain-margin teacher into the plain deep set (`uavctl.train.fleet_distil`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from uavctl.netmodel.reward import RATE_CHANGE_CLIP
+from uavctl.policy import load_bundle
+from uavctl.train.fleet_distil import DistilArgs, rollout, soft_targets, train
+
+
+def test_soft_targets_mix_the_teachers_move_and_the_gains() -> None:
+    labels = torch.tensor([0, 3])
+    gains = torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])
+    hard = soft_targets(labels, gains, 0.0, 0.5)
+    assert torch.equal(hard, torch.nn.functional.one_hot(labels, 5).float())
+    mixed = soft_targets(labels, gains, 0.5, 0.5)
+    torch.testing.assert_close(mixed.sum(-1), torch.ones(2))
+    # row 0: gain 1 point over the others at τ = 0.5 points: e² times each other move's weight
+    soft0 = (mixed[0] - 0.5 * hard[0]) / 0.5
+    torch.testing.assert_close(soft0[0] / soft0[1], torch.tensor(np.exp(2.0), dtype=torch.float32))
+    # row 1: every gain equal: uniform half, the teacher's move the other half
+    torch.testing.assert_close(mixed[1], torch.tensor([0.1, 0.1, 0.1, 0.6, 0.1]))
+    assert RATE_CHANGE_CLIP == 10.0  # gains are stored / 10: the τ above is in points
+
+
+def test_a_teacher_window_labels_every_uav_with_the_guards_own_move() -> None:
+    args = DistilArgs(window_instants=3)
+    run = rollout(100_001, args, None, 1)
+    teacher = load_bundle(args.teacher)
+    m = run["n_uavs"]
+    assert run["obs"].shape == (3 * m, teacher.network.obs_dim - 5)
+    assert run["labels"].shape == (3 * m,) and run["gains"].shape == (3 * m, 5)
+    # the label of each row is the move that is best or within the margin of the best gain
+    best = run["gains"].max(axis=1)
+    chosen = run["gains"][np.arange(len(run["labels"])), run["labels"]]
+    margin = teacher.action_filter.to_json()["max_loss_pct"] / RATE_CHANGE_CLIP
+    assert np.all(chosen >= best - margin - 1e-6)
+    again = rollout(100_001, args, None, 1)
+    np.testing.assert_array_equal(run["labels"], again["labels"])  # same seed, same window
+
+
+def test_a_short_run_writes_a_fleet_bundle_and_refuses_to_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = DistilArgs(
+        episodes=2, rounds=1, round_episodes=1, window_instants=3, validation_episodes=1,
+        gradient_steps=3, out=str(out),
+    )  # fmt: skip
+    path = train(args)
+    bundle = load_bundle(path)
+    parent = load_bundle(args.init_bundle)
+    assert bundle.fleet_agnostic and bundle.action_filter is None
+    assert bundle.network == parent.network
+    meta = json.loads((path / "policy.json").read_text())
+    assert meta["training"]["method"] == "fleet-distil"
+    assert meta["results"] == {}  # measured later, on this bundle
+    assert meta["trained_ranges"] == parent.metadata["trained_ranges"]
+    rounds = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rounds] == ["parent", 0, 1]
+    assert rounds[2]["flown_by"] == "student" and rounds[2]["rows"] > rounds[1]["rows"]
+    with pytest.raises(FileExistsError, match="exists"):
+        train(args)
+
+
+def test_the_teacher_must_carry_the_gains(tmp_path: Path) -> None:
+    args = DistilArgs(teacher="policies/dqn-fleet", out=str(tmp_path / "x"))
+    with pytest.raises(ValueError, match="gain-margin"):
+        train(args)
+    assert not (tmp_path / "x").exists()
