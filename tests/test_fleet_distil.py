@@ -63,6 +63,8 @@ def test_a_short_run_writes_a_fleet_bundle_and_refuses_to_overwrite(tmp_path: Pa
     rounds = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == ["parent", 0, 1]
     assert rounds[2]["flown_by"] == "student" and rounds[2]["rows"] > rounds[1]["rows"]
+    assert (path / "rounds.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [r["round"] for r in meta["training_progress"]["rounds"]] == ["parent", 0, 1]
     with pytest.raises(FileExistsError, match="exists"):
         train(args)
 

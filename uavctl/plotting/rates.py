@@ -138,3 +138,20 @@ def plot_sweep(rows: list[dict[str, Any]], refs: list[str], path: str | Path, ti
         ax.set_title(f"Sweep {title}: sum rate per setting (mean ± std over seeds)")
         if rows:
             ax.legend()
+
+
+def plot_distil_rounds(rounds: Sequence[Mapping[str, Any]], path: str | Path, title: str) -> None:
+    """A distillation's rounds (`uavctl.train.fleet_distil`): the student's validation sum rate
+    over the teacher's, and the share of rows where it picks the teacher's move."""
+    x = list(range(len(rounds)))
+    labels = [str(r["round"]) for r in rounds]
+    with figure_to(path, (6, 3.6)) as (_, ax):
+        ax.plot(x, [r["val_ratio_to_teacher"] for r in rounds], "o-", label="validation / teacher")
+        acc = [(i, r["train_accuracy"]) for i, r in enumerate(rounds) if "train_accuracy" in r]
+        if acc:
+            ax.plot(*zip(*acc, strict=True), "s--", label="teacher's move (training rows)")
+        ax.set_xticks(x, labels)
+        ax.set_xlabel("round (0: the teacher flies; then the student)")
+        ax.set_ylabel("ratio")
+        ax.legend()
+        ax.set_title(title)

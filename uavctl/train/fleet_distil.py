@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from uavctl.io import atomic_write_json
 from uavctl.netmodel.reward import RATE_CHANGE_CLIP
+from uavctl.plotting.rates import plot_distil_rounds
 from uavctl.train.fleet import VALIDATION_INDEX_BASE
 
 DISTIL_INDEX_BASE = 100_000  # training fleets of this trainer (the fleet trainer's start at 0)
@@ -223,7 +224,9 @@ def train(args: DistilArgs) -> Path:
                "wall_s": time.perf_counter() - t0})  # fmt: skip
     data: dict[str, list[NDArray[Any]]] = {"obs": [], "labels": [], "gains": []}
     next_index = DISTIL_INDEX_BASE
-    rounds_log = []
+    rounds_log: list[dict[str, Any]] = [
+        {"round": "parent", "val_ratio_to_teacher": best["val_ratio_to_teacher"]}
+    ]
     for r in range(args.rounds + 1):
         n_ep = args.episodes if r == 0 else args.round_episodes
         flier = None if r == 0 else weights
@@ -245,6 +248,7 @@ def train(args: DistilArgs) -> Path:
         }  # fmt: skip
         rounds_log.append(row)
         _log(log, row)
+        plot_distil_rounds(rounds_log, out / "rounds.png", f"distilling {args.teacher}")
         if val > best["val_ratio_to_teacher"]:
             best = {"round": r, "val_ratio_to_teacher": val, "weights": weights}
     return _save(out / "bundle", parent, teacher, args, best, rounds_log, time.perf_counter() - t0)
@@ -288,7 +292,10 @@ def _save(
     meta["command"] = args.command or []
     meta["export_command"] = args.command or []
     meta["packages"] = package_versions()
-    return save_bundle(where, parent.network, parent.observation, best["weights"], meta)
+    extra = {"rounds.png": (where.parent / "rounds.png").read_bytes()}
+    return save_bundle(
+        where, parent.network, parent.observation, best["weights"], meta, extra_files=extra
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
