@@ -40,7 +40,7 @@ DEFAULT_SCENARIO = "paper"  # shipped, found wherever uavctl is installed (uavct
 # the best shipped policy on the paper walks and on held-out crowd motions (docs/dqn.md)
 DEFAULT_POLICY = "dqn-gain-guard"
 # for a fleet or area the default was not trained for: the fleet-agnostic policy
-FLEET_POLICY = "dqn-fleet-guard"
+FLEET_POLICY = "dqn-fleet-distil-guard"
 DEFAULT_INSTANTS = 30
 DEFAULT_SPEED = 20.0  # sim s per wall s: 4 vehicles run ≈ 65× on a loaded 2-core machine
 
