@@ -20,6 +20,7 @@ def main(args: argparse.Namespace) -> int:
     if not shipped:
         print("uavctl policies: this installation ships no policy bundles", file=sys.stderr)
         return 1
+    width = max(len(name) for name in shipped)  # the names in one column
     for name, path in shipped.items():
         if args.paths:
             print(path)
@@ -27,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
         try:
             doc = json.loads((path / "policy.json").read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as exc:
-            print(f"{name:<16} INVALID policy.json: {exc}")
+            print(f"{name:<{width}} INVALID policy.json: {exc}")
             continue
         scenario = doc.get("scenario", {})
         scenario_name = scenario.get("name", "?") if isinstance(scenario, dict) else scenario
@@ -48,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
                 f", moves within {guard.get('max_loss_pct', '?')} points{scale} of the best gain"
             )
         print(
-            f"{name:<16} preset {doc.get('preset', '?')}, {fleet}, "
+            f"{name:<{width}} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "
             f"v{obs.get('version', '?')}{merged}  {path}"
         )
