@@ -26,6 +26,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -141,11 +142,19 @@ def rollout(
     }
 
 
-def _rollouts(jobs: int, tasks: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+def in_parallel(
+    fn: Callable[..., dict[str, Any]], jobs: int, tasks: list[tuple[Any, ...]]
+) -> list[dict[str, Any]]:
+    """`fn(*task)` for every task, in order, in up to `jobs` spawned processes (each task seeds
+    itself, so the results do not depend on `jobs`). Also `uavctl.train.fleet_distil`'s."""
     if jobs <= 1 or len(tasks) <= 1:
-        return [rollout(*t) for t in tasks]
+        return [fn(*t) for t in tasks]
     with mp.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
-        return pool.starmap(rollout, tasks)
+        return pool.starmap(fn, tasks, chunksize=1)
+
+
+def _rollouts(jobs: int, tasks: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
+    return in_parallel(rollout, jobs, tasks)
 
 
 def _torch_weights(weights: list[tuple[NDArray, NDArray]]) -> list[torch.nn.Parameter]:
@@ -202,8 +211,9 @@ def fit(
     return out, acc
 
 
-def _log(path: Path, row: dict[str, Any]) -> None:
-    with path.open("a") as f:
+def log_row(path: Path, row: dict[str, Any]) -> None:
+    """One JSON line appended to the run log (flushed) and echoed to stderr."""
+    with path.open("a", encoding="utf-8") as f:
         f.write(json.dumps(row) + "\n")
         f.flush()
     print(json.dumps(row), file=sys.stderr, flush=True)
@@ -244,7 +254,7 @@ def train(args: DaggerArgs) -> Path:
         return float(np.mean([r["sum_rate_bps"].mean() for r in runs]))
 
     best_weights, best_val = parent.weights, validate(parent.weights)
-    _log(
+    log_row(
         log,
         {"iteration": "parent", "val_sum_rate_bps": best_val, "wall_s": time.perf_counter() - t0},
     )
@@ -268,7 +278,7 @@ def train(args: DaggerArgs) -> Path:
             best_weights, best_val = weights, val
         # every round's student is kept (an interrupted run still has them)
         _save(out / f"round{it}", parent, args, weights, val, time.perf_counter() - t0, "last")
-        _log(log, {
+        log_row(log, {
             "iteration": it, "flown_by": "student" if it else "teacher",
             "train_sum_rate_bps": flown, "samples": int(sum(len(o) for o in obs_all)),
             "train_accuracy": acc, "val_sum_rate_bps": val, "best_val_sum_rate_bps": best_val,

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -44,6 +43,7 @@ from numpy.typing import NDArray
 from uavctl.io import atomic_write_json
 from uavctl.netmodel.reward import RATE_CHANGE_CLIP
 from uavctl.plotting.rates import plot_distil_rounds
+from uavctl.train.dagger import in_parallel, log_row
 from uavctl.train.fleet import VALIDATION_INDEX_BASE
 
 DISTIL_INDEX_BASE = 100_000  # training fleets of this trainer (the fleet trainer's start at 0)
@@ -127,13 +127,6 @@ def rollout(
     }
 
 
-def _rollouts(jobs: int, tasks: list[tuple[Any, ...]]) -> list[dict[str, Any]]:
-    if jobs <= 1 or len(tasks) <= 1:
-        return [rollout(*t) for t in tasks]
-    with mp.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
-        return pool.starmap(rollout, tasks, chunksize=1)
-
-
 def soft_targets(
     labels: torch.Tensor, gains: torch.Tensor, share: float, tau_points: float
 ) -> torch.Tensor:
@@ -177,13 +170,6 @@ def fit(
     return net.numpy_weights(), hits / max(n, 1)
 
 
-def _log(path: Path, row: dict[str, Any]) -> None:
-    with path.open("a", encoding="utf-8") as f:
-        f.write(json.dumps(row) + "\n")
-        f.flush()
-    print(json.dumps(row), file=sys.stderr, flush=True)
-
-
 def train(args: DistilArgs) -> Path:
     """Run the distillation (module docstring); returns the exported bundle's folder."""
     from uavctl.policy import load_bundle
@@ -209,10 +195,10 @@ def train(args: DistilArgs) -> Path:
     val_index = [
         VALIDATION_INDEX_BASE + VALIDATION_OFFSET + i for i in range(args.validation_episodes)
     ]
-    teacher_val = _rollouts(args.jobs, [(i, args, None, args.seed) for i in val_index])
+    teacher_val = in_parallel(rollout, args.jobs, [(i, args, None, args.seed) for i in val_index])
 
     def validate(weights: dict[str, NDArray[np.float32]]) -> float:
-        runs = _rollouts(args.jobs, [(i, args, weights, args.seed) for i in val_index])
+        runs = in_parallel(rollout, args.jobs, [(i, args, weights, args.seed) for i in val_index])
         ratios = [
             r["sum_rate_bps"] / t["sum_rate_bps"] for r, t in zip(runs, teacher_val, strict=True)
         ]
@@ -220,7 +206,7 @@ def train(args: DistilArgs) -> Path:
 
     weights = parent.weights
     best = {"round": "parent", "val_ratio_to_teacher": validate(weights), "weights": weights}
-    _log(log, {"round": "parent", "val_ratio_to_teacher": best["val_ratio_to_teacher"],
+    log_row(log, {"round": "parent", "val_ratio_to_teacher": best["val_ratio_to_teacher"],
                "wall_s": time.perf_counter() - t0})  # fmt: skip
     data: dict[str, list[NDArray[Any]]] = {"obs": [], "labels": [], "gains": []}
     next_index = DISTIL_INDEX_BASE
@@ -232,7 +218,7 @@ def train(args: DistilArgs) -> Path:
         flier = None if r == 0 else weights
         tasks = [(next_index + i, args, flier, args.seed) for i in range(n_ep)]
         next_index += n_ep
-        runs = _rollouts(args.jobs, tasks)
+        runs = in_parallel(rollout, args.jobs, tasks)
         for k in data:
             data[k] += [run[k] for run in runs]
         obs = np.concatenate(data["obs"])
@@ -247,7 +233,7 @@ def train(args: DistilArgs) -> Path:
             "wall_s": time.perf_counter() - t0,
         }  # fmt: skip
         rounds_log.append(row)
-        _log(log, row)
+        log_row(log, row)
         plot_distil_rounds(rounds_log, out / "rounds.png", f"distilling {args.teacher}")
         if val > best["val_ratio_to_teacher"]:
             best = {"round": r, "val_ratio_to_teacher": val, "weights": weights}
