@@ -11,7 +11,7 @@ import torch
 
 from uavctl.netmodel.reward import RATE_CHANGE_CLIP
 from uavctl.policy import load_bundle
-from uavctl.train.fleet_distil import DistilArgs, rollout, soft_targets, train
+from uavctl.train.fleet_distil import DistilArgs, rollout, row_sampler, soft_targets, train
 
 
 def test_soft_targets_mix_the_teachers_move_and_the_gains() -> None:
@@ -72,5 +72,28 @@ def test_a_short_run_writes_a_fleet_bundle_and_refuses_to_overwrite(tmp_path: Pa
 def test_the_teacher_must_carry_the_gains(tmp_path: Path) -> None:
     args = DistilArgs(teacher="policies/dqn-fleet", out=str(tmp_path / "x"))
     with pytest.raises(ValueError, match="gain-margin"):
+        train(args)
+    assert not (tmp_path / "x").exists()
+
+
+def test_window_weighting_draws_every_window_equally_whatever_its_rows() -> None:
+    # a 2-UAV window (100 rows) beside a 64-UAV one (3200 rows): per row the big one takes 97 %
+    sizes = [100, 3200]
+    draw = row_sampler(3300, sizes, "window", 4096, np.random.default_rng(0))
+    rows = np.concatenate([draw() for _ in range(10)])
+    assert rows.min() >= 0 and rows.max() < 3300
+    small = float(np.mean(rows < 100))
+    assert 0.47 < small < 0.53
+    # within the big window every row is drawn (uniform inside a window)
+    assert len(np.unique(rows[rows >= 100])) > 3000
+    per_row = row_sampler(3300, sizes, "row", 4096, np.random.default_rng(0))()
+    assert float(np.mean(per_row < 100)) < 0.06
+    with pytest.raises(ValueError, match="sum to 3299"):
+        row_sampler(3300, [100, 3199], "window", 8, np.random.default_rng(0))
+
+
+def test_an_unknown_row_weighting_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    args = DistilArgs(row_weighting="fleet", out=str(tmp_path / "x"))
+    with pytest.raises(ValueError, match="row_weighting: 'fleet'"):
         train(args)
     assert not (tmp_path / "x").exists()

@@ -31,6 +31,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -47,6 +48,7 @@ from uavctl.train.dagger import in_parallel, log_row
 from uavctl.train.fleet import VALIDATION_INDEX_BASE
 
 DISTIL_INDEX_BASE = 100_000  # training fleets of this trainer (the fleet trainer's start at 0)
+ROW_WEIGHTINGS = ("window", "row")
 VALIDATION_OFFSET = 900  # validation fleets: VALIDATION_INDEX_BASE + 900 + i
 
 
@@ -64,6 +66,10 @@ class DistilArgs:
     learning_rate: float = 1e-3
     soft_share: float = 0.5  # weight of softmax(gain / τ) in the target (the rest: the move)
     soft_tau_points: float = 0.5  # τ in fleet-scaled points (`ego-set` v2 gains × 10)
+    # "row": every stored row equally, so a 64-UAV window weighs 32× a 2-UAV one (the shipped
+    # `dqn-fleet-distil`); "window": every flown window equally (docs/fleet.md: better on
+    # large.toml, worse on paper.toml)
+    row_weighting: str = "row"
     jobs: int = 1  # windows flown in parallel processes
     seed: int = 1
     out: str = "runs/fleet-distil"
@@ -138,6 +144,27 @@ def soft_targets(
     return share * soft + (1.0 - share) * hard
 
 
+def row_sampler(
+    n_rows: int,
+    window_rows: list[int] | None,
+    row_weighting: str,
+    batch_size: int,
+    rng: np.random.Generator,
+) -> Callable[[], NDArray[np.int64]]:
+    """A function drawing one mini-batch of row indices: uniformly over rows ("row", or no
+    `window_rows`), or ("window") a uniformly drawn window, then a uniform row of it."""
+    if row_weighting == "row" or not window_rows:
+        return lambda: rng.integers(0, n_rows, min(batch_size, n_rows))
+    sizes = np.asarray(window_rows, dtype=np.int64)
+    if int(sizes.sum()) != n_rows:
+        raise ValueError(f"window_rows sum to {int(sizes.sum())}, not the {n_rows} rows")
+    cdf = np.cumsum(np.repeat(1.0 / sizes, sizes))
+    cdf /= cdf[-1]
+    return lambda: np.minimum(
+        np.searchsorted(cdf, rng.random(batch_size), side="right"), n_rows - 1
+    ).astype(np.int64)
+
+
 def fit(
     spec: Any,
     weights: dict[str, NDArray[np.float32]],
@@ -146,17 +173,21 @@ def fit(
     gains: NDArray[np.float32],
     args: DistilArgs,
     rng: np.random.Generator,
+    window_rows: list[int] | None = None,
 ) -> tuple[dict[str, NDArray[np.float32]], float]:
     """Cross-entropy of the network's moves (Q outputs as logits) against `soft_targets`;
-    returns the new weights and the share of rows whose argmax is the teacher's move."""
+    returns the new weights and the share of rows whose argmax is the teacher's move.
+    `window_rows` (rows of each flown window, in order) with `row_weighting` "window": each
+    mini-batch row is drawn from a uniformly drawn window."""
     from uavctl.policy.deepset import torch_module
 
     net = torch_module(spec, weights)
     opt = torch.optim.Adam(net.parameters(), lr=args.learning_rate)
     x, y, g = torch.from_numpy(obs), torch.from_numpy(labels), torch.from_numpy(gains)
     n = len(x)
+    draw = row_sampler(n, window_rows, args.row_weighting, args.batch_size, rng)
     for _ in range(args.gradient_steps):
-        idx = torch.from_numpy(rng.integers(0, n, min(args.batch_size, n)))
+        idx = torch.from_numpy(draw())
         target = soft_targets(y[idx], g[idx], args.soft_share, args.soft_tau_points)
         loss = -(target * torch.log_softmax(net(x[idx]), dim=-1)).sum(-1).mean()
         opt.zero_grad()
@@ -182,6 +213,10 @@ def train(args: DistilArgs) -> Path:
         raise ValueError(
             f"{args.teacher}: the teacher must be a gain-margin bundle whose observation is the "
             "student's followed by the five move gains (`uavctl bundle guard`)"
+        )
+    if args.row_weighting not in ROW_WEIGHTINGS:
+        raise ValueError(
+            f"row_weighting: {args.row_weighting!r} is not one of {', '.join(ROW_WEIGHTINGS)}"
         )
     out = Path(args.out)
     if out.exists():
@@ -224,7 +259,7 @@ def train(args: DistilArgs) -> Path:
         obs = np.concatenate(data["obs"])
         weights, accuracy = fit(
             parent.network, weights, obs, np.concatenate(data["labels"]),
-            np.concatenate(data["gains"]), args, rng,
+            np.concatenate(data["gains"]), args, rng, [len(o) for o in data["obs"]],
         )  # fmt: skip
         val = validate(weights)
         row = {
@@ -292,7 +327,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, value in asdict(d).items():
         if name == "command":
             continue
-        p.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+        choices = ROW_WEIGHTINGS if name == "row_weighting" else None
+        p.add_argument(
+            "--" + name.replace("_", "-"), type=type(value), default=value, choices=choices
+        )
     a = vars(p.parse_args(argv))
     args = DistilArgs(
         **a, command=["python", "-m", "uavctl.train.fleet_distil", *(argv or sys.argv[1:])]
