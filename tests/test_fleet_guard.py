@@ -123,3 +123,70 @@ def test_demo_flies_the_fleet_policy_where_the_default_cannot(large, capsys) -> 
     assert default_planner(large) == f"dqn:{FLEET_POLICY}"
     said = capsys.readouterr().out
     assert f"dqn:{DEFAULT_POLICY}" in said and "16" in said and f"flying dqn:{FLEET_POLICY}" in said
+
+
+def _moves_flown(bundle: str, scenario, instants: int = 3) -> list[np.ndarray]:
+    planner = make_planner(f"dqn:{bundle}", planning_context(scenario), scenario)
+    traj = scenario.ue_trajectory(instants, walk_seed=1)
+    uav = np.random.default_rng(2).uniform(0.0, scenario.width_m, (scenario.n_uavs, 2))
+    out = []
+    for t in range(instants):
+        uav = planner.plan(traj[t], uav, t)
+        out.append(planner.chosen_actions())
+    return out
+
+
+def test_a_budgeted_guard_filters_under_its_budget_and_flies_the_network_above(
+    tmp_path: Path, large, monkeypatch
+) -> None:
+    """16 UAVs × 5 × 5000 UEs = 400 000 scored links: under a budget of 400 000 the bundle
+    moves as the unbudgeted guard, under 399 999 as the unfiltered network, without scoring."""
+    plain = guard_bundle("policies/dqn-fleet", tmp_path / "g", 0.25)
+    under = guard_bundle("policies/dqn-fleet", tmp_path / "u", 0.25, max_scored_links=400_000)
+    over = guard_bundle("policies/dqn-fleet", tmp_path / "o", 0.25, max_scored_links=399_999)
+    doc = json.loads((over / "policy.json").read_text())
+    assert doc["action_filter"] == {
+        "kind": "gain-margin", "max_loss_pct": 0.25, "max_scored_links": 399_999,
+    }  # fmt: skip
+    guarded, network = _moves_flown(str(plain), large), _moves_flown("policies/dqn-fleet", large)
+    assert any((g != n).any() for g, n in zip(guarded, network, strict=True))  # the filter acts
+    for a, b in zip(_moves_flown(str(under), large), guarded, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    import uavctl.policy.observation as observation
+
+    def no_scoring(*args, **kwargs):
+        raise AssertionError("the moves were scored above the budget")
+
+    monkeypatch.setattr(observation, "move_gains", no_scoring)
+    for a, b in zip(_moves_flown(str(over), large), network, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(AssertionError, match="scored"):
+        _moves_flown(str(under), large, 1)  # under the budget it does score
+
+
+def test_a_budget_is_refused_where_the_network_reads_the_gains(tmp_path: Path) -> None:
+    with pytest.raises(BundleError, match="does not read the move gains"):
+        guard_bundle("policies/dqn-gain-ens", tmp_path / "x", 0.5, max_scored_links=10)
+    assert not (tmp_path / "x").exists()
+    # the same budget written into an ego v3 bundle by hand is refused on load, naming the field
+    src = Path("policies/dqn-gain-guard")
+    edited = tmp_path / "edited"
+    edited.mkdir()
+    for f in src.iterdir():
+        (edited / f.name).write_bytes(f.read_bytes())
+    doc = json.loads((edited / "policy.json").read_text())
+    doc["action_filter"]["max_scored_links"] = 10
+    (edited / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"action_filter\.max_scored_links = 10"):
+        load_bundle(edited)
+
+
+@pytest.mark.parametrize("value", [0, -5, 2.5, True, "100"])
+def test_a_malformed_budget_names_the_field(tmp_path: Path, value) -> None:
+    out = guard_bundle("policies/dqn-fleet", tmp_path / "g", 0.25, max_scored_links=1000)
+    doc = json.loads((out / "policy.json").read_text())
+    doc["action_filter"]["max_scored_links"] = value
+    (out / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"action_filter\.max_scored_links = "):
+        load_bundle(out)

@@ -61,6 +61,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="a move may gain at most this many percentage points of the sum rate less than "
         "the UAV's best move now (e.g. 0.5)",
     )
+    guard.add_argument(
+        "--max-scored-links",
+        type=int,
+        default=None,
+        help="a compute budget: where UAVs × 5 × UEs is above it the moves are not scored and "
+        "the network's greedy move is flown (a network that does not read the gains only)",
+    )
     guard.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     guard.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
     repack = sub.add_parser(
@@ -131,16 +138,26 @@ def main(args: argparse.Namespace) -> int:
         from uavctl.train.export import guard_bundle
 
         command = ["uavctl", "bundle", "guard", args.path, "--max-loss-pct"]
-        command += [f"{args.max_loss_pct:g}", "--out", args.out]
-        command += ["--onnx"] if args.onnx else []
+        command += [f"{args.max_loss_pct:g}"]
+        if args.max_scored_links is not None:
+            command += ["--max-scored-links", str(args.max_scored_links)]
+        command += ["--out", args.out] + (["--onnx"] if args.onnx else [])
         try:
-            out = guard_bundle(args.path, args.out, args.max_loss_pct, command, args.onnx)
+            out = guard_bundle(
+                args.path, args.out, args.max_loss_pct, command, args.onnx,
+                max_scored_links=args.max_scored_links,
+            )  # fmt: skip
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle guard: {exc}", file=sys.stderr)
             return 2
+        budget = (
+            ""
+            if args.max_scored_links is None
+            else f" where UAVs × 5 × UEs ≤ {args.max_scored_links:,}, its network's move above"
+        )
         print(
-            f"{out}: {args.path} within {args.max_loss_pct:g} points of the best move's gain "
-            "(measure: uavctl bundle measure)"
+            f"{out}: {args.path} within {args.max_loss_pct:g} points of the best move's gain"
+            f"{budget} (measure: uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

@@ -48,6 +48,8 @@ def main(args: argparse.Namespace) -> int:
             merged += (
                 f", moves within {guard.get('max_loss_pct', '?')} points{scale} of the best gain"
             )
+            if guard.get("max_scored_links") is not None:
+                merged += f" up to {guard['max_scored_links']:,} scored links (UAVs × 5 × UEs)"
         print(
             f"{name:<{width}} preset {doc.get('preset', '?')}, {fleet}, "
             f"scenario {scenario_name}, encoding {obs.get('encoding', '?')} "

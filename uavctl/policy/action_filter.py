@@ -13,6 +13,13 @@ now and never pay back. The margin lets the network give up a little now to be i
 as it has to where a crowd gathers, and stops it giving up a lot (docs/dqn.md).
 
 policy.json: `"action_filter": {"kind": "gain-margin", "max_loss_pct": 0.5}`.
+
+`max_scored_links` (optional): a compute budget. Scoring the moves costs M·5·U link
+evaluations an instant (M UAVs, U UEs: 10 000 on the paper fleet, 6.4 million for 64 UAVs over
+20 000 UEs, ~0.3 s). Where M·5·U is above the budget the gains are not computed and the filter
+does not apply: every UAV takes its network's greedy move. Only for a network that does not read
+the gains (`ego-set` v2 over a v1 deep set, whose `unread_dim` skips them), so that its
+input is the same either way.
 """
 
 from __future__ import annotations
@@ -41,22 +48,38 @@ class GainMargin:
 
     max_loss_pct: float
     gain_start: int  # where the five move gains sit in the observation row
+    # above M·5·U link evaluations an instant the gains are not scored (module docstring)
+    max_scored_links: int | None = None
 
     kind = "gain-margin"
 
     @classmethod
-    def for_observation(cls, max_loss_pct: float, observation: ObservationSpec) -> GainMargin:
+    def for_observation(
+        cls,
+        max_loss_pct: float,
+        observation: ObservationSpec,
+        max_scored_links: int | None = None,
+    ) -> GainMargin:
         loss = float(max_loss_pct)
         if not (math.isfinite(loss) and loss > 0.0):
             raise ActionFilterError(
                 f"field action_filter.max_loss_pct = {max_loss_pct!r}: must be a number > 0"
+            )
+        if max_scored_links is not None and (
+            isinstance(max_scored_links, bool)
+            or not isinstance(max_scored_links, int)
+            or max_scored_links <= 0
+        ):
+            raise ActionFilterError(
+                f"field action_filter.max_scored_links = {max_scored_links!r}: must be an "
+                "integer > 0 (link evaluations an instant)"
             )
         start = 0
         for component in observation.components:
             if component.name == GAIN_COMPONENT:
                 if component.size != 5:
                     break
-                return cls(loss, start)
+                return cls(loss, start, max_scored_links)
             start += component.size
         raise ActionFilterError(
             f"field action_filter.kind = 'gain-margin' needs the move gains in the observation, "
@@ -73,7 +96,7 @@ class GainMargin:
                 f"field action_filter.kind = {data.get('kind')!r} is not known (known: "
                 f"{list(KINDS)})"
             )
-        unknown = set(data) - {"kind", "max_loss_pct"}
+        unknown = set(data) - {"kind", "max_loss_pct", "max_scored_links"}
         if unknown:
             raise ActionFilterError(f"field action_filter has unknown key(s) {sorted(unknown)}")
         value = data.get("max_loss_pct")
@@ -81,10 +104,18 @@ class GainMargin:
             raise ActionFilterError(
                 f"field action_filter.max_loss_pct = {value!r}: must be a number > 0"
             )
-        return cls.for_observation(value, observation)
+        return cls.for_observation(value, observation, data.get("max_scored_links"))
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": self.kind, "max_loss_pct": self.max_loss_pct}
+        out: dict[str, Any] = {"kind": self.kind, "max_loss_pct": self.max_loss_pct}
+        if self.max_scored_links is not None:
+            out["max_scored_links"] = self.max_scored_links
+        return out
+
+    def scores(self, n_uavs: int, n_ues: int) -> bool:
+        """Whether the moves are scored (and the filter applies) for this fleet and UE count."""
+        links = int(n_uavs) * 5 * int(n_ues)
+        return self.max_scored_links is None or links <= self.max_scored_links
 
     @property
     def margin(self) -> float:

@@ -443,16 +443,29 @@ def _observation_field(doc: dict[str, Any], where: str) -> ObservationSpec:
 
 
 def _action_filter_field(
-    doc: dict[str, Any], observation: ObservationSpec, where: str
+    doc: dict[str, Any], observation: ObservationSpec, where: str, network: Any = None
 ) -> GainMargin | None:
     """The bundle's `action_filter` (absent or null: none), or a BundleError naming it."""
     data = doc.get("action_filter")
     if data is None:
         return None
     try:
-        return GainMargin.from_json(data, observation)
+        action_filter = GainMargin.from_json(data, observation)
     except ActionFilterError as exc:
         raise BundleError(f"{where}: {exc}") from None
+    if action_filter.max_scored_links is not None and not gains_unread(network, action_filter):
+        raise BundleError(
+            f"{where}: field action_filter.max_scored_links = {action_filter.max_scored_links} "
+            "needs a network that does not read the move gains (a deep set whose unread_dim "
+            "covers them): this one would see other inputs where the moves are not scored"
+        )
+    return action_filter
+
+
+def gains_unread(network: Any, action_filter: GainMargin) -> bool:
+    """Whether the network's input ends before the filter's move gains (so they may be left
+    unscored)."""
+    return isinstance(network, DeepSetSpec) and action_filter.gain_start >= network.read_dim
 
 
 def load_bundle(
@@ -569,7 +582,12 @@ def load_bundle(
             )
         weights.append((w.astype(np.float32), b.astype(np.float32)))
     bundle = PolicyBundle(
-        root, network, observation, weights, doc, _action_filter_field(doc, observation, where)
+        root,
+        network,
+        observation,
+        weights,
+        doc,
+        _action_filter_field(doc, observation, where, network),
     )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
@@ -640,7 +658,12 @@ def _load_deep_set(
             )
         weights[name] = tensors[name].astype(np.float32)
     bundle = PolicyBundle(
-        root, network, observation, weights, doc, _action_filter_field(doc, observation, where)
+        root,
+        network,
+        observation,
+        weights,
+        doc,
+        _action_filter_field(doc, observation, where, network),
     )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)

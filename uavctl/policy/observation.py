@@ -287,6 +287,21 @@ class ObservationSpec:
             **dataclasses.asdict(self.params),
         ).with_scenario_model(scenario)
 
+    def without_move_gains(self) -> ObservationSpec:
+        """The encoding this one extends by the five move gains (`ego-set` v2 → v1), with the
+        same scales and parameters: what a budgeted action filter encodes where the moves are
+        not scored (`uavctl.policy.action_filter`)."""
+        version = getattr(self.encoder, "version_without_gains", None)
+        if version is None:
+            raise ObservationError(
+                f"observation encoding {self.encoding!r} v{self.version} does not end with the "
+                "move gains of another encoding"
+            )
+        return ObservationSpec(
+            self.encoding, version, self.n_uavs, self.width_m, self.height_m, self.instants,
+            gbs_xy_m=self.gbs_xy_m, **dataclasses.asdict(self.params),
+        )  # fmt: skip
+
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("ObservationSpec is immutable")
 
@@ -884,6 +899,7 @@ class EgoSetGainEncoder(EgoSetEncoder):
     version = 2
     summary = "ego-set v1 + each move's immediate sum-rate gain, fleet-scaled (network model)"
     uses_network = True
+    version_without_gains: ClassVar[int] = 1  # v1's values are this one's first values
 
     def components(self, spec: ObservationSpec) -> list[Component]:
         return [*super().components(spec), Component("move_gain", 5, -1.0, 1.0)]

@@ -452,14 +452,16 @@ def guard_bundle(
     max_loss_pct: float,
     command: list[str] | None = None,
     write_onnx: bool = False,
+    max_scored_links: int | None = None,
 ) -> Path:
     """Write bundle `out_dir`: `path`'s network and weights with a `gain-margin` action filter
     (`uavctl.policy.action_filter`): each UAV's greedy move among those within `max_loss_pct`
-    points of its best move's immediate gain. policy.json names the source (`derived_from`:
+    points of its best move's immediate gain (only where M·5·U ≤ `max_scored_links`, if
+    given). policy.json names the source (`derived_from`:
     path, policy.json SHA-256, its commands); its `results` start empty (`uavctl bundle
     measure`), since the filter changes what the bundle does."""
     from uavctl.policy.action_filter import ActionFilterError, GainMargin
-    from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+    from uavctl.policy.bundle import POLICY_JSON, BundleError, gains_unread, load_bundle
     from uavctl.recording import sha256_file
 
     out = Path(out_dir)
@@ -473,9 +475,14 @@ def guard_bundle(
         )
     observation, network = _with_move_gains(source.observation, source.network)
     try:
-        action_filter = GainMargin.for_observation(max_loss_pct, observation)
+        action_filter = GainMargin.for_observation(max_loss_pct, observation, max_scored_links)
     except ActionFilterError as exc:
         raise BundleError(f"{Path(source.path or path) / POLICY_JSON}: {exc}") from None
+    if max_scored_links is not None and not gains_unread(network, action_filter):
+        raise BundleError(
+            f"{Path(source.path or path) / POLICY_JSON}: --max-scored-links needs a network "
+            "that does not read the move gains (an ego-set v1 deep set); this one reads them"
+        )
     keep = (
         "preset",
         "step_m",
