@@ -70,7 +70,7 @@ def _gain_rows(scenario, walk, uav, n: int) -> list:
 
 def main(argv: list[str] | None = None) -> int:
     from uavctl.planners import make_planner, planning_context
-    from uavctl.policy import encode_observation, load_bundle
+    from uavctl.policy import load_bundle
     from uavctl.scenario import load_scenario
 
     parser = argparse.ArgumentParser(description=__doc__)
@@ -96,13 +96,17 @@ def main(argv: list[str] | None = None) -> int:
         n_ues=scenario.n_ues,
         area_m=(scenario.width_m, scenario.height_m),
     )
-    spec = bundle.observation_for(scenario)
     planner = make_planner(f"dqn:{ns.policy}", context, scenario)
     torch_policy = bundle.torch_policy(ns.device)
 
     rows = []
-    rows.append(("encode (numpy)", _times(lambda t: encode_observation(spec, uav, walk[t], t), n)))
-    obs = encode_observation(spec, uav, walk[0], 0)
+
+    # the planner's own encoding: with a budgeted filter, the gains only where they are scored
+    def encode(t: int) -> np.ndarray:
+        return planner.observation(uav, walk[t], t)
+
+    rows.append(("encode (numpy)", _times(encode, n)))
+    obs = encode(0)
     rows.append(("forward (numpy)", _times(lambda t: bundle.act(obs), n)))
     rows.append(
         (f"forward (torch {torch_policy.device})", _times(lambda t: torch_policy.act(obs), n))
@@ -111,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(
         (
             f"decision torch {torch_policy.device}",
-            _times(lambda t: torch_policy.act(encode_observation(spec, uav, walk[t], t)), n),
+            _times(lambda t: torch_policy.act(encode(t)), n),
         )
     )
     for other in ns.also:
