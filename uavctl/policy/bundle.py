@@ -581,14 +581,8 @@ def load_bundle(
                 f"({network.n_agents}, {n_out})"
             )
         weights.append((w.astype(np.float32), b.astype(np.float32)))
-    bundle = PolicyBundle(
-        root,
-        network,
-        observation,
-        weights,
-        doc,
-        _action_filter_field(doc, observation, where, network),
-    )
+    action_filter = _action_filter_field(doc, observation, where, network)
+    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
@@ -657,14 +651,8 @@ def _load_deep_set(
                 f"policy.json field network expects {shape}"
             )
         weights[name] = tensors[name].astype(np.float32)
-    bundle = PolicyBundle(
-        root,
-        network,
-        observation,
-        weights,
-        doc,
-        _action_filter_field(doc, observation, where, network),
-    )
+    action_filter = _action_filter_field(doc, observation, where, network)
+    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
     return bundle
