@@ -97,3 +97,14 @@ def test_an_unknown_row_weighting_is_refused_before_anything_is_written(tmp_path
     with pytest.raises(ValueError, match="row_weighting: 'fleet'"):
         train(args)
     assert not (tmp_path / "x").exists()
+
+
+def test_variant_windows_fly_the_papers_crowd_variants(tmp_path: Path) -> None:
+    from uavctl.train.fleet_distil import VARIANT_TASK_BASE
+
+    args = DistilArgs(window_instants=2, variant_share=0.5)
+    run = rollout(VARIANT_TASK_BASE + 3, args, None, 1)
+    assert run["n_uavs"] == 4 and run["obs"].shape[0] == 2 * 4  # the paper fleet
+    with pytest.raises(ValueError, match=r"variant_share: 1\.5"):
+        train(DistilArgs(variant_share=1.5, out=str(tmp_path / "x")))
+    assert not (tmp_path / "x").exists()

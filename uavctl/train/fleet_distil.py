@@ -19,8 +19,11 @@ falls below K-means there. This trains that network to choose what the guard cho
 
 Training fleets use their own index range (`DISTIL_INDEX_BASE`), validation fleets the fleet
 trainer's validation range (`VALIDATION_INDEX_BASE`), never the scenarios results are reported on
-(paper, large, huge). The bundle keeps the parent's network, observation and trained ranges,
-and starts with empty `results` (`uavctl bundle measure` writes them).
+(paper, large, huge). `--variant-share S` draws that share of each round's windows from the
+paper's crowd-motion variants instead (`uavctl.variants`, train split 0–8999 in order; 9000–9007
+validate, beside the fleets, each half of the score), never paper.toml itself. The bundle keeps
+the parent's network, observation and trained ranges, and starts with empty `results`
+(`uavctl bundle measure` writes them).
 
     python -m uavctl.train.fleet_distil --out runs/fleet-distil --jobs 2
 """
@@ -50,6 +53,9 @@ from uavctl.train.fleet import VALIDATION_INDEX_BASE
 DISTIL_INDEX_BASE = 100_000  # training fleets of this trainer (the fleet trainer's start at 0)
 ROW_WEIGHTINGS = ("window", "row")
 VALIDATION_OFFSET = 900  # validation fleets: VALIDATION_INDEX_BASE + 900 + i
+# a task index from here on is the paper crowd variant (index − VARIANT_TASK_BASE)
+VARIANT_TASK_BASE = 1_000_000_000
+VARIANT_VALIDATION = range(9000, 9008)  # train-split variants never flown in training here
 
 
 @dataclass
@@ -70,6 +76,9 @@ class DistilArgs:
     # `dqn-fleet-distil`); "window": every flown window equally (docs/fleet.md: better on
     # large.toml, worse on paper.toml)
     row_weighting: str = "row"
+    # share of each round's windows drawn from the paper's crowd-motion variants (train split,
+    # `uavctl.variants`) instead of random fleets; with it, 8 more variants validate
+    variant_share: float = 0.0
     jobs: int = 1  # windows flown in parallel processes
     seed: int = 1
     out: str = "runs/fleet-distil"
@@ -100,7 +109,12 @@ def rollout(
 
     torch.set_num_threads(1)
     fleet = parent_fleet_args(args.init_bundle)
-    scenario = random_fleet_scenario(fleet, index)
+    if index >= VARIANT_TASK_BASE:
+        from uavctl.variants import variant
+
+        scenario = variant(index - VARIANT_TASK_BASE)
+    else:
+        scenario = random_fleet_scenario(fleet, index)
     rng = np.random.default_rng([index, seed, 0xD157])
     n_t = scenario.instants
     window = min(args.window_instants, n_t)
@@ -218,6 +232,8 @@ def train(args: DistilArgs) -> Path:
         raise ValueError(
             f"row_weighting: {args.row_weighting!r} is not one of {', '.join(ROW_WEIGHTINGS)}"
         )
+    if not 0.0 <= args.variant_share <= 1.0:
+        raise ValueError(f"variant_share: {args.variant_share!r} is not in [0, 1]")
     out = Path(args.out)
     if out.exists():
         raise FileExistsError(f"{out}: exists; distillation writes a new run folder")
@@ -230,14 +246,20 @@ def train(args: DistilArgs) -> Path:
     val_index = [
         VALIDATION_INDEX_BASE + VALIDATION_OFFSET + i for i in range(args.validation_episodes)
     ]
+    if args.variant_share > 0.0:
+        val_index += [VARIANT_TASK_BASE + i for i in VARIANT_VALIDATION]
     teacher_val = in_parallel(rollout, args.jobs, [(i, args, None, args.seed) for i in val_index])
 
     def validate(weights: dict[str, NDArray[np.float32]]) -> float:
         runs = in_parallel(rollout, args.jobs, [(i, args, weights, args.seed) for i in val_index])
-        ratios = [
-            r["sum_rate_bps"] / t["sum_rate_bps"] for r, t in zip(runs, teacher_val, strict=True)
-        ]
-        return float(np.mean(ratios))
+        ratios = np.array(
+            [r["sum_rate_bps"] / t["sum_rate_bps"] for r, t in zip(runs, teacher_val, strict=True)]
+        )
+        is_variant = np.array([i >= VARIANT_TASK_BASE for i in val_index])
+        if not is_variant.any():
+            return float(ratios.mean())
+        # fleets and variants count equally
+        return float((ratios[~is_variant].mean() + ratios[is_variant].mean()) / 2.0)
 
     weights = parent.weights
     best = {"round": "parent", "val_ratio_to_teacher": validate(weights), "weights": weights}
@@ -245,14 +267,22 @@ def train(args: DistilArgs) -> Path:
                "wall_s": time.perf_counter() - t0})  # fmt: skip
     data: dict[str, list[NDArray[Any]]] = {"obs": [], "labels": [], "gains": []}
     next_index = DISTIL_INDEX_BASE
+    next_variant = 0  # train-split variants, in order
     rounds_log: list[dict[str, Any]] = [
         {"round": "parent", "val_ratio_to_teacher": best["val_ratio_to_teacher"]}
     ]
     for r in range(args.rounds + 1):
         n_ep = args.episodes if r == 0 else args.round_episodes
         flier = None if r == 0 else weights
-        tasks = [(next_index + i, args, flier, args.seed) for i in range(n_ep)]
-        next_index += n_ep
+        n_var = round(args.variant_share * n_ep)
+        tasks = [(next_index + i, args, flier, args.seed) for i in range(n_ep - n_var)]
+        tasks += [
+            (VARIANT_TASK_BASE + next_variant + i, args, flier, args.seed) for i in range(n_var)
+        ]
+        next_index += n_ep - n_var
+        next_variant += n_var
+        if next_variant > VARIANT_VALIDATION.start:
+            raise ValueError(f"variant_share: more than {VARIANT_VALIDATION.start} variants")
         runs = in_parallel(rollout, args.jobs, tasks)
         for k in data:
             data[k] += [run[k] for run in runs]
