@@ -107,4 +107,6 @@ def test_variant_windows_fly_the_papers_crowd_variants(tmp_path: Path) -> None:
     assert run["n_uavs"] == 4 and run["obs"].shape[0] == 2 * 4  # the paper fleet
     with pytest.raises(ValueError, match=r"variant_share: 1\.5"):
         train(DistilArgs(variant_share=1.5, out=str(tmp_path / "x")))
+    with pytest.raises(ValueError, match="more than the 9000"):  # before any window is flown
+        train(DistilArgs(variant_share=1.0, episodes=9001, out=str(tmp_path / "x")))
     assert not (tmp_path / "x").exists()

@@ -44,8 +44,8 @@ class DQNPlanner(PolicyPlanner):
         self._history = UEHistory(self._spec.past_instants)
         # a budgeted filter: where the moves are not scored, the encoding without the gains
         f = bundle.action_filter
-        budgeted = f is not None and f.max_scored_links is not None
-        self._unscored_spec = self._spec.without_move_gains() if budgeted else None
+        self._budgeted = f if f is not None and f.max_scored_links is not None else None
+        self._unscored_spec = self._spec.without_move_gains() if self._budgeted else None
 
     @classmethod
     def from_spec(
@@ -84,16 +84,16 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        f = self.bundle.action_filter
         if (
-            self._unscored_spec is not None
-            and f is not None
-            and not f.scores(len(uav), len(ue_xy_m))
+            self._budgeted is not None
+            and self._unscored_spec is not None
+            and not self._budgeted.scores(len(uav), len(ue_xy_m))
         ):
             # over the filter's budget: the network's own inputs, the gains left 0, so that
             # every move is allowed and the greedy move is the network's (it does not read them)
             rows = self._history.encode(self._unscored_spec, uav, ue_xy_m, instant)
-            return np.concatenate([rows, np.zeros((len(rows), 5), np.float32)], axis=1)
+            gains = np.zeros((len(rows), self._spec.obs_dim - rows.shape[1]), np.float32)
+            return np.concatenate([rows, gains], axis=1)
         return self._history.encode(self._spec, uav, ue_xy_m, instant)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:

@@ -234,6 +234,13 @@ def train(args: DistilArgs) -> Path:
         )
     if not 0.0 <= args.variant_share <= 1.0:
         raise ValueError(f"variant_share: {args.variant_share!r} is not in [0, 1]")
+    n_variants = round(args.variant_share * args.episodes)
+    n_variants += args.rounds * round(args.variant_share * args.round_episodes)
+    if n_variants > VARIANT_VALIDATION.start:
+        raise ValueError(
+            f"variant_share: {args.variant_share!r} flies {n_variants} variants, more than the "
+            f"{VARIANT_VALIDATION.start} train-split variants before the validation ones"
+        )
     out = Path(args.out)
     if out.exists():
         raise FileExistsError(f"{out}: exists; distillation writes a new run folder")
@@ -281,8 +288,6 @@ def train(args: DistilArgs) -> Path:
         ]
         next_index += n_ep - n_var
         next_variant += n_var
-        if next_variant > VARIANT_VALIDATION.start:
-            raise ValueError(f"variant_share: more than {VARIANT_VALIDATION.start} variants")
         runs = in_parallel(rollout, args.jobs, tasks)
         for k in data:
             data[k] += [run[k] for run in runs]
