@@ -190,3 +190,26 @@ def test_a_malformed_budget_names_the_field(tmp_path: Path, value) -> None:
     (out / "policy.json").write_text(json.dumps(doc))
     with pytest.raises(BundleError, match=r"action_filter\.max_scored_links = "):
         load_bundle(out)
+
+
+def test_the_torch_path_of_a_guarded_bundle_keeps_its_filter(large) -> None:
+    """`bundle.torch_policy()` moves as `bundle.act`: greedy within the gain margin, also on the
+    UAVs whose unfiltered greedy move the filter forbids (there are some on these instants)."""
+    pytest.importorskip("torch")
+    path = "policies/dqn-fleet-distil-guard"
+    bundle = load_bundle(path, n_uavs=large.n_uavs, n_ues=large.n_ues, area_m=(large.width_m,) * 2)
+    assert bundle.action_filter is not None
+    planner = make_planner(f"dqn:{path}", planning_context(large), large)
+    torch_path = bundle.torch_policy("cpu")
+    traj = large.ue_trajectory(6, walk_seed=1)
+    uav = np.random.default_rng(4).uniform(0.0, large.width_m, (large.n_uavs, 2))
+    blocked = 0
+    for t in range(6):
+        obs = planner.observation(uav, traj[t], t)
+        q = bundle.q_values(obs)
+        np.testing.assert_allclose(torch_path.q_values(obs), q, rtol=1e-4, atol=1e-5)
+        filtered = bundle.act(obs)
+        np.testing.assert_array_equal(torch_path.act(obs), filtered)
+        blocked += int((np.argmax(q, axis=1) != filtered).sum())
+        uav = planner.apply_actions(uav, filtered)
+    assert blocked > 0

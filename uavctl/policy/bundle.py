@@ -217,7 +217,9 @@ class PolicyBundle:
 
         if not isinstance(self.network, DeepSetSpec):
             raise BundleError(f"{self._where()}: only a deep-set bundle has the torch path")
-        return TorchFleetPolicy(self.network, self.weights, device)
+        return TorchFleetPolicy(
+            self.network, self.weights, device, action_filter=self.action_filter
+        )
 
     @property
     def step_m(self) -> float:

@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.policy.observation import SLOT_FEATURES
+
+if TYPE_CHECKING:
+    from uavctl.policy.action_filter import GainMargin
 
 F32 = NDArray[np.float32]
 PARTS = ("phi_uav", "phi_gbs", "head")
@@ -273,7 +276,8 @@ def torch_module(spec: DeepSetSpec, weights: dict[str, F32] | None = None) -> An
 
 class TorchFleetPolicy:
     """A fleet-agnostic bundle's network on a torch device (`auto`: CUDA when present): the
-    whole fleet's Q-values in one forward pass. Same numbers as the numpy path (float32)."""
+    whole fleet's Q-values in one forward pass. Same numbers as the numpy path (float32), and
+    the same moves: greedy within the bundle's action filter when it has one."""
 
     def __init__(
         self,
@@ -281,11 +285,14 @@ class TorchFleetPolicy:
         weights: dict[str, F32],
         device: str = "auto",
         cpu_threads: int | None = 1,
+        action_filter: GainMargin | None = None,
     ) -> None:
         """`cpu_threads`: on the CPU, torch's (process-wide) intra-op threads; one is fastest for
         a net this small (more only wait on each other, badly so on a loaded machine); None
         leaves torch's setting alone."""
         import torch
+
+        self.action_filter = action_filter
 
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -302,4 +309,7 @@ class TorchFleetPolicy:
             return self.module(x).cpu().numpy()
 
     def act(self, observations: F32) -> NDArray[np.int64]:
-        return np.argmax(self.q_values(observations), axis=-1).astype(np.int64)
+        q = self.q_values(observations)
+        if self.action_filter is not None:
+            return self.action_filter.choose(q, np.asarray(observations, np.float32))
+        return np.argmax(q, axis=-1).astype(np.int64)
