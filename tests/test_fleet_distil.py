@@ -110,3 +110,30 @@ def test_variant_windows_fly_the_papers_crowd_variants(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="more than the 9000"):  # before any window is flown
         train(DistilArgs(variant_share=1.0, episodes=9001, out=str(tmp_path / "x")))
     assert not (tmp_path / "x").exists()
+
+
+def test_paper_windows_fly_paper_toml_on_training_walks_only(tmp_path: Path, monkeypatch) -> None:
+    """A paper task flies scenarios/paper.toml on the walk its index names (training walks from
+    PAPER_TRAIN_WALKS on, validation 101-103), never a drawn walk that could be a reported one."""
+    from uavctl.scenario import Scenario
+    from uavctl.train import fleet_distil as fd
+
+    walks: list[tuple[str, int]] = []
+    real = Scenario.ue_trajectory
+
+    def spy(self: Scenario, instants: int | None = None, walk_seed: int | None = None):
+        walks.append((self.name, walk_seed))
+        return real(self, instants, walk_seed)
+
+    monkeypatch.setattr(Scenario, "ue_trajectory", spy)
+    args = DistilArgs(window_instants=2, paper_share=0.5)
+    run = rollout(fd.PAPER_TASK_BASE + fd.PAPER_TRAIN_WALKS + 7, args, None, 1)
+    assert run["n_uavs"] == 4 and run["obs"].shape[0] == 2 * 4
+    assert ("paper", fd.PAPER_TRAIN_WALKS + 7) in walks
+    assert min(fd.PAPER_VALIDATION_WALKS) > 6  # walks 1-6 are the reported and tuning ones
+    assert max(fd.PAPER_VALIDATION_WALKS) < fd.PAPER_TRAIN_WALKS
+    with pytest.raises(ValueError, match=r"paper_share: -0\.1"):
+        train(DistilArgs(paper_share=-0.1, out=str(tmp_path / "x")))
+    with pytest.raises(ValueError, match=r"variant_share \+ paper_share: 1\.2"):
+        train(DistilArgs(paper_share=0.6, variant_share=0.6, out=str(tmp_path / "x")))
+    assert not (tmp_path / "x").exists()

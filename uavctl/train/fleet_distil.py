@@ -21,7 +21,10 @@ Training fleets use their own index range (`DISTIL_INDEX_BASE`), validation flee
 trainer's validation range (`VALIDATION_INDEX_BASE`), never the scenarios results are reported on
 (paper, large, huge). `--variant-share S` draws that share of each round's windows from the
 paper's crowd-motion variants instead (`uavctl.variants`, train split 0–8999 in order; 9000–9007
-validate, beside the fleets, each half of the score), never paper.toml itself. The bundle keeps
+validate, beside the fleets, each half of the score), never paper.toml itself; `--paper-share S`
+that share from scenarios/paper.toml itself, on training walks from 10 000 on (walks 101–103
+validate; the reported walks 1–6 are never flown). The groups flown count equally in the
+validation score. The bundle keeps
 the parent's network, observation and trained ranges, and starts with empty `results`
 (`uavctl bundle measure` writes them).
 
@@ -56,6 +59,11 @@ VALIDATION_OFFSET = 900  # validation fleets: VALIDATION_INDEX_BASE + 900 + i
 # a task index from here on is the paper crowd variant (index − VARIANT_TASK_BASE)
 VARIANT_TASK_BASE = 1_000_000_000
 VARIANT_VALIDATION = range(9000, 9008)  # train-split variants never flown in training here
+# a task index from here on is scenarios/paper.toml on walk (index − PAPER_TASK_BASE): training
+# walks from PAPER_TRAIN_WALKS on, validation walks 101–103, never the reported walks 1–6
+PAPER_TASK_BASE = 2_000_000_000
+PAPER_TRAIN_WALKS = 10_000
+PAPER_VALIDATION_WALKS = (101, 102, 103)
 
 
 @dataclass
@@ -79,6 +87,9 @@ class DistilArgs:
     # share of each round's windows drawn from the paper's crowd-motion variants (train split,
     # `uavctl.variants`) instead of random fleets; with it, 8 more variants validate
     variant_share: float = 0.0
+    # share of each round's windows flown on scenarios/paper.toml itself (training walks
+    # ≥ PAPER_TRAIN_WALKS); with it, walks 101–103 validate
+    paper_share: float = 0.0
     jobs: int = 1  # windows flown in parallel processes
     seed: int = 1
     out: str = "runs/fleet-distil"
@@ -109,7 +120,13 @@ def rollout(
 
     torch.set_num_threads(1)
     fleet = parent_fleet_args(args.init_bundle)
-    if index >= VARIANT_TASK_BASE:
+    walk_seed: int | None = None
+    if index >= PAPER_TASK_BASE:
+        from uavctl.scenario import load_scenario
+
+        scenario = load_scenario("paper")
+        walk_seed = index - PAPER_TASK_BASE
+    elif index >= VARIANT_TASK_BASE:
         from uavctl.variants import variant
 
         scenario = variant(index - VARIANT_TASK_BASE)
@@ -119,7 +136,8 @@ def rollout(
     n_t = scenario.instants
     window = min(args.window_instants, n_t)
     start = int(rng.integers(0, n_t - window + 1))
-    walk = scenario.ue_trajectory(start + window, int(rng.integers(1 << 31)))
+    drawn_walk = int(rng.integers(1 << 31))
+    walk = scenario.ue_trajectory(start + window, drawn_walk if walk_seed is None else walk_seed)
     uav = random_start(scenario, walk[start], rng)
     teacher = DQNPlanner.from_bundle(args.teacher, planning_context(scenario), scenario)
     student = load_bundle(args.init_bundle).network
@@ -232,8 +250,13 @@ def train(args: DistilArgs) -> Path:
         raise ValueError(
             f"row_weighting: {args.row_weighting!r} is not one of {', '.join(ROW_WEIGHTINGS)}"
         )
-    if not 0.0 <= args.variant_share <= 1.0:
-        raise ValueError(f"variant_share: {args.variant_share!r} is not in [0, 1]")
+    for name in ("variant_share", "paper_share"):
+        if not 0.0 <= getattr(args, name) <= 1.0:
+            raise ValueError(f"{name}: {getattr(args, name)!r} is not in [0, 1]")
+    if args.variant_share + args.paper_share > 1.0:
+        raise ValueError(
+            f"variant_share + paper_share: {args.variant_share + args.paper_share!r} is over 1"
+        )
     n_variants = round(args.variant_share * args.episodes)
     n_variants += args.rounds * round(args.variant_share * args.round_episodes)
     if n_variants > VARIANT_VALIDATION.start:
@@ -255,6 +278,8 @@ def train(args: DistilArgs) -> Path:
     ]
     if args.variant_share > 0.0:
         val_index += [VARIANT_TASK_BASE + i for i in VARIANT_VALIDATION]
+    if args.paper_share > 0.0:
+        val_index += [PAPER_TASK_BASE + w for w in PAPER_VALIDATION_WALKS]
     teacher_val = in_parallel(rollout, args.jobs, [(i, args, None, args.seed) for i in val_index])
 
     def validate(weights: dict[str, NDArray[np.float32]]) -> float:
@@ -262,11 +287,11 @@ def train(args: DistilArgs) -> Path:
         ratios = np.array(
             [r["sum_rate_bps"] / t["sum_rate_bps"] for r, t in zip(runs, teacher_val, strict=True)]
         )
-        is_variant = np.array([i >= VARIANT_TASK_BASE for i in val_index])
-        if not is_variant.any():
-            return float(ratios.mean())
-        # fleets and variants count equally
-        return float((ratios[~is_variant].mean() + ratios[is_variant].mean()) / 2.0)
+        # random fleets, crowd variants and the paper's walks count equally, where flown
+        group = np.array(
+            [2 if i >= PAPER_TASK_BASE else 1 if i >= VARIANT_TASK_BASE else 0 for i in val_index]
+        )
+        return float(np.mean([ratios[group == g].mean() for g in np.unique(group)]))
 
     weights = parent.weights
     best = {"round": "parent", "val_ratio_to_teacher": validate(weights), "weights": weights}
@@ -275,6 +300,7 @@ def train(args: DistilArgs) -> Path:
     data: dict[str, list[NDArray[Any]]] = {"obs": [], "labels": [], "gains": []}
     next_index = DISTIL_INDEX_BASE
     next_variant = 0  # train-split variants, in order
+    next_paper_walk = PAPER_TRAIN_WALKS
     rounds_log: list[dict[str, Any]] = [
         {"round": "parent", "val_ratio_to_teacher": best["val_ratio_to_teacher"]}
     ]
@@ -282,12 +308,18 @@ def train(args: DistilArgs) -> Path:
         n_ep = args.episodes if r == 0 else args.round_episodes
         flier = None if r == 0 else weights
         n_var = round(args.variant_share * n_ep)
-        tasks = [(next_index + i, args, flier, args.seed) for i in range(n_ep - n_var)]
+        n_paper = round(args.paper_share * n_ep)
+        n_fleets = n_ep - n_var - n_paper
+        tasks = [(next_index + i, args, flier, args.seed) for i in range(n_fleets)]
         tasks += [
             (VARIANT_TASK_BASE + next_variant + i, args, flier, args.seed) for i in range(n_var)
         ]
-        next_index += n_ep - n_var
+        tasks += [
+            (PAPER_TASK_BASE + next_paper_walk + i, args, flier, args.seed) for i in range(n_paper)
+        ]
+        next_index += n_fleets
         next_variant += n_var
+        next_paper_walk += n_paper
         runs = in_parallel(rollout, args.jobs, tasks)
         for k in data:
             data[k] += [run[k] for run in runs]
