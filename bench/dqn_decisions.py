@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 
 import numpy as np
 
@@ -30,12 +31,14 @@ from uavctl.planners.registry import register_planner
 from uavctl.policy.action_filter import GAIN_COMPONENT
 
 
-@register_planner(
-    "dqn-seq",
-    "a policy bundle, its UAVs deciding one after another (bench/dqn_decisions.py only)",
-    argument="NAME|DIR",
-    argument_required=True,
-)
+def _bench_planner(name: str, what: str) -> Callable[[type], type]:
+    return register_planner(
+        name, f"a policy bundle, {what} (bench/dqn_decisions.py only)",
+        argument="NAME|DIR", argument_required=True,
+    )  # fmt: skip
+
+
+@_bench_planner("dqn-seq", "its UAVs deciding one after another")
 class SequentialDQNPlanner(DQNPlanner):
     name = "dqn-seq"
 
@@ -51,12 +54,7 @@ class SequentialDQNPlanner(DQNPlanner):
         return current
 
 
-@register_planner(
-    "dqn-look",
-    "a policy bundle with a one-step lookahead on its own Q (bench/dqn_decisions.py only)",
-    argument="NAME|DIR",
-    argument_required=True,
-)
+@_bench_planner("dqn-look", "with a one-step lookahead on its own Q")
 class LookaheadDQNPlanner(DQNPlanner):
     name = "dqn-look"
 
