@@ -28,7 +28,7 @@ import numpy as np
 from uavctl.netmodel.reward import RATE_CHANGE_CLIP
 from uavctl.planners.dqn import DQNPlanner
 from uavctl.planners.registry import register_planner
-from uavctl.policy.action_filter import GAIN_COMPONENT
+from uavctl.policy.action_filter import GainMargin
 
 
 def _bench_planner(name: str, what: str) -> Callable[[type], type]:
@@ -61,11 +61,7 @@ class LookaheadDQNPlanner(DQNPlanner):
     def plan(self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int) -> np.ndarray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         obs = self.observation(uav, ue_xy_m, instant)
-        start = 0
-        for component in self._spec.components:
-            if component.name == GAIN_COMPONENT:
-                break
-            start += component.size
+        start = GainMargin.for_observation(1.0, self._spec).gain_start  # where the gains sit
         reward = RATE_CHANGE_CLIP * obs[:, start : start + 5].astype(np.float64)
         gamma = float(self.bundle.training_settings.get("gamma", 0.9))
         value = np.empty((len(uav), 5))

@@ -136,8 +136,8 @@ def rollout(
     n_t = scenario.instants
     window = min(args.window_instants, n_t)
     start = int(rng.integers(0, n_t - window + 1))
-    drawn_walk = int(rng.integers(1 << 31))
-    walk = scenario.ue_trajectory(start + window, drawn_walk if walk_seed is None else walk_seed)
+    drawn = int(rng.integers(1 << 31))  # drawn even for a paper task: same stream after it
+    walk = scenario.ue_trajectory(start + window, drawn if walk_seed is None else walk_seed)
     uav = random_start(scenario, walk[start], rng)
     teacher = DQNPlanner.from_bundle(args.teacher, planning_context(scenario), scenario)
     student = load_bundle(args.init_bundle).network
