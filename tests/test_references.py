@@ -315,6 +315,57 @@ def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
         make_planner("route-oracle:x", ctx, small)
 
 
+def test_anchored_starts_reach_the_target_by_the_anchor_and_only_raise_the_objective(
+    small, tmp_path, monkeypatch
+):
+    from uavctl.planners import route_oracle
+    from uavctl.planners.route_oracle import GridOptimumTarget, oracle_for, solve_cached
+
+    monkeypatch.setattr(route_oracle, "ANCHOR_WINDOW", 10)  # the paper's 50 is T here
+
+    ctx = planning_context(small)
+    init = initial_positions(small, use_disk_cache=False)
+    walk = small.ue_trajectory(None, 6)
+    oracle = oracle_for(ctx, max_passes=2, anchor_every=15)
+    assert oracle.anchors(40) == [15, 30]
+    target = GridOptimumTarget(ctx)(walk[15])
+    route = oracle.anchored_route([walk], init, 15)
+    _check_route(route, init, small.uav_step_m)
+    # at the anchor's eve every UAV is on the target's lattice cell nearest to one target slot
+    before = route[14]
+    for xy in before:
+        assert np.min(np.abs(target - xy).sum(axis=1)) <= small.uav_step_m + 1e-9
+    assert np.all(route[25:] == route[24])  # after the anchor's window the UAVs hold
+    plain = oracle_for(ctx, max_passes=2, anchor_every=0)
+    assert plain.anchors(40) == []
+    default = solve_cached(plain, [walk], init, None)
+    best = solve_cached(oracle, [walk], init, tmp_path)
+    _check_route(best.route_xy_m, init, small.uav_step_m)
+    assert best.objective_bps >= default.objective_bps
+    for anchor in (15, 30):
+        one = oracle.solve([walk], init, anchor=anchor)
+        assert one.start_name == f"anchor@{anchor}"
+        assert one.objective_bps >= route_objective(
+            ctx.network, [walk], oracle.anchored_route([walk], init, anchor)
+        ) * (1 - 1e-12)
+        assert best.objective_bps >= one.objective_bps
+    assert best.objective_bps == pytest.approx(
+        route_objective(ctx.network, [walk], best.route_xy_m), rel=1e-12
+    )
+    # every start is cached on its own: a second solve reads all three
+    cached = solve_cached(oracle, [walk], init, tmp_path)
+    np.testing.assert_array_equal(cached.route_xy_m, best.route_xy_m)
+    with pytest.raises(ValueError, match="anchor instant"):
+        oracle.anchored_route([walk], init, 40)
+    with pytest.raises(ValueError, match="anchor_target"):
+        RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, anchor_every=5)
+    assert make_planner("route-oracle:1/20", ctx, small).oracle.anchor_every == 20
+    assert make_planner("route-oracle:1/0", ctx, small).oracle.anchor_every == 0
+    assert make_planner("planned-route:101:2/0", ctx, small).oracle.anchor_every == 0
+    with pytest.raises(ValueError, match="anchor period"):
+        make_planner("route-oracle:2/x", ctx, small)
+
+
 def test_table_without_a_reference_shows_sum_rates_not_ratios(small):
     """With reference=False there is nothing to divide by: the table gives each walk's mean
     sum rate and the ratio to k-means, never a column of 1.000 'to the None reference'."""

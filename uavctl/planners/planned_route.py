@@ -23,10 +23,11 @@ import numpy as np
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.registry import register_planner
 from uavctl.planners.route_oracle import (
+    DEFAULT_ANCHOR_EVERY,
     DEFAULT_CACHE_DIR,
     DEFAULT_PASSES,
-    RouteOracle,
     RouteSolution,
+    oracle_for,
     solve_cached,
 )
 
@@ -71,7 +72,7 @@ def _from_spec(
 @register_planner(
     "planned-route",
     "causal baseline: one route planned by the oracle on training walks (default 101), flown blind",
-    argument="WALKS[@SCENARIO][:P]",
+    argument="WALKS[@SCENARIO][:P[/K]]",
     factory=_from_spec,
 )
 class PlannedRoutePlanner(Planner):
@@ -87,6 +88,7 @@ class PlannedRoutePlanner(Planner):
         walk_source: WalkSource | None = None,
         cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
         max_passes: int = DEFAULT_PASSES,
+        anchor_every: int = DEFAULT_ANCHOR_EVERY,
     ) -> None:
         super().__init__(context)
         self.training_walks = tuple(int(w) for w in training_walks)
@@ -94,10 +96,7 @@ class PlannedRoutePlanner(Planner):
         self.walk_source: WalkSource = walk_source or (
             lambda instants, seed: scenario.ue_trajectory(instants, seed)
         )
-        self.oracle = RouteOracle(
-            context.network, context.area_width_m, context.area_height_m, context.step_m,
-            max_passes=max_passes,
-        )  # fmt: skip
+        self.oracle = oracle_for(context, max_passes, anchor_every)
         self.cache_dir = cache_dir
         self._planned: dict[bytes, RouteSolution] = {}
         self._route: FloatArray | None = None

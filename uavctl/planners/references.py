@@ -1,10 +1,12 @@
 """Registration of the reference planners (one place, so the registry needs one hook).
 
-- `route-oracle` (`route-oracle:P`: at most P coordinate passes, default 2): the hindsight route
-  optimiser; it knows the evaluated walk (`uavctl.planners.route_oracle`).
+- `route-oracle` (`route-oracle:P[/K]`: at most P coordinate passes, default 2, and an
+  anchored start every K instants, default 100, 0 for none): the hindsight route optimiser; it
+  knows the evaluated walk (`uavctl.planners.route_oracle`).
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
-- `planned-route[:WALKS][@SCENARIO][:P]`: one route planned by the oracle (P passes) on
+- `planned-route[:WALKS][@SCENARIO][:P[/K]]`: one route planned by the oracle (P passes, K as
+  above) on
   training walks (default 101) of the evaluated scenario, or of SCENARIO (a file or
   `variant:INDEX`: e.g. the paper's schedule flown on a variant), from the evaluated start,
   flown blind (`uavctl.planners.planned_route`).
@@ -20,9 +22,9 @@ if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
 REFERENCE_PLANNER_NAMES = (
-    "route-oracle[:P]",
+    "route-oracle[:P[/K]]",
     "exhaustive-lattice",
-    "planned-route:WALKS[@SCENARIO][:P]",
+    "planned-route:WALKS[@SCENARIO][:P[/K]]",
 )
 
 
@@ -32,11 +34,17 @@ def make_reference_planner(
     """The reference planner `spec` names, or None if it names none of them."""
     name, _, arg = spec.partition(":")
     if name == "route-oracle":
-        from uavctl.planners.route_oracle import DEFAULT_PASSES, RouteOraclePlanner
+        from uavctl.planners.route_oracle import (
+            DEFAULT_ANCHOR_EVERY,
+            DEFAULT_PASSES,
+            RouteOraclePlanner,
+            parse_oracle_settings,
+        )
 
-        if arg and not (arg.isdigit() and int(arg) >= 1):
-            raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. route-oracle:2")
-        return RouteOraclePlanner(context, max_passes=int(arg) if arg else DEFAULT_PASSES)
+        passes, every = (
+            parse_oracle_settings(arg, spec) if arg else (DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY)
+        )
+        return RouteOraclePlanner(context, max_passes=passes, anchor_every=every)
     if name == "exhaustive-lattice":
         if arg:
             raise ValueError(f"{spec}: exhaustive-lattice takes no argument")
@@ -49,14 +57,17 @@ def make_reference_planner(
             PlannedRoutePlanner,
             parse_walks,
         )
-        from uavctl.planners.route_oracle import DEFAULT_PASSES
+        from uavctl.planners.route_oracle import (
+            DEFAULT_ANCHOR_EVERY,
+            DEFAULT_PASSES,
+            parse_oracle_settings,
+        )
 
-        passes = DEFAULT_PASSES
+        passes, every = DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY
         head, sep, tail = arg.rpartition(":")
-        if sep and not head.endswith("@variant"):  # a trailing :P: the oracle's passes
-            if not (tail.isdigit() and int(tail) >= 1):
-                raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. planned-route:101:2")
-            arg, passes = head, int(tail)
+        if sep and not head.endswith("@variant"):  # a trailing :P[/K]: the oracle's settings
+            passes, every = parse_oracle_settings(tail, spec)
+            arg = head
         walks_text, _, source = arg.partition("@")
         if source:  # plan on another scenario's walks (e.g. the paper's, flown on a variant)
             from uavctl.variants import load_variant
@@ -71,5 +82,5 @@ def make_reference_planner(
         else:
             plan_on = scenario
         walks = parse_walks(walks_text) if walks_text else DEFAULT_TRAINING_WALKS
-        return PlannedRoutePlanner(context, plan_on, walks, max_passes=passes)
+        return PlannedRoutePlanner(context, plan_on, walks, max_passes=passes, anchor_every=every)
     return None

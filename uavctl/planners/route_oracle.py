@@ -14,6 +14,14 @@ taken only if the exactly re-scored route is better (`sum_rate`), so the result 
 below its start. The start is the better of staying put and a greedy one-step route (each UAV
 in turn takes its best of the five moves at each instant), or routes the caller gives.
 
+The passes are coordinate-wise, so they stop in a local optimum. On the paper walks the one
+found from those starts stays with the crowd where it is and arrives late where it gathers
+(docs/dqn.md, "References"). So the oracle also starts from
+anchored routes (`anchor_every`, default every 100 instants): for an anchor instant a, the UAVs
+fly to the grid exhaustive's optimum at a (leaving as late as they can), follow the best route
+over the window [a, a + 50) from there, then hold. The passes improve each start separately and
+the best result is kept, so anchors can only raise the objective.
+
 It is an oracle: it reads the future, so it is a ceiling for movers, not a flyable planner. The
 evaluation harnesses hand it the walk (`uavctl.planners.hindsight`); a flight controller cannot.
 Solutions are cached by content (walk, start, network, lattice, settings) in `cache_dir`.
@@ -34,16 +42,21 @@ from numpy.typing import NDArray
 
 from uavctl.io import atomic_write_json
 from uavctl.netmodel.network import Network, sum_rate, sum_rate_batch
-from uavctl.planners.base import FloatArray, Planner, PlanningContext
+from uavctl.planners.base import FloatArray, Planner, PlanningContext, assign_min_travel
 from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
 from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
 from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
 from uavctl.planners.registry import register_planner
 
-SOLVER_VERSION = 1
+SOLVER_VERSION = 2  # 2: anchored starts
 # coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
 # more (route-oracle:P) cost another ~T·cells·UEs each
 DEFAULT_PASSES = 2
+# an anchored start every this many instants (0: none); each costs one more solve
+DEFAULT_ANCHOR_EVERY = 100
+ANCHOR_WINDOW = 50  # instants the anchored start optimises after its anchor
+# UE positions at one instant → the (M, 2) positions an anchored start flies to
+AnchorTarget = Callable[[FloatArray], FloatArray]
 
 
 @dataclass
@@ -106,8 +119,25 @@ def backward_moves(
     return choice
 
 
+class GridOptimumTarget:
+    """Where an anchored start flies: the grid exhaustive's optimum for the UEs at its anchor."""
+
+    def __init__(self, context: PlanningContext) -> None:
+        from uavctl.planners.exhaustive import ExhaustivePlanner
+
+        self._planner = ExhaustivePlanner(context)
+        self.key = f"grid-optimum:{self._planner.grid_size}"
+
+    def __call__(self, ue_xy_m: FloatArray) -> FloatArray:
+        return self._planner.decide(ue_xy_m, 0)
+
+
 class RouteOracle:
-    """Coordinate-wise exact DP over whole routes (see the module docstring)."""
+    """Coordinate-wise exact DP over whole routes (see the module docstring).
+
+    `anchor_every` k > 0 with an `anchor_target`: `solve_cached` also solves from an anchored
+    start at instants k, 2k, … (`anchored_route`) and keeps the best.
+    """
 
     def __init__(
         self,
@@ -118,6 +148,8 @@ class RouteOracle:
         max_passes: int = DEFAULT_PASSES,
         rel_tol: float = 1e-5,
         progress: bool = False,
+        anchor_every: int = 0,
+        anchor_target: GridOptimumTarget | None = None,
     ) -> None:
         self.network = network
         self.width_m = float(width_m)
@@ -126,7 +158,63 @@ class RouteOracle:
         self.max_passes = int(max_passes)
         self.rel_tol = float(rel_tol)
         self.progress = progress
+        if anchor_every < 0:
+            raise ValueError(f"anchor_every must be ≥ 0 instants, got {anchor_every}")
+        if anchor_every and anchor_target is None:
+            raise ValueError("anchored starts need an anchor_target (where the UAVs fly)")
+        self.anchor_every = int(anchor_every)
+        self.anchor_target = anchor_target
         self._scorers: dict[StepLattice, OneUAVScorer] = {}
+
+    def anchors(self, instants: int) -> list[int]:
+        """The anchor instants of a T-instant solve: k, 2k, … < T (none without anchors)."""
+        if not self.anchor_every:
+            return []
+        return list(range(self.anchor_every, instants, self.anchor_every))
+
+    def anchored_route(
+        self, walks: Sequence[FloatArray], initial_xy_m: FloatArray, anchor: int
+    ) -> FloatArray:
+        """A start route (T, M, 2) that is in the best place for the window after `anchor`.
+
+        The UAVs are matched to the target's positions (least total travel), each snapped to
+        its own lattice, and fly straight there (x, then y), leaving as late as they can to be
+        there before `anchor` (a UAV too far away leaves at once and gets as close as it can).
+        Over [anchor, anchor + ANCHOR_WINDOW) they fly this oracle's best route for that window
+        alone, from where they are; then they hold.
+        """
+        if self.anchor_target is None:
+            raise ValueError("anchored starts need an anchor_target")
+        initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+        n_t = min(len(w) for w in walks)
+        if not 0 < anchor < n_t:
+            raise ValueError(f"anchor instant must be in [1, {n_t - 1}], got {anchor}")
+        # one route flown on all walks: their summed sum rate is the sum rate of all their UEs
+        target = np.asarray(self.anchor_target(np.concatenate([w[anchor] for w in walks])))
+        target = target[assign_min_travel(initial, target)]
+        route = np.empty((n_t, len(initial), 2))
+        for j, start in enumerate(initial):
+            lat = self.lattice(start)
+            cell = np.rint((target[j] - (lat.x0_m, lat.y0_m)) / lat.step_m)
+            cell = np.clip(cell, 0, (lat.nx - 1, lat.ny - 1))  # nearest cell of its lattice
+            goal = np.array([lat.x0_m, lat.y0_m]) + lat.step_m * cell
+            leave = max(anchor - int(np.abs(goal - start).sum() / lat.step_m + 0.5), 0)
+            pos = start.copy()
+            for t in range(anchor):
+                if t >= leave:
+                    axis = 0 if abs(goal[0] - pos[0]) > 1e-6 else 1
+                    pos[axis] += lat.step_m * np.sign(goal[axis] - pos[axis])
+                route[t, j] = pos
+        end = min(anchor + ANCHOR_WINDOW, n_t)
+        window = RouteOracle(
+            self.network, self.width_m, self.height_m, self.step_m, self.max_passes,
+            self.rel_tol,
+        )  # fmt: skip
+        window._scorers = self._scorers  # the same lattices: their tables are built once
+        solved = window.solve([w[anchor:end] for w in walks], route[anchor - 1])
+        route[anchor:end] = solved.route_xy_m
+        route[end:] = route[end - 1]
+        return route
 
     def lattice(self, point_xy_m: FloatArray) -> StepLattice:
         return StepLattice.through(point_xy_m, self.step_m, self.width_m, self.height_m)
@@ -216,11 +304,14 @@ class RouteOracle:
         starts: dict[str, FloatArray] | None = None,
         on_pass: Callable[[RouteSolution], None] | None = None,
         resume: RouteSolution | None = None,
+        anchor: int | None = None,
     ) -> RouteSolution:
         """Best routes for the walks (one route flown on all of them: the objective is their
         mean), from `initial_xy_m` (M, 2) on the step lattice. `on_pass` sees the solution
         after every pass but the last (exactly what a run with fewer passes returns); `resume`
-        continues such a solution (same result as solving from the start)."""
+        continues such a solution (same result as solving from the start). `anchor` a: start
+        from `anchored_route(…, a)` alone (not the better of it and the default starts: each
+        start gets its own passes, `solve_cached` keeps the best)."""
         t0 = time.perf_counter()
         walks = [np.asarray(w, dtype=np.float64) for w in walks]
         initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
@@ -236,8 +327,11 @@ class RouteOracle:
             first_pass = resume.passes + 1
             t0 -= resume.solve_s
         else:
-            candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
-            candidates["greedy-step"] = self.greedy_route(walks[0], initial)
+            if anchor is not None:
+                candidates = {f"anchor@{anchor}": self.anchored_route(walks, initial, anchor)}
+            else:
+                candidates = {"stay": np.repeat(initial[None], n_t, axis=0)}
+                candidates["greedy-step"] = self.greedy_route(walks[0], initial)
             candidates.update(starts or {})
             scored = {
                 name: route_objective(self.network, walks, np.asarray(r))
@@ -294,11 +388,15 @@ def _cache_key(
     initial: FloatArray,
     oracle: RouteOracle,
     max_passes: int | None = None,
+    anchor: int | None = None,
 ) -> str:
     passes = oracle.max_passes if max_passes is None else max_passes
     h = hashlib.sha256()
     h.update(f"v{SOLVER_VERSION};{oracle.step_m};{oracle.width_m};{oracle.height_m};".encode())
     h.update(f"{passes};{oracle.rel_tol};{network!r}".encode())
+    if anchor is not None:  # one start of a multi-start solve (the default start has none)
+        assert oracle.anchor_target is not None
+        h.update(f";anchor={anchor};{ANCHOR_WINDOW};{oracle.anchor_target.key}".encode())
     h.update(np.ascontiguousarray(initial, dtype=np.float64).tobytes())
     for w in walks:
         h.update(np.ascontiguousarray(w, dtype=np.float64).tobytes())
@@ -327,20 +425,44 @@ def solve_cached(
     initial_xy_m: FloatArray,
     cache_dir: str | Path | None,
 ) -> RouteSolution:
-    """`oracle.solve`, kept in `cache_dir` keyed by the content of everything it depends on.
+    """The oracle's best route: from the default start and from every anchored start
+    (`RouteOracle.anchors`), each solved (or read from `cache_dir`) on its own; the one with
+    the highest objective is kept, with `solve_s` the time of all of them."""
+    initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
+    n_t = min(len(w) for w in walks)
+    walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
+    best = _solve_one_cached(oracle, walks, initial, cache_dir, None)
+    total_s = best.solve_s
+    for anchor in oracle.anchors(n_t):
+        sol = _solve_one_cached(oracle, walks, initial, cache_dir, anchor)
+        total_s += sol.solve_s
+        if sol.objective_bps > best.objective_bps:
+            best = sol
+    return RouteSolution(
+        best.route_xy_m, best.objective_bps, best.start_objective_bps, best.start_name,
+        best.passes, total_s, best.history_bps,
+    )  # fmt: skip
+
+
+def _solve_one_cached(
+    oracle: RouteOracle,
+    walks: list[FloatArray],
+    initial: FloatArray,
+    cache_dir: str | Path | None,
+    anchor: int | None,
+) -> RouteSolution:
+    """`oracle.solve` from one start, kept in `cache_dir` keyed by the content of everything
+    it depends on.
 
     The solution after each earlier pass p is kept too, under the key of a p-pass solve (it is
     exactly what that solve returns: same start, same updates in the same order).
     """
-    initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
-    n_t = min(len(w) for w in walks)
-    walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
     if cache_dir is None:
-        return oracle.solve(walks, initial)
+        return oracle.solve(walks, initial, anchor=anchor)
     folder = Path(cache_dir)
 
     def where(passes: int) -> tuple[str, Path]:
-        key = _cache_key(oracle.network, walks, initial, oracle, passes)
+        key = _cache_key(oracle.network, walks, initial, oracle, passes, anchor)
         return key, folder / f"route_oracle_{key[:24]}.json"
 
     key, path = where(oracle.max_passes)
@@ -376,9 +498,37 @@ def solve_cached(
         if earlier is not None and earlier.passes == p:
             resume = earlier
             break
-    sol = oracle.solve(walks, initial, on_pass=keep, resume=resume)
+    sol = oracle.solve(walks, initial, on_pass=keep, resume=resume, anchor=anchor)
     _write_solution(path, key, sol)
     return sol
+
+
+def oracle_for(
+    context: PlanningContext,
+    max_passes: int = DEFAULT_PASSES,
+    anchor_every: int = DEFAULT_ANCHOR_EVERY,
+    progress: bool = False,
+) -> RouteOracle:
+    """The oracle the reference planners use, with anchored starts at the grid optimum."""
+    return RouteOracle(
+        context.network, context.area_width_m, context.area_height_m, context.step_m,
+        max_passes=max_passes, progress=progress, anchor_every=anchor_every,
+        anchor_target=GridOptimumTarget(context) if anchor_every else None,
+    )  # fmt: skip
+
+
+def parse_oracle_settings(text: str, spec: str) -> tuple[int, int]:
+    """`P` or `P/K` (passes, anchored start every K instants; K = 0: none) → (P, K); a
+    ValueError naming the spec otherwise."""
+    passes_text, sep, every_text = text.partition("/")
+    if not (passes_text.isdigit() and int(passes_text) >= 1):
+        raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. …:2 or …:2/100")
+    if sep and not every_text.isdigit():
+        raise ValueError(
+            f"{spec}: the anchor period must be an integer ≥ 0 instants (0: no anchored "
+            "starts), e.g. …:2/100"
+        )
+    return int(passes_text), int(every_text) if sep else DEFAULT_ANCHOR_EVERY
 
 
 def _from_spec(context: PlanningContext, scenario: object, argument: str | None) -> Planner:
@@ -390,9 +540,9 @@ def _from_spec(context: PlanningContext, scenario: object, argument: str | None)
 
 @register_planner(
     "route-oracle",
-    "hindsight reference: every UAV's whole route by exact DP on the step lattice, P passes "
-    "(knows the evaluated walk; not flyable)",
-    argument="P",
+    "hindsight reference: every UAV's whole route by exact DP on the step lattice, P passes, "
+    "anchored starts every K instants (knows the evaluated walk; not flyable)",
+    argument="P[/K]",
     factory=_from_spec,
 )
 class RouteOraclePlanner(Planner):
@@ -407,12 +557,10 @@ class RouteOraclePlanner(Planner):
         max_passes: int = DEFAULT_PASSES,
         cache_dir: str | Path | None = DEFAULT_CACHE_DIR,
         progress: bool = False,
+        anchor_every: int = DEFAULT_ANCHOR_EVERY,
     ) -> None:
         super().__init__(context)
-        self.oracle = RouteOracle(
-            context.network, context.area_width_m, context.area_height_m, context.step_m,
-            max_passes=max_passes, progress=progress,
-        )  # fmt: skip
+        self.oracle = oracle_for(context, max_passes, anchor_every, progress)
         self.cache_dir = cache_dir
         self._initial: FloatArray | None = None
         self._route: FloatArray | None = None
