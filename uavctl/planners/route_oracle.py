@@ -55,8 +55,6 @@ DEFAULT_PASSES = 2
 # an anchored start every this many instants (0: none); each costs one more solve
 DEFAULT_ANCHOR_EVERY = 100
 ANCHOR_WINDOW = 50  # instants the anchored start optimises after its anchor
-# UE positions at one instant → the (M, 2) positions an anchored start flies to
-AnchorTarget = Callable[[FloatArray], FloatArray]
 
 
 @dataclass
@@ -120,16 +118,20 @@ def backward_moves(
 
 
 class GridOptimumTarget:
-    """Where an anchored start flies: the grid exhaustive's optimum for the UEs at its anchor."""
+    """Where an anchored start flies: the grid exhaustive's optimum for the UEs at its anchor
+    (`optimal_positions`: exact, or the best local search where a fleet is too large for it)."""
 
     def __init__(self, context: PlanningContext) -> None:
-        from uavctl.planners.exhaustive import ExhaustivePlanner
-
-        self._planner = ExhaustivePlanner(context)
-        self.key = f"grid-optimum:{self._planner.grid_size}"
+        self.network = context.network
+        self.n_uavs = context.n_uavs
+        grid_size = context.grid_size or 10
+        self.candidates_xy_m = context.grid_candidates_xy_m(grid_size)
+        self.key = f"grid-optimum:{grid_size}"
 
     def __call__(self, ue_xy_m: FloatArray) -> FloatArray:
-        return self._planner.decide(ue_xy_m, 0)
+        from uavctl.planners.exhaustive import optimal_positions
+
+        return optimal_positions(self.network, ue_xy_m, self.candidates_xy_m, self.n_uavs)
 
 
 class RouteOracle:
