@@ -12,7 +12,7 @@ does. A planner whose own window ratio is low while its start gives the window-a
 more has lost the window before it began.
 
     python bench/oracle_window.py --seeds 1 --windows 100 --stride 1 \
-        --planner dqn:policies/dqn-gain-guard --planner route-oracle:2/0 --planner route-oracle
+        --planner dqn:policies/dqn-gain-guard --planner route-oracle:2,0 --planner route-oracle
 """
 
 from __future__ import annotations

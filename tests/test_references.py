@@ -359,11 +359,16 @@ def test_anchored_starts_reach_the_target_by_the_anchor_and_only_raise_the_objec
         oracle.anchored_route([walk], init, 40)
     with pytest.raises(ValueError, match="anchor_target"):
         RouteOracle(ctx.network, small.width_m, small.height_m, small.uav_step_m, anchor_every=5)
-    assert make_planner("route-oracle:1/20", ctx, small).oracle.anchor_every == 20
-    assert make_planner("route-oracle:1/0", ctx, small).oracle.anchor_every == 0
-    assert make_planner("planned-route:101:2/0", ctx, small).oracle.anchor_every == 0
+    assert make_planner("route-oracle:1,20", ctx, small).oracle.anchor_every == 20
+    assert make_planner("route-oracle:1,0", ctx, small).oracle.anchor_every == 0
+    assert make_planner("planned-route:101:2,0", ctx, small).oracle.anchor_every == 0
     with pytest.raises(ValueError, match="anchor period"):
-        make_planner("route-oracle:2/x", ctx, small)
+        make_planner("route-oracle:2,x", ctx, small)
+    from uavctl.planners import planner_label
+
+    # the settings stay in the column name (a "/" there would be read as a path and cut)
+    assert planner_label("route-oracle:2,0") == "route-oracle:2,0"
+    assert planner_label("planned-route:101:2,0") == "planned-route:101:2,0"
 
 
 def test_table_without_a_reference_shows_sum_rates_not_ratios(small):

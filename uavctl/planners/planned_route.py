@@ -72,7 +72,7 @@ def _from_spec(
 @register_planner(
     "planned-route",
     "causal baseline: one route planned by the oracle on training walks (default 101), flown blind",
-    argument="WALKS[@SCENARIO][:P[/K]]",
+    argument="WALKS[@SCENARIO][:P[,K]]",
     factory=_from_spec,
 )
 class PlannedRoutePlanner(Planner):

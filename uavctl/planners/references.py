@@ -1,11 +1,11 @@
 """Registration of the reference planners (one place, so the registry needs one hook).
 
-- `route-oracle` (`route-oracle:P[/K]`: at most P coordinate passes, default 2, and an
+- `route-oracle` (`route-oracle:P[,K]`: at most P coordinate passes, default 2, and an
   anchored start every K instants, default 100, 0 for none): the hindsight route optimiser; it
   knows the evaluated walk (`uavctl.planners.route_oracle`).
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
-- `planned-route[:WALKS][@SCENARIO][:P[/K]]`: one route planned by the oracle (P passes, K as
+- `planned-route[:WALKS][@SCENARIO][:P[,K]]`: one route planned by the oracle (P passes, K as
   above) on
   training walks (default 101) of the evaluated scenario, or of SCENARIO (a file or
   `variant:INDEX`: e.g. the paper's schedule flown on a variant), from the evaluated start,
@@ -22,9 +22,9 @@ if TYPE_CHECKING:
     from uavctl.scenario import Scenario
 
 REFERENCE_PLANNER_NAMES = (
-    "route-oracle[:P[/K]]",
+    "route-oracle[:P[,K]]",
     "exhaustive-lattice",
-    "planned-route:WALKS[@SCENARIO][:P[/K]]",
+    "planned-route:WALKS[@SCENARIO][:P[,K]]",
 )
 
 
@@ -65,7 +65,7 @@ def make_reference_planner(
 
         passes, every = DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY
         head, sep, tail = arg.rpartition(":")
-        if sep and not head.endswith("@variant"):  # a trailing :P[/K]: the oracle's settings
+        if sep and not head.endswith("@variant"):  # a trailing :P[,K]: the oracle's settings
             passes, every = parse_oracle_settings(tail, spec)
             arg = head
         walks_text, _, source = arg.partition("@")

@@ -520,15 +520,15 @@ def oracle_for(
 
 
 def parse_oracle_settings(text: str, spec: str) -> tuple[int, int]:
-    """`P` or `P/K` (passes, anchored start every K instants; K = 0: none) → (P, K); a
+    """`P` or `P,K` (passes, anchored start every K instants; K = 0: none) → (P, K); a
     ValueError naming the spec otherwise."""
-    passes_text, sep, every_text = text.partition("/")
+    passes_text, sep, every_text = text.partition(",")
     if not (passes_text.isdigit() and int(passes_text) >= 1):
-        raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. …:2 or …:2/100")
+        raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. …:2 or …:2,100")
     if sep and not every_text.isdigit():
         raise ValueError(
             f"{spec}: the anchor period must be an integer ≥ 0 instants (0: no anchored "
-            "starts), e.g. …:2/100"
+            "starts), e.g. …:2,100"
         )
     return int(passes_text), int(every_text) if sep else DEFAULT_ANCHOR_EVERY
 
@@ -544,7 +544,7 @@ def _from_spec(context: PlanningContext, scenario: object, argument: str | None)
     "route-oracle",
     "hindsight reference: every UAV's whole route by exact DP on the step lattice, P passes, "
     "anchored starts every K instants (knows the evaluated walk; not flyable)",
-    argument="P[/K]",
+    argument="P[,K]",
     factory=_from_spec,
 )
 class RouteOraclePlanner(Planner):
