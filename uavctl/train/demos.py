@@ -87,14 +87,11 @@ def oracle_route(
 ) -> FloatArray:
     """The oracle's route (T, M, 2) for one walk from `initial_xy_m` (cached by content)."""
     from uavctl.planners import planning_context
-    from uavctl.planners.route_oracle import RouteOracle, solve_cached
+    from uavctl.planners.route_oracle import oracle_for, solve_cached
 
     scenario = _load(walk.scenario)
     ctx = planning_context(scenario)
-    oracle = RouteOracle(
-        ctx.network, ctx.area_width_m, ctx.area_height_m, ctx.step_m,
-        max_passes=passes, progress=progress,
-    )  # fmt: skip
+    oracle = oracle_for(ctx, passes, progress=progress)  # the `route-oracle` planner's
     traj = scenario.ue_trajectory(instants, walk.walk_seed)
     return solve_cached(oracle, [traj], initial_xy_m, cache_dir).route_xy_m
 
