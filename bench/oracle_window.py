@@ -11,7 +11,7 @@ the same instants (its cached trace, every `--stride`-th instant), as `uavctl.tr
 does. A planner whose own window ratio is low while its start gives the window-alone DP little
 more has lost the window before it began.
 
-    python bench/oracle_window.py --seeds 1 --windows 100 --stride 1 \
+    python bench/oracle_window.py --seeds 1 --windows 100 --stride 1 --count-in 0,0,2500,2500 \
         --planner dqn:policies/dqn-gain-guard --planner route-oracle:2,0 --planner route-oracle
 """
 
@@ -62,6 +62,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stride", type=int, default=5, help="the exhaustive's stride (cached)")
     ap.add_argument("--planner", action="append", default=[], dest="planners")
     ap.add_argument("--out", type=Path, help="write the ratios here (JSON)")
+    ap.add_argument(
+        "--count-in",
+        metavar="X0,Y0,X1,Y1",
+        help="also print, per planner, how many UAVs are inside this rectangle (m) at every "
+        "25th instant (e.g. the paper's Section 1: 0,0,2500,2500)",
+    )
     args = ap.parse_args(argv)
     scenario = load_scenario(args.scenario)
     ctx = planning_context(scenario)
@@ -81,6 +87,16 @@ def main(argv: list[str] | None = None) -> int:
         for spec in args.planners:
             planner = build_planner(spec, ctx, scenario)
             traces[spec] = run_trace(planner, scenario, walk, initial_positions(scenario), seed)
+            if args.count_in:
+                x0, y0, x1, y1 = (float(v) for v in args.count_in.split(","))
+                xy = traces[spec]["uav_xy_m"][::25]
+                inside = ((xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0)
+                          & (xy[..., 1] <= y1)).sum(axis=1)  # fmt: skip
+                print(
+                    f"walk {seed} {spec}: UAVs inside at instants 0, 25, 50, …: "
+                    + " ".join(str(int(n)) for n in inside),
+                    flush=True,
+                )
         taken_at = {a: [t for t in range(a, a + WINDOW) if t in ref_at] for a in starts_at}
         ref_of = {a: float(np.mean([ref_at[t] for t in taken_at[a]])) for a in starts_at}
         for a in starts_at:
