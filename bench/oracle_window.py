@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     for a in starts_at:
         if not 0 < a <= n_t - WINDOW:
             ap.error(f"--windows: {a} is not in [1, {n_t - WINDOW}]")
+    box = [float(v) for v in args.count_in.split(",")] if args.count_in else None
     rows: list[dict[str, object]] = []
     for seed in args.seeds:
         walk = scenario.ue_trajectory(n_t, seed)
@@ -87,8 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         for spec in args.planners:
             planner = build_planner(spec, ctx, scenario)
             traces[spec] = run_trace(planner, scenario, walk, initial_positions(scenario), seed)
-            if args.count_in:
-                x0, y0, x1, y1 = (float(v) for v in args.count_in.split(","))
+            if box is not None:
+                x0, y0, x1, y1 = box
                 xy = traces[spec]["uav_xy_m"][::25]
                 inside = ((xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0)
                           & (xy[..., 1] <= y1)).sum(axis=1)  # fmt: skip

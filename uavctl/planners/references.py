@@ -6,8 +6,7 @@
 - `exhaustive-lattice`: the grid exhaustive refined on the step lattice every instant
   (`uavctl.planners.lattice.LatticeRefinedPlanner`).
 - `planned-route[:WALKS][@SCENARIO][:P[,K]]`: one route planned by the oracle (P passes, K as
-  above) on
-  training walks (default 101) of the evaluated scenario, or of SCENARIO (a file or
+  above) on training walks (default 101) of the evaluated scenario, or of SCENARIO (a file or
   `variant:INDEX`: e.g. the paper's schedule flown on a variant), from the evaluated start,
   flown blind (`uavctl.planners.planned_route`).
 """
@@ -34,16 +33,9 @@ def make_reference_planner(
     """The reference planner `spec` names, or None if it names none of them."""
     name, _, arg = spec.partition(":")
     if name == "route-oracle":
-        from uavctl.planners.route_oracle import (
-            DEFAULT_ANCHOR_EVERY,
-            DEFAULT_PASSES,
-            RouteOraclePlanner,
-            parse_oracle_settings,
-        )
+        from uavctl.planners.route_oracle import RouteOraclePlanner, parse_oracle_settings
 
-        passes, every = (
-            parse_oracle_settings(arg, spec) if arg else (DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY)
-        )
+        passes, every = parse_oracle_settings(arg, spec)
         return RouteOraclePlanner(context, max_passes=passes, anchor_every=every)
     if name == "exhaustive-lattice":
         if arg:
@@ -57,17 +49,13 @@ def make_reference_planner(
             PlannedRoutePlanner,
             parse_walks,
         )
-        from uavctl.planners.route_oracle import (
-            DEFAULT_ANCHOR_EVERY,
-            DEFAULT_PASSES,
-            parse_oracle_settings,
-        )
+        from uavctl.planners.route_oracle import parse_oracle_settings
 
-        passes, every = DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY
         head, sep, tail = arg.rpartition(":")
+        settings = ""
         if sep and not head.endswith("@variant"):  # a trailing :P[,K]: the oracle's settings
-            passes, every = parse_oracle_settings(tail, spec)
-            arg = head
+            settings, arg = tail, head
+        passes, every = parse_oracle_settings(settings, spec)
         walks_text, _, source = arg.partition("@")
         if source:  # plan on another scenario's walks (e.g. the paper's, flown on a variant)
             from uavctl.variants import load_variant

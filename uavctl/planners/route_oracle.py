@@ -208,12 +208,8 @@ class RouteOracle:
                     pos[axis] += lat.step_m * np.sign(goal[axis] - pos[axis])
                 route[t, j] = pos
         end = min(anchor + ANCHOR_WINDOW, n_t)
-        window = RouteOracle(
-            self.network, self.width_m, self.height_m, self.step_m, self.max_passes,
-            self.rel_tol,
-        )  # fmt: skip
-        window._scorers = self._scorers  # the same lattices: their tables are built once
-        solved = window.solve([w[anchor:end] for w in walks], route[anchor - 1])
+        # the window by itself, from the default starts (no anchors: `solve` has none of its own)
+        solved = self.solve([w[anchor:end] for w in walks], route[anchor - 1])
         route[anchor:end] = solved.route_xy_m
         route[end:] = route[end - 1]
         return route
@@ -520,8 +516,10 @@ def oracle_for(
 
 
 def parse_oracle_settings(text: str, spec: str) -> tuple[int, int]:
-    """`P` or `P,K` (passes, anchored start every K instants; K = 0: none) → (P, K); a
-    ValueError naming the spec otherwise."""
+    """`P` or `P,K` (passes, anchored start every K instants; K = 0: none) → (P, K); empty:
+    the defaults; a ValueError naming the spec otherwise."""
+    if not text:
+        return DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY
     passes_text, sep, every_text = text.partition(",")
     if not (passes_text.isdigit() and int(passes_text) >= 1):
         raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. …:2 or …:2,100")
