@@ -150,11 +150,9 @@ def test_recorder_rows_readable_before_close_and_with_a_torn_line(tmp_path: Path
 
 
 def test_missing_vehicle_is_named(tmp_path: Path) -> None:
-    import socket
+    from tests.ports import free_udp_port
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_udp_port()
     url = f"udpin:127.0.0.1:{port}"
     cmd = [sys.executable, "-m", "uavctl", "run", "--scenario", str(E2E_SCENARIO)]
     cmd += ["--vehicle", url, "--vehicle", url + "#7", "--out", str(tmp_path / "run")]

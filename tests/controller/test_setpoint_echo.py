@@ -21,8 +21,8 @@ from tests.controller.flight_helpers import (
     run_args,
     sim,
 )
-from tests.mavlink.conftest import free_udp_port
 from tests.mavlink.fake_vehicle import FakeConfig, FakeVehicle
+from tests.ports import free_udp_port
 from uavctl.controller import RunConfig, run_controller
 from uavctl.recording import load_run
 from uavctl.simlaunch import launch_homes

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -26,17 +25,11 @@ from tests.flight_sim.test_third_party_clients import (
     TAKEOFF_M,
     WAIT_WALL_S,
     SimThread,
-    _free_udp_port,
 )
+from tests.ports import free_tcp_port, free_udp_port
 
 # the package locates its bundled binary with the deprecated importlib.resources.path
 pytestmark = pytest.mark.filterwarnings("ignore:path is deprecated:DeprecationWarning")
-
-
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
@@ -44,7 +37,7 @@ def px4_sim() -> Iterator[tuple[SimThread, int]]:
     # Skipped here, in setup, not at import: tests/conftest.py's CI hook sees setup skips (a
     # module-level importorskip is a collection skip and would pass unnoticed under CI=true).
     pytest.importorskip("mavsdk_grpc", reason="mavsdk_grpc (gRPC MAVSDK-Python) is not installed")
-    port = _free_udp_port()
+    port = free_udp_port()
     config = SimConfig(
         vehicles=1,
         speed=SPEED,
@@ -75,7 +68,7 @@ async def _connect(port: int) -> Any:
     """Start the bundled mavsdk_server on a free gRPC port and wait for the vehicle."""
     from mavsdk_grpc import System
 
-    drone = System(port=_free_tcp_port())
+    drone = System(port=free_tcp_port())
     await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
 
     async def connected() -> None:

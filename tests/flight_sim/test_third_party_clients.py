@@ -13,7 +13,6 @@ import importlib.util
 import math
 import os
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -27,6 +26,7 @@ from flight_sim.flavours import Flavour
 from flight_sim.mavlink_endpoint import MavlinkVehicle
 from flight_sim.modes import Mode
 from flight_sim.runner import Runner, SimConfig
+from tests.ports import free_udp_port
 
 # Sim seconds per wall second: the flight below is ~45 sim s, so ~11 s of wall time.
 SPEED = 4.0
@@ -34,12 +34,6 @@ TAKEOFF_M = 10.0
 HOP_NORTH_M, HOP_EAST_M = 20.0, 15.0
 HOLD_TOLERANCE_M = 0.5
 WAIT_WALL_S = 20.0
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class SimThread:
@@ -83,7 +77,7 @@ class SimThread:
 
 @pytest.fixture
 def ardupilot_sim() -> Iterator[tuple[SimThread, int]]:
-    port = _free_udp_port()
+    port = free_udp_port()
     config = SimConfig(
         vehicles=1,
         speed=SPEED,
@@ -205,7 +199,7 @@ def _mavsdk_missing() -> bool:
 
 @pytest.fixture
 def px4_sim() -> Iterator[tuple[SimThread, int]]:
-    port = _free_udp_port()
+    port = free_udp_port()
     config = SimConfig(
         vehicles=1,
         speed=SPEED,
@@ -515,7 +509,7 @@ def test_gcs_port_lets_mavproxy_watch_vehicles_live_while_a_controller_flies_the
     from tests.flight_sim.mavclient import Client
 
     M = mavutil.mavlink
-    gcs_port = _free_udp_port()
+    gcs_port = free_udp_port()
     config = SimConfig(
         vehicles=2, speed=SPEED, flavour=Flavour.PX4, base_port=0, bind_port=0,
         gcs_port=gcs_port, gcs_timeout_s=60.0, airborne_alt_m=10.0,

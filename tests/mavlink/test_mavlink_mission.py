@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from tests.mavlink.conftest import free_udp_port
+from tests.ports import free_udp_port
 from uavctl.mavlink import AreaBox, ScenarioFrame, VehicleLink
 from uavctl.mavlink.mission import (
     FENCE,

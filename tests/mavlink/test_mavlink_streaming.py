@@ -32,7 +32,7 @@ KEY = bytes(range(32))
 
 
 def test_setpoint_rate_16_vehicles(make_fake) -> None:
-    from tests.mavlink.conftest import free_udp_port
+    from tests.ports import free_udp_port
 
     ports = [free_udp_port() for _ in range(N_VEHICLES)]
     # position telemetry kept slow: this test is about the controller's outgoing rate
