@@ -316,17 +316,15 @@ def test_oracle_cache_keeps_each_pass_and_specs(small, tmp_path):
 
 
 def test_anchored_starts_reach_the_target_by_the_anchor_and_only_raise_the_objective(
-    small, tmp_path, monkeypatch
+    small, tmp_path
 ):
-    from uavctl.planners import route_oracle
     from uavctl.planners.route_oracle import GridOptimumTarget, oracle_for, solve_cached
-
-    monkeypatch.setattr(route_oracle, "ANCHOR_WINDOW", 10)  # the paper's 50 is T here
 
     ctx = planning_context(small)
     init = initial_positions(small, use_disk_cache=False)
     walk = small.ue_trajectory(None, 6)
     oracle = oracle_for(ctx, max_passes=2, anchor_every=15)
+    oracle.anchor_window = 10  # the paper's 50 is T here
     assert oracle.anchors(40) == [15, 30]
     target = GridOptimumTarget(ctx)(walk[15])
     route = oracle.anchored_route([walk], init, 15)
@@ -339,7 +337,10 @@ def test_anchored_starts_reach_the_target_by_the_anchor_and_only_raise_the_objec
     plain = oracle_for(ctx, max_passes=2, anchor_every=0)
     assert plain.anchors(40) == []
     default = solve_cached(plain, [walk], init, None)
-    best = solve_cached(oracle, [walk], init, tmp_path)
+    best = solve_cached(oracle, [walk], init, tmp_path, jobs=2)  # two processes for three starts
+    serial = solve_cached(oracle, [walk], init, None, jobs=1)  # one after another, here
+    np.testing.assert_array_equal(best.route_xy_m, serial.route_xy_m)
+    assert (best.objective_bps, best.start_name) == (serial.objective_bps, serial.start_name)
     _check_route(best.route_xy_m, init, small.uav_step_m)
     assert best.objective_bps >= default.objective_bps
     for anchor in (15, 30):
