@@ -337,10 +337,7 @@ def test_anchored_starts_reach_the_target_by_the_anchor_and_only_raise_the_objec
     plain = oracle_for(ctx, max_passes=2, anchor_every=0)
     assert plain.anchors(40) == []
     default = solve_cached(plain, [walk], init, None)
-    best = solve_cached(oracle, [walk], init, tmp_path, jobs=2)  # two processes for three starts
-    serial = solve_cached(oracle, [walk], init, None, jobs=1)  # one after another, here
-    np.testing.assert_array_equal(best.route_xy_m, serial.route_xy_m)
-    assert (best.objective_bps, best.start_name) == (serial.objective_bps, serial.start_name)
+    best = solve_cached(oracle, [walk], init, tmp_path)
     _check_route(best.route_xy_m, init, small.uav_step_m)
     assert best.objective_bps >= default.objective_bps
     for anchor in (15, 30):

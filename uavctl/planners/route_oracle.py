@@ -24,21 +24,16 @@ the best result is kept, so anchors can only raise the objective.
 
 It is an oracle: it reads the future, so it is a ceiling for movers, not a flyable planner. The
 evaluation harnesses hand it the walk (`uavctl.planners.hindsight`); a flight controller cannot.
-Solutions are cached by content (walk, start, network, lattice, settings) in `cache_dir`. The
-starts are independent, so `solve_cached` solves the uncached ones in parallel processes
-(`jobs`, default: the cores this process may use); the result does not depend on `jobs`.
+Solutions are cached by content (walk, start, network, lattice, settings) in `cache_dir`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -176,10 +171,6 @@ class RouteOracle:
         self.anchor_target = anchor_target
         self.anchor_window = int(anchor_window)
         self._scorers: dict[StepLattice, OneUAVScorer] = {}
-
-    def __getstate__(self) -> dict[str, object]:
-        # a worker process (`solve_cached`'s jobs) builds its own scorers
-        return {**self.__dict__, "_scorers": {}}
 
     def anchors(self, instants: int) -> list[int]:
         """The anchor instants of a T-instant solve: k, 2k, … < T (none without anchors)."""
@@ -431,124 +422,29 @@ def _write_solution(path: Path, key: str, sol: RouteSolution) -> None:
     )
 
 
-def available_cores() -> int:
-    """The CPU cores this process may run on (its affinity where the OS tells it)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # macOS, Windows
-        return os.cpu_count() or 1
-
-
 def solve_cached(
     oracle: RouteOracle,
     walks: Sequence[FloatArray],
     initial_xy_m: FloatArray,
     cache_dir: str | Path | None,
-    jobs: int | None = None,
 ) -> RouteSolution:
     """The oracle's best route: from the default start and from every anchored start
     (`RouteOracle.anchors`), each solved (or read from `cache_dir`) on its own; the one with
-    the highest objective is kept (the earliest start on a tie), with `solve_s` the time of
-    all of them. The uncached starts are solved in up to `jobs` processes at once (default:
-    `available_cores()`; 1: in this process); the routes are the same whatever `jobs` is."""
+    the highest objective is kept, with `solve_s` the time of all of them."""
     initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
     n_t = min(len(w) for w in walks)
     walks = [np.asarray(w, dtype=np.float64)[:n_t] for w in walks]
-    starts: list[int | None] = [None, *oracle.anchors(n_t)]
-    solutions = _solve_starts(oracle, walks, initial, cache_dir, starts, jobs)
-    best = solutions[0]
-    for sol in solutions[1:]:
+    best = _solve_one_cached(oracle, walks, initial, cache_dir, None)
+    total_s = best.solve_s
+    for anchor in oracle.anchors(n_t):
+        sol = _solve_one_cached(oracle, walks, initial, cache_dir, anchor)
+        total_s += sol.solve_s
         if sol.objective_bps > best.objective_bps:
             best = sol
     return RouteSolution(
         best.route_xy_m, best.objective_bps, best.start_objective_bps, best.start_name,
-        best.passes, sum(s.solve_s for s in solutions), best.history_bps,
+        best.passes, total_s, best.history_bps,
     )  # fmt: skip
-
-
-def _solve_starts(
-    oracle: RouteOracle,
-    walks: list[FloatArray],
-    initial: FloatArray,
-    cache_dir: str | Path | None,
-    starts: list[int | None],
-    jobs: int | None,
-) -> list[RouteSolution]:
-    """One solution per start, in order; those not cached are solved in parallel."""
-    found = [_read_solved(oracle, walks, initial, cache_dir, a) for a in starts]
-    todo = [i for i, sol in enumerate(found) if sol is None]
-    workers = min(available_cores() if jobs is None else max(1, int(jobs)), len(todo))
-    if workers > 1:
-        # spawn, not fork: the caller may hold torch or numba threads, which fork does not copy
-        threads = max(1, available_cores() // workers)  # numba's per worker: no oversubscription
-        with ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_start_worker,
-            initargs=(threads,),
-        ) as pool:
-            jobs_args = [(oracle, walks, initial, cache_dir, starts[i]) for i in todo]
-            for i, sol in zip(todo, pool.map(_solve_start_job, jobs_args), strict=True):
-                found[i] = sol
-    for i in todo:
-        if found[i] is None:
-            found[i] = _solve_one_cached(oracle, walks, initial, cache_dir, starts[i])
-    return [sol for sol in found if sol is not None]
-
-
-def _start_worker(numba_threads: int) -> None:
-    from uavctl.netmodel import _kernels
-
-    if _kernels.HAVE_NUMBA:
-        import numba
-
-        numba.set_num_threads(min(numba_threads, numba.get_num_threads()))
-
-
-def _solve_start_job(
-    job: tuple[RouteOracle, list[FloatArray], FloatArray, str | Path | None, int | None],
-) -> RouteSolution:
-    return _solve_one_cached(*job)
-
-
-def _solution_path(
-    oracle: RouteOracle,
-    walks: list[FloatArray],
-    initial: FloatArray,
-    folder: Path,
-    passes: int,
-    anchor: int | None,
-) -> tuple[str, Path]:
-    key = _cache_key(oracle.network, walks, initial, oracle, passes, anchor)
-    return key, folder / f"route_oracle_{key[:24]}.json"
-
-
-def _read_solution(key: str, path: Path) -> RouteSolution | None:
-    if not path.is_file():
-        return None
-    doc = json.loads(path.read_text())
-    if doc.get("key") != key:
-        return None
-    return RouteSolution(
-        np.asarray(doc["route_xy_m"], dtype=np.float64),
-        doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
-        doc["passes"], doc["solve_s"], doc["history_bps"],
-    )  # fmt: skip
-
-
-def _read_solved(
-    oracle: RouteOracle,
-    walks: list[FloatArray],
-    initial: FloatArray,
-    cache_dir: str | Path | None,
-    anchor: int | None,
-) -> RouteSolution | None:
-    """The finished solve of one start from `cache_dir`, or None."""
-    if cache_dir is None:
-        return None
-    return _read_solution(
-        *_solution_path(oracle, walks, initial, Path(cache_dir), oracle.max_passes, anchor)
-    )
 
 
 def _solve_one_cached(
@@ -569,21 +465,39 @@ def _solve_one_cached(
     folder = Path(cache_dir)
 
     def where(passes: int) -> tuple[str, Path]:
-        return _solution_path(oracle, walks, initial, folder, passes, anchor)
+        key = _cache_key(oracle.network, walks, initial, oracle, passes, anchor)
+        return key, folder / f"route_oracle_{key[:24]}.json"
 
     key, path = where(oracle.max_passes)
-    done = _read_solution(key, path)
-    if done is not None:
-        return done
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return RouteSolution(
+                np.asarray(doc["route_xy_m"], dtype=np.float64),
+                doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+                doc["passes"], doc["solve_s"], doc["history_bps"],
+            )  # fmt: skip
 
     def keep(sol: RouteSolution) -> None:
         earlier_key, earlier_path = where(sol.passes)
         _write_solution(earlier_path, earlier_key, sol)
 
+    def read(key: str, path: Path) -> RouteSolution | None:
+        if not path.is_file():
+            return None
+        doc = json.loads(path.read_text())
+        if doc.get("key") != key:
+            return None
+        return RouteSolution(
+            np.asarray(doc["route_xy_m"], dtype=np.float64),
+            doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+            doc["passes"], doc["solve_s"], doc["history_bps"],
+        )  # fmt: skip
+
     # the furthest earlier pass already solved (and not converged) is continued, not redone
     resume = None
     for p in range(oracle.max_passes - 1, 0, -1):
-        earlier = _read_solution(*where(p))
+        earlier = read(*where(p))
         if earlier is not None and earlier.passes == p:
             resume = earlier
             break

@@ -84,10 +84,8 @@ def oracle_route(
     passes: int,
     cache_dir: str | Path | None,
     progress: bool = False,
-    jobs: int | None = None,
 ) -> FloatArray:
-    """The oracle's route (T, M, 2) for one walk from `initial_xy_m` (cached by content);
-    `jobs`: processes for its starts (`solve_cached`)."""
+    """The oracle's route (T, M, 2) for one walk from `initial_xy_m` (cached by content)."""
     from uavctl.planners import planning_context
     from uavctl.planners.route_oracle import oracle_for, solve_cached
 
@@ -95,7 +93,7 @@ def oracle_route(
     ctx = planning_context(scenario)
     oracle = oracle_for(ctx, passes, progress=progress)  # the `route-oracle` planner's
     traj = scenario.ue_trajectory(instants, walk.walk_seed)
-    return solve_cached(oracle, [traj], initial_xy_m, cache_dir, jobs).route_xy_m
+    return solve_cached(oracle, [traj], initial_xy_m, cache_dir).route_xy_m
 
 
 def teacher_route(
@@ -141,7 +139,7 @@ def teacher_route(
 def _solve_one(job: tuple[DemoWalk, FloatArray, int, int, str | None]) -> tuple[str, float]:
     walk, initial, instants, passes, cache = job
     t0 = time.perf_counter()
-    oracle_route(walk, initial, instants, passes, cache, jobs=1)  # the walks are the parallel jobs
+    oracle_route(walk, initial, instants, passes, cache)
     return walk.label, time.perf_counter() - t0
 
 
@@ -166,7 +164,7 @@ def oracle_routes(
     routes = []
     for i, w in enumerate(walks, 1):
         t0 = time.perf_counter()
-        routes.append(oracle_route(w, initial_xy_m, instants, passes, cache_dir, jobs=jobs))
+        routes.append(oracle_route(w, initial_xy_m, instants, passes, cache_dir))
         if progress and jobs <= 1:
             secs = time.perf_counter() - t0
             print(f"demos: {i}/{len(walks)} {w.label} ({secs:.0f} s)", file=sys.stderr, flush=True)
@@ -182,7 +180,6 @@ def oracle_potential(
     instants: int,
     passes: int,
     cache_dir: str | Path | None,
-    jobs: int | None = None,
 ) -> tuple[list[NDArray[np.float32]], FloatArray]:
     """Per UAV j, Φ_j (T + 1, ny, nx): the route oracle's value to go of UAV j at each lattice
     cell before instant t's move (the others on the oracle's routes), minus its value at the
@@ -193,7 +190,7 @@ def oracle_potential(
     from uavctl.planners import planning_context
     from uavctl.planners.route_oracle import RouteOracle
 
-    route = oracle_route(walk, initial_xy_m, instants, passes, cache_dir, jobs=jobs)
+    route = oracle_route(walk, initial_xy_m, instants, passes, cache_dir)
     initial = np.asarray(initial_xy_m, dtype=np.float64)[:, :2]
     h = hashlib.sha256()
     for part in (route, initial, np.array([instants, passes, POTENTIAL_VERSION], np.float64)):
@@ -234,7 +231,7 @@ def oracle_potential(
 def _potential_one(job: tuple[DemoWalk, FloatArray, int, int, str | None]) -> tuple[str, float]:
     walk, initial, instants, passes, cache = job
     t0 = time.perf_counter()
-    oracle_potential(walk, initial, instants, passes, cache, jobs=1)  # walks are the jobs
+    oracle_potential(walk, initial, instants, passes, cache)
     return walk.label, time.perf_counter() - t0
 
 
