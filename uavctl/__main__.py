@@ -2,5 +2,5 @@ import sys
 
 from uavctl.cli import main
 
-if __name__ == "__main__":  # a spawned worker process imports this module too
+if __name__ == "__main__":  # `python -m uavctl`; importing the module runs nothing
     sys.exit(main())
