@@ -132,10 +132,51 @@ def test_nothing_recorded_or_changed_scenario_is_refused(measured_bundle, tmp_pa
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_every_shipped_bundle_verifies(bundle: Path, tmp_path: Path) -> None:
     """Each shipped bundle's results reproduce: its own traces and fixed re-run over the whole
-    recorded protocol (walks, T), every ratio against the recorded rates it divides by."""
+    recorded protocol (walks, T), every ratio against the recorded rates it divides by, the
+    baselines' recorded rates and the window ratios against the shipped traces."""
     mismatches, checked = verify_bundle(bundle, cache_dir=tmp_path, quick=True)
     assert mismatches == [], mismatches[:5]
     assert checked > 10
+
+
+def _edit_kmeans(results: dict) -> None:
+    """K-means' recorded rates scaled by 0.8 and the ratios to it made to agree."""
+    km = results["baselines"]["kmeans"]
+    km["mean_sum_rate_bps_per_seed"] = [x * 0.8 for x in km["mean_sum_rate_bps_per_seed"]]
+    results["ratio_to_kmeans_per_seed"] = [x / 0.8 for x in results["ratio_to_kmeans_per_seed"]]
+    results["ratio_to_kmeans"] /= 0.8
+
+
+QUICK_EDITS = {
+    "ratio-to-exhaustive": lambda r: r.update(ratio_to_exhaustive=9.99),
+    "ratio-to-exhaustive-walk-2": lambda r: r["ratio_to_exhaustive_per_seed"].__setitem__(
+        1, r["ratio_to_exhaustive_per_seed"][1] * 1.01
+    ),
+    "worst-window": lambda r: r.update(min_window_ratio_to_exhaustive=9.99),
+    "a-window-of-walk-1": lambda r: r["window_ratios_to_exhaustive_per_seed"][0][3].update(
+        ratio=r["window_ratios_to_exhaustive_per_seed"][0][3]["ratio"] * 1.01
+    ),
+    "exhaustive-rate-walk-1": lambda r: r["baselines"]["exhaustive"][
+        "mean_sum_rate_bps_per_seed"
+    ].__setitem__(0, r["baselines"]["exhaustive"]["mean_sum_rate_bps_per_seed"][0] * 2),
+    "kmeans-rates-and-ratios": _edit_kmeans,
+}
+
+
+@pytest.mark.parametrize("edit", QUICK_EDITS, ids=list(QUICK_EDITS))
+def test_quick_verification_catches_edited_reference_figures(edit: str, tmp_path: Path) -> None:
+    """A shipped bundle's figures against a reference taken every 5th instant (ratios, windows)
+    and its baselines' rates are checked by the quick verification too: each edit is caught."""
+    import shutil
+
+    bundle = tmp_path / "b"
+    shutil.copytree(ROOT / "policies" / "dqn-motion", bundle)
+    doc = json.loads((bundle / "policy.json").read_text())
+    assert doc["results"]["reference_stride"] == 5  # the case the quick check used to skip
+    QUICK_EDITS[edit](doc["results"])
+    (bundle / "policy.json").write_text(json.dumps(doc))
+    mismatches, _ = verify_bundle(bundle, cache_dir=tmp_path, quick=True)
+    assert mismatches, f"{edit}: not caught"
 
 
 def test_shipped_reference_traces_reproduce() -> None:

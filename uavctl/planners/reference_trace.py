@@ -227,6 +227,16 @@ def exhaustive_trace(
     return _trace(done, path, stride)
 
 
+def stored_exhaustive_trace(
+    scenario: Scenario, seed: int, instants: int, stride: int = 1
+) -> ReferenceTrace | None:
+    """The shipped exhaustive trace of walk = fading seed `seed` (scenarios/references/), every
+    `stride`-th instant, or None where none is shipped; never computed."""
+    full = cache_path(scenario, seed, seed, instants, STORED_DIR)
+    doc = _read(full, _keys(scenario, seed, seed, instants))
+    return None if doc is None else _trace(doc, full, stride, stride)
+
+
 STORABLE_PLANNERS = ("kmeans", "gridsearch", "fixed")
 
 

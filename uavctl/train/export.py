@@ -215,7 +215,8 @@ def verify_bundle(
     scenarios/references/ or the cache (computed if neither has them); `use_stored` baselines
     from their shipped traces where present (pass () to re-run them too). `quick`: re-run only
     the bundle and fixed, and check every recorded ratio against the recorded sum rates it is
-    a ratio of (k-means and the reference are then not re-run). Raises
+    a ratio of (k-means and the reference are then not re-run; their recorded rates are
+    checked against their shipped traces where there are some, `_verify_quick`). Raises
     `BundleVerificationError` when there is nothing to verify or the scenario changed.
     """
     from uavctl.policy.bundle import POLICY_JSON
@@ -260,24 +261,36 @@ def verify_bundle(
 def _verify_quick(
     bundle_dir: Path, results: dict[str, Any], scenario: Any, rtol: float
 ) -> tuple[list[tuple[str, Any, Any]], int]:
-    """The bundle's and fixed's sum rates re-measured; every ratio recomputed from the record."""
+    """The bundle's and fixed's sum rates re-measured; every ratio recomputed from the record.
+
+    With a reference taken every k-th instant (`reference_stride` k > 1) the bundle's ratios to
+    it are taken over those instants of its re-measured trace. Where a trace is shipped
+    (scenarios/references/: the exhaustive's, K-means'), the recorded rates of that baseline
+    are checked against it, and so are the bundle's window ratios to the exhaustive there."""
     from uavctl.planners import make_planner, planning_context
-    from uavctl.train.evaluate import run_trace
+    from uavctl.planners.reference_trace import read_stored_trace, stored_exhaustive_trace
+    from uavctl.ratios import mean_window_ratios
+    from uavctl.train.evaluate import _windows_on_stride, run_trace
     from uavctl.train.reference import initial_positions
 
     seeds = [int(s) for s in results["seeds"]]
     n_t = int(results["instants"])
+    stride = int(results.get("reference_stride", 1))
+    reference = results.get("reference")
     context = planning_context(scenario)
     initial = initial_positions(scenario)
-    mine: list[float] = []
+    traces: list[np.ndarray] = []
     fixed: list[float] = []
     for seed in seeds:
         walk = scenario.ue_trajectory(n_t, seed)
-        for spec, out in ((f"dqn:{bundle_dir}", mine), ("fixed", fixed)):
+        for spec in (f"dqn:{bundle_dir}", "fixed"):
             planner = make_planner(spec, context, scenario)
-            out.append(
-                float(run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"].mean())
-            )
+            rates = run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"]
+            if spec == "fixed":
+                fixed.append(float(rates.mean()))
+            else:
+                traces.append(np.asarray(rates, dtype=np.float64))
+    mine = [float(r.mean()) for r in traces]
     measured: dict[str, Any] = {
         "mean_sum_rate_bps_per_seed": mine,
         "mean_sum_rate_bps": float(np.mean(mine)),
@@ -288,15 +301,30 @@ def _verify_quick(
     checked = 0
     for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
         checked += _diff(results.get(key), measured[key], f"results.{key}", rtol, mismatches)
-    rec_fixed = results.get("baselines", {}).get("fixed", {})
+    baselines = results.get("baselines", {})
+    rec_fixed = baselines.get("fixed", {})
     for key in ("mean_sum_rate_bps_per_seed", "mean_sum_rate_bps"):
         checked += _diff(rec_fixed.get(key), measured["baselines"]["fixed"][key],
                          f"results.baselines.fixed.{key}", rtol, mismatches)  # fmt: skip
+    # the recorded baselines against the traces shipped for them (the reference over its
+    # instants, as it was recorded)
+    for i, seed in enumerate(seeds):
+        for name, entry in baselines.items():
+            per_seed = entry.get("mean_sum_rate_bps_per_seed")
+            if name == "fixed" or not per_seed:
+                continue
+            if name == "exhaustive":
+                every = stride if name == reference else 1
+                exh = stored_exhaustive_trace(scenario, seed, n_t, every)
+                stored = None if exh is None else exh.sum_rate_bps
+            else:
+                stored = read_stored_trace(name, scenario, seed, n_t)
+            if stored is not None:
+                checked += _diff(per_seed[i], float(np.mean(stored)),
+                                 f"results.baselines.{name}.mean_sum_rate_bps_per_seed[{i}]",
+                                 rtol, mismatches)  # fmt: skip
     # ratios: measured own rates over the recorded rates of what they are a ratio to
-    entries = {
-        "": results,
-        **{f"baselines.{k}.": v for k, v in results.get("baselines", {}).items()},
-    }
+    entries = {"": results, **{f"baselines.{k}.": v for k, v in baselines.items()}}
     rates = {k.split(".")[1] if k else "self": v.get("mean_sum_rate_bps_per_seed")
              for k, v in entries.items()}  # fmt: skip
     rates["self"] = mine
@@ -309,16 +337,38 @@ def _verify_quick(
             base = key[len("ratio_to_") : -len("_per_seed")]
             if base not in rates or rates[base] is None or rates[name] is None:
                 continue
-            if base == results.get("reference") and int(results.get("reference_stride", 1)) > 1:
-                # over the reference's instants only, not a ratio of the full-horizon means: the
-                # full verify re-measures it (the own rates above are checked either way)
-                continue
-            expect = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
+            own = rates[name]
+            if base == reference and stride > 1:
+                if name != "self":
+                    continue  # a baseline's rates over the reference's instants are not recorded
+                own = [float(r[::stride].mean()) for r in traces]  # over the reference's instants
+            expect = [a / b for a, b in zip(own, rates[base], strict=True)]
             checked += _diff(value, expect, f"results.{prefix}{key}", rtol, mismatches)
             mean_key = key[: -len("_per_seed")]
             if mean_key in entry:
                 checked += _diff(entry[mean_key], float(np.mean(expect)),
                                  f"results.{prefix}{mean_key}", rtol, mismatches)  # fmt: skip
+    # window ratios to the exhaustive: the mean and the worst follow from the per-walk ones,
+    # which are re-measured on the walks whose exhaustive trace is shipped
+    windows = results.get("window_ratios_to_exhaustive_per_seed")
+    if windows:
+        mean_w = mean_window_ratios(windows)
+        checked += _diff(results.get("window_ratios_to_exhaustive"), mean_w,
+                         "results.window_ratios_to_exhaustive", rtol, mismatches)  # fmt: skip
+        checked += _diff(results.get("min_window_ratio_to_exhaustive"),
+                         min(w["ratio"] for w in mean_w),
+                         "results.min_window_ratio_to_exhaustive", rtol, mismatches)  # fmt: skip
+    if reference == "exhaustive" and windows:
+        window = int(results.get("window", 50))
+        for i, seed in enumerate(seeds):
+            exh = stored_exhaustive_trace(scenario, seed, n_t, stride)
+            if exh is None:
+                continue
+            expect_w = _windows_on_stride(traces[i][::stride], exh.sum_rate_bps, window,
+                                          stride, n_t)  # fmt: skip
+            checked += _diff(windows[i], expect_w,
+                             f"results.window_ratios_to_exhaustive_per_seed[{i}]", rtol,
+                             mismatches)  # fmt: skip
     return mismatches, checked
 
 
