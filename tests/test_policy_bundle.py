@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -97,12 +99,19 @@ def test_rejects_corrupt_weights(tmp_path: Path) -> None:
     (path / "weights.safetensors").write_bytes(bytes(data))
     with pytest.raises(BundleError, match=r"weights\.safetensors: corrupt"):
         load_bundle(path)
-    # without the recorded hash, the safetensors parser itself refuses a truncated file
+    # a truncated file whose hash was recorded anyway: the safetensors parser refuses it
+    import hashlib
+
     doc = json.loads((path / "policy.json").read_text())
+    (path / "weights.safetensors").write_bytes(bytes(data[:40]))
+    doc["weights"]["sha256"] = hashlib.sha256(bytes(data[:40])).hexdigest()
+    (path / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"weights\.safetensors: corrupt safetensors"):
+        load_bundle(path)
+    # no recorded hash: refused, naming the field (weights are never loaded unchecked)
     doc["weights"].pop("sha256")
     (path / "policy.json").write_text(json.dumps(doc))
-    (path / "weights.safetensors").write_bytes(bytes(data[:40]))
-    with pytest.raises(BundleError, match=r"weights\.safetensors: corrupt safetensors"):
+    with pytest.raises(BundleError, match=r"weights\.sha256 = None: missing"):
         load_bundle(path)
 
 
@@ -481,3 +490,68 @@ def test_dqn_ensemble_takes_the_mean_q_of_its_members() -> None:
         make_planner("dqn-ensemble:policies/dqn-motion,policies/dqn-crowd", context, scenario)
     with pytest.raises(BundleError, match="at least two"):
         make_planner("dqn-ensemble:policies/dqn-motion", context, scenario)
+
+
+def _edit_doc(path: Path, edit: Callable[[dict], object]) -> None:
+    doc = json.loads((path / "policy.json").read_text())
+    edit(doc)
+    (path / "policy.json").write_text(json.dumps(doc))
+
+
+BAD_FIELDS = {
+    "step-nan": (lambda d: d.update(step_m=float("nan")), r"field step_m = nan"),
+    "step-zero": (lambda d: d.update(step_m=0), r"field step_m = 0"),
+    "action-without-dx": (lambda d: d["actions"][0].pop("dx"), r"field actions\[0\]"),
+    "action-as-text": (lambda d: d["actions"].__setitem__(2, "up"), r"field actions\[2\]"),
+    "action-100-steps": (lambda d: d["actions"][1].update(dx=100.0), r"field actions\[1\]"),
+    "actions-swapped": (
+        lambda d: d["actions"].__setitem__(slice(0, 2), d["actions"][1::-1]),
+        r"field actions\[0\]",
+    ),
+    "obs-dim-fraction": (
+        lambda d: d["network"].update(obs_dim=d["network"]["obs_dim"] + 0.7),
+        r"field network\.obs_dim = .* must be an integer",
+    ),
+    "start-outside-area": (
+        lambda d: d.update(initial_uav_xy_m=[[0.0, 0.0]] * (M - 1) + [[W_M + 10.0, 0.0]]),
+        r"field initial_uav_xy_m = .* inside the",
+    ),
+    "start-wrong-count": (
+        lambda d: d.update(initial_uav_xy_m=[[10.0, 10.0]]),
+        r"field initial_uav_xy_m",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", BAD_FIELDS, ids=list(BAD_FIELDS))
+def test_rejects_moves_step_and_start_that_would_fly_wrong(tmp_path: Path, case: str) -> None:
+    """Fields a planner flies by (the move table, the step, the start) are checked on load:
+    before, a NaN step ran to a NaN result and an edited move table was flown silently."""
+    path, _ = _make(tmp_path)
+    edit, message = BAD_FIELDS[case]
+    _edit_doc(path, edit)
+    with pytest.raises(BundleError, match=message):
+        load_bundle(path)
+
+
+@pytest.mark.parametrize("bad", ["nan", "int"])
+def test_rejects_weights_that_are_not_finite_floats(tmp_path: Path, bad: str) -> None:
+    import hashlib
+
+    from safetensors.numpy import load_file, save_file
+
+    path, _ = _make(tmp_path)
+    wfile = path / "weights.safetensors"
+    tensors = load_file(str(wfile))
+    name = sorted(tensors)[0]
+    if bad == "nan":
+        tensors[name] = tensors[name].copy()
+        tensors[name].flat[0] = np.nan
+    else:
+        tensors[name] = tensors[name].astype(np.int32)
+    save_file(tensors, str(wfile))
+    _edit_doc(
+        path, lambda d: d["weights"].update(sha256=hashlib.sha256(wfile.read_bytes()).hexdigest())
+    )
+    with pytest.raises(BundleError, match=rf"tensor {re.escape(name)} (holds NaN|has dtype int32)"):
+        load_bundle(path)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -483,9 +484,6 @@ def load_bundle(
 
     Raises `BundleError` naming the file and field for anything corrupt, unknown or mismatched.
     """
-    from safetensors import SafetensorError
-    from safetensors.numpy import load_file
-
     from uavctl.resources import ResourceError, resolve_policy
 
     try:
@@ -518,15 +516,21 @@ def load_bundle(
     if net.get("kind") == DeepSetSpec.kind:
         return _load_deep_set(root, doc, net, where, n_uavs, obs_dim, n_ues, area_m)
     try:
+        sizes = {k: net[k] for k in ("n_agents", "obs_dim", "n_actions")}
+        hidden_sizes = list(net["hidden_sizes"])
         network = NetworkSpec(
-            n_agents=int(net["n_agents"]),
-            obs_dim=int(net["obs_dim"]),
-            hidden_sizes=tuple(int(h) for h in net["hidden_sizes"]),
-            n_actions=int(net["n_actions"]),
+            n_agents=sizes["n_agents"],
+            obs_dim=sizes["obs_dim"],
+            hidden_sizes=tuple(hidden_sizes),
+            n_actions=sizes["n_actions"],
             activation=str(net["activation"]),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise BundleError(f"{where}: field network is malformed: {exc!r}") from None
+    named = [*sizes.items(), *((f"hidden_sizes[{i}]", h) for i, h in enumerate(hidden_sizes))]
+    for key, value in named:
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise BundleError(f"{where}: field network.{key} = {value!r} must be an integer ≥ 1")
     if network.activation not in ACTIVATIONS:
         raise BundleError(f"{where}: field network.activation = {network.activation!r} unknown")
     observation = _observation_field(doc, where)
@@ -541,26 +545,10 @@ def load_bundle(
         raise BundleError(
             f"{where}: fields n_uavs / observation.n_uavs / network.n_agents disagree"
         )
-    actions = _field(doc, "actions", where, list)
-    if len(actions) != network.n_actions:
-        raise BundleError(
-            f"{where}: field actions lists {len(actions)} moves, network has {network.n_actions}"
-        )
-    _field(doc, "step_m", where, (int, float))
-
-    wmeta = _field(doc, "weights", where, dict)
+    _check_moves_fields(doc, where, network.n_actions, observation, network.n_agents)
+    tensors = _read_weights(root, doc, where)
+    wmeta = doc["weights"]
     wfile = root / str(wmeta.get("file", WEIGHTS_FILE))
-    if not wfile.is_file():
-        raise BundleError(f"{wfile}: missing weights file")
-    digest = wmeta.get("sha256")
-    if digest is not None and _sha256(wfile) != digest:
-        raise BundleError(
-            f"{wfile}: corrupt (SHA-256 differs from policy.json field weights.sha256)"
-        )
-    try:
-        tensors = load_file(str(wfile))
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise BundleError(f"{wfile}: corrupt safetensors file: {exc}") from None
     n_blocks = _hidden_blocks_field(wmeta, network, where)
     weights = []
     for i, (n_in, n_out) in enumerate(network.layer_shapes()):
@@ -636,12 +624,7 @@ def _load_deep_set(
             "observation's layout"
         )
     _check_ranges_field(doc.get("trained_ranges"), where)
-    actions = _field(doc, "actions", where, list)
-    if len(actions) != network.n_actions:
-        raise BundleError(
-            f"{where}: field actions lists {len(actions)} moves, network has {network.n_actions}"
-        )
-    _field(doc, "step_m", where, (int, float))
+    _check_moves_fields(doc, where, network.n_actions, observation, None)
     tensors = _read_weights(root, doc, where)
     weights: dict[str, NDArray[np.float32]] = {}
     for name, shape in network.tensor_shapes().items():
@@ -700,14 +683,73 @@ def _read_weights(root: Path, doc: dict[str, Any], where: str) -> dict[str, Any]
     if not wfile.is_file():
         raise BundleError(f"{wfile}: missing weights file")
     digest = wmeta.get("sha256")
-    if digest is not None and _sha256(wfile) != digest:
+    if not isinstance(digest, str):
+        raise BundleError(
+            f"{where}: field weights.sha256 = {digest!r}: missing; every bundle names its "
+            "weights' SHA-256 (uavctl export writes it), so corrupt weights are refused"
+        )
+    if _sha256(wfile) != digest:
         raise BundleError(
             f"{wfile}: corrupt (SHA-256 differs from policy.json field weights.sha256)"
         )
     try:
-        return dict(load_file(str(wfile)))
+        tensors = dict(load_file(str(wfile)))
     except (SafetensorError, OSError, ValueError) as exc:
         raise BundleError(f"{wfile}: corrupt safetensors file: {exc}") from None
+    for name, tensor in tensors.items():
+        if not np.issubdtype(tensor.dtype, np.floating):
+            raise BundleError(f"{wfile}: tensor {name} has dtype {tensor.dtype}, not a float")
+        if not np.all(np.isfinite(tensor)):
+            raise BundleError(f"{wfile}: tensor {name} holds NaN or infinite values")
+    return tensors
+
+
+def _check_moves_fields(
+    doc: dict[str, Any],
+    where: str,
+    n_actions: int,
+    observation: ObservationSpec,
+    n_uavs: int | None,
+) -> None:
+    """`actions` (the paper's five moves, as `action_table()`), `step_m` (finite, > 0) and, where
+    present, `initial_uav_xy_m` (n_uavs finite points in the observation's area)."""
+    actions = _field(doc, "actions", where, list)
+    if len(actions) != n_actions:
+        raise BundleError(
+            f"{where}: field actions lists {len(actions)} moves, network has {n_actions}"
+        )
+    expected = action_table()
+    for i, (got, want) in enumerate(zip(actions, expected, strict=True)):
+        same = isinstance(got, dict) and all(
+            k in got and got[k] == v for k, v in want.items() if k != "name"
+        )
+        if not same:
+            raise BundleError(
+                f"{where}: field actions[{i}] = {got!r}, expected {want!r} (the moves of "
+                "uavctl.policy.action_table(), in that order)"
+            )
+    step_m = _field(doc, "step_m", where, (int, float))
+    if not (math.isfinite(step_m) and step_m > 0):
+        raise BundleError(f"{where}: field step_m = {step_m!r} must be a finite length > 0 m")
+    init = doc.get("initial_uav_xy_m")
+    if init is None:
+        return
+    try:
+        xy = np.asarray(init, dtype=np.float64)
+    except (TypeError, ValueError):
+        xy = np.empty(0)
+    width, height = observation.width_m, observation.height_m
+    ok = (
+        xy.ndim == 2 and xy.shape[1] == 2 and (n_uavs is None or len(xy) == n_uavs)
+        and bool(np.all(np.isfinite(xy)))
+        and bool(np.all((xy >= 0) & (xy <= np.array([width, height]))))
+    )  # fmt: skip
+    if not ok:
+        raise BundleError(
+            f"{where}: field initial_uav_xy_m = {init!r} must list "
+            f"{n_uavs if n_uavs is not None else 'the'} (x, y) points inside the "
+            f"{width:g} × {height:g} m area"
+        )
 
 
 __all__ = [

@@ -364,6 +364,15 @@ class ObservationSpec:
                     f"observation spec: field {k!r} is not a parameter of {encoding!r} v{version}"
                 )
         n_uavs, width_m, height_m, instants = common
+        for name, value, kinds in (
+            ("n_uavs", n_uavs, (int,)), ("width_m", width_m, (int, float)),
+            ("height_m", height_m, (int, float)), ("instants", instants, (int,)),
+        ):  # fmt: skip
+            if isinstance(value, bool) or not isinstance(value, kinds) or not value > 0:
+                raise ObservationError(
+                    f"observation spec: field {name} = {value!r} must be a number > 0"
+                    + ("" if kinds == (int, float) else " (an integer)")
+                )
         gbs = data.get("gbs_xy_m", ())
         return cls(encoding, version, n_uavs, width_m, height_m, instants, gbs, **params)
 
