@@ -18,7 +18,7 @@ from uavctl.train.evaluate import run_trace  # noqa: E402
 from uavctl.train.export import export_checkpoint  # noqa: E402
 from uavctl.train.reference import initial_positions  # noqa: E402
 
-SMALL = "scenarios/small.toml"
+SMALL = str(Path(__file__).resolve().parents[1] / "scenarios" / "small.toml")
 
 
 class RandomPlanner:
@@ -173,7 +173,7 @@ def test_cli_train_and_export(tmp_path: Path) -> None:
 
 
 def test_eval_accepts_dqn_planner(trained, tmp_path: Path) -> None:
-    pytest.importorskip("uavctl.planners.exhaustive")  # eval computes t = 0 with it
+    import uavctl.planners.exhaustive  # noqa: F401  # eval computes t = 0 with it
     from uavctl.cli import main
 
     rc = main(
@@ -233,7 +233,6 @@ def test_validation_selects_exported_weights_and_n_step(tmp_path: Path) -> None:
 
 
 def test_exhaustive_tracking_moves_one_step_towards_the_optimum() -> None:
-    pytest.importorskip("uavctl.planners.exhaustive")
     from uavctl.planners.exhaustive import ExhaustivePlanner
     from uavctl.train.reference import ExhaustiveTrackingPlanner
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -105,8 +106,11 @@ def test_q_values_ignore_the_order_of_neighbours() -> None:
 
 @pytest.mark.parametrize("n_uavs", [2, 3, 5, 16, 33, 64])
 def test_any_fleet_size_flies_with_one_network(tmp_path, n_uavs: int) -> None:
-    """One bundle, any fleet 2..64: the planner on scenarios of that size moves every UAV."""
-    from uavctl.planners import make_planner, planning_context
+    """One bundle, any fleet 2..64: on scenarios of that size the planner applies to every UAV
+    the network's greedy action for it, one 50 m step of the MOVES table or stay. The untrained
+    network mostly picks stay (for 2 UAVs only stay), so no UAV is required to move."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.planners import PolicyPlanner, make_planner, planning_context
     from uavctl.scenario import parse_scenario
     from uavctl.train.dqn import make_args
     from uavctl.train.fleet import random_fleet_tree
@@ -125,15 +129,23 @@ def test_any_fleet_size_flies_with_one_network(tmp_path, n_uavs: int) -> None:
     net = DeepSetSpec.for_observation(spec)
     path = _bundle(tmp_path, net, spec, init_weights(net, seed=2))
     planner = make_planner(f"dqn:{path}", planning_context(scenario), scenario)
+    assert isinstance(planner, PolicyPlanner)
     walk = scenario.ue_trajectory(3, 1)
     uav = scenario.launch_xy_m
+    assert scenario.uav_step_m == 50.0
     for t in range(3):
         new = planner.plan(walk[t], uav, t)
         assert new.shape == (n_uavs, 2)
-        step = np.hypot(*(new - uav).T)
-        assert np.all(step < 50.0 + 1e-9)  # one step or less (stay / clipped at the edge)
+        actions = planner.chosen_actions()
+        assert actions is not None and actions.shape == (n_uavs,)
+        # each UAV's greedy action of the network on its own row (a repeated instant leaves the
+        # planner's UE history as it was) ...
+        obs = planner.observation(uav, walk[t], t)
+        np.testing.assert_array_equal(planner.policy_bundle().act(obs), actions)
+        # ... is the move it made: that step of the table, clamped to the area
+        expected = np.clip(uav + MOVES[actions] * 50.0, 0.0, width)
+        np.testing.assert_array_equal(new, expected)
         uav = new
-    assert planner.chosen_actions().shape == (n_uavs,)
 
 
 def test_outside_the_trained_ranges_is_refused_naming_field_and_value(tmp_path) -> None:
@@ -188,7 +200,8 @@ def test_bundle_round_trip_is_the_trained_torch_module(tmp_path) -> None:
     doc = (path / "policy.json").read_text()
 
     d = json.loads(doc)
-    d["weights"].pop("sha256")
+    weights = (path / "weights.safetensors").read_bytes()
+    d["weights"]["sha256"] = hashlib.sha256(weights).hexdigest()  # recorded for the bad file
     (path / "policy.json").write_text(json.dumps(d))
     with pytest.raises(BundleError, match=r"tensor head\.0\.weight has shape"):
         load_bundle(path)

@@ -231,7 +231,7 @@ def _tie_case(n_gbs: int, spectrum: str) -> tuple[Network, np.ndarray, np.ndarra
 @pytest.mark.parametrize("n_gbs", [0, 1, 2])
 def test_scorer_paths_and_kernels_match_the_shared_formula(spectrum: str, n_gbs: int):
     """The compiled kernels, the numpy and the torch scorer against `LinkTables`, with ties."""
-    from uavctl.netmodel import _kernels
+    from uavctl.netmodel import _kernels, torch_eval
 
     net, ues, cand = _tie_case(n_gbs, spectrum)
     scorer = CandidateScorer(net, ues, cand)
@@ -246,7 +246,6 @@ def test_scorer_paths_and_kernels_match_the_shared_formula(spectrum: str, n_gbs:
             # block products of the kernels round differently: a few 1e-12; a tie resolved the
             # wrong way would move a UE to another server, ~1e-3 of the sum
             np.testing.assert_allclose(scorer._score_numba(rows), want, rtol=1e-10)
-        torch_eval = pytest.importorskip("uavctl.netmodel.torch_eval")
         tscorer = torch_eval.TorchCandidateScorer(scorer, device="cpu")
         np.testing.assert_allclose(tscorer.score(rows), want, rtol=1e-12)
     # the tie cases do what the docs say: UE 0 is 100 m from the GBS and from candidate 0
@@ -261,7 +260,7 @@ def test_score_appended_is_the_numpy_score_of_the_full_rows(spectrum: str, n_gbs
     (same updates in the same order), the compiled one to ~1e-16 (the same steps; LLVM may
     reassociate the block products differently in two kernels), with ties, an empty prefix and
     chunks; torch agrees."""
-    from uavctl.netmodel import _kernels
+    from uavctl.netmodel import _kernels, torch_eval
 
     net, ues, cand = _tie_case(n_gbs, spectrum)
     scorer = CandidateScorer(net, ues, cand)
@@ -280,7 +279,6 @@ def test_score_appended_is_the_numpy_score_of_the_full_rows(spectrum: str, n_gbs
                 got = scorer._score_appended_numba(pre, cands, layout_uavs)
                 np.testing.assert_allclose(got, scorer._score_numba(rows), rtol=1e-14, atol=0)
         np.testing.assert_allclose(scorer.score_appended(prefix, candidates), want, rtol=1e-10)
-        torch_eval = pytest.importorskip("uavctl.netmodel.torch_eval")
         tscorer = torch_eval.TorchCandidateScorer(scorer, device="cpu")
         np.testing.assert_allclose(tscorer.score_appended(prefix, candidates), want, rtol=1e-12)
     with pytest.raises(IndexError, match="candidates"):

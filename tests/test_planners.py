@@ -30,7 +30,7 @@ from uavctl.planners.simple import kmeans
 from uavctl.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
-SMALL = "scenarios/small.toml"
+SMALL = str(REPO / "scenarios" / "small.toml")
 PLANNER_COMMANDS = ["eval", "run", "demo", "replay"]
 
 
@@ -151,10 +151,9 @@ def test_kmeans_finds_separated_clusters_and_is_seeded() -> None:
 
 
 def test_dqn_planner_exposes_what_the_learner_needs() -> None:
-    paper = load_scenario("scenarios/paper.toml")
-    if not (REPO / "policies/paper-dqn/policy.json").exists():
-        pytest.skip("shipped bundle policies/paper-dqn absent")
-    planner = make_planner("dqn:policies/paper-dqn", planning_context(paper), paper)
+    # the shipped scenario and bundle, anchored to the checkout (not the working folder)
+    paper = load_scenario(REPO / "scenarios/paper.toml")
+    planner = make_planner(f"dqn:{REPO / 'policies/paper-dqn'}", planning_context(paper), paper)
     assert isinstance(planner, PolicyPlanner) and planner.chosen_actions() is None
     ue = paper.ue_trajectory(1)[0]
     uav = np.array([[200.0, 200.0], [800.0, 200.0], [200.0, 800.0], [800.0, 800.0]])
@@ -163,9 +162,24 @@ def test_dqn_planner_exposes_what_the_learner_needs() -> None:
     assert actions is not None and actions.shape == (4,)
     obs = planner.observation(uav, ue, 0)
     np.testing.assert_array_equal(planner.policy_bundle().act(obs), actions)
-    moved = planner.apply_actions(uav, np.full(4, 4))  # action 4 of the table
+    assert planned.shape == uav.shape
+    # MOVES (uavctl.netmodel.mobility): 0 left (-x), 1 right (+x), 2 forward (+y), 3 backward
+    # (-y), 4 stay; one step is the scenario's 50 m, the result clamped to the 5000 m square
+    assert paper.uav_step_m == 50.0 and (paper.width_m, paper.height_m) == (5000.0, 5000.0)
+    stay = planner.apply_actions(uav, np.full(4, 4))
     np.testing.assert_array_equal(planner.chosen_actions(), np.full(4, 4))
-    assert moved.shape == planned.shape
+    np.testing.assert_array_equal(stay, uav)
+    moves = np.array([0, 1, 2, 3])
+    moved = planner.apply_actions(uav, moves)
+    np.testing.assert_array_equal(planner.chosen_actions(), moves)
+    np.testing.assert_array_equal(
+        moved, [[150.0, 200.0], [850.0, 200.0], [200.0, 850.0], [800.0, 750.0]]
+    )
+    edge = np.array([[20.0, 300.0], [4980.0, 300.0], [300.0, 4980.0], [300.0, 20.0]])
+    np.testing.assert_array_equal(  # each one pushed past its edge: clamped onto it
+        planner.apply_actions(edge, moves),
+        [[0.0, 300.0], [5000.0, 300.0], [300.0, 5000.0], [300.0, 0.0]],
+    )
     zeroed = [(np.zeros_like(w), np.zeros_like(b)) for w, b in planner.policy_bundle().weights]
     planner.set_weights(zeroed)
     assert np.all(planner.policy_bundle().q_values(obs) == 0)

@@ -5,22 +5,25 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pytest
-
 from uavctl.cli import main as cli_main
-from uavctl.reproduce import FIG3, FIG4, FIG5, REPORT_MD, RESULTS_JSON, TABLE1_CSV, TABLE1_MD
-
-pytestmark = pytest.mark.skipif(
-    not all(
-        (Path(b) / "policy.json").exists() for b in ("policies/paper-dqn", "policies/dqn-grid")
-    ),
-    reason="shipped policy bundles not present",
+from uavctl.reproduce import (
+    DEFAULT_BUNDLES,
+    FIG3,
+    FIG4,
+    FIG5,
+    REPORT_MD,
+    RESULTS_JSON,
+    TABLE1_CSV,
+    TABLE1_MD,
 )
+from uavctl.resources import shipped_policies
 
 INSTANTS = 2  # the exhaustive search takes ~1 s a decision on the paper scenario
 
 
 def test_reproduce_short_horizon_writes_every_figure_and_the_report(tmp_path: Path) -> None:
+    # the bundles ship with uavctl (found by name from any working folder): never a skip
+    assert set(DEFAULT_BUNDLES) <= set(shipped_policies()), shipped_policies()
     out = tmp_path / "repro"
     assert (
         cli_main(["reproduce", "--instants", str(INSTANTS), "--out", str(out), "--no-progress"])

@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("torch")
-pytest.importorskip("tensorboard", reason="the extra: pip install 'uavctl[tensorboard]'")
+pytest.importorskip(
+    "tensorboard", reason="tensorboard is not installed: pip install 'uavctl[tensorboard]'"
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -82,9 +82,16 @@ def check_network_model(record: RunRecord) -> None:
             np.testing.assert_allclose(start[i], reported[i - 1], atol=5.0)
 
 
-def check_tracking(record: RunRecord) -> None:
+def check_tracking(record: RunRecord, *, all_links_ok: bool = True) -> None:
+    """Tracking and setpoint rate on the instants a vehicle's link was ok; by default (a normal
+    flight) every link of every instant must be ok, else at least one instant per vehicle."""
+    assert record.rows, "no instants recorded"
     for j in range(record.n_uavs):
-        ok = np.array([r[f"uav{j}_link"] == "ok" for r in record.rows])
+        links = [r[f"uav{j}_link"] for r in record.rows]
+        ok = np.array([link == "ok" for link in links])
+        if all_links_ok:
+            assert ok.all(), (j, links)
+        assert ok.any(), (j, links)  # else nothing below would be checked
         errors = record.column(f"uav{j}_error_m")[ok]
         first = (np.asarray(record.instants) == record.instants[0])[ok]
         bound = np.where(first, FIRST_INSTANT_TOLERANCE_M, TRACKING_TOLERANCE_M)
