@@ -14,7 +14,11 @@ from typing import Any
 DEFAULT_RUNS_DIR = Path("runs")
 
 
-class OutputExistsError(ValueError):
+class OutputDirError(ValueError):
+    """An output folder that cannot be used: it holds a result, or cannot be created."""
+
+
+class OutputExistsError(OutputDirError):
     """An output folder that already holds something: no command overwrites or mixes results."""
 
 
@@ -32,27 +36,63 @@ def _normal_mode(path: str | Path) -> None:
     os.chmod(path, 0o666 & ~_UMASK)
 
 
+def _nearest_existing(p: Path) -> Path:
+    """`p` or its closest ancestor that exists (a dangling link counts: it is in the way)."""
+    for candidate in (p, *p.parents):
+        if candidate.is_symlink() or candidate.exists():
+            return candidate
+    return Path(".")  # not reached: a relative path's last parent is `.`, an absolute one's `/`
+
+
+def _check_can_create(p: Path, flag: str) -> None:
+    """Refuse (OutputDirError) a folder that could not be created: found only when the result is
+    written, it would lose the whole run."""
+    ancestor = _nearest_existing(p)
+    if not ancestor.is_dir():
+        raise OutputDirError(f"{flag} {p}: {ancestor} is not a folder, so {p} cannot be created")
+    try:
+        # a real try, removed at once: os.access says yes to root everywhere, and folders such
+        # as /proc refuse new entries whatever their mode bits say
+        os.rmdir(tempfile.mkdtemp(prefix=".uavctl-probe-", dir=ancestor))
+    except OSError as exc:
+        raise OutputDirError(
+            f"{flag} {p}: cannot create a folder in {ancestor} ({exc.strerror or exc})"
+        ) from None
+
+
 def check_output_dir(path: str | Path, flag: str = "--out") -> Path:
-    """Refuse (OutputExistsError) a path that is a file or a folder with anything in it."""
+    """Refuse a path that is a file or a folder with anything in it (OutputExistsError), or one
+    whose folder could not be created or written to (OutputDirError). Leaves nothing behind."""
     p = Path(path)
-    if p.is_symlink() or p.exists():
-        if not p.is_dir():
-            raise OutputExistsError(f"{flag} {p}: exists and is not a folder; choose a new name")
-        entries = sorted(e.name for e in p.iterdir())
-        if entries:
-            shown = ", ".join(entries[:3]) + (", …" if len(entries) > 3 else "")
-            what = "entry" if len(entries) == 1 else "entries"
-            raise OutputExistsError(
-                f"{flag} {p}: already holds {len(entries)} {what} ({shown}); results are never "
-                "overwritten or mixed: choose a new folder"
-            )
+    try:
+        if p.is_symlink() or p.exists():
+            if not p.is_dir():
+                raise OutputExistsError(
+                    f"{flag} {p}: exists and is not a folder; choose a new name"
+                )
+            entries = sorted(e.name for e in p.iterdir())
+            if entries:
+                shown = ", ".join(entries[:3]) + (", …" if len(entries) > 3 else "")
+                what = "entry" if len(entries) == 1 else "entries"
+                raise OutputExistsError(
+                    f"{flag} {p}: already holds {len(entries)} {what} ({shown}); results are "
+                    "never overwritten or mixed: choose a new folder"
+                )
+        _check_can_create(p, flag)
+    except OSError as exc:  # e.g. a parent folder that may not be searched or listed
+        raise OutputDirError(f"{flag} {p}: cannot use it ({exc.strerror or exc})") from None
     return p
 
 
 def claim_output_dir(path: str | Path, flag: str = "--out") -> Path:
     """Create an empty output folder for a new result (refuses one that holds anything)."""
     p = check_output_dir(path, flag)
-    p.mkdir(parents=True, exist_ok=True)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. the disk filled up, or a file appeared in the way meanwhile
+        raise OutputDirError(
+            f"{flag} {p}: cannot create the folder ({exc.strerror or exc})"
+        ) from None
     return p
 
 

@@ -103,6 +103,37 @@ def at_least(minimum: int) -> Check:
     return check
 
 
+def at_most(maximum: int, why: str) -> Check:
+    def check(value: int, _: dict[str, Any]) -> str | None:
+        return None if value <= maximum else f"must be ≤ {maximum} ({why})"
+
+    return check
+
+
+def plausible(lo: float, hi: float, unit: str) -> Check:
+    """A physical quantity in a plausible range: a finite but absurd value (1e308 dBm/Hz) gives
+    results that look normal (0 Mbit/s) instead of an error."""
+
+    def check(value: float, _: dict[str, Any]) -> str | None:
+        ok = lo <= value <= hi
+        return None if ok else f"must be in [{lo:g}, {hi:g}] {unit} (a plausible range)"
+
+    return check
+
+
+# Plausible ranges of the radio's dB/dBm fields; every shipped scenario and preset lies inside.
+# Noise density: thermal noise at 290 K is −174 dBm/Hz; the range leaves room for any noise figure.
+NOISE_DBM_PER_HZ = plausible(-220.0, -100.0, "dBm/Hz")
+# Transmit power: from 1 µW (−30 dBm) to 1 kW (+60 dBm); shipped: 37 dBm (UAV), 40 dBm (GBS).
+TX_DBM = plausible(-30.0, 60.0, "dBm")
+# Path losses, thresholds and excess losses: a loss is ≥ 0 dB; 300 dB is far past any link.
+LOSS_DB = plausible(0.0, 300.0, "dB")
+# The G×G candidate grid is scored against every UE before the first instant (G² × UEs link
+# tables, even for `--planner off`) and searched by exhaustive planners every instant: 100 is
+# 10 000 candidates, 4× the finest shipped grid (24, scenarios/huge.toml); 100 000 needed 74 GiB.
+MAX_GRID_SIZE = 100
+
+
 def within(lo: float, hi: float, lo_open: bool, hi_open: bool, shown: str) -> Check:
     def check(value: float, _: dict[str, Any]) -> str | None:
         ok_lo = value > lo if lo_open else value >= lo
@@ -203,8 +234,8 @@ class TimeSpec:
 class A2GCustomSpec:
     a: float
     b: float
-    eta_los_db: float
-    eta_nlos_db: float
+    eta_los_db: float = field(metadata=rule(checks=(LOSS_DB,), doc="LoS excess loss, dB"))
+    eta_nlos_db: float = field(metadata=rule(checks=(LOSS_DB,), doc="NLoS excess loss, dB"))
 
 
 def _ground_default(attr: str) -> Callable[[dict[str, Any]], float]:
@@ -223,8 +254,14 @@ class ChannelSpec:
         default=None, metadata=rule(doc="read when a2g = 'custom'")
     )
     carrier_hz: float = field(default=_RADIO.carrier_hz, metadata=rule(checks=(positive,)))
-    pl_max_db: float = field(default=_RADIO.pl_max_db)
-    noise_dbm_per_hz: float = field(default=_RADIO.noise_dbm_per_hz)
+    pl_max_db: float = field(
+        default=_RADIO.pl_max_db,
+        metadata=rule(checks=(LOSS_DB,), doc="a UAV serves a UE only below this path loss, dB"),
+    )
+    noise_dbm_per_hz: float = field(
+        default=_RADIO.noise_dbm_per_hz,
+        metadata=rule(checks=(NOISE_DBM_PER_HZ,), doc="noise density, dBm/Hz"),
+    )
     bandwidth_hz: float = field(default=_RADIO.bandwidth_hz, metadata=rule(checks=(positive,)))
     spectrum: Literal["shared", "split"] = field(default="shared")
     fading: Literal["rayleigh", "none"] = field(default="rayleigh")
@@ -237,7 +274,8 @@ class ChannelSpec:
         ),
     )
     ground_eta_db: float = field(
-        default=math.nan, metadata=rule(default_from=_ground_default("eta_db"))
+        default=math.nan,
+        metadata=rule(default_from=_ground_default("eta_db"), checks=(LOSS_DB,), doc="dB at 1 m"),
     )
     ground_alpha: float = field(
         default=math.nan, metadata=rule(default_from=_ground_default("alpha"), checks=(positive,))
@@ -248,14 +286,14 @@ class ChannelSpec:
 class GbsSpec:
     x_m: float
     y_m: float
-    tx_dbm: float = field(default=_RADIO.gbs_tx_dbm)
+    tx_dbm: float = field(default=_RADIO.gbs_tx_dbm, metadata=rule(checks=(TX_DBM,), doc="dBm"))
 
 
 @dataclass(frozen=True, kw_only=True)
 class UavSpec:
     count: int = field(metadata=rule(checks=(at_least(1),)))
     altitude_m: float = field(metadata=rule(checks=(positive,), doc="the common altitude H"))
-    tx_dbm: float = field(default=_RADIO.uav_tx_dbm)
+    tx_dbm: float = field(default=_RADIO.uav_tx_dbm, metadata=rule(checks=(TX_DBM,), doc="dBm"))
     speed_m_s: float = field(metadata=rule(checks=(positive,)))
     altitude_band_m: list[float] = field(
         default_factory=list,
@@ -304,7 +342,19 @@ class UeSpec:
 @dataclass(frozen=True, kw_only=True)
 class PlanningSpec:
     grid_size: int = field(
-        default=10, metadata=rule(checks=(at_least(1),), doc="candidate grid is grid_size²")
+        default=10,
+        metadata=rule(
+            checks=(
+                at_least(1),
+                at_most(
+                    MAX_GRID_SIZE,
+                    f"at most {MAX_GRID_SIZE**2} candidates: the grid is scored against "
+                    "every UE before the first instant, whatever the planner, in memory that "
+                    "grows as grid_size²",
+                ),
+            ),
+            doc="candidate grid is grid_size²",
+        ),
     )
 
 
@@ -673,6 +723,11 @@ def load_scenario(path: str | Path) -> Scenario:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError(f"{source}: no such scenario file") from None
+    except UnicodeDecodeError as exc:  # a ValueError, not an OSError: a binary or Latin-1 file
+        raise ScenarioError(
+            f"{source}: not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at offset "
+            f"{exc.start}); TOML files are UTF-8"
+        ) from None
     except OSError as exc:
         raise ScenarioError(f"{source}: cannot read: {exc}") from None
     try:

@@ -6,9 +6,9 @@ nothing written (`InputError`). The flags:
 - `--scenario NAME|FILE` — a shipped scenario by name (`uavctl scenarios`) or a file.
 - `--planner SPEC` — any planner of the registry (`uavctl.planners.registry`; `--help` lists them).
 - `--instants N` — horizon in instants, 1 … the scenario's T (default T).
-- `--seed S` — walk + fading seed (`S …` where a command averages over several).
+- `--seed S` — walk + fading seed, ≥ 0 (`S …` where a command averages over several).
 - `--out DIR` — a new folder for the result; default a fresh `runs/<command>-<time>`; a folder
-  that holds anything is refused (`uavctl.io.check_output_dir`).
+  that holds anything, or one that could not be created, is refused (`uavctl.io.check_output_dir`).
 """
 
 from __future__ import annotations
@@ -59,6 +59,30 @@ def add_instants(parser: argparse.ArgumentParser | Any) -> None:
     )
 
 
+class _SeedAction(argparse.Action):
+    """Stores `--seed S …`, refusing a negative seed at once in the one-line form of `refuse`.
+
+    numpy's seeds are non-negative; without this a negative one is found only when the run has
+    started, in numpy's words. (An argparse `type` error would print the usage block as well.)
+    """
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        for value in values if isinstance(values, list) else [values]:
+            if value < 0:
+                parser.exit(
+                    EXIT_USAGE,
+                    f"{parser.prog}: {option_string} {value}: must be ≥ 0 (seeds are "
+                    "non-negative integers)\n",
+                )
+        setattr(namespace, self.dest, values)
+
+
 def add_seed(parser: argparse.ArgumentParser, *, several: bool = False) -> None:
     if several:
         parser.add_argument(
@@ -67,6 +91,7 @@ def add_seed(parser: argparse.ArgumentParser, *, several: bool = False) -> None:
             dest="seeds",
             type=int,
             nargs="+",
+            action=_SeedAction,
             default=None,
             metavar="S",
             help="walk + fading seeds, one evaluation each, averaged (default: the scenario's)",
@@ -75,6 +100,7 @@ def add_seed(parser: argparse.ArgumentParser, *, several: bool = False) -> None:
         parser.add_argument(
             "--seed",
             type=int,
+            action=_SeedAction,
             default=None,
             metavar="S",
             help="walk + fading seed (default: the scenario's seeds)",
@@ -136,29 +162,35 @@ def check_planners(specs: Sequence[str], scenario: Scenario) -> None:
         try:  # the registry checks names and arguments (e.g. exhaustive:BACKEND) itself
             make_planner(spec, context, scenario)
         except (ValueError, FileNotFoundError, OSError) as exc:
-            raise InputError(f"--planner {spec}: {exc}") from None
+            text = str(exc)  # a planner's own message often starts with its spec: say it once
+            if text.startswith(f"{spec}: "):
+                text = text[len(spec) + 2 :]
+            raise InputError(f"--planner {spec}: {text}") from None
 
 
 def check_output(path: Path | None, flag: str = "--out") -> None:
-    """Refuse an existing result before any work (nothing is created here)."""
-    from uavctl.io import OutputExistsError, check_output_dir
+    """Refuse an existing result, or a folder that could not be created, before any work
+    (nothing is left behind: the probe that the folder can be made is removed at once)."""
+    from uavctl.io import OutputDirError, check_output_dir
 
     if path is None:
         return
-    try:
+    try:  # also a folder that could not be created: found after the work, the result is lost
         check_output_dir(path, flag)
-    except OutputExistsError as exc:
+    except OutputDirError as exc:
         raise InputError(str(exc)) from None
 
 
 def make_output(path: Path | None, command: str, flag: str = "--out") -> Path:
     """Create the output folder once every input is checked: `path`, or a fresh default."""
-    from uavctl.io import OutputExistsError, output_dir
+    from uavctl.io import OutputDirError, output_dir
 
     try:
         return output_dir(path, command, flag)
-    except OutputExistsError as exc:
+    except OutputDirError as exc:
         raise InputError(str(exc)) from None
+    except OSError as exc:  # the default runs/ folder could not be made
+        raise InputError(f"{flag}: cannot create an output folder ({exc})") from None
 
 
 def check_checkpoint(path: str | Path, flag: str = "CHECKPOINT") -> None:

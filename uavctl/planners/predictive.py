@@ -21,6 +21,7 @@ teacher; a decision costs ~H³ cell evaluations per UAV, far above the 1 ms of a
 from __future__ import annotations
 
 import math
+import re
 from collections import deque
 
 import numpy as np
@@ -37,6 +38,8 @@ DEFAULT_DISCOUNT = 0.99
 DEFAULT_DAMPING = 10.0  # instants: the forecast's velocity decays (a UE stops somewhere)
 DEFAULT_LONG_HORIZON = 100  # instants after the exact horizon, planned coarsely
 DEFAULT_COARSE_STEPS = 10  # coarse cells and macro-instants of this many steps
+# ASCII digits only: str.isdigit() also accepts '²' or '٣', which int() then refuses or reads
+_ASCII_INT = re.compile(r"[0-9]+")
 
 
 def forecast_ues(
@@ -135,12 +138,24 @@ class PredictivePlanner(Planner):
         self._scorer: OneUAVScorer | None = None
 
     @classmethod
-    def from_spec(cls, context: PlanningContext, scenario: object, argument: str | None):
+    def from_spec(
+        cls, context: PlanningContext, scenario: object, argument: str | None
+    ) -> PredictivePlanner:
         if argument is None:
             return cls(context)
-        if not (argument.isdigit() and int(argument) >= 1):
-            raise ValueError(f"predictive:{argument}: H must be an integer ≥ 1, e.g. predictive:12")
-        return cls(context, horizon=int(argument))
+        spec = f"predictive:{argument}"
+        digits = argument.lstrip("0") if _ASCII_INT.fullmatch(argument) else ""
+        if not digits:  # not an integer, or 0
+            raise ValueError(f"{spec}: H must be an integer ≥ 1, e.g. predictive:12")
+        # a forecast past the episode's end plans for instants that never come, at ~H³ cell
+        # evaluations per UAV and decision; the length first: int() refuses > 4300 digits
+        limit = context.instants
+        if len(digits) > len(str(limit)) or int(digits) > limit:
+            raise ValueError(
+                f"{spec}: H must be an integer in 1 … {limit}, the scenario's T = {limit} "
+                f"instants (the planned horizon; default {DEFAULT_HORIZON})"
+            )
+        return cls(context, horizon=int(digits))
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self._snapshots.clear()
