@@ -170,11 +170,14 @@ def test_planner_arguments_bounded_and_ascii(tmp_path: Path) -> None:
         "kmeans:99999999": "INITS must be an integer in 1 … 100",
         "kmeans-fast:101": "INITS must be an integer in 1 … 100",
         "kmeans:" + "9" * 5000: "INITS must be an integer in 1 … 100",  # int() refuses 4300+
-        "kmeans:²": "INITS must be an integer ≥ 1",  # str.isdigit() says yes to '²'
-        "kmeans:٣": "INITS must be an integer ≥ 1",  # Arabic-Indic 3: int() would read it
+        "kmeans:²": "INITS must be an integer in 1 … 100",  # str.isdigit() says yes to '²'
+        "kmeans:٣": "INITS must be an integer in 1 … 100",  # Arabic-Indic 3: int() reads it
+        "kmeans:0": "INITS must be an integer in 1 … 100",
         "predictive:999999": "H must be an integer in 1 … 60, the scenario's T = 60",
         "predictive:61": "H must be an integer in 1 … 60",
-        "predictive:²": "H must be an integer ≥ 1",
+        "predictive:²": "H must be an integer in 1 … 60",
+        "route-oracle:²": "passes must be an integer in 1 … 20",
+        "route-oracle:2,٣": "the anchor period must be an integer ≥ 0",
     }
     for spec, needle in refused.items():
         with pytest.raises(ValueError, match=needle) as info:
@@ -183,7 +186,7 @@ def test_planner_arguments_bounded_and_ascii(tmp_path: Path) -> None:
     assert make_planner("kmeans:100", context, scenario).restarts == 100  # type: ignore[attr-defined]
     assert make_planner("predictive:60", context, scenario).horizon == 60  # type: ignore[attr-defined]
     proc = uavctl(tmp_path, "eval", "--scenario", str(SMALL), "--planner", "kmeans:²")
-    err = assert_refused(proc, "--planner kmeans:²: INITS must be an integer ≥ 1")
+    err = assert_refused(proc, "--planner kmeans:²: INITS must be an integer in 1 … 100")
     assert "invalid literal" not in err
 
 

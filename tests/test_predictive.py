@@ -75,7 +75,7 @@ def test_predictive_beats_staying_put(small):
 
 @pytest.mark.parametrize("spec", ["predictive:0", "predictive:x", "predictive:-3"])
 def test_bad_horizon_refused(small, spec):
-    with pytest.raises(ValueError, match="integer ≥ 1"):
+    with pytest.raises(ValueError, match=r"H must be an integer in 1 … \d+"):
         make_planner(spec, planning_context(small), small)
 
 

@@ -21,14 +21,13 @@ teacher; a decision costs ~H³ cell evaluations per UAV, far above the 1 ms of a
 from __future__ import annotations
 
 import math
-import re
 from collections import deque
 
 import numpy as np
 
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
-from uavctl.planners.registry import register_planner
+from uavctl.planners.registry import int_argument, register_planner
 from uavctl.planners.route_oracle import backward_moves
 
 # tuned on the paper's walks 101–102, never on evaluated walks (docs/dqn.md)
@@ -38,8 +37,6 @@ DEFAULT_DISCOUNT = 0.99
 DEFAULT_DAMPING = 10.0  # instants: the forecast's velocity decays (a UE stops somewhere)
 DEFAULT_LONG_HORIZON = 100  # instants after the exact horizon, planned coarsely
 DEFAULT_COARSE_STEPS = 10  # coarse cells and macro-instants of this many steps
-# ASCII digits only: str.isdigit() also accepts '²' or '٣', which int() then refuses or reads
-_ASCII_INT = re.compile(r"[0-9]+")
 
 
 def forecast_ues(
@@ -143,19 +140,17 @@ class PredictivePlanner(Planner):
     ) -> PredictivePlanner:
         if argument is None:
             return cls(context)
-        spec = f"predictive:{argument}"
-        digits = argument.lstrip("0") if _ASCII_INT.fullmatch(argument) else ""
-        if not digits:  # not an integer, or 0
-            raise ValueError(f"{spec}: H must be an integer ≥ 1, e.g. predictive:12")
         # a forecast past the episode's end plans for instants that never come, at ~H³ cell
-        # evaluations per UAV and decision; the length first: int() refuses > 4300 digits
+        # evaluations per UAV and decision
         limit = context.instants
-        if len(digits) > len(str(limit)) or int(digits) > limit:
+        horizon = int_argument(argument, 1, limit)
+        if horizon is None:
             raise ValueError(
-                f"{spec}: H must be an integer in 1 … {limit}, the scenario's T = {limit} "
-                f"instants (the planned horizon; default {DEFAULT_HORIZON})"
+                f"predictive:{argument}: H must be an integer in 1 … {limit}, the scenario's "
+                f"T = {limit} instants (the planned horizon; default {DEFAULT_HORIZON}), e.g. "
+                "predictive:12"
             )
-        return cls(context, horizon=int(digits))
+        return cls(context, horizon=horizon)
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self._snapshots.clear()

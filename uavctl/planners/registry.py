@@ -136,6 +136,20 @@ def split_spec(spec: str) -> tuple[str, str | None]:
     return name, (argument if sep else None)
 
 
+def int_argument(text: str, low: int = 1, high: int | None = None) -> int | None:
+    """A planner argument read as an integer in [low, high], or None if it is not one.
+
+    ASCII digits only: str.isdigit() also accepts '²' or '٣', which int() then refuses or
+    reads; and the length is checked first, since int() refuses more than 4300 digits."""
+    if not (text.isascii() and text.isdigit()):
+        return None
+    digits = text.lstrip("0") or "0"
+    if len(digits) > (len(str(high)) if high is not None else 4000):
+        return None
+    value = int(digits)
+    return value if low <= value and (high is None or value <= high) else None
+
+
 def lookup(spec: str) -> PlannerEntry:
     """The entry of `spec`, its argument checked; PlannerSpecError naming spec and the choices."""
     name, argument = split_spec(spec)

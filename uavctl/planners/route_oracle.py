@@ -46,12 +46,13 @@ from uavctl.planners.base import FloatArray, Planner, PlanningContext, assign_mi
 from uavctl.planners.hindsight import FutureWalk, NoFutureWalkError
 from uavctl.planners.lattice import LATTICE_MOVES, OneUAVScorer, StepLattice
 from uavctl.planners.reference_trace import DEFAULT_CACHE_DIR
-from uavctl.planners.registry import register_planner
+from uavctl.planners.registry import int_argument, register_planner
 
 SOLVER_VERSION = 2  # 2: anchored starts
 # coordinate passes over the UAVs: the second gains ~0.3 % over the first on the paper walks;
 # more (route-oracle:P) cost another ~T·cells·UEs each
 DEFAULT_PASSES = 2
+MAX_PASSES = 20  # the passes stop once one gains < rel_tol; each costs minutes at T = 500
 # an anchored start every this many instants (0: none); each costs one more solve
 DEFAULT_ANCHOR_EVERY = 100
 ANCHOR_WINDOW = 50  # instants the anchored start optimises after its anchor
@@ -526,14 +527,18 @@ def parse_oracle_settings(text: str, spec: str) -> tuple[int, int]:
     if not text:
         return DEFAULT_PASSES, DEFAULT_ANCHOR_EVERY
     passes_text, sep, every_text = text.partition(",")
-    if not (passes_text.isdigit() and int(passes_text) >= 1):
-        raise ValueError(f"{spec}: passes must be an integer ≥ 1, e.g. …:2 or …:2,100")
-    if sep and not every_text.isdigit():
+    passes = int_argument(passes_text, 1, MAX_PASSES)
+    if passes is None:
+        raise ValueError(
+            f"{spec}: passes must be an integer in 1 … {MAX_PASSES}, e.g. …:2 or …:2,100"
+        )
+    every = int_argument(every_text, 0) if sep else DEFAULT_ANCHOR_EVERY
+    if every is None:
         raise ValueError(
             f"{spec}: the anchor period must be an integer ≥ 0 instants (0: no anchored "
             "starts), e.g. …:2,100"
         )
-    return int(passes_text), int(every_text) if sep else DEFAULT_ANCHOR_EVERY
+    return passes, every
 
 
 def _from_spec(context: PlanningContext, scenario: object, argument: str | None) -> Planner:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -15,7 +14,7 @@ from uavctl.planners.base import (
     PlanningContext,
     assign_min_travel,
 )
-from uavctl.planners.registry import register_planner
+from uavctl.planners.registry import int_argument, register_planner
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -40,8 +39,6 @@ KMEANS_MAX_ITER = 100
 # (the default 8 costs ~37 ms an instant at 16 UAVs / 5000 UEs, docs/scale.md), so 100 is ~12×
 # that; more only spends time on a sum rate that stopped improving
 KMEANS_MAX_INITS = 100
-# ASCII digits only: str.isdigit() also accepts '²' or '٣', which int() then refuses or reads
-_ASCII_INT = re.compile(r"[0-9]+")
 
 
 @register_planner("off", "UAVs do not transmit: the ground network alone (what the UAVs add)")
@@ -261,17 +258,14 @@ class KMeansPlanner(PerInstantPlanner):
     ) -> KMeansPlanner:
         if argument is None:
             return cls(context)
-        spec = f"{cls.spec_name}:{argument}"
-        digits = argument.lstrip("0") if _ASCII_INT.fullmatch(argument) else ""
-        if not digits:  # not an integer, or 0
-            raise ValueError(f"{spec}: INITS must be an integer ≥ 1, e.g. {cls.spec_name}:4")
-        # the length first: int() refuses more than 4300 digits
-        if len(digits) > len(str(KMEANS_MAX_INITS)) or int(digits) > KMEANS_MAX_INITS:
+        inits = int_argument(argument, 1, KMEANS_MAX_INITS)
+        if inits is None:
             raise ValueError(
-                f"{spec}: INITS must be an integer in 1 … {KMEANS_MAX_INITS} (k-means++ "
-                f"initialisations per instant, each a full k-means run; default {KMEANS_INITS})"
+                f"{cls.spec_name}:{argument}: INITS must be an integer in 1 … {KMEANS_MAX_INITS}"
+                f" (k-means++ initialisations per instant, each a full k-means run; default "
+                f"{KMEANS_INITS}), e.g. {cls.spec_name}:4"
             )
-        return cls(context, restarts=int(digits))
+        return cls(context, restarts=inits)
 
     def decide(self, ue_xy_m: FloatArray, instant: int) -> FloatArray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)
