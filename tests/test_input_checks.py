@@ -203,6 +203,8 @@ def test_planner_arguments_bounded_and_ascii(tmp_path: Path) -> None:
         (("channel", "ground_eta_db"), 400.0, "400.0", "[0, 300] dB"),
         (("uavs", "tx_dbm"), 1000.0, "1000.0", "[-30, 60] dBm"),
         (("gbs", "0", "tx_dbm"), -100.0, "-100.0", "[-30, 60] dBm"),
+        (("channel", "carrier_hz"), 1e308, "1e+308", "[1e+07, 3e+11] Hz"),
+        (("channel", "bandwidth_hz"), 1e15, "1000000000000000.0", "[1000, 1e+10] Hz"),
     ],
 )
 def test_radio_fields_in_a_plausible_range(

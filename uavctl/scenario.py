@@ -128,6 +128,10 @@ NOISE_DBM_PER_HZ = plausible(-220.0, -100.0, "dBm/Hz")
 TX_DBM = plausible(-30.0, 60.0, "dBm")
 # Path losses, thresholds and excess losses: a loss is ≥ 0 dB; 300 dB is far past any link.
 LOSS_DB = plausible(0.0, 300.0, "dB")
+# Carrier: 10 MHz to 300 GHz (the path-loss models are fitted in the low GHz; shipped: 2 GHz).
+CARRIER_HZ = plausible(1e7, 3e11, "Hz")
+# Bandwidth per UE channel: 1 kHz to 10 GHz (shipped: 1 MHz).
+BANDWIDTH_HZ = plausible(1e3, 1e10, "Hz")
 # The G×G candidate grid is scored against every UE before the first instant (G² × UEs link
 # tables, even for `--planner off`) and searched by exhaustive planners every instant: 100 is
 # 10 000 candidates, 4× the finest shipped grid (24, scenarios/huge.toml); 100 000 needed 74 GiB.
@@ -253,7 +257,9 @@ class ChannelSpec:
     a2g_custom: A2GCustomSpec | None = field(
         default=None, metadata=rule(doc="read when a2g = 'custom'")
     )
-    carrier_hz: float = field(default=_RADIO.carrier_hz, metadata=rule(checks=(positive,)))
+    carrier_hz: float = field(
+        default=_RADIO.carrier_hz, metadata=rule(checks=(positive, CARRIER_HZ), doc="Hz")
+    )
     pl_max_db: float = field(
         default=_RADIO.pl_max_db,
         metadata=rule(checks=(LOSS_DB,), doc="a UAV serves a UE only below this path loss, dB"),
@@ -262,7 +268,9 @@ class ChannelSpec:
         default=_RADIO.noise_dbm_per_hz,
         metadata=rule(checks=(NOISE_DBM_PER_HZ,), doc="noise density, dBm/Hz"),
     )
-    bandwidth_hz: float = field(default=_RADIO.bandwidth_hz, metadata=rule(checks=(positive,)))
+    bandwidth_hz: float = field(
+        default=_RADIO.bandwidth_hz, metadata=rule(checks=(positive, BANDWIDTH_HZ), doc="Hz")
+    )
     spectrum: Literal["shared", "split"] = field(default="shared")
     fading: Literal["rayleigh", "none"] = field(default="rayleigh")
     ground: str = field(
