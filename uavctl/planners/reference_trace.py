@@ -175,10 +175,9 @@ def exhaustive_trace(
     keys = _keys(scenario, walk_seed, fading_seed, n_t, stride)
     folders = [STORED_DIR] + ([] if cache_dir is None else [Path(cache_dir)])
     for folder in folders:  # a full trace holds every subsample
-        full = cache_path(scenario, walk_seed, fading_seed, n_t, folder)
-        doc = _read(full, _keys(scenario, walk_seed, fading_seed, n_t))
-        if doc is not None:
-            return _trace(doc, full, stride, stride)
+        found = _full_trace(scenario, walk_seed, fading_seed, n_t, folder, stride)
+        if found is not None:
+            return found
         if stride != 1:
             sub = cache_path(scenario, walk_seed, fading_seed, n_t, folder, stride)
             doc = _read(sub, keys)
@@ -232,8 +231,15 @@ def stored_exhaustive_trace(
 ) -> ReferenceTrace | None:
     """The shipped exhaustive trace of walk = fading seed `seed` (scenarios/references/), every
     `stride`-th instant, or None where none is shipped; never computed."""
-    full = cache_path(scenario, seed, seed, instants, STORED_DIR)
-    doc = _read(full, _keys(scenario, seed, seed, instants))
+    return _full_trace(scenario, seed, seed, instants, STORED_DIR, stride)
+
+
+def _full_trace(
+    scenario: Scenario, walk_seed: int, fading_seed: int, instants: int, folder: Path, stride: int
+) -> ReferenceTrace | None:
+    """The every-instant trace kept in `folder`, taken every `stride`-th instant, or None."""
+    full = cache_path(scenario, walk_seed, fading_seed, instants, folder)
+    doc = _read(full, _keys(scenario, walk_seed, fading_seed, instants))
     return None if doc is None else _trace(doc, full, stride, stride)
 
 

@@ -423,6 +423,20 @@ def _write_solution(path: Path, key: str, sol: RouteSolution) -> None:
     )
 
 
+def _read_solution(key: str, path: Path) -> RouteSolution | None:
+    """A solution `_write_solution` kept under `key`, or None (no file, or another key's)."""
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    if doc.get("key") != key:
+        return None
+    return RouteSolution(
+        np.asarray(doc["route_xy_m"], dtype=np.float64),
+        doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
+        doc["passes"], doc["solve_s"], doc["history_bps"],
+    )  # fmt: skip
+
+
 def solve_cached(
     oracle: RouteOracle,
     walks: Sequence[FloatArray],
@@ -470,35 +484,18 @@ def _solve_one_cached(
         return key, folder / f"route_oracle_{key[:24]}.json"
 
     key, path = where(oracle.max_passes)
-    if path.is_file():
-        doc = json.loads(path.read_text())
-        if doc.get("key") == key:
-            return RouteSolution(
-                np.asarray(doc["route_xy_m"], dtype=np.float64),
-                doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
-                doc["passes"], doc["solve_s"], doc["history_bps"],
-            )  # fmt: skip
+    done = _read_solution(key, path)
+    if done is not None:
+        return done
 
     def keep(sol: RouteSolution) -> None:
         earlier_key, earlier_path = where(sol.passes)
         _write_solution(earlier_path, earlier_key, sol)
 
-    def read(key: str, path: Path) -> RouteSolution | None:
-        if not path.is_file():
-            return None
-        doc = json.loads(path.read_text())
-        if doc.get("key") != key:
-            return None
-        return RouteSolution(
-            np.asarray(doc["route_xy_m"], dtype=np.float64),
-            doc["objective_bps"], doc["start_objective_bps"], doc["start_name"],
-            doc["passes"], doc["solve_s"], doc["history_bps"],
-        )  # fmt: skip
-
     # the furthest earlier pass already solved (and not converged) is continued, not redone
     resume = None
     for p in range(oracle.max_passes - 1, 0, -1):
-        earlier = read(*where(p))
+        earlier = _read_solution(*where(p))
         if earlier is not None and earlier.passes == p:
             resume = earlier
             break
