@@ -5,6 +5,10 @@ Locally a missing optional part (JSBSim, Ray, MAVProxy, …) skips the tests tha
 extra is installed, so such a skip means a broken install that would hide the end-to-end flight
 tests: the report turns it into a failure that names the reason. Skips for other reasons (no
 CUDA device, a platform feature) stay skips.
+
+The suite runs from the repository root wherever pytest was started (`pytest /path/to/tests`
+from another folder): the tests name shipped files as `scenarios/…` and `policies/…`, as the
+README's commands do.
 """
 
 from __future__ import annotations
@@ -12,8 +16,11 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 pytest_plugins = ["pytester"]  # tests/test_ci_skips.py runs the hook on a throwaway suite
 
@@ -24,6 +31,11 @@ MISSING_DEPENDENCY = re.compile(
 )
 # hardware, not an install: CI machines have no accelerator
 HARDWARE = re.compile(r"\bcuda\b|\bgpu\b|accelerator|\bdevice\b", re.IGNORECASE)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    # relative paths in the tests mean the repository's files; tests that write chdir to tmp
+    os.chdir(REPO_ROOT)
 
 
 def strict_skips() -> bool:

@@ -75,7 +75,6 @@ def no_work(monkeypatch):
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
     """A real, tiny training checkpoint (2 UAVs, 4 episodes of 5 instants)."""
-    pytest.importorskip("torch")
     from uavctl.train.dqn import make_args, train
 
     out = tmp_path_factory.mktemp("ckpt")

@@ -7,16 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from uavctl.planners import make_planner, planning_context  # noqa: E402
-from uavctl.policy import load_bundle  # noqa: E402
-from uavctl.scenario import load_scenario  # noqa: E402
-from uavctl.train.dqn import make_args, train  # noqa: E402
-from uavctl.train.evaluate import run_trace  # noqa: E402
-from uavctl.train.export import export_checkpoint  # noqa: E402
-from uavctl.train.reference import initial_positions  # noqa: E402
+from uavctl.planners import make_planner, planning_context
+from uavctl.policy import load_bundle
+from uavctl.scenario import load_scenario
+from uavctl.train.dqn import make_args, train
+from uavctl.train.evaluate import run_trace
+from uavctl.train.export import export_checkpoint
+from uavctl.train.reference import initial_positions
 
 SMALL = str(Path(__file__).resolve().parents[1] / "scenarios" / "small.toml")
 

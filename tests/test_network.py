@@ -174,7 +174,7 @@ def test_link_tables_move_with_a_reported_height_and_new_ues():
 @pytest.mark.parametrize("spectrum", ["shared", "split"])
 @pytest.mark.parametrize("n_gbs", [0, 1, 2])
 def test_link_tables_on_torch_match_numpy(spectrum: str, n_gbs: int):
-    torch = pytest.importorskip("torch")
+    import torch
     net = Network(replace(NET.radio, spectrum=spectrum), RNG.uniform(0, 5000, (n_gbs, 2)), 200.0)
     ues, uavs = RNG.uniform(0, 5000, (150, 2)), RNG.uniform(0, 5000, (8, 4, 2))
     h = fading_gains(2, 5, 150, 4 + n_gbs)
@@ -200,7 +200,7 @@ def test_link_tables_on_torch_match_numpy(spectrum: str, n_gbs: int):
 
 
 def test_channel_formulas_take_torch_tensors():
-    torch = pytest.importorskip("torch")
+    import torch
     r = np.linspace(0.0, 6000.0, 101)
     for h in (200.0, np.full(101, 120.0)):
         got = a2g_path_loss_db(h if isinstance(h, float) else torch.as_tensor(h),

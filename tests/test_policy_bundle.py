@@ -62,7 +62,8 @@ def test_round_trip_same_actions(tmp_path: Path) -> None:
         expected = np.argmax(mlp_forward(w, "relu", o[:, None, :])[:, 0], axis=1)
         assert np.array_equal(bundle.act(o), expected)
     # the torch module of the trainer computes the same Q-values from the same tensors
-    torch = pytest.importorskip("torch")
+    import torch
+
     from uavctl.train.dqn import make_agent_mlps
 
     net = make_agent_mlps(M, obs.obs_dim, (16, 8), 5, "relu")
