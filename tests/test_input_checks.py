@@ -21,7 +21,13 @@ import pytest
 
 from uavctl.cli import main
 from uavctl.planners import make_planner, planning_context
-from uavctl.scenario import MAX_GRID_SIZE, ScenarioError, load_scenario, parse_scenario
+from uavctl.scenario import (
+    MAX_CANDIDATE_UE_LINKS,
+    MAX_GRID_SIZE,
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios/small.toml"  # T = 60 instants, 2 UAVs, 60 UEs
@@ -88,6 +94,25 @@ def test_grid_size_upper_bound(tmp_path: Path) -> None:
     assert len(shipped) >= 10
     for path in shipped:
         assert load_scenario(path).grid_size <= MAX_GRID_SIZE
+
+
+def test_grid_times_ues_is_bounded(tmp_path: Path) -> None:
+    # before: a 60×60 grid over 20 000 UEs took 4.8 GB and 100 s before the first instant, and
+    # 100×100 over 1e6 UEs tried ~660 GB: the product of two fields, each within its own range
+    tree = tree_with(("planning", "grid_size"), 100)
+    tree["ues"]["count"] = MAX_CANDIDATE_UE_LINKS // 10_000 + 1
+    with pytest.raises(
+        ScenarioError, match=r"planning\.grid_size = 100: 10000 candidates × 5001 UEs"
+    ):
+        parse_scenario(tree)
+    tree["ues"]["count"] = MAX_CANDIDATE_UE_LINKS // 10_000  # at the bound: loads
+    assert parse_scenario(tree).grid_size == 100
+    big = tmp_path / "big.toml"
+    text = SMALL.read_text(encoding="utf-8").replace("grid_size = 6", "grid_size = 100")
+    big.write_text(text.replace("count = 60", "count = 1000000"))
+    assert "count = 1000000" in big.read_text()
+    proc = uavctl(tmp_path, "eval", "--scenario", str(big), "--planner", "off")
+    assert_refused(proc, str(big), "planning.grid_size = 100", "ues.count")
 
 
 # --- 3. an --out whose folder cannot be created is refused before the work ------------------------

@@ -136,6 +136,10 @@ BANDWIDTH_HZ = plausible(1e3, 1e10, "Hz")
 # tables, even for `--planner off`) and searched by exhaustive planners every instant: 100 is
 # 10 000 candidates, 4× the finest shipped grid (24, scenarios/huge.toml); 100 000 needed 74 GiB.
 MAX_GRID_SIZE = 100
+# ... and those tables take ~66 bytes a (candidate, UE) link (measured: a 60×60 grid over
+# huge.toml's 20 000 UEs, 7.2e7 links, peaked at 4.8 GB for `--planner fixed`): 5e7 links is
+# ~3.3 GB, 4× the largest shipped scenario's (huge.toml: 576 × 20 000 = 1.15e7)
+MAX_CANDIDATE_UE_LINKS = 50_000_000
 
 
 def within(lo: float, hi: float, lo_open: bool, hi_open: bool, shown: str) -> Check:
@@ -584,6 +588,15 @@ def _cross_checks(w: _Walker, f: ScenarioFile) -> ScenarioFile:
             "planning.grid_size",
             grid,
             f"a {grid}×{grid} grid cannot place {f.uavs.count} UAVs (uavs.count)",
+        )
+    links = grid * grid * f.ues.count
+    if links > MAX_CANDIDATE_UE_LINKS:
+        raise w.fail(
+            "planning.grid_size",
+            grid,
+            f"{grid * grid} candidates × {f.ues.count} UEs (ues.count) = {links:.3g} "
+            f"candidate-UE links, above {MAX_CANDIDATE_UE_LINKS:.3g} (~66 bytes each, scored "
+            "before the first instant): lower planning.grid_size or ues.count",
         )
     return f
 
