@@ -456,6 +456,74 @@ def test_ego_v3_planner_sees_what_training_saw_and_the_gains_are_each_moves(
                      traj[:1], np.array([0]))  # fmt: skip
 
 
+def test_ego_v4_probes_are_each_long_move_and_a_v3_bundle_starts_it_unchanged(
+    tmp_path: Path,
+) -> None:
+    """`ego` v4 = `ego` v3 + long probes: its first values are v3's to the bit, each probe is
+    the sum-rate change of that long move alone (clamped to the area), scored afresh, now and
+    on the forecast; a v3 bundle's weights widened with zeros act the same on it."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.network import sum_rate
+    from uavctl.policy.observation import (
+        PROBE_GAIN_FULL_SCALE_PCT,
+        ObservationError,
+        encode_batch,
+        forecast_ue_xy_m,
+    )
+    from uavctl.scenario import load_scenario
+    from uavctl.train.td import observation_extension
+
+    scenario = load_scenario("scenarios/small.toml")
+    v3 = ObservationSpec.for_scenario("ego", 3, scenario, motion_lag_instants=3)
+    v4 = ObservationSpec.for_scenario(
+        "ego",
+        4,
+        scenario,
+        motion_lag_instants=3,
+        probe_near_steps=2,
+        probe_far_steps=6,
+        probe_forecast_instants=25.0,
+    )
+    assert observation_extension(v3, v4) == 12
+    traj = scenario.ue_trajectory(8, 3)
+    uav = np.array([[0.0, 500.0], [1200.0, 900.0]])[: scenario.n_uavs]
+    args = (uav[None], traj[7:8], np.array([7]), traj[4:5], np.array([3]))
+    now4, now3 = encode_batch(v4, *args)[0], encode_batch(v3, *args)[0]
+    np.testing.assert_array_equal(now4[:, : v3.obs_dim], now3)
+    network, step = scenario.network(), scenario.uav_step_m
+    ahead = forecast_ue_xy_m(v4, traj[7:8], traj[4:5], np.array([3]), 25.0)[0]
+    directions = [d for d in MOVES if d.any()]
+    for j in range(len(uav)):
+        probes = [(traj[7], 2), (traj[7], 6), (ahead, 6)]
+        k = v3.obs_dim
+        for ues, steps in probes:
+            stay = sum_rate(network, ues, uav)
+            for d in directions:
+                moved = uav.copy()
+                moved[j] = np.clip(uav[j] + d * steps * step, 0.0, scenario.width_m)
+                change_pct = 100.0 * (sum_rate(network, ues, moved) - stay) / stay
+                want = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
+                assert now4[j, k] == pytest.approx(float(want), abs=1e-9), (j, k)
+                k += 1
+    assert now4[0, v3.obs_dim] == 0.0  # "left" from x = 0 is clamped: no change
+    # a v3 bundle widened with zero weights on the probes acts as it did
+    net3 = NetworkSpec(scenario.n_uavs, v3.obs_dim, (16,), 5, "relu")
+    w3 = _random_weights(net3)
+    (w0, b0), rest = w3[0], w3[1:]
+    pad = np.zeros((w0.shape[0], 12, w0.shape[2]), dtype=w0.dtype)
+    net4 = NetworkSpec(scenario.n_uavs, v4.obs_dim, (16,), 5, "relu")
+    meta = {"step_m": step}
+    b3 = load_bundle(save_bundle(tmp_path / "v3", net3, v3, w3, meta))
+    b4 = load_bundle(
+        save_bundle(tmp_path / "v4", net4, v4, [(np.concatenate([w0, pad], 1), b0), *rest], meta)
+    )
+    # (float32 sums over 12 more zero terms: equal to rounding)
+    np.testing.assert_allclose(b4.q_values(now4), b3.q_values(now3), rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(b4.act(now4), b3.act(now3))
+    with pytest.raises(ObservationError, match="probe_near_steps = 7, probe_far_steps = 6"):
+        ObservationSpec.for_scenario("ego", 4, scenario, probe_near_steps=7, probe_far_steps=6)
+
+
 def test_dqn_ensemble_takes_the_mean_q_of_its_members() -> None:
     from uavctl.planners import make_planner, planning_context
     from uavctl.policy import BundleError

@@ -43,6 +43,12 @@ Encodings
     (`encode_batch(..., ue_past_xy_m=, past_lag_instants=)`; `UEHistory` keeps them at run time).
     obs_dim = 2·M + 2·(P² + Q²) + 1.
 
+`ego` v4 (long probes): v3's values followed by twelve more gains on the same scale: each of
+    the four directions probed at `probe_near_steps` and `probe_far_steps` steps on the current
+    UEs (8, near first), and at the far distance on the UEs' forecast
+    `probe_forecast_instants` ahead (4). A fine-tune from a v3
+    bundle starts with zero weights on them (the parent's policy exactly).
+
 `ego-set` v1 (fleet- and area-agnostic, policy `dqn-fleet`): everything in metres around the UAV,
     nothing normalised by the area or bound to the fleet size, so one network serves any fleet
     in any area: the UE density at three scales (S×S egocentric patches of `fine_cell_m`,
@@ -753,6 +759,110 @@ class EgoGainEncoder(EgoMotionEncoder):
     ) -> FloatArray:
         motion = super().encode_past(spec, uav_xy_m, ue_xy_m, t, ue_past_xy_m, lag)
         return np.concatenate([motion, move_gains(spec, uav_xy_m, ue_xy_m)], axis=-1)
+
+
+@dataclass(frozen=True)
+class EgoProbeParams(EgoMotionParams):
+    probe_near_steps: int = 4  # the near probes move this many steps (200 m at 50 m a step)
+    probe_far_steps: int = 10  # the far probes: across the valleys a one-step gain cannot see
+    probe_forecast_instants: float = 10.0  # the forecast probes see the UEs this far ahead
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.probe_near_steps <= self.probe_far_steps:
+            raise ObservationError(
+                f"observation parameters probe_near_steps = {self.probe_near_steps}, "
+                f"probe_far_steps = {self.probe_far_steps}: need 1 <= near <= far"
+            )
+
+
+# a probe's gain reads 1 at +30 % of the sum rate (a one-step gain's scale, ±10 %, saturates)
+PROBE_GAIN_FULL_SCALE_PCT = 30.0
+
+
+def probe_gains(
+    spec: ObservationSpec,
+    uav_xy_m: FloatArray,
+    ue_xy_m: FloatArray,
+    distances_m: tuple[float, ...],
+    with_one_step: bool = False,
+) -> FloatArray:
+    """(E, M, 2) UAVs, (E, U, 2) UEs → (E, M, 4·L): the mean-channel sum-rate change if the UAV
+    alone moved each of the L distances in each of the four directions (`MOVES` order without
+    stay, distance-major, clamped to the area; the others stay), as a share of
+    `PROBE_GAIN_FULL_SCALE_PCT`, clipped to ±1. With `with_one_step`, `move_gains`' five values
+    come first, scored by the same tables (one path-loss computation for all)."""
+    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.network import MoveScorer
+    from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
+
+    step_m = float(spec.step_m)  # type: ignore[arg-type]
+    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
+    directions = np.delete(MOVES, stay, axis=0)
+    probes = np.concatenate([MOVES * step_m, *(directions * d for d in distances_m)])
+    n_env, m, _ = uav_xy_m.shape
+    out = np.empty((n_env, m, len(probes) - (0 if with_one_step else len(MOVES))))
+    for e in range(n_env):
+        scorer = MoveScorer(
+            spec.network, ue_xy_m[e], uav_xy_m[e], probes, (spec.width_m, spec.height_m)
+        )
+        rates = scorer.rates_alone(stay)  # (M, 5 + 4·L), the others in place
+        base = rates[:, stay : stay + 1]
+        change_pct = 100.0 * (rates[:, len(MOVES) :] - base) / np.maximum(np.abs(base), 1e-300)
+        far = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
+        if with_one_step:
+            near = rate_change_reward(base, rates[:, : len(MOVES)]) / RATE_CHANGE_CLIP
+            out[e] = np.concatenate([near, far], axis=-1)
+        else:
+            out[e] = far
+    return out
+
+
+@register_encoder
+class EgoProbeEncoder(EgoGainEncoder):
+    """`ego` v3 and what longer moves would gain: each of the four directions probed at
+    `probe_near_steps` and `probe_far_steps` steps on the current UEs, and at the far distance
+    on the UEs' forecast (`probe_forecast_instants` ahead). A one-step gain sees only the slope
+    where the UAV stands; these see the crowd past a valley (a move whose first steps lose),
+    where the one-step policies lose most (docs/dqn.md, "The other windows the guard loses")."""
+
+    name = "ego"
+    version = 4
+    Params: ClassVar[type] = EgoProbeParams
+    summary = "ego v3 + long-move gains in four directions, now and on the forecast (network model)"
+
+    def components(self, spec: ObservationSpec) -> list[Component]:
+        return [
+            *super().components(spec),
+            Component("probe_gain", 8, -1.0, 1.0),
+            Component("probe_gain_forecast", 4, -1.0, 1.0),
+        ]
+
+    def encode_past(
+        self,
+        spec: ObservationSpec,
+        uav_xy_m: FloatArray,
+        ue_xy_m: FloatArray,
+        t: FloatArray,
+        ue_past_xy_m: FloatArray,
+        lag: FloatArray,
+    ) -> FloatArray:
+        if spec.network is None or spec.step_m is None:
+            raise ObservationError(
+                f"observation encoding {spec.encoding!r} v{spec.version} scores each move with "
+                "the network model: bind the spec to the scenario flown (with_model)"
+            )
+        p, step_m = spec.params, float(spec.step_m)
+        v2 = EgoMotionEncoder.encode_past(self, spec, uav_xy_m, ue_xy_m, t, ue_past_xy_m, lag)
+        near, far = p.probe_near_steps * step_m, p.probe_far_steps * step_m
+        ahead = forecast_ue_xy_m(spec, ue_xy_m, ue_past_xy_m, lag, p.probe_forecast_instants)
+        return np.concatenate(
+            [
+                v2,  # then v3's five move gains and the probes, from one set of tables
+                probe_gains(spec, uav_xy_m, ue_xy_m, (near, far), with_one_step=True),
+                probe_gains(spec, uav_xy_m, ahead, (far,)),
+            ],
+            axis=-1,
+        )
 
 
 @dataclass(frozen=True)

@@ -130,6 +130,12 @@ class Args:
     """`ego` v2: the UEs' velocity is their displacement over this many instants"""
     forecast_instants: float = 10.0
     """`ego` v2: its forecast patches show the UEs this many instants ahead"""
+    probe_near_steps: int = 4
+    """`ego` v4: the near long probes move this many steps in each direction"""
+    probe_far_steps: int = 10
+    """`ego` v4: the far long probes (now and on the forecast) move this many steps"""
+    probe_forecast_instants: float = 10.0
+    """`ego` v4: its forecast probes see the UEs this many instants ahead"""
     fine_cell_m: float = 100.0
     """cell side (m) of the `ego-set` fine density patch"""
     mid_cell_m: float = 400.0
