@@ -696,6 +696,16 @@ class EgoMotionEncoder(EgoEncoder):
         )
 
 
+def _require_model(spec: ObservationSpec) -> float:
+    """The bound step length (m); an ObservationError when no network model is bound."""
+    if spec.network is None or spec.step_m is None:
+        raise ObservationError(
+            f"observation encoding {spec.encoding!r} v{spec.version} scores each move with the "
+            "network model: bind the spec to the scenario flown (ObservationSpec.with_model)"
+        )
+    return float(spec.step_m)
+
+
 def move_gains(
     spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, fleet_scaled: bool = False
 ) -> FloatArray:
@@ -707,11 +717,7 @@ def move_gains(
     from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
     from uavctl.netmodel.reward import fleet_scaled as to_fleet_scale
 
-    if spec.network is None or spec.step_m is None:
-        raise ObservationError(
-            f"observation encoding {spec.encoding!r} v{spec.version} scores each move with the "
-            "network model: bind the spec to the scenario flown (ObservationSpec.with_model)"
-        )
+    step_m = _require_model(spec)
     from uavctl.netmodel.network import MoveScorer
 
     n_env, m, _ = uav_xy_m.shape
@@ -722,7 +728,7 @@ def move_gains(
             spec.network,
             ue_xy_m[e],
             uav_xy_m[e],
-            MOVES * spec.step_m,
+            MOVES * step_m,
             (spec.width_m, spec.height_m),
         )
         rates = moves.rates_alone(stay)  # (M, 5), the others in place
@@ -795,7 +801,7 @@ def probe_gains(
     from uavctl.netmodel.network import MoveScorer
     from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
 
-    step_m = float(spec.step_m)  # type: ignore[arg-type]
+    step_m = _require_model(spec)
     stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
     directions = np.delete(MOVES, stay, axis=0)
     probes = np.concatenate([MOVES * step_m, *(directions * d for d in distances_m)])
@@ -846,12 +852,7 @@ class EgoProbeEncoder(EgoGainEncoder):
         ue_past_xy_m: FloatArray,
         lag: FloatArray,
     ) -> FloatArray:
-        if spec.network is None or spec.step_m is None:
-            raise ObservationError(
-                f"observation encoding {spec.encoding!r} v{spec.version} scores each move with "
-                "the network model: bind the spec to the scenario flown (with_model)"
-            )
-        p, step_m = spec.params, float(spec.step_m)
+        p, step_m = spec.params, _require_model(spec)
         v2 = EgoMotionEncoder.encode_past(self, spec, uav_xy_m, ue_xy_m, t, ue_past_xy_m, lag)
         near, far = p.probe_near_steps * step_m, p.probe_far_steps * step_m
         ahead = forecast_ue_xy_m(spec, ue_xy_m, ue_past_xy_m, lag, p.probe_forecast_instants)
