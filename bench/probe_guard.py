@@ -17,22 +17,13 @@ large it is the shipped guard exactly (checked: the `guard` row).
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import numpy as np
+from rule_walks import Walks, parser
 
-from uavctl.io import atomic_write_json
 from uavctl.netmodel.mobility import MOVES
 from uavctl.netmodel.network import MoveScorer
-from uavctl.planners import PlanningContext, make_planner, planning_context
-from uavctl.planners.reference_trace import exhaustive_trace
+from uavctl.planners import PlanningContext, make_planner
 from uavctl.policy.action_filter import GainMargin
-from uavctl.ratios import mean_window_ratios
-from uavctl.resources import cache_dir
-from uavctl.scenario import load_scenario
-from uavctl.train.evaluate import _windows_on_stride, run_trace
-from uavctl.train.reference import initial_positions
 
 STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
 
@@ -77,55 +68,25 @@ class ProbeGuard:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default="scenarios/paper.toml")
-    ap.add_argument("--bundle", default="policies/dqn-gain-ens", help="the unguarded bundle")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5, 6])
+    ap = parser(__doc__, "policies/dqn-gain-ens")
     ap.add_argument("--max-loss-pct", type=float, default=0.5)
     ap.add_argument("--theta-pct", type=float, nargs="+", default=[1.0])
     ap.add_argument("--probe-steps", type=int, nargs="+", default=[10])
-    ap.add_argument("--stride", type=int, default=5, help="the exhaustive's stride (cached)")
-    ap.add_argument("--window", type=int, default=50)
-    ap.add_argument("--out", type=Path, default=None, help="also write the ratios (JSON)")
     a = ap.parse_args(argv)
-    if a.out is not None and a.out.exists():
-        ap.error(f"--out {a.out} exists; pick a new path (results are never overwritten)")
-    scenario = load_scenario(a.scenario)
-    ctx = planning_context(scenario)
-    initial = initial_positions(scenario)
-    n_t, k = scenario.instants, a.stride
+    walks = Walks(ap, a)
+    ctx, sc = walks.ctx, walks.scenario
     settings = [("guard", 1e9, 1)] + [
         (f"theta={t:g}%,L={s}", t, s) for t in a.theta_pct for s in a.probe_steps
     ]
-    result: dict[str, dict[str, object]] = {}
     for label, theta, steps in settings:
-        ratios, windows, through = [], [], []
-        for seed in a.seeds:
-            walk = scenario.ue_trajectory(n_t, seed)
-            inner = make_planner(f"dqn:{a.bundle}", ctx, scenario)
-            planner = ProbeGuard(inner, ctx, a.max_loss_pct, theta, steps)
-            rates = run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"]
-            ref = exhaustive_trace(scenario, seed, seed, n_t, cache_dir(), stride=k).sum_rate_bps
-            ratios.append(float(rates[::k].mean() / ref.mean()))
-            windows.append(_windows_on_stride(rates[::k], ref, a.window, k, n_t))
-            through.append(planner.let_through)
-        mean_w = mean_window_ratios(windows)
-        result[label] = {
-            "ratio_to_exhaustive_per_seed": ratios,
-            "ratio_to_exhaustive": float(np.mean(ratios)),
-            "window_ratios_to_exhaustive": mean_w,
-            "let_through_per_seed": through,
-        }
-        print(
-            f"{label:>16}: {np.mean(ratios):.4f} of the exhaustive, worst walk {min(ratios):.3f} "
-            f"({', '.join(f'{r:.3f}' for r in ratios)}); windows "
-            + " ".join(f"{w['ratio']:.3f}" for w in mean_w)
-            + f"; let through {through}",
-            flush=True,
+        walks.measure(
+            label,
+            lambda theta=theta, steps=steps: ProbeGuard(
+                make_planner(f"dqn:{a.bundle}", ctx, sc), ctx, a.max_loss_pct, theta, steps
+            ),
+            "let_through",
         )
-    if a.out is not None:
-        atomic_write_json(a.out, {"args": {k2: str(v) for k2, v in vars(a).items()}, **result})
-    return 0
+    return walks.write()
 
 
 if __name__ == "__main__":

@@ -15,21 +15,13 @@ the bundle flies again. Ratios to the grid exhaustive over its every `--stride`-
 
 from __future__ import annotations
 
-import argparse
 import itertools
-from pathlib import Path
 
 import numpy as np
+from rule_walks import Walks, parser
 
-from uavctl.io import atomic_write_json
 from uavctl.netmodel.network import sum_rate
-from uavctl.planners import PlanningContext, make_planner, planning_context
-from uavctl.planners.reference_trace import exhaustive_trace
-from uavctl.ratios import mean_window_ratios
-from uavctl.resources import cache_dir
-from uavctl.scenario import load_scenario
-from uavctl.train.evaluate import _windows_on_stride, run_trace
-from uavctl.train.reference import initial_positions
+from uavctl.planners import PlanningContext, make_planner
 
 LAG = 6  # UE positions kept: displacement over LAG − 1 = 5 instants
 
@@ -133,10 +125,7 @@ class Reform:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default="scenarios/paper.toml")
-    ap.add_argument("--bundle", default="policies/dqn-gain-guard")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5, 6])
+    ap = parser(__doc__, "policies/dqn-gain-guard")
     ap.add_argument("--reference", default="kmeans", help="planner spec of the formation")
     ap.add_argument("--theta-pct", type=float, nargs="+", default=[5.0])
     ap.add_argument("--check-every", type=int, default=10)
@@ -150,17 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         "--settled", type=float, nargs="+", default=[np.inf],
         help="re-form only if the UEs' mean 5-instant displacement / 5 UE steps is at most this",
     )  # fmt: skip
-    ap.add_argument("--stride", type=int, default=5, help="the exhaustive's stride (cached)")
-    ap.add_argument("--window", type=int, default=50)
-    ap.add_argument("--out", type=Path, default=None, help="also write the ratios (JSON)")
     a = ap.parse_args(argv)
-    if a.out is not None and a.out.exists():
-        ap.error(f"--out {a.out} exists; pick a new path (results are never overwritten)")
-    scenario = load_scenario(a.scenario)
-    ctx = planning_context(scenario)
-    initial = initial_positions(scenario)
-    n_t, k = scenario.instants, a.stride
-    result: dict[str, dict[str, object]] = {}
+    walks = Walks(ap, a)
+    ctx, sc = walks.ctx, walks.scenario
     settings = [(1e9, 1, np.inf, np.inf)] + [
         (t, n, m, c) for t in a.theta_pct for n in a.persist for m in a.stable_m for c in a.settled
     ]
@@ -170,37 +151,21 @@ def main(argv: list[str] | None = None) -> int:
             if theta == 1e9
             else f"theta={theta:g}%,n={persist},stable={stable_m:g},settled={settled:g}"
         )
-        ratios, windows, when = [], [], []
-        for seed in a.seeds:
-            walk = scenario.ue_trajectory(n_t, seed)
-            inner = make_planner(f"dqn:{a.bundle}", ctx, scenario)
-            reference = make_planner(a.reference, ctx, scenario)
-            planner = Reform(
-                inner, reference, ctx, theta, a.check_every, a.max_instants, persist, stable_m,
-                settled, scenario.ue_step_m,
-            )  # fmt: skip
-            rates = run_trace(planner, scenario, walk, initial, seed)["sum_rate_bps"]
-            ref = exhaustive_trace(scenario, seed, seed, n_t, cache_dir(), stride=k).sum_rate_bps
-            ratios.append(float(rates[::k].mean() / ref.mean()))
-            windows.append(_windows_on_stride(rates[::k], ref, a.window, k, n_t))
-            when.append(planner.reformations)
-        mean_w = mean_window_ratios(windows)
-        result[label] = {
-            "ratio_to_exhaustive_per_seed": ratios,
-            "ratio_to_exhaustive": float(np.mean(ratios)),
-            "window_ratios_to_exhaustive": mean_w,
-            "reformations_per_seed": when,
-        }
-        print(
-            f"{label:>40}: {np.mean(ratios):.4f} of the exhaustive, worst walk {min(ratios):.3f} "
-            f"({', '.join(f'{r:.3f}' for r in ratios)}); windows "
-            + " ".join(f"{w['ratio']:.3f}" for w in mean_w)
-            + f"; re-formations at {when}",
-            flush=True,
+        rule = dict(theta_pct=theta, persist=persist, stable_m=stable_m, settled=settled)
+        walks.measure(
+            label,
+            lambda rule=rule: Reform(
+                make_planner(f"dqn:{a.bundle}", ctx, sc),
+                make_planner(a.reference, ctx, sc),
+                ctx,
+                check_every=a.check_every,
+                max_instants=a.max_instants,
+                ue_step_m=sc.ue_step_m,
+                **rule,
+            ),
+            "reformations",
         )
-    if a.out is not None:
-        atomic_write_json(a.out, {"args": {k2: str(v) for k2, v in vars(a).items()}, **result})
-    return 0
+    return walks.write()
 
 
 if __name__ == "__main__":
