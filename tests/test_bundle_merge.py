@@ -204,3 +204,41 @@ def test_bundle_repack_cli_in_place(tmp_path: Path) -> None:
     assert doc["name"] == "merged" and doc["repacked"]["command"][-1] == "--in-place"
     for (w, _), (w_old, _) in zip(load_bundle(merged).weights, before, strict=True):
         assert w.tobytes() == w_old.tobytes()
+
+
+def test_merging_a_merged_bundle_weighs_each_of_its_members_once(tmp_path: Path) -> None:
+    """merge(merge(A, B), C) is merge(A, B, C): the merged bundle is split into its members
+    (from the hidden sizes its policy.json records), so A, B and C each weigh 1/3, not A and B
+    1/4 each and C 1/2; a merged bundle fine-tuned since (dense) counts as one member."""
+    import json
+
+    from uavctl.policy.bundle import POLICY_JSON, save_bundle
+
+    a, b, c = (_bundle(tmp_path / n, k, h) for k, (n, h) in enumerate(
+        [("a", (8, 6)), ("b", (5, 7)), ("c", (8, 6))]))  # fmt: skip
+    ab = merge_bundles([a, b], tmp_path / "ab")
+    abc = load_bundle(merge_bundles([ab, c], tmp_path / "abc"), n_uavs=4)
+    direct = load_bundle(merge_bundles([a, b, c], tmp_path / "direct"), n_uavs=4)
+    members = [load_bundle(p) for p in (a, b, c)]
+    rng = np.random.default_rng(5)
+    for _ in range(16):
+        obs = rng.uniform(-1.0, 1.0, (4, abc.network.obs_dim)).astype(np.float32)
+        want = np.mean([m.q_values(obs) for m in members], axis=0)
+        np.testing.assert_allclose(abc.q_values(obs), want, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(abc.q_values(obs), direct.q_values(obs), rtol=1e-5, atol=1e-5)
+    assert abc.network.hidden_sizes == direct.network.hidden_sizes == (21, 19)
+    listed = abc.metadata["ensemble"]["members"]
+    assert [m["path"] for m in listed] == [str(a), str(b), str(c)]
+    assert [m.get("via", {}).get("path") for m in listed] == [str(ab), str(ab), None]
+    # dense since the merge (one weight outside the blocks): one member again, as before
+    ab_json = json.loads((Path(ab) / POLICY_JSON).read_text())
+    tuned = load_bundle(ab)
+    touched = [(w.copy(), bias.copy()) for w, bias in tuned.weights]
+    touched[1][0][0, 0, -1] = 0.25
+    meta = {k: v for k, v in ab_json.items() if k in ("step_m", "scenario", "initial_uav_xy_m")}
+    meta["ensemble"] = ab_json["ensemble"]
+    dense = save_bundle(tmp_path / "ab-tuned", tuned.network, tuned.observation, touched, meta)
+    two = load_bundle(merge_bundles([dense, c], tmp_path / "two"), n_uavs=4)
+    want = (load_bundle(dense).q_values(obs) + members[2].q_values(obs)) / 2
+    np.testing.assert_allclose(two.q_values(obs), want, rtol=1e-5, atol=1e-5)
+    assert len(two.metadata["ensemble"]["members"]) == 2

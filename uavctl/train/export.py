@@ -411,6 +411,44 @@ def merge_weights(
     return out
 
 
+def ensemble_members(
+    weights: list[tuple[np.ndarray, np.ndarray]], members: list[dict[str, Any]]
+) -> list[list[tuple[np.ndarray, np.ndarray]]] | None:
+    """A merged bundle's weights split back into its members' (`merge_weights` inverted), from
+    the `hidden_sizes` its policy.json records for each; None unless they fit and every hidden
+    layer is exactly block-diagonal (a merged bundle fine-tuned since is one dense network).
+    Each member's output bias is the merged one: merging again averages the biases, so only
+    their mean counts, and that is kept."""
+    k = len(members)
+    sizes = [tuple(int(h) for h in m.get("hidden_sizes") or ()) for m in members]
+    depth = len(weights) - 1
+    if k < 2 or any(len(h) != depth for h in sizes):
+        return None
+    ends = [np.cumsum([0, *(h[i] for h in sizes)]) for i in range(depth)]  # per hidden layer
+    if any(int(e[-1]) != weights[i][0].shape[2] for i, e in enumerate(ends)):
+        return None
+    out: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(k)]
+    for i, (w, b) in enumerate(weights):
+        cols = ends[i] if i < depth else None
+        rows = ends[i - 1] if i > 0 else None
+        if rows is not None and cols is not None:  # a hidden layer: only its diagonal blocks
+            kept = np.zeros_like(w)
+            for j in range(k):
+                r, c = slice(rows[j], rows[j + 1]), slice(cols[j], cols[j + 1])
+                kept[:, r, c] = w[:, r, c]
+            if not np.array_equal(kept, w):
+                return None
+        for j in range(k):
+            if cols is not None:
+                c = slice(cols[j], cols[j + 1])
+                r = slice(rows[j], rows[j + 1]) if rows is not None else slice(None)
+                out[j].append((w[:, r, c].copy(), b[:, c].copy()))
+            else:  # the output layer: member j's rows, × K (the merge divided by it)
+                r = slice(rows[j], rows[j + 1])  # type: ignore[index]
+                out[j].append(((w[:, r, :] * np.float32(k)).astype(np.float32), b.copy()))
+    return out
+
+
 def merge_bundles(
     paths: list[str | Path],
     out_dir: str | Path,
@@ -420,7 +458,10 @@ def merge_bundles(
     """Write bundle `out_dir` that acts as `dqn-ensemble:A,B,…` (mean Q of the members) in one
     MLP (`merge_weights`). The members must share observation encoding, fleet, actions, step,
     scenario and initial positions; policy.json lists each member (path, hash, training command
-    and wall time) under `ensemble`, and its `results` start empty (`uavctl bundle measure`)."""
+    and wall time) under `ensemble`, and its `results` start empty (`uavctl bundle measure`).
+    A merged bundle given as a member is split into its own members first
+    (`ensemble_members`), so that every original member weighs the same; each is listed with
+    `via`, the merged bundle it came from."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
     from uavctl.recording import sha256_file
 
@@ -455,17 +496,20 @@ def merge_bundles(
     if len({len(n.hidden_sizes) for n in nets}) != 1:
         sizes = [n.hidden_sizes for n in nets]
         raise BundleError(f"merge: the members' network depths differ: {sizes}")
-    weights = merge_weights([list(b.weights) for b in bundles])
-    network = NetworkSpec(
-        n_agents=nets[0].n_agents,
-        obs_dim=nets[0].obs_dim,
-        hidden_sizes=tuple(int(w.shape[2]) for w, _ in weights[:-1]),
-        n_actions=nets[0].n_actions,
-        activation=nets[0].activation,
-    )
-    members = []
+    # a merged bundle among them counts as its members, each once (not as one member)
+    member_weights: list[list[tuple[np.ndarray, np.ndarray]]] = []
+    members: list[dict[str, Any]] = []
     for path, b, net in zip(paths, bundles, nets, strict=True):
+        recorded = list((b.metadata.get("ensemble") or {}).get("members") or [])
+        split = ensemble_members(list(b.weights), recorded) if recorded else None
+        if split is not None:
+            digest = sha256_file(Path(b.path or path) / POLICY_JSON)
+            member_weights.extend(split)
+            members.extend({**m, "via": {"path": str(path), "policy_json_sha256": digest}}
+                           for m in recorded)  # fmt: skip
+            continue
         progress = b.metadata.get("training_progress") or {}
+        member_weights.append(list(b.weights))
         members.append(
             {
                 "path": str(path),
@@ -477,6 +521,14 @@ def merge_bundles(
                 "parent": (b.metadata.get("training") or {}).get("init_bundle") or None,
             }
         )
+    weights = merge_weights(member_weights)
+    network = NetworkSpec(
+        n_agents=nets[0].n_agents,
+        obs_dim=nets[0].obs_dim,
+        hidden_sizes=tuple(int(w.shape[2]) for w, _ in weights[:-1]),
+        n_actions=nets[0].n_actions,
+        activation=nets[0].activation,
+    )
     meta: dict[str, Any] = {
         "preset": lead.metadata.get("preset"),
         "step_m": lead.metadata["step_m"],
