@@ -242,3 +242,8 @@ def test_merging_a_merged_bundle_weighs_each_of_its_members_once(tmp_path: Path)
     want = (load_bundle(dense).q_values(obs) + members[2].q_values(obs)) / 2
     np.testing.assert_allclose(two.q_values(obs), want, rtol=1e-5, atol=1e-5)
     assert len(two.metadata["ensemble"]["members"]) == 2
+    # a member twice (directly, or inside a merged bundle) would weigh twice: refused
+    with pytest.raises(BundleError, match=r"member .*/a is .*/a again"):
+        merge_bundles([ab, a], tmp_path / "twice")
+    with pytest.raises(BundleError, match="each member once"):
+        merge_bundles([c, c], tmp_path / "twice-direct")

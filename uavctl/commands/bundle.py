@@ -131,7 +131,12 @@ def main(args: argparse.Namespace) -> int:
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle merge: {exc}", file=sys.stderr)
             return 2
-        print(f"{out}: {len(args.paths)} members as one bundle (measure: uavctl bundle measure)")
+        import json
+        from pathlib import Path
+
+        record = json.loads((Path(out) / "policy.json").read_text(encoding="utf-8"))
+        n_members = len(record["ensemble"]["members"])
+        print(f"{out}: {n_members} members as one bundle (measure: uavctl bundle measure)")
         return 0
     if args.bundle_command == "guard":
         from uavctl.policy.bundle import BundleError

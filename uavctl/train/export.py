@@ -521,6 +521,15 @@ def merge_bundles(
                 "parent": (b.metadata.get("training") or {}).get("init_bundle") or None,
             }
         )
+    seen: dict[str, str] = {}
+    for m in members:  # a member twice would weigh twice, silently
+        digest, where = str(m.get("policy_json_sha256")), str(m.get("path"))
+        if digest in seen:
+            raise BundleError(
+                f"merge: member {where} is {seen[digest]} again (policy.json SHA-256 "
+                f"{digest[:12]}…): each member once"
+            )
+        seen[digest] = where
     weights = merge_weights(member_weights)
     network = NetworkSpec(
         n_agents=nets[0].n_agents,
