@@ -79,6 +79,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel._kernels import HAVE_NUMBA
+from uavctl.netmodel.mobility import MOVES
 
 if HAVE_NUMBA:
     from numba import njit
@@ -696,6 +697,9 @@ class EgoMotionEncoder(EgoEncoder):
         )
 
 
+_STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])  # `MOVES`' stay row
+
+
 def _require_model(spec: ObservationSpec) -> float:
     """The bound step length (m); an ObservationError when no network model is bound."""
     if spec.network is None or spec.step_m is None:
@@ -706,6 +710,42 @@ def _require_model(spec: ObservationSpec) -> float:
     return float(spec.step_m)
 
 
+def _rates_alone(
+    spec: ObservationSpec,
+    uav_xy_m: FloatArray,
+    ue_xy_m: FloatArray,
+    probe_distances_m: tuple[float, ...] = (),
+) -> FloatArray:
+    """(E, M, 5 + 4·L) mean-channel sum rates, bit/s, if the UAV alone took each of the five
+    moves (`MOVES` order) and then moved each probe distance in each of the four directions
+    (`MOVES` order without stay, distance-major), clamped to the area, the others in place: one
+    `MoveScorer` (one path-loss table) an environment for all of them."""
+    from uavctl.netmodel.network import MoveScorer
+
+    step_m = _require_model(spec)
+    directions = np.delete(MOVES, _STAY, axis=0)
+    moves = np.concatenate([MOVES * step_m, *(directions * d for d in probe_distances_m)])
+    n_env, m, _ = uav_xy_m.shape
+    out = np.empty((n_env, m, len(moves)))
+    for e in range(n_env):
+        scorer = MoveScorer(
+            spec.network, ue_xy_m[e], uav_xy_m[e], moves, (spec.width_m, spec.height_m)
+        )
+        out[e] = scorer.rates_alone(_STAY)
+    return out
+
+
+def _one_step_gains(rates: FloatArray, fleet_scaled: bool) -> FloatArray:
+    """`_rates_alone`'s first five columns → `move_gains`' values."""
+    from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
+    from uavctl.netmodel.reward import fleet_scaled as to_fleet_scale
+
+    gains = rate_change_reward(rates[..., _STAY : _STAY + 1], rates[..., : len(MOVES)])
+    if fleet_scaled:
+        gains = to_fleet_scale(gains, rates.shape[1])
+    return gains / RATE_CHANGE_CLIP
+
+
 def move_gains(
     spec: ObservationSpec, uav_xy_m: FloatArray, ue_xy_m: FloatArray, fleet_scaled: bool = False
 ) -> FloatArray:
@@ -713,29 +753,7 @@ def move_gains(
     alone took each of the five moves (`MOVES` order, clamped to the area; the others stay),
     on the `rate-change` reward's scale (100 × relative change, clipped to ±10) / 10; with
     `fleet_scaled`, on the paper fleet's scale (`uavctl.netmodel.reward.fleet_scaled`)."""
-    from uavctl.netmodel.mobility import MOVES
-    from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
-    from uavctl.netmodel.reward import fleet_scaled as to_fleet_scale
-
-    step_m = _require_model(spec)
-    from uavctl.netmodel.network import MoveScorer
-
-    n_env, m, _ = uav_xy_m.shape
-    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
-    out = np.empty((n_env, m, len(MOVES)))
-    for e in range(n_env):
-        moves = MoveScorer(
-            spec.network,
-            ue_xy_m[e],
-            uav_xy_m[e],
-            MOVES * step_m,
-            (spec.width_m, spec.height_m),
-        )
-        rates = moves.rates_alone(stay)  # (M, 5), the others in place
-        out[e] = rate_change_reward(rates[:, stay : stay + 1], rates)
-        if fleet_scaled:
-            out[e] = to_fleet_scale(out[e], m)
-    return out / RATE_CHANGE_CLIP
+    return _one_step_gains(_rates_alone(spec, uav_xy_m, ue_xy_m), fleet_scaled)
 
 
 @register_encoder
@@ -797,30 +815,13 @@ def probe_gains(
     stay, distance-major, clamped to the area; the others stay), as a share of
     `PROBE_GAIN_FULL_SCALE_PCT`, clipped to ±1. With `with_one_step`, `move_gains`' five values
     come first, scored by the same tables (one path-loss computation for all)."""
-    from uavctl.netmodel.mobility import MOVES
-    from uavctl.netmodel.network import MoveScorer
-    from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
-
-    step_m = _require_model(spec)
-    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
-    directions = np.delete(MOVES, stay, axis=0)
-    probes = np.concatenate([MOVES * step_m, *(directions * d for d in distances_m)])
-    n_env, m, _ = uav_xy_m.shape
-    out = np.empty((n_env, m, len(probes) - (0 if with_one_step else len(MOVES))))
-    for e in range(n_env):
-        scorer = MoveScorer(
-            spec.network, ue_xy_m[e], uav_xy_m[e], probes, (spec.width_m, spec.height_m)
-        )
-        rates = scorer.rates_alone(stay)  # (M, 5 + 4·L), the others in place
-        base = rates[:, stay : stay + 1]
-        change_pct = 100.0 * (rates[:, len(MOVES) :] - base) / np.maximum(np.abs(base), 1e-300)
-        far = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
-        if with_one_step:
-            near = rate_change_reward(base, rates[:, : len(MOVES)]) / RATE_CHANGE_CLIP
-            out[e] = np.concatenate([near, far], axis=-1)
-        else:
-            out[e] = far
-    return out
+    rates = _rates_alone(spec, uav_xy_m, ue_xy_m, distances_m)
+    base = rates[..., _STAY : _STAY + 1]
+    change_pct = 100.0 * (rates[..., len(MOVES) :] - base) / np.maximum(np.abs(base), 1e-300)
+    far = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
+    if not with_one_step:
+        return far
+    return np.concatenate([_one_step_gains(rates, fleet_scaled=False), far], axis=-1)
 
 
 @register_encoder
