@@ -243,7 +243,49 @@ def test_merging_a_merged_bundle_weighs_each_of_its_members_once(tmp_path: Path)
     np.testing.assert_allclose(two.q_values(obs), want, rtol=1e-5, atol=1e-5)
     assert len(two.metadata["ensemble"]["members"]) == 2
     # a member twice (directly, or inside a merged bundle) would weigh twice: refused
-    with pytest.raises(BundleError, match=r"member .*/a is .*/a again"):
+    with pytest.raises(BundleError, match=r"member .*/a is .*/a \(inside .*/ab\) again"):
         merge_bundles([ab, a], tmp_path / "twice")
+    # a merge of merges keeps where each member came from, nested
+    d = _bundle(tmp_path / "d", 3, (8, 6))
+    abcd = load_bundle(merge_bundles([abc.path, d], tmp_path / "abcd"))
+    abc_listed = abcd.metadata["ensemble"]["members"]
+    assert abc_listed[0]["via"]["path"] == str(abc.path)
+    assert abc_listed[0]["via"]["via"]["path"] == str(ab)
+    assert "via" not in abc_listed[2]["via"]  # c was a direct member of abc
     with pytest.raises(BundleError, match="each member once"):
         merge_bundles([c, c], tmp_path / "twice-direct")
+
+
+def test_a_one_hidden_layer_merge_counts_as_one_member(tmp_path: Path) -> None:
+    """With one hidden layer nothing shows whether a merged bundle was fine-tuned since (no
+    hidden-to-hidden blocks to check), so it is not split: its weights are kept as they are."""
+    from uavctl.policy.bundle import POLICY_JSON, save_bundle
+
+    a, b, c = (_bundle(tmp_path / n, k, (6,)) for k, n in enumerate("abc"))
+    ab = merge_bundles([a, b], tmp_path / "ab")
+    doc = json.loads((Path(ab) / POLICY_JSON).read_text())
+    tuned = load_bundle(ab)
+    changed = [(w + np.float32(0.1), bias) for w, bias in tuned.weights]  # "fine-tuned"
+    meta = {k: v for k, v in doc.items() if k in ("step_m", "scenario", "initial_uav_xy_m")}
+    meta["ensemble"] = doc["ensemble"]
+    tuned_path = save_bundle(tmp_path / "ab-tuned", tuned.network, tuned.observation, changed,
+                             meta)  # fmt: skip
+    merged = load_bundle(merge_bundles([tuned_path, c], tmp_path / "out"), n_uavs=4)
+    assert [m["path"] for m in merged.metadata["ensemble"]["members"]] == [str(tuned_path), str(c)]
+    obs = np.random.default_rng(2).uniform(-1, 1, (4, merged.network.obs_dim)).astype(np.float32)
+    want = (load_bundle(tuned_path).q_values(obs) + load_bundle(c).q_values(obs)) / 2
+    np.testing.assert_allclose(merged.q_values(obs), want, rtol=1e-5, atol=1e-5)
+    # and so a member of the original merge given beside it is not taken for a duplicate
+    merge_bundles([tuned_path, a], tmp_path / "with-a")
+
+
+def test_a_guarded_bundle_is_refused_as_a_member(tmp_path: Path) -> None:
+    """The merged bundle has no action filter, so a guarded member would fly unguarded in it."""
+    from uavctl.train.export import guard_bundle
+
+    a, b = (_bundle(tmp_path / n, k, (8, 6), encoding=("ego", 3)) for k, n in enumerate("ab"))
+    guarded = guard_bundle(a, tmp_path / "a-guard", 0.5)
+    with pytest.raises(BundleError, match=r"a-guard/policy.json: field action_filter = .*"
+                                          r"merge the unguarded bundles"):  # fmt: skip
+        merge_bundles([guarded, b], tmp_path / "out")
+    assert not (tmp_path / "out").exists()

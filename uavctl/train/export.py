@@ -417,12 +417,14 @@ def ensemble_members(
     """A merged bundle's weights split back into its members' (`merge_weights` inverted), from
     the `hidden_sizes` its policy.json records for each; None unless they fit and every hidden
     layer is exactly block-diagonal (a merged bundle fine-tuned since is one dense network).
+    With one hidden layer there is no hidden-to-hidden layer to show whether it was fine-tuned
+    since, so it is never split (it counts as one member).
     Each member's output bias is the merged one: merging again averages the biases, so only
     their mean counts, and that is kept."""
     k = len(members)
     sizes = [tuple(int(h) for h in m.get("hidden_sizes") or ()) for m in members]
     depth = len(weights) - 1
-    if k < 2 or any(len(h) != depth for h in sizes):
+    if k < 2 or depth < 2 or any(len(h) != depth for h in sizes):
         return None
     ends = [np.cumsum([0, *(h[i] for h in sizes)]) for i in range(depth)]  # per hidden layer
     if any(int(e[-1]) != weights[i][0].shape[2] for i, e in enumerate(ends)):
@@ -447,6 +449,16 @@ def ensemble_members(
                 r = slice(rows[j], rows[j + 1])  # type: ignore[index]
                 out[j].append(((w[:, r, :] * np.float32(k)).astype(np.float32), b.copy()))
     return out
+
+
+def _member_where(member: dict[str, Any]) -> str:
+    """A member's path, and the merged bundle(s) it came from: 'A (inside B, inside C)'."""
+    where, via = str(member.get("path")), member.get("via")
+    inside = []
+    while isinstance(via, dict):
+        inside.append(f"inside {via.get('path')}")
+        via = via.get("via")
+    return f"{where} ({', '.join(inside)})" if inside else where
 
 
 def merge_bundles(
@@ -500,13 +512,22 @@ def merge_bundles(
     member_weights: list[list[tuple[np.ndarray, np.ndarray]]] = []
     members: list[dict[str, Any]] = []
     for path, b, net in zip(paths, bundles, nets, strict=True):
+        if b.action_filter is not None:  # the merged bundle would fly without it, silently
+            raise BundleError(
+                f"merge: {path}/{POLICY_JSON}: field action_filter = "
+                f"{b.action_filter.to_json()!r}: merge the unguarded bundles, then "
+                "`uavctl bundle guard` the merged one"
+            )
         recorded = list((b.metadata.get("ensemble") or {}).get("members") or [])
         split = ensemble_members(list(b.weights), recorded) if recorded else None
         if split is not None:
             digest = sha256_file(Path(b.path or path) / POLICY_JSON)
             member_weights.extend(split)
-            members.extend({**m, "via": {"path": str(path), "policy_json_sha256": digest}}
-                           for m in recorded)  # fmt: skip
+            for m in recorded:  # an earlier `via` (a merge of merges) stays, nested
+                via = {"path": str(path), "policy_json_sha256": digest}
+                if "via" in m:
+                    via["via"] = m["via"]
+                members.append({**m, "via": via})
             continue
         progress = b.metadata.get("training_progress") or {}
         member_weights.append(list(b.weights))
@@ -523,13 +544,14 @@ def merge_bundles(
         )
     seen: dict[str, str] = {}
     for m in members:  # a member twice would weigh twice, silently
-        digest, where = str(m.get("policy_json_sha256")), str(m.get("path"))
-        if digest in seen:
+        where = _member_where(m)
+        # a member recorded without its hash is known by its path alone
+        key = str(m.get("policy_json_sha256") or f"path:{m.get('path')}")
+        if key in seen:
             raise BundleError(
-                f"merge: member {where} is {seen[digest]} again (policy.json SHA-256 "
-                f"{digest[:12]}…): each member once"
+                f"merge: member {where} is {seen[key]} again ({key[:19]}…): each member once"
             )
-        seen[digest] = where
+        seen[key] = where
     weights = merge_weights(member_weights)
     network = NetworkSpec(
         n_agents=nets[0].n_agents,
