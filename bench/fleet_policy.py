@@ -39,11 +39,11 @@ def _times(fn, repeats: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _gain_rows(scenario, walk, uav, n: int) -> list:
     """Link tables, then the move gains by two nearest UAVs and UAV by UAV, alternating."""
-    from uavctl.netmodel.mobility import MOVES
+    from uavctl.netmodel.mobility import MOVES, STAY
     from uavctl.netmodel.network import MoveScorer
 
     net = scenario.network()
-    stay = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
+    stay = STAY
     area = (scenario.width_m, scenario.height_m)
     k = max(3, n // 5)
     tables, fast, slow = np.empty(k), np.empty(k), np.empty(k)

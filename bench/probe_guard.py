@@ -20,12 +20,10 @@ from __future__ import annotations
 import numpy as np
 from rule_walks import Walks, parser
 
-from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.mobility import MOVES, STAY
 from uavctl.netmodel.network import MoveScorer
 from uavctl.planners import PlanningContext, make_planner
 from uavctl.policy.action_filter import GainMargin
-
-STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
 
 
 class ProbeGuard:

@@ -69,8 +69,8 @@ class Reform:
         self.stable_m = stable_m
         self.previous: np.ndarray | None = None
         # ... and only while the UEs are not on their way somewhere: their mean displacement
-        # over the last LAG instants / (LAG × one UE step) at most `settled` (a walk that keeps
-        # its heading reads 1, a random walk ~0.4 at LAG = 5)
+        # from the oldest to the newest of the last LAG instants / ((LAG − 1) × one UE step) at
+        # most `settled` (a walk that keeps its heading reads 1, a random walk ~0.4 at LAG = 6)
         self.settled, self.ue_step_m = settled, ue_step_m
         self.ue_history: list[np.ndarray] = []
         self.target: np.ndarray | None = None

@@ -7,17 +7,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from uavctl.policy import NetworkSpec, ObservationSpec, load_bundle, save_bundle  # noqa: E402
-from uavctl.train.dqn import make_args  # noqa: E402
-from uavctl.train.online import (  # noqa: E402
+from uavctl.policy import NetworkSpec, ObservationSpec, load_bundle, save_bundle
+from uavctl.train.dqn import make_args
+from uavctl.train.online import (
     FlownTransitionLearner,
     LearnSettings,
     parse_overrides,
 )
-from uavctl.train.td import NStepWindow, ReplayMemory, TDLearner  # noqa: E402
+from uavctl.train.td import NStepWindow, ReplayMemory, TDLearner
 
 GAMMA = 0.9
 

@@ -9,15 +9,13 @@ import numpy as np
 import pytest
 
 from tests.test_fleet_policy import RANGES, _bundle
-from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.mobility import MOVES, STAY
 from uavctl.netmodel.reward import RATE_CHANGE_CLIP, fleet_scaled, rate_change_reward
 from uavctl.planners import make_planner, planning_context
 from uavctl.policy import BundleError, ObservationSpec, encode_observation, load_bundle
 from uavctl.policy.deepset import DeepSetSpec, init_weights
 from uavctl.scenario import load_scenario
 from uavctl.train.export import guard_bundle
-
-STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +193,6 @@ def test_a_malformed_budget_names_the_field(tmp_path: Path, value) -> None:
 def test_the_torch_path_of_a_guarded_bundle_keeps_its_filter(large) -> None:
     """`bundle.torch_policy()` moves as `bundle.act`: greedy within the gain margin, also on the
     UAVs whose unfiltered greedy move the filter forbids (there are some on these instants)."""
-    pytest.importorskip("torch")
     path = "policies/dqn-fleet-distil-guard"
     bundle = load_bundle(path, n_uavs=large.n_uavs, n_ues=large.n_ues, area_m=(large.width_m,) * 2)
     assert bundle.action_filter is not None

@@ -78,7 +78,8 @@ def test_slots_hold_the_nearest_neighbours_and_gbs_in_km() -> None:
 def test_q_values_ignore_the_order_of_neighbours() -> None:
     """Deep-set invariance: shuffling the slots of one observation leaves Q unchanged (numpy
     and torch), and renumbering the fleet only renumbers the rows."""
-    torch = pytest.importorskip("torch")
+    import torch
+
     uav, ue, gbs = _world(12, 2000, 5000.0, seed=4)
     spec = _spec(12, 5000.0, gbs)
     net = DeepSetSpec.for_observation(spec)
@@ -174,7 +175,8 @@ def test_fleet_specific_bundles_keep_the_fleet_size_check() -> None:
 
 def test_bundle_round_trip_is_the_trained_torch_module(tmp_path) -> None:
     """A real torch module → bundle file → numpy forward and the torch path agree with it."""
-    torch = pytest.importorskip("torch")
+    import torch
+
     uav, ue, gbs = _world(9, 1500, 7000.0, seed=3)
     spec = _spec(9, 7000.0, gbs)
     net = DeepSetSpec.for_observation(spec, head_hidden=(32, 16))

@@ -522,6 +522,8 @@ def test_ego_v4_probes_are_each_long_move_and_a_v3_bundle_starts_it_unchanged(
     np.testing.assert_array_equal(b4.act(now4), b3.act(now3))
     with pytest.raises(ObservationError, match="probe_near_steps = 7, probe_far_steps = 6"):
         ObservationSpec.for_scenario("ego", 4, scenario, probe_near_steps=7, probe_far_steps=6)
+    with pytest.raises(ObservationError, match="probe_near_steps = 6, probe_far_steps = 6"):
+        ObservationSpec.for_scenario("ego", 4, scenario, probe_near_steps=6, probe_far_steps=6)
 
 
 def test_dqn_ensemble_takes_the_mean_q_of_its_members() -> None:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("torch")
 pytest.importorskip(
     "tensorboard", reason="tensorboard is not installed: pip install 'uavctl[tensorboard]'"
 )

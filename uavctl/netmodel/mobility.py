@@ -32,6 +32,7 @@ FloatArray = NDArray[np.float64]
 # the five moves of the paper: (dx, dy) in steps
 MOVES = np.array([[-1, 0], [1, 0], [0, 1], [0, -1], [0, 0]], dtype=np.float64)
 MOVE_NAMES = ("left", "right", "forward", "backward", "stay")
+STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])  # the row of MOVES that stays
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.mobility import MOVES, STAY
 from uavctl.netmodel.network import MoveScorer
 from uavctl.planners.base import FloatArray, Planner, PlanningContext
 from uavctl.planners.registry import register_planner
 
-STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])
 # a move must beat staying by this relative margin: mean-channel sum rates of one configuration
 # agree to ~1e-15, a 50 m move changes them by ~1e-4 or more (uavctl.netmodel.reward)
 MIN_RELATIVE_GAIN = 1e-9

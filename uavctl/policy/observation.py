@@ -43,7 +43,8 @@ Encodings
     (`encode_batch(..., ue_past_xy_m=, past_lag_instants=)`; `UEHistory` keeps them at run time).
     obs_dim = 2·M + 2·(P² + Q²) + 1.
 
-`ego` v4 (long probes): v3's values followed by twelve more gains on the same scale: each of
+`ego` v4 (long probes): v3's values followed by twelve more gains, each reading 1 at +30 % of the
+    sum rate (`PROBE_GAIN_FULL_SCALE_PCT`; a one-step gain reads 1 at +10 %): each of
     the four directions probed at `probe_near_steps` and `probe_far_steps` steps on the current
     UEs (8, near first), and at the far distance on the UEs' forecast
     `probe_forecast_instants` ahead (4). A fine-tune from a v3
@@ -79,7 +80,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel._kernels import HAVE_NUMBA
-from uavctl.netmodel.mobility import MOVES
+from uavctl.netmodel.mobility import MOVES, STAY
 
 if HAVE_NUMBA:
     from numba import njit
@@ -697,9 +698,6 @@ class EgoMotionEncoder(EgoEncoder):
         )
 
 
-_STAY = int(np.flatnonzero((MOVES == 0).all(axis=1))[0])  # `MOVES`' stay row
-
-
 def _require_model(spec: ObservationSpec) -> float:
     """The bound step length (m); an ObservationError when no network model is bound."""
     if spec.network is None or spec.step_m is None:
@@ -723,7 +721,7 @@ def _rates_alone(
     from uavctl.netmodel.network import MoveScorer
 
     step_m = _require_model(spec)
-    directions = np.delete(MOVES, _STAY, axis=0)
+    directions = np.delete(MOVES, STAY, axis=0)
     moves = np.concatenate([MOVES * step_m, *(directions * d for d in probe_distances_m)])
     n_env, m, _ = uav_xy_m.shape
     out = np.empty((n_env, m, len(moves)))
@@ -731,7 +729,7 @@ def _rates_alone(
         scorer = MoveScorer(
             spec.network, ue_xy_m[e], uav_xy_m[e], moves, (spec.width_m, spec.height_m)
         )
-        out[e] = scorer.rates_alone(_STAY)
+        out[e] = scorer.rates_alone(STAY)
     return out
 
 
@@ -740,7 +738,7 @@ def _one_step_gains(rates: FloatArray, fleet_scaled: bool) -> FloatArray:
     from uavctl.netmodel.reward import RATE_CHANGE_CLIP, rate_change_reward
     from uavctl.netmodel.reward import fleet_scaled as to_fleet_scale
 
-    gains = rate_change_reward(rates[..., _STAY : _STAY + 1], rates[..., : len(MOVES)])
+    gains = rate_change_reward(rates[..., STAY : STAY + 1], rates[..., : len(MOVES)])
     if fleet_scaled:
         gains = to_fleet_scale(gains, rates.shape[1])
     return gains / RATE_CHANGE_CLIP
@@ -792,10 +790,11 @@ class EgoProbeParams(EgoMotionParams):
     probe_forecast_instants: float = 10.0  # the forecast probes see the UEs this far ahead
 
     def __post_init__(self) -> None:
-        if not 1 <= self.probe_near_steps <= self.probe_far_steps:
+        if not 1 <= self.probe_near_steps < self.probe_far_steps:
             raise ObservationError(
                 f"observation parameters probe_near_steps = {self.probe_near_steps}, "
-                f"probe_far_steps = {self.probe_far_steps}: need 1 <= near <= far"
+                f"probe_far_steps = {self.probe_far_steps}: need 1 <= near < far (equal steps "
+                "would give four inputs twice)"
             )
 
 
@@ -816,7 +815,7 @@ def probe_gains(
     `PROBE_GAIN_FULL_SCALE_PCT`, clipped to ±1. With `with_one_step`, `move_gains`' five values
     come first, scored by the same tables (one path-loss computation for all)."""
     rates = _rates_alone(spec, uav_xy_m, ue_xy_m, distances_m)
-    base = rates[..., _STAY : _STAY + 1]
+    base = rates[..., STAY : STAY + 1]
     change_pct = 100.0 * (rates[..., len(MOVES) :] - base) / np.maximum(np.abs(base), 1e-300)
     far = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
     if not with_one_step:
