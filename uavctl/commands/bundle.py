@@ -1,4 +1,5 @@
-"""`uavctl bundle verify|measure PATH`, `merge A B … --out DIR`, `guard|repack PATH --out DIR`.
+"""`uavctl bundle verify|measure PATH`, `merge A B … --out DIR`, `guard|forecast|repack PATH
+--out DIR`.
 
 `verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
 reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
@@ -7,7 +8,9 @@ through the export code path (`uavctl.train.evaluate.record_results`), recording
 `merge` writes one bundle that acts as the `dqn-ensemble` of its members
 (`uavctl.train.export.merge_bundles`). `guard` writes a copy of a bundle whose greedy move is
 chosen only among the moves within a margin of the best immediate gain
-(`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`). `repack` writes a bundle
+(`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`). `forecast` writes a copy
+that sees each UE at its constant-velocity forecast a few instants ahead
+(`uavctl.train.export.forecast_bundle`, `uavctl.policy.ue_forecast`). `repack` writes a bundle
 again in the current storage format (`uavctl.train.export.repack_bundle`: a merged ensemble's
 hidden layers as blocks), the same weights and results.
 """
@@ -70,6 +73,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     guard.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     guard.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
+    forecast = sub.add_parser(
+        "forecast",
+        help="a copy of a bundle that sees each UE where it will be (constant velocity)",
+    )
+    forecast.add_argument("path", metavar="PATH", help="the bundle to give the forecast")
+    forecast.add_argument(
+        "--lead-instants",
+        type=int,
+        required=True,
+        help="each UE is seen this many instants ahead (e.g. 5)",
+    )
+    forecast.add_argument(
+        "--history-instants",
+        type=int,
+        required=True,
+        help="its velocity is its mean over this many past instants (e.g. 10)",
+    )
+    forecast.add_argument("--out", required=True, help="new bundle directory (must not exist)")
+    forecast.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
     repack = sub.add_parser(
         "repack", help="a bundle again in the current storage format (same weights and results)"
     )
@@ -163,6 +185,26 @@ def main(args: argparse.Namespace) -> int:
         print(
             f"{out}: {args.path} within {args.max_loss_pct:g} points of the best move's gain"
             f"{budget} (measure: uavctl bundle measure)"
+        )
+        return 0
+    if args.bundle_command == "forecast":
+        from uavctl.policy.bundle import BundleError
+        from uavctl.train.export import forecast_bundle
+
+        command = ["uavctl", "bundle", "forecast", args.path]
+        command += ["--lead-instants", str(args.lead_instants)]
+        command += ["--history-instants", str(args.history_instants), "--out", args.out]
+        command += ["--onnx"] if args.onnx else []
+        try:
+            out = forecast_bundle(
+                args.path, args.out, args.lead_instants, args.history_instants, command, args.onnx
+            )
+        except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
+            print(f"uavctl bundle forecast: {exc}", file=sys.stderr)
+            return 2
+        print(
+            f"{out}: {args.path} seeing each UE {args.lead_instants} instants ahead at its mean "
+            f"velocity over {args.history_instants} (measure: uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

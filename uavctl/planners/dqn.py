@@ -42,6 +42,8 @@ class DQNPlanner(PolicyPlanner):
         self._last_actions: ActionArray | None = None
         # a motion-aware encoding reads the UEs of earlier instants: kept here, per run
         self._history = UEHistory(self._spec.past_instants)
+        # a bundle with a UE forecast sees the UEs where they will be (forecast from the past)
+        self._forecaster = bundle.ue_forecast.forecaster(area) if bundle.ue_forecast else None
         # a budgeted filter: where the moves are not scored, the encoding without the gains
         f = bundle.action_filter
         self._budgeted = f if f is not None and f.max_scored_links is not None else None
@@ -67,6 +69,10 @@ class DQNPlanner(PolicyPlanner):
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self._history = UEHistory(self._spec.past_instants)  # a new horizon: no motion known
+        if self._forecaster is not None:
+            self._forecaster = self._forecaster.forecast.forecaster(
+                (self.context.area_width_m, self.context.area_height_m)
+            )
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
@@ -84,6 +90,8 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        if self._forecaster is not None:
+            ue_xy_m = self._forecaster.seen(instant, ue_xy_m)
         if (
             self._budgeted is not None
             and self._unscored_spec is not None
@@ -166,6 +174,12 @@ class DQNEnsemblePlanner(Planner):
                 )
             if not np.array_equal(other._moves_m, lead._moves_m):
                 raise BundleError(f"{where}: its actions/step_m differ from {lead.bundle.path}'s")
+            if other.bundle.ue_forecast != lead.bundle.ue_forecast:
+                seen = [m.bundle.ue_forecast for m in (other, lead)]
+                raise BundleError(
+                    f"{where}: field ue_forecast = {seen[0].to_json() if seen[0] else None} is "
+                    f"not {lead.bundle.path}'s {seen[1].to_json() if seen[1] else None}"
+                )
             if other.bundle.action_filter != lead.bundle.action_filter:
                 show = [m.bundle.action_filter for m in (other, lead)]
                 raise BundleError(

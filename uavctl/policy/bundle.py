@@ -43,6 +43,7 @@ from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
 from uavctl.policy.action_filter import ActionFilterError, GainMargin
 from uavctl.policy.deepset import DeepSetSpec
 from uavctl.policy.observation import ObservationError, ObservationSpec
+from uavctl.policy.ue_forecast import UEForecast, UEForecastError
 
 BUNDLE_FORMAT = "uavctl-policy"
 BUNDLE_FORMAT_VERSION = 1
@@ -176,6 +177,8 @@ class PolicyBundle:
     metadata: dict[str, Any] = field(default_factory=dict)
     # moves the greedy choice may pick from (`uavctl.policy.action_filter`); None: all five
     action_filter: GainMargin | None = None
+    # where the policy sees the UEs (`uavctl.policy.ue_forecast`); None: where they are
+    ue_forecast: UEForecast | None = None
     # a merged ensemble's blocks (`BlockMLP`), valid while `weights` is the list they came from
     _blocks: tuple[Any, BlockMLP] | None = field(default=None, repr=False, compare=False)
 
@@ -465,6 +468,17 @@ def _action_filter_field(
     return action_filter
 
 
+def _ue_forecast_field(doc: dict[str, Any], where: str) -> UEForecast | None:
+    """The bundle's `ue_forecast` (absent or null: none), or a BundleError naming it."""
+    data = doc.get("ue_forecast")
+    if data is None:
+        return None
+    try:
+        return UEForecast.from_json(data)
+    except UEForecastError as exc:
+        raise BundleError(f"{where}: {exc}") from None
+
+
 def gains_unread(network: Any, action_filter: GainMargin) -> bool:
     """Whether the network's input ends before the filter's move gains (so they may be left
     unscored)."""
@@ -572,7 +586,9 @@ def load_bundle(
             )
         weights.append((w.astype(np.float32), b.astype(np.float32)))
     action_filter = _action_filter_field(doc, observation, where, network)
-    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter)
+    bundle = PolicyBundle(
+        root, network, observation, weights, doc, action_filter, _ue_forecast_field(doc, where)
+    )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
@@ -637,7 +653,9 @@ def _load_deep_set(
             )
         weights[name] = tensors[name].astype(np.float32)
     action_filter = _action_filter_field(doc, observation, where, network)
-    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter)
+    bundle = PolicyBundle(
+        root, network, observation, weights, doc, action_filter, _ue_forecast_field(doc, where)
+    )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
     return bundle

@@ -591,6 +591,22 @@ def greedy_eval(
     return float(arr.mean()), arr
 
 
+def _refuse_ue_forecast(path: str) -> None:
+    """The training env shows the UEs where they are, so a bundle that sees them forecast
+    (`ue_forecast`) would be fine-tuned on inputs it never flies on: refused, naming its source."""
+    from uavctl.policy.bundle import POLICY_JSON, load_bundle
+
+    bundle = load_bundle(path)
+    if bundle.ue_forecast is not None:
+        source = (bundle.metadata.get("derived_from") or {}).get("path")
+        raise ValueError(
+            f"init_bundle {path}/{POLICY_JSON}: field ue_forecast = "
+            f"{bundle.ue_forecast.to_json()}: training sees the UEs unforecast; fine-tune the "
+            f"bundle it was derived from ({source}) and add the forecast after "
+            "(`uavctl bundle forecast`)"
+        )
+
+
 def train(args: Args) -> TrainResult:
     torch = _torch()
     from uavctl.train.fleet import EXPORT_FORMATS as FLEET_FORMATS
@@ -690,6 +706,7 @@ def train(args: Args) -> TrainResult:
         learner.gain_margin = gain_margin
 
     if args.init_bundle and checkpoint_in is None:
+        _refuse_ue_forecast(args.init_bundle)
         learner.load_bundle_weights(args.init_bundle, obs_spec)
 
     episode, global_step, agent_steps = 0, 0, 0

@@ -643,6 +643,69 @@ def guard_bundle(
     return save_bundle(out, network, observation, source.weights, meta, write_onnx=write_onnx)
 
 
+def forecast_bundle(
+    path: str | Path,
+    out_dir: str | Path,
+    lead_instants: int,
+    history_instants: int,
+    command: list[str] | None = None,
+    write_onnx: bool = False,
+) -> Path:
+    """Write bundle `out_dir`: `path`'s network, weights and action filter, seeing each UE at
+    its constant-velocity forecast `lead_instants` ahead from its last `history_instants`
+    (`uavctl.policy.ue_forecast`). policy.json names the source (`derived_from`, with the
+    source's own `derived_from` nested); its `results` start empty (`uavctl bundle measure`),
+    since the forecast changes what the bundle does."""
+    from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+    from uavctl.policy.ue_forecast import UEForecast, UEForecastError
+    from uavctl.recording import sha256_file
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"forecast: --out {out} exists and is not empty")
+    source = load_bundle(path)
+    where = Path(source.path or path) / POLICY_JSON
+    if source.ue_forecast is not None:
+        raise BundleError(
+            f"{where}: field ue_forecast = {source.ue_forecast.to_json()} is set already; "
+            "forecast the bundle without one"
+        )
+    try:
+        forecast = UEForecast(lead_instants, history_instants)
+    except UEForecastError as exc:
+        raise BundleError(f"forecast: {exc}") from None
+    keep = (
+        "preset",
+        "step_m",
+        "scenario",
+        "initial_uav_xy_m",
+        "training",
+        "ensemble",
+        "fleet_agnostic",
+        "trained_ranges",
+        "action_filter",
+    )
+    meta: dict[str, Any] = {k: source.metadata[k] for k in keep if k in source.metadata}
+    progress = source.metadata.get("training_progress") or {}
+    meta["derived_from"] = {
+        "path": str(path),
+        "policy_json_sha256": sha256_file(where),
+        "command": source.metadata.get("command") or [],
+        "export_command": source.metadata.get("export_command") or [],
+        "training_wall_s": progress.get("wall_s"),
+    }
+    if source.metadata.get("derived_from"):
+        meta["derived_from"]["derived_from"] = source.metadata["derived_from"]
+    meta["ue_forecast"] = forecast.to_json()
+    meta["results"] = {}
+    meta["command"] = command or []
+    meta["export_command"] = command or []
+    meta["packages"] = package_versions()
+    return save_bundle(
+        out, source.network, source.observation, source.weights, meta, write_onnx=write_onnx
+    )
+
+
 # policy.json fields that `save_bundle` writes itself from the network, weights and files
 STRUCTURAL_FIELDS = (
     "format", "format_version", "name", "network", "observation", "actions", "n_uavs",

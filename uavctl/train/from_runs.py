@@ -138,7 +138,11 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     if spec.encoder.uses_network:  # `ego` v3: the moves scored as in flight, on its scenario
         spec = spec.with_scenario_model(run_scenario(run_dir, record.run, bundle))
     history = UEHistory(spec.past_instants)
-    obs = [history.encode(spec, start[i], record.ue_xy_m[i], int(instants[i])) for i in range(n)]
+    seen = list(record.ue_xy_m[:n])
+    if bundle.ue_forecast is not None:  # the UEs as the bundle saw them in flight
+        forecaster = bundle.ue_forecast.forecaster((spec.width_m, spec.height_m))
+        seen = [forecaster.seen(int(instants[i]), seen[i]) for i in range(n)]
+    obs = [history.encode(spec, start[i], seen[i], int(instants[i])) for i in range(n)]
     parts: dict[str, list[Any]] = {f: [] for f in Transitions.fields()}
     for i in range(n - 1):
         if instants[i + 1] != instants[i] + 1:
