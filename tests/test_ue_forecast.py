@@ -158,3 +158,16 @@ def test_an_ensemble_of_bundles_with_different_forecasts_is_refused(tmp_path: Pa
     scenario = load_scenario(SCENARIO)
     with pytest.raises(BundleError, match="field ue_forecast"):
         make_planner(f"dqn-ensemble:{a},{GUARD}", planning_context(scenario), scenario)
+
+
+def test_guarding_a_forecast_bundle_keeps_its_forecast(tmp_path: Path) -> None:
+    """Forecast then guard is guard then forecast: neither derivation drops the other's field."""
+    from uavctl.train.export import guard_bundle
+
+    lead = forecast_bundle("policies/dqn-gain-ens", tmp_path / "lead", 5, 10)
+    both = load_bundle(guard_bundle(lead, tmp_path / "lead-guard", 0.5))
+    other = load_bundle(forecast_bundle(GUARD, tmp_path / "guard-lead", 5, 10))
+    assert both.ue_forecast == other.ue_forecast == UEForecast(5, 10)
+    assert both.action_filter == other.action_filter
+    doc = json.loads((tmp_path / "lead-guard" / "policy.json").read_text())
+    assert doc["derived_from"]["derived_from"]["path"] == "policies/dqn-gain-ens"

@@ -595,7 +595,6 @@ def guard_bundle(
     measure`), since the filter changes what the bundle does."""
     from uavctl.policy.action_filter import ActionFilterError, GainMargin
     from uavctl.policy.bundle import POLICY_JSON, BundleError, gains_unread, load_bundle
-    from uavctl.recording import sha256_file
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
@@ -616,17 +615,34 @@ def guard_bundle(
             f"{Path(source.path or path) / POLICY_JSON}: --max-scored-links needs a network "
             "that does not read the move gains (an ego-set v1 deep set); this one reads them"
         )
-    keep = (
-        "preset",
-        "step_m",
-        "scenario",
-        "initial_uav_xy_m",
-        "training",
-        "ensemble",
-        "fleet_agnostic",
-        "trained_ranges",
-    )
-    meta: dict[str, Any] = {k: source.metadata[k] for k in keep if k in source.metadata}
+    meta = _derived_metadata(source, path, command)
+    meta["action_filter"] = action_filter.to_json()
+    return save_bundle(out, network, observation, source.weights, meta, write_onnx=write_onnx)
+
+
+# what a bundle derived from another without training (guard, forecast) keeps of its source
+_DERIVED_KEEPS = (
+    "preset",
+    "step_m",
+    "scenario",
+    "initial_uav_xy_m",
+    "training",
+    "ensemble",
+    "fleet_agnostic",
+    "trained_ranges",
+    "action_filter",
+    "ue_forecast",
+)
+
+
+def _derived_metadata(source: Any, path: str | Path, command: list[str] | None) -> dict[str, Any]:
+    """policy.json fields of a bundle derived from `source` (at `path`) without training: what it
+    keeps of the source, `derived_from` naming it (the source's own nested), empty `results`
+    (the derived bundle acts differently: `uavctl bundle measure`), this command."""
+    from uavctl.policy.bundle import POLICY_JSON
+    from uavctl.recording import sha256_file
+
+    meta: dict[str, Any] = {k: source.metadata[k] for k in _DERIVED_KEEPS if k in source.metadata}
     progress = source.metadata.get("training_progress") or {}
     meta["derived_from"] = {
         "path": str(path),
@@ -635,12 +651,13 @@ def guard_bundle(
         "export_command": source.metadata.get("export_command") or [],
         "training_wall_s": progress.get("wall_s"),
     }
-    meta["action_filter"] = action_filter.to_json()
+    if source.metadata.get("derived_from"):
+        meta["derived_from"]["derived_from"] = source.metadata["derived_from"]
     meta["results"] = {}
     meta["command"] = command or []
     meta["export_command"] = command or []
     meta["packages"] = package_versions()
-    return save_bundle(out, network, observation, source.weights, meta, write_onnx=write_onnx)
+    return meta
 
 
 def forecast_bundle(
@@ -658,7 +675,6 @@ def forecast_bundle(
     since the forecast changes what the bundle does."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
     from uavctl.policy.ue_forecast import UEForecast, UEForecastError
-    from uavctl.recording import sha256_file
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
@@ -674,33 +690,8 @@ def forecast_bundle(
         forecast = UEForecast(lead_instants, history_instants)
     except UEForecastError as exc:
         raise BundleError(f"forecast: {exc}") from None
-    keep = (
-        "preset",
-        "step_m",
-        "scenario",
-        "initial_uav_xy_m",
-        "training",
-        "ensemble",
-        "fleet_agnostic",
-        "trained_ranges",
-        "action_filter",
-    )
-    meta: dict[str, Any] = {k: source.metadata[k] for k in keep if k in source.metadata}
-    progress = source.metadata.get("training_progress") or {}
-    meta["derived_from"] = {
-        "path": str(path),
-        "policy_json_sha256": sha256_file(where),
-        "command": source.metadata.get("command") or [],
-        "export_command": source.metadata.get("export_command") or [],
-        "training_wall_s": progress.get("wall_s"),
-    }
-    if source.metadata.get("derived_from"):
-        meta["derived_from"]["derived_from"] = source.metadata["derived_from"]
+    meta = _derived_metadata(source, path, command)
     meta["ue_forecast"] = forecast.to_json()
-    meta["results"] = {}
-    meta["command"] = command or []
-    meta["export_command"] = command or []
-    meta["packages"] = package_versions()
     return save_bundle(
         out, source.network, source.observation, source.weights, meta, write_onnx=write_onnx
     )
