@@ -19,40 +19,26 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from rule_walks import Walks, parser
+from rule_walks import GuardRule, Walks, parser
 
 from uavctl.netmodel.mobility import MOVES
 from uavctl.netmodel.network import MoveScorer
 from uavctl.planners import PlanningContext, make_planner
-from uavctl.policy.action_filter import GainMargin
 
 
-class JointGuard:
+class JointGuard(GuardRule):
     """An unguarded bundle's planner within the gain margin, its moves chosen jointly."""
-
-    uses_future_walk = False
 
     def __init__(
         self, inner: object, ctx: PlanningContext, max_loss_pct: float, joint_pct: float
     ) -> None:
-        self.inner = inner
-        bundle = inner.bundle  # type: ignore[attr-defined]
-        assert bundle.action_filter is None, "give the unguarded bundle (the guard is added here)"
-        self.guard = GainMargin.for_observation(max_loss_pct, bundle.observation)
-        self.network = ctx.network
-        self.area = (ctx.area_width_m, ctx.area_height_m)
+        super().__init__(inner, ctx, max_loss_pct)
         self.moves_m = MOVES * ctx.step_m
         self.joint = joint_pct / 100.0
         self.overruled = 0  # instants where the joint choice differs from the per-UAV one
 
-    def reset(self, initial_uav_xy_m: np.ndarray) -> None:
-        self.inner.reset(initial_uav_xy_m)  # type: ignore[attr-defined]
-
     def plan(self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int) -> np.ndarray:
-        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        obs = self.inner.observation(uav, ue_xy_m, instant)  # type: ignore[attr-defined]
-        q = self.inner.bundle.q_values(obs)  # type: ignore[attr-defined]
-        allowed = self.guard.allowed(obs)
+        uav, q, allowed = self.seen(ue_xy_m, uav_xy_m, instant)
         alone = np.argmax(np.where(allowed, q, -np.inf), axis=1)
         n = len(uav)
         combos = np.array(list(itertools.product(*(np.flatnonzero(row) for row in allowed))))
@@ -67,7 +53,7 @@ class JointGuard:
             actions = alone
         if (actions != alone).any():
             self.overruled += 1
-        return self.inner.apply_actions(uav, actions)  # type: ignore[attr-defined]
+        return self.inner.apply_actions(uav, actions)
 
 
 def main(argv: list[str] | None = None) -> int:

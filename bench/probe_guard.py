@@ -18,40 +18,26 @@ large it is the shipped guard exactly (checked: the `guard` row).
 from __future__ import annotations
 
 import numpy as np
-from rule_walks import Walks, parser
+from rule_walks import GuardRule, Walks, parser
 
 from uavctl.netmodel.mobility import MOVES, STAY
 from uavctl.netmodel.network import MoveScorer
 from uavctl.planners import PlanningContext, make_planner
-from uavctl.policy.action_filter import GainMargin
 
 
-class ProbeGuard:
+class ProbeGuard(GuardRule):
     """An unguarded bundle's planner within the gain margin, widened by long probes."""
-
-    uses_future_walk = False
 
     def __init__(
         self, inner: object, ctx: PlanningContext, max_loss_pct: float, theta_pct: float, steps: int
     ) -> None:
-        self.inner = inner
-        bundle = inner.bundle  # type: ignore[attr-defined]
-        assert bundle.action_filter is None, "give the unguarded bundle (the guard is added here)"
-        self.guard = GainMargin.for_observation(max_loss_pct, bundle.observation)
-        self.network = ctx.network
-        self.area = (ctx.area_width_m, ctx.area_height_m)
+        super().__init__(inner, ctx, max_loss_pct)
         self.probes_m = MOVES * ctx.step_m * steps  # row a: action a's direction, L steps out
         self.theta = theta_pct / 100.0
         self.let_through = 0
 
-    def reset(self, initial_uav_xy_m: np.ndarray) -> None:
-        self.inner.reset(initial_uav_xy_m)  # type: ignore[attr-defined]
-
     def plan(self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int) -> np.ndarray:
-        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        obs = self.inner.observation(uav, ue_xy_m, instant)  # type: ignore[attr-defined]
-        q = self.inner.bundle.q_values(obs)  # type: ignore[attr-defined]
-        allowed = self.guard.allowed(obs)
+        uav, q, allowed = self.seen(ue_xy_m, uav_xy_m, instant)
         greedy = np.argmax(q, axis=1)
         blocked = ~allowed[np.arange(len(uav)), greedy]
         if blocked.any():
@@ -62,7 +48,7 @@ class ProbeGuard:
                     allowed[j, greedy[j]] = True
                     self.let_through += 1
         actions = np.argmax(np.where(allowed, q, -np.inf), axis=1)
-        return self.inner.apply_actions(uav, actions)  # type: ignore[attr-defined]
+        return self.inner.apply_actions(uav, actions)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,7 @@ import numpy as np
 from uavctl.io import atomic_write_json
 from uavctl.planners import PlanningContext, planning_context
 from uavctl.planners.reference_trace import exhaustive_trace
+from uavctl.policy.action_filter import GainMargin
 from uavctl.ratios import mean_window_ratios
 from uavctl.resources import cache_dir
 from uavctl.scenario import Scenario, load_scenario
@@ -80,3 +81,30 @@ class Walks:
             args = {k: str(v) for k, v in vars(self.args).items()}
             atomic_write_json(self.args.out, {"args": args, **self.result})
         return 0
+
+
+class GuardRule:
+    """What the guard rules share (`probe_guard.py`, `joint_guard.py`): an unguarded bundle's
+    planner, the shipped guard's margin rebuilt here, and each instant's observation, Q-values
+    and allowed moves; a rule then picks the moves and flies them through the inner planner."""
+
+    uses_future_walk = False
+
+    def __init__(self, inner: Any, ctx: PlanningContext, max_loss_pct: float) -> None:
+        self.inner = inner
+        bundle = inner.bundle
+        assert bundle.action_filter is None, "give the unguarded bundle (the guard is added here)"
+        self.guard = GainMargin.for_observation(max_loss_pct, bundle.observation)
+        self.network = ctx.network
+        self.area = (ctx.area_width_m, ctx.area_height_m)
+
+    def reset(self, initial_uav_xy_m: np.ndarray) -> None:
+        self.inner.reset(initial_uav_xy_m)
+
+    def seen(
+        self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(UAV positions, Q-values, allowed moves) at this instant."""
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        obs = self.inner.observation(uav, ue_xy_m, instant)
+        return uav, self.inner.bundle.q_values(obs), self.guard.allowed(obs)
