@@ -42,6 +42,9 @@ def test_the_forecast_is_the_mean_velocity_over_the_history_ahead() -> None:
     assert np.array_equal(f.seen(0, walk[3]), walk[3])
     # a gap (the snapshot of t − W unknown): as they are
     assert np.array_equal(f.seen(5, walk[5]), walk[5])
+    # reset: a new run, from no history
+    f.reset()
+    assert f.forecasts == 0 and np.array_equal(f.seen(2, walk[2]), walk[2])
 
 
 CV = "constant-velocity"

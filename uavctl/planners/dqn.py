@@ -70,9 +70,7 @@ class DQNPlanner(PolicyPlanner):
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self._history = UEHistory(self._spec.past_instants)  # a new horizon: no motion known
         if self._forecaster is not None:
-            self._forecaster = self._forecaster.forecast.forecaster(
-                (self.context.area_width_m, self.context.area_height_m)
-            )
+            self._forecaster.reset()
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]

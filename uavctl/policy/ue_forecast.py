@@ -92,6 +92,11 @@ class UEForecaster:
         self._snapshots: dict[int, NDArray[np.float64]] = {}
         self.forecasts = 0  # instants at which a forecast (not the present) was seen
 
+    def reset(self) -> None:
+        """A new run: no history (the first W instants are seen as they are again)."""
+        self._snapshots.clear()
+        self.forecasts = 0
+
     def seen(self, instant: int, ue_xy_m: ArrayLike) -> NDArray[np.float64]:
         t, w = int(instant), self.forecast.history_instants
         ue = np.array(ue_xy_m, dtype=np.float64)[..., :2]
