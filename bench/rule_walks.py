@@ -18,15 +18,16 @@ from uavctl.planners.reference_trace import exhaustive_trace
 from uavctl.policy.action_filter import GainMargin
 from uavctl.ratios import mean_window_ratios
 from uavctl.resources import cache_dir
-from uavctl.scenario import Scenario, load_scenario
+from uavctl.scenario import Scenario
 from uavctl.train.evaluate import _windows_on_stride, run_trace
 from uavctl.train.reference import initial_positions
+from uavctl.variants import load_variant
 
 
 def parser(doc: str, bundle: str) -> argparse.ArgumentParser:
     """The arguments every rule bench takes; each adds its own settings."""
     ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
-    ap.add_argument("--scenario", default="scenarios/paper.toml")
+    ap.add_argument("--scenario", default="scenarios/paper.toml", help="a file or variant:N")
     ap.add_argument("--bundle", default=bundle)
     ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5, 6])
     ap.add_argument("--stride", type=int, default=5, help="the exhaustive's stride (cached)")
@@ -42,7 +43,7 @@ class Walks:
         if args.out is not None and args.out.exists():
             ap.error(f"--out {args.out} exists; pick a new path (results are never overwritten)")
         self.args = args
-        self.scenario: Scenario = load_scenario(args.scenario)
+        self.scenario: Scenario = load_variant(args.scenario)
         self.ctx: PlanningContext = planning_context(self.scenario)
         self.initial = initial_positions(self.scenario)
         self.result: dict[str, dict[str, object]] = {}

@@ -17,13 +17,20 @@ REWARD_FALL = -1.0
 SAME_RELATIVE_TOLERANCE = 1e-6
 
 
+def relative_change(previous_bps: ArrayLike, current_bps: ArrayLike) -> NDArray[np.float64]:
+    """(current − previous) / |previous|, elementwise (a zero previous counts as 1e-300): what
+    every sum-rate reward and move gain is a function of."""
+    prev = np.asarray(previous_bps, dtype=np.float64)
+    cur = np.asarray(current_bps, dtype=np.float64)
+    out: NDArray[np.float64] = (cur - prev) / np.maximum(np.abs(prev), 1e-300)
+    return out
+
+
 def paper_reward(
     previous_bps: ArrayLike, current_bps: ArrayLike, rel_tolerance: float = SAME_RELATIVE_TOLERANCE
 ) -> NDArray[np.float64]:
     """Elementwise reward for a change of sum rate from `previous_bps` to `current_bps`."""
-    prev = np.asarray(previous_bps, dtype=np.float64)
-    cur = np.asarray(current_bps, dtype=np.float64)
-    change = (cur - prev) / np.maximum(np.abs(prev), 1e-300)
+    change = relative_change(previous_bps, current_bps)
     return np.where(
         change > rel_tolerance,
         REWARD_RISE,

@@ -814,10 +814,11 @@ def probe_gains(
     stay, distance-major, clamped to the area; the others stay), as a share of
     `PROBE_GAIN_FULL_SCALE_PCT`, clipped to ±1. With `with_one_step`, `move_gains`' five values
     come first, scored by the same tables (one path-loss computation for all)."""
+    from uavctl.netmodel.reward import relative_change
+
     rates = _rates_alone(spec, uav_xy_m, ue_xy_m, distances_m)
-    base = rates[..., STAY : STAY + 1]
-    change_pct = 100.0 * (rates[..., len(MOVES) :] - base) / np.maximum(np.abs(base), 1e-300)
-    far = np.clip(change_pct / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
+    change = relative_change(rates[..., STAY : STAY + 1], rates[..., len(MOVES) :])
+    far = np.clip(100.0 * change / PROBE_GAIN_FULL_SCALE_PCT, -1.0, 1.0)
     if not with_one_step:
         return far
     return np.concatenate([_one_step_gains(rates, fleet_scaled=False), far], axis=-1)
