@@ -43,7 +43,16 @@ class SplitForecast(GuardRule):
     def plan(self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int) -> np.ndarray:
         ue = np.asarray(ue_xy_m, dtype=np.float64)[:, :2]
         seen = self.forecaster.seen(instant, ue)
-        uav, q, allowed = self.seen(seen, uav_xy_m, instant)
+        if self.filter_on == "inputs":  # the present gains as the network's inputs too
+            uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+            gains = move_gains(self.inner._spec, uav[None], ue[None])[0].astype(np.float32)
+            obs = self.inner.observation(uav, seen, instant)
+            start = self.guard.gain_start
+            obs[:, start : start + 5] = gains
+            q = self.inner.bundle.q_values(obs)
+            allowed = self.guard.allowed(obs)
+        else:
+            uav, q, allowed = self.seen(seen, uav_xy_m, instant)
         if self.filter_on == "present":
             gains = move_gains(self.inner._spec, uav[None], ue[None])[0].astype(np.float32)
             now = gains >= gains.max(axis=1, keepdims=True) - np.float32(self.guard.margin)
@@ -60,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-loss-pct", type=float, default=0.5)
     ap.add_argument("--lead-instants", type=int, nargs="+", default=[5, 10, 20])
     ap.add_argument("--history-instants", type=int, nargs="+", default=[10])
-    ap.add_argument("--filter-on", nargs="+", choices=["present", "forecast"],
+    ap.add_argument("--filter-on", nargs="+", choices=["present", "forecast", "inputs"],
                     default=["present", "forecast"])  # fmt: skip
     a = ap.parse_args(argv)
     walks = Walks(ap, a)

@@ -60,6 +60,10 @@ CV = "constant-velocity"
         ({"kind": CV, "lead_instants": 500, "history_instants": 3}, "lead_instants = 500"),
         ({"kind": CV, "lead_instants": 5}, "history_instants = None"),
         ({"kind": CV, "lead_instants": 5, "history_instants": 3, "w": 1}, "unknown key"),
+        (
+            {"kind": CV, "lead_instants": 5, "history_instants": 3, "move_gains_on": "past"},
+            "move_gains_on = 'past'",
+        ),
         ("5", "must be an object"),
     ],
 )
@@ -174,3 +178,62 @@ def test_guarding_a_forecast_bundle_keeps_its_forecast(tmp_path: Path) -> None:
     assert both.action_filter == other.action_filter
     doc = json.loads((tmp_path / "lead-guard" / "policy.json").read_text())
     assert doc["derived_from"]["derived_from"]["path"] == "policies/dqn-gain-ens"
+
+
+def test_gains_on_the_present_keep_the_rest_on_the_forecast(tmp_path: Path) -> None:
+    """`move_gains_on = "present"`: every input but the move gains is the forecast bundle's, and
+    the gains (the network's last five inputs, which the guard reads) are the unforecast
+    guard's, instant by instant on the real shipped bundle; the moves are the guard's choice
+    among those gains."""
+    both = load_bundle(forecast_bundle(GUARD, tmp_path / "both", 20, 30))
+    now = load_bundle(forecast_bundle(GUARD, tmp_path / "now", 20, 30, move_gains_on="present"))
+    assert now.ue_forecast == UEForecast(20, 30, "present") != both.ue_forecast
+    doc = json.loads((tmp_path / "now" / "policy.json").read_text())
+    assert doc["ue_forecast"]["move_gains_on"] == "present"
+    assert (
+        "move_gains_on"
+        not in json.loads((tmp_path / "both" / "policy.json").read_text())["ue_forecast"]
+    )  # the default is not written: bundles from before read the same
+    scenario = load_scenario(SCENARIO)
+    ctx = planning_context(scenario)
+    planners = [
+        make_planner(f"dqn:{d}", ctx, scenario)
+        for d in (tmp_path / "now", tmp_path / "both", GUARD)
+    ]
+    walk = scenario.ue_trajectory(60, 2)
+    uav = np.array(scenario.launch_xy_m, dtype=np.float64)
+    for p in planners:
+        p.reset(uav)
+    differ = 0
+    for t in range(60):
+        obs_now, obs_both, obs_plain = (p.observation(uav, walk[t], t) for p in planners)
+        np.testing.assert_array_equal(obs_now[:, :-5], obs_both[:, :-5])
+        np.testing.assert_array_equal(obs_now[:, -5:], obs_plain[:, -5:])
+        differ += int(not np.array_equal(obs_now[:, -5:], obs_both[:, -5:]))
+        moves = planners[0].plan(walk[t], uav, t)
+        expect = now.action_filter.choose(now.q_values(obs_now), obs_now)
+        np.testing.assert_array_equal(planners[0].chosen_actions(), expect)
+        uav = moves
+    assert differ == 60 - 30  # the gains differ once the forecast does (from t = W)
+
+
+def test_gains_on_the_present_need_an_encoding_that_ends_with_them(tmp_path: Path) -> None:
+    motion = "policies/dqn-motion"  # ego v2: no move gains
+    with pytest.raises(BundleError, match=r"does not end with the move gains"):
+        forecast_bundle(motion, tmp_path / "x", 5, 10, move_gains_on="present")
+    assert not (tmp_path / "x").exists()
+    cli = [sys.executable, "-m", "uavctl", "bundle", "forecast", motion, "--lead-instants", "5"]
+    cli += ["--history-instants", "10", "--move-gains-on", "present", "--out", str(tmp_path / "y")]
+    done = subprocess.run(cli, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--move-gains-on present" in done.stderr
+    # and a policy.json edited to say so is refused on load, naming the field
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("policy.json", "weights.safetensors"):
+        (bad / name).write_bytes((Path(motion) / name).read_bytes())
+    doc = json.loads((bad / "policy.json").read_text())
+    doc["ue_forecast"] = {"kind": CV, "lead_instants": 5, "history_instants": 10}
+    doc["ue_forecast"]["move_gains_on"] = "present"
+    (bad / "policy.json").write_text(json.dumps(doc))
+    with pytest.raises(BundleError, match=r"bad/policy.json: field ue_forecast.move_gains_on"):
+        load_bundle(bad)

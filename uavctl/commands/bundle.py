@@ -90,6 +90,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         required=True,
         help="its velocity is its mean over this many past instants (e.g. 10)",
     )
+    forecast.add_argument(
+        "--move-gains-on",
+        choices=["forecast", "present"],
+        default="forecast",
+        help="score the move gains (network inputs, guard margin) on the forecast UEs or where "
+        "the UEs are now (default: forecast)",
+    )
     forecast.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     forecast.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
     repack = sub.add_parser(
@@ -193,18 +200,22 @@ def main(args: argparse.Namespace) -> int:
 
         command = ["uavctl", "bundle", "forecast", args.path]
         command += ["--lead-instants", str(args.lead_instants)]
-        command += ["--history-instants", str(args.history_instants), "--out", args.out]
-        command += ["--onnx"] if args.onnx else []
+        command += ["--history-instants", str(args.history_instants)]
+        if args.move_gains_on != "forecast":
+            command += ["--move-gains-on", args.move_gains_on]
+        command += ["--out", args.out, *(["--onnx"] if args.onnx else [])]
         try:
             out = forecast_bundle(
-                args.path, args.out, args.lead_instants, args.history_instants, command, args.onnx
-            )
+                args.path, args.out, args.lead_instants, args.history_instants, command,
+                args.onnx, move_gains_on=args.move_gains_on,
+            )  # fmt: skip
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle forecast: {exc}", file=sys.stderr)
             return 2
         print(
             f"{out}: {args.path} seeing each UE {args.lead_instants} instants ahead at its mean "
-            f"velocity over {args.history_instants} (measure: uavctl bundle measure)"
+            f"velocity over {args.history_instants}, its move gains scored on the "
+            f"{args.move_gains_on} UEs (measure: uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

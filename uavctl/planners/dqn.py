@@ -43,7 +43,12 @@ class DQNPlanner(PolicyPlanner):
         # a motion-aware encoding reads the UEs of earlier instants: kept here, per run
         self._history = UEHistory(self._spec.past_instants)
         # a bundle with a UE forecast sees the UEs where they will be (forecast from the past)
-        self._forecaster = bundle.ue_forecast.forecaster(area) if bundle.ue_forecast else None
+        forecast = bundle.ue_forecast
+        self._forecaster = forecast.forecaster(area) if forecast else None
+        # ... and, with move_gains_on = "present", the move gains where the UEs are now: the
+        # rest is encoded on the forecast by the encoding without the gains
+        gains_now = forecast is not None and forecast.move_gains_on == "present"
+        self._gainless_spec = self._spec.without_move_gains() if gains_now else None
         # a budgeted filter: where the moves are not scored, the encoding without the gains
         f = bundle.action_filter
         self._budgeted = f if f is not None and f.max_scored_links is not None else None
@@ -88,6 +93,7 @@ class DQNPlanner(PolicyPlanner):
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        present = ue_xy_m
         if self._forecaster is not None:
             ue_xy_m = self._forecaster.seen(instant, ue_xy_m)
         if (
@@ -100,6 +106,10 @@ class DQNPlanner(PolicyPlanner):
             rows = self._history.encode(self._unscored_spec, uav, ue_xy_m, instant)
             gains = np.zeros((len(rows), self._spec.obs_dim - rows.shape[1]), np.float32)
             return np.concatenate([rows, gains], axis=1)
+        if self._gainless_spec is not None:
+            rows = self._history.encode(self._gainless_spec, uav, ue_xy_m, instant)
+            gains = self._spec.move_gains(uav, np.asarray(present, dtype=np.float64))
+            return np.concatenate([rows, gains.astype(np.float32)], axis=1)
         return self._history.encode(self._spec, uav, ue_xy_m, instant)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:

@@ -468,15 +468,24 @@ def _action_filter_field(
     return action_filter
 
 
-def _ue_forecast_field(doc: dict[str, Any], where: str) -> UEForecast | None:
+def _ue_forecast_field(
+    doc: dict[str, Any], observation: ObservationSpec, where: str
+) -> UEForecast | None:
     """The bundle's `ue_forecast` (absent or null: none), or a BundleError naming it."""
     data = doc.get("ue_forecast")
     if data is None:
         return None
     try:
-        return UEForecast.from_json(data)
+        forecast = UEForecast.from_json(data)
     except UEForecastError as exc:
         raise BundleError(f"{where}: {exc}") from None
+    if forecast.move_gains_on == "present" and not observation.ends_with_move_gains:
+        raise BundleError(
+            f"{where}: field ue_forecast.move_gains_on = 'present' needs an encoding that ends "
+            f"with the move gains (ego v3, ego-set v2), not {observation.encoding!r} "
+            f"v{observation.version}"
+        )
+    return forecast
 
 
 def gains_unread(network: Any, action_filter: GainMargin) -> bool:
@@ -586,9 +595,8 @@ def load_bundle(
             )
         weights.append((w.astype(np.float32), b.astype(np.float32)))
     action_filter = _action_filter_field(doc, observation, where, network)
-    bundle = PolicyBundle(
-        root, network, observation, weights, doc, action_filter, _ue_forecast_field(doc, where)
-    )
+    forecast = _ue_forecast_field(doc, observation, where)
+    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
@@ -653,9 +661,8 @@ def _load_deep_set(
             )
         weights[name] = tensors[name].astype(np.float32)
     action_filter = _action_filter_field(doc, observation, where, network)
-    bundle = PolicyBundle(
-        root, network, observation, weights, doc, action_filter, _ue_forecast_field(doc, where)
-    )
+    forecast = _ue_forecast_field(doc, observation, where)
+    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)
     return bundle

@@ -296,9 +296,11 @@ class ObservationSpec:
         ).with_scenario_model(scenario)
 
     def without_move_gains(self) -> ObservationSpec:
-        """The encoding this one extends by the five move gains (`ego-set` v2 → v1), with the
-        same scales and parameters: what a budgeted action filter encodes where the moves are
-        not scored (`uavctl.policy.action_filter`)."""
+        """The encoding this one extends by the five move gains (`ego-set` v2 → v1, `ego`
+        v3 → v2), with the same scales and parameters: what a budgeted action filter encodes
+        where the moves are not scored (`uavctl.policy.action_filter`), and what a bundle whose
+        forecast leaves the gains on the present UEs encodes on the forecast
+        (`uavctl.policy.ue_forecast`)."""
         version = getattr(self.encoder, "version_without_gains", None)
         if version is None:
             raise ObservationError(
@@ -309,6 +311,27 @@ class ObservationSpec:
             self.encoding, version, self.n_uavs, self.width_m, self.height_m, self.instants,
             gbs_xy_m=self.gbs_xy_m, **dataclasses.asdict(self.params),
         )  # fmt: skip
+
+    @property
+    def ends_with_move_gains(self) -> bool:
+        """Whether the last five values are the move gains of `without_move_gains`' encoding."""
+        return (
+            getattr(self.encoder, "version_without_gains", None) is not None
+            and getattr(self.encoder, "gains_fleet_scaled", None) is not None
+        )
+
+    def move_gains(self, uav_xy_m: FloatArray, ue_xy_m: FloatArray) -> FloatArray:
+        """(M, 2) UAVs, (U, 2) UEs → (M, 5): this encoding's `move_gain` values on these UEs
+        (its last five values; the spec bound to a network model)."""
+        if not self.ends_with_move_gains:
+            raise ObservationError(
+                f"observation encoding {self.encoding!r} v{self.version} does not end with the "
+                "move gains"
+            )
+        scaled = self.encoder.gains_fleet_scaled  # type: ignore[attr-defined]
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[None, :, :2]
+        ue = np.asarray(ue_xy_m, dtype=np.float64)[None, :, :2]
+        return move_gains(self, uav, ue, fleet_scaled=bool(scaled))[0]
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("ObservationSpec is immutable")
@@ -766,6 +789,8 @@ class EgoGainEncoder(EgoMotionEncoder):
     Params: ClassVar[type] = EgoMotionParams
     summary = "ego v2 + each move's immediate sum-rate gain (network model)"
     uses_network = True
+    version_without_gains: ClassVar[int | None] = 2  # v2's values are this one's first values
+    gains_fleet_scaled: ClassVar[bool] = False
 
     def components(self, spec: ObservationSpec) -> list[Component]:
         return [*super().components(spec), Component("move_gain", 5, -1.0, 1.0)]
@@ -836,6 +861,7 @@ class EgoProbeEncoder(EgoGainEncoder):
     version = 4
     Params: ClassVar[type] = EgoProbeParams
     summary = "ego v3 + long-move gains in four directions, now and on the forecast (network model)"
+    version_without_gains: ClassVar[int | None] = None  # the probes follow the gains
 
     def components(self, spec: ObservationSpec) -> list[Component]:
         return [
@@ -1021,6 +1047,7 @@ class EgoSetGainEncoder(EgoSetEncoder):
     summary = "ego-set v1 + each move's immediate sum-rate gain, fleet-scaled (network model)"
     uses_network = True
     version_without_gains: ClassVar[int] = 1  # v1's values are this one's first values
+    gains_fleet_scaled: ClassVar[bool] = True
 
     def components(self, spec: ObservationSpec) -> list[Component]:
         return [*super().components(spec), Component("move_gain", 5, -1.0, 1.0)]

@@ -4,16 +4,20 @@
 x(t) + L · (x(t) − x(t − W)) / W, clipped to the area, with L = `lead_instants` and W =
 `history_instants`; until the snapshot of t − W is known (the first W instants of a run, or
 after a gap) the UEs are seen as they are. Everything the policy reads of the UEs is taken on
-the forecast: the UE counts, the motion inputs (their history is the forecasts'), the move
-gains, and so the action filter's margin too. Only the past of the walk is read.
+the forecast: the UE counts, the motion inputs (their history is the forecasts'), and, with
+`move_gains_on = "forecast"` (the default), the move gains and so the action filter's margin
+too. With `move_gains_on = "present"` the move gains (the network's inputs and the filter's
+margin) are scored on the UEs where they are: the UAVs head for where the crowd will be, but a
+move that loses sum rate now by more than the margin is not taken (the lead no longer takes a
+UAV out of a crowd before it leaves). Only the past of the walk is read.
 
 Why: a policy trained with a γ = 0.9 value sees about ten instants ahead, but a UAV has to leave
 about fifty instants before a gathering crowd arrives to be there in time. The forecast lets the
 same network lead a crowd that keeps its heading; a random walker's forecast moves little,
 since its displacement over W instants averages out (docs/dqn.md, "Leading the crowd").
 
-policy.json: `"ue_forecast": {"kind": "constant-velocity", "lead_instants": 5,
-"history_instants": 10}`.
+policy.json: `"ue_forecast": {"kind": "constant-velocity", "lead_instants": 20,
+"history_instants": 30, "move_gains_on": "present"}` (`move_gains_on` absent: "forecast").
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 KINDS = ("constant-velocity",)
+GAINS_ON = ("forecast", "present")  # where the move gains are scored
 MAX_INSTANTS = 100  # a lead or history beyond this is a typo, not a forecast
 
 
@@ -38,10 +43,16 @@ class UEForecast:
 
     lead_instants: int
     history_instants: int
+    move_gains_on: str = "forecast"
 
     kind = "constant-velocity"
 
     def __post_init__(self) -> None:
+        if self.move_gains_on not in GAINS_ON:
+            raise UEForecastError(
+                f"field ue_forecast.move_gains_on = {self.move_gains_on!r}: must be one of "
+                f"{list(GAINS_ON)}"
+            )
         for name in ("lead_instants", "history_instants"):
             value = getattr(self, name)
             if (
@@ -62,17 +73,24 @@ class UEForecast:
             raise UEForecastError(
                 f"field ue_forecast.kind = {data.get('kind')!r} is not known (known: {list(KINDS)})"
             )
-        unknown = set(data) - {"kind", "lead_instants", "history_instants"}
+        unknown = set(data) - {"kind", "lead_instants", "history_instants", "move_gains_on"}
         if unknown:
             raise UEForecastError(f"field ue_forecast has unknown key(s) {sorted(unknown)}")
-        return cls(data.get("lead_instants"), data.get("history_instants"))  # type: ignore[arg-type]
+        return cls(
+            data.get("lead_instants"),  # type: ignore[arg-type]
+            data.get("history_instants"),  # type: ignore[arg-type]
+            data.get("move_gains_on", "forecast"),  # type: ignore[arg-type]
+        )
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "kind": self.kind,
             "lead_instants": self.lead_instants,
             "history_instants": self.history_instants,
         }
+        if self.move_gains_on != "forecast":  # the bundles written before it stay as they are
+            out["move_gains_on"] = self.move_gains_on
+        return out
 
     def forecaster(self, area_m: tuple[float, float]) -> UEForecaster:
         """A fresh forecaster for one run over an area of `area_m` (width, height)."""

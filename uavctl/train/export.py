@@ -667,10 +667,12 @@ def forecast_bundle(
     history_instants: int,
     command: list[str] | None = None,
     write_onnx: bool = False,
+    move_gains_on: str = "forecast",
 ) -> Path:
     """Write bundle `out_dir`: `path`'s network, weights and action filter, seeing each UE at
-    its constant-velocity forecast `lead_instants` ahead from its last `history_instants`
-    (`uavctl.policy.ue_forecast`). policy.json names the source (`derived_from`, with the
+    its constant-velocity forecast `lead_instants` ahead from its last `history_instants`, its
+    move gains scored on the forecast or the present UEs (`move_gains_on`;
+    `uavctl.policy.ue_forecast`). policy.json names the source (`derived_from`, with the
     source's own `derived_from` nested); its `results` start empty (`uavctl bundle measure`),
     since the forecast changes what the bundle does."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
@@ -687,9 +689,15 @@ def forecast_bundle(
             "forecast the bundle without one"
         )
     try:
-        forecast = UEForecast(lead_instants, history_instants)
+        forecast = UEForecast(lead_instants, history_instants, move_gains_on)
     except UEForecastError as exc:
         raise BundleError(f"forecast: {exc}") from None
+    if move_gains_on == "present" and not source.observation.ends_with_move_gains:
+        obs = source.observation
+        raise BundleError(
+            f"{where}: encoding {obs.encoding!r} v{obs.version} does not end with the move "
+            "gains, so they cannot be scored on the present UEs (--move-gains-on present)"
+        )
     meta = _derived_metadata(source, path, command)
     meta["ue_forecast"] = forecast.to_json()
     return save_bundle(
