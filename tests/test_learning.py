@@ -307,6 +307,38 @@ def test_from_runs_scores_the_moves_of_an_ego_v3_bundle_on_the_scenario_flown(
         load_transitions(other, bundle)
 
 
+def test_from_runs_encodes_a_forecast_bundle_as_it_flew(learned_run: dict[str, Path]) -> None:
+    """A bundle with a UE forecast whose move gains stay on the present UEs: each recorded
+    transition is the rest of the encoding on the forecast UEs (built here independently) and
+    the gains on the UEs where they were."""
+    from uavctl.policy import UEHistory
+    from uavctl.policy.ue_forecast import UEForecast
+    from uavctl.train.export import forecast_bundle
+    from uavctl.train.from_runs import load_transitions
+
+    v3 = _zero_v3_bundle(learned_run["tmp"] / "v3-forecast-src", E2E_SCENARIO)
+    path = forecast_bundle(v3, learned_run["tmp"] / "v3-forecast", 2, 3, move_gains_on="present")
+    bundle = load_bundle(path)
+    data = load_transitions(learned_run["run"], bundle)
+    assert len(data) == 2 * (INSTANTS - 1)
+    record = load_run(learned_run["run"])
+    start, ue = record.positions("start")[:, :, :2], record.ue_xy_m
+    scenario = load_scenario(E2E_SCENARIO)
+    spec = bundle.observation_for(scenario)
+    gainless = spec.without_move_gains()
+    forecaster = UEForecast(2, 3).forecaster((scenario.width_m, scenario.height_m))
+    history = UEHistory(spec.past_instants)
+    want = []
+    for t in range(INSTANTS):
+        rows = history.encode(gainless, start[t], forecaster.seen(t, ue[t]), t)
+        want.append(np.concatenate([rows, spec.move_gains(start[t], ue[t]).astype(np.float32)], 1))
+    assert forecaster.forecasts == INSTANTS - 3
+    for k in range(len(data)):
+        t, j = int(data.instant[k]), int(data.agent[k])
+        np.testing.assert_array_equal(data.obs[k], want[t][j])
+        np.testing.assert_array_equal(data.next_obs[k], want[t + 1][j])
+
+
 def _fine_tune_drift(tmp_path: Path, anchor_weight: float) -> tuple[np.ndarray, float]:
     """Mean |Q − Q_parent| on a state off the data and one like it, and the last anchor loss,
     after 200 updates on a handful of transitions that always reward "stay"."""

@@ -17,7 +17,8 @@ from numpy.typing import NDArray
 
 from uavctl.planners.base import ActionArray, FloatArray, Planner, PlanningContext, PolicyPlanner
 from uavctl.planners.registry import register_planner
-from uavctl.policy import BundleError, PolicyBundle, UEHistory, load_bundle
+from uavctl.policy import BundleError, PolicyBundle, load_bundle
+from uavctl.policy.observer import BundleObserver
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -40,19 +41,8 @@ class DQNPlanner(PolicyPlanner):
         self._spec = bundle.observation_for(_ContextScenario(context))
         self._moves_m = bundle.moves * bundle.step_m  # (5, 2) displacement per action
         self._last_actions: ActionArray | None = None
-        # a motion-aware encoding reads the UEs of earlier instants: kept here, per run
-        self._history = UEHistory(self._spec.past_instants)
-        # a bundle with a UE forecast sees the UEs where they will be (forecast from the past)
-        forecast = bundle.ue_forecast
-        self._forecaster = forecast.forecaster(area) if forecast else None
-        # ... and, with move_gains_on = "present", the move gains where the UEs are now: the
-        # rest is encoded on the forecast by the encoding without the gains
-        gains_now = forecast is not None and forecast.move_gains_on == "present"
-        self._gainless_spec = self._spec.without_move_gains() if gains_now else None
-        # a budgeted filter: where the moves are not scored, the encoding without the gains
-        f = bundle.action_filter
-        self._budgeted = f if f is not None and f.max_scored_links is not None else None
-        self._unscored_spec = self._spec.without_move_gains() if self._budgeted else None
+        # the forecast, the motion history, the gains and the filter's budget: what it sees
+        self._observer = BundleObserver(bundle, self._spec)
 
     @classmethod
     def from_spec(
@@ -73,9 +63,7 @@ class DQNPlanner(PolicyPlanner):
         return cls(context, bundle)
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
-        self._history = UEHistory(self._spec.past_instants)  # a new horizon: no motion known
-        if self._forecaster is not None:
-            self._forecaster.reset()
+        self._observer.reset()  # a new horizon: no motion or forecast history
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
@@ -92,25 +80,7 @@ class DQNPlanner(PolicyPlanner):
     def observation(
         self, uav_xy_m: FloatArray, ue_xy_m: FloatArray, instant: int
     ) -> NDArray[np.float32]:
-        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        present = ue_xy_m
-        if self._forecaster is not None:
-            ue_xy_m = self._forecaster.seen(instant, ue_xy_m)
-        if (
-            self._budgeted is not None
-            and self._unscored_spec is not None
-            and not self._budgeted.scores(len(uav), len(ue_xy_m))
-        ):
-            # over the filter's budget: the network's own inputs, the gains left 0, so that
-            # every move is allowed and the greedy move is the network's (it does not read them)
-            rows = self._history.encode(self._unscored_spec, uav, ue_xy_m, instant)
-            gains = np.zeros((len(rows), self._spec.obs_dim - rows.shape[1]), np.float32)
-            return np.concatenate([rows, gains], axis=1)
-        if self._gainless_spec is not None:
-            rows = self._history.encode(self._gainless_spec, uav, ue_xy_m, instant)
-            gains = self._spec.move_gains(uav, np.asarray(present, dtype=np.float64))
-            return np.concatenate([rows, gains.astype(np.float32)], axis=1)
-        return self._history.encode(self._spec, uav, ue_xy_m, instant)
+        return self._observer.observe(uav_xy_m, ue_xy_m, instant)
 
     def apply_actions(self, uav_xy_m: FloatArray, actions: ActionArray) -> FloatArray:
         self._last_actions = np.asarray(actions, dtype=np.int64)

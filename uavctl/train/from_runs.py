@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavctl.netmodel.reward import REWARDS
-from uavctl.policy import PolicyBundle, UEHistory, load_bundle
+from uavctl.policy import PolicyBundle, load_bundle
+from uavctl.policy.observer import BundleObserver
 from uavctl.recording import RUN_JSON, SCENARIO_COPY, load_run, sha256_file
 from uavctl.train.online import (
     RECORDED_REWARD,
@@ -137,12 +138,9 @@ def load_transitions(run_dir: str | Path, bundle: PolicyBundle) -> Transitions:
     spec = bundle.observation
     if spec.encoder.uses_network:  # `ego` v3: the moves scored as in flight, on its scenario
         spec = spec.with_scenario_model(run_scenario(run_dir, record.run, bundle))
-    history = UEHistory(spec.past_instants)
-    seen = list(record.ue_xy_m[:n])
-    if bundle.ue_forecast is not None:  # the UEs as the bundle saw them in flight
-        forecaster = bundle.ue_forecast.forecaster((spec.width_m, spec.height_m))
-        seen = [forecaster.seen(int(instants[i]), seen[i]) for i in range(n)]
-    obs = [history.encode(spec, start[i], seen[i], int(instants[i])) for i in range(n)]
+    observer = BundleObserver(bundle, spec)  # as the bundle saw them in flight (its forecast)
+    ue = record.ue_xy_m
+    obs = [observer.observe(start[i], ue[i], int(instants[i])) for i in range(n)]
     parts: dict[str, list[Any]] = {f: [] for f in Transitions.fields()}
     for i in range(n - 1):
         if instants[i + 1] != instants[i] + 1:

@@ -1,0 +1,62 @@
+"""What a bundle sees at each instant of one run, in one place: the `dqn` planner (flights,
+evaluation, replay, the controller) and learning from recorded runs (`uavctl.train.from_runs`)
+both observe through `BundleObserver`, so a transition is encoded as it was flown.
+
+It applies, in this order: the bundle's UE forecast (`uavctl.policy.ue_forecast`), the UEs'
+history for motion-aware encodings (`UEHistory`), the move gains on the present UEs where the
+forecast says `move_gains_on = "present"`, and a budgeted action filter's rows without the gains
+where the moves are not scored (`uavctl.policy.action_filter`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uavctl.policy.bundle import PolicyBundle
+from uavctl.policy.observation import ObservationSpec, UEHistory
+
+
+class BundleObserver:
+    """`observe(uav, ue, instant)` → the (M, obs_dim) float32 rows the bundle acts on. `spec`
+    is the bundle's encoding bound to the scenario flown (`PolicyBundle.observation_for`);
+    `reset()` starts a new run (no motion or forecast history)."""
+
+    def __init__(self, bundle: PolicyBundle, spec: ObservationSpec) -> None:
+        self.spec = spec
+        self._history = UEHistory(spec.past_instants)
+        forecast = bundle.ue_forecast
+        area = (spec.width_m, spec.height_m)
+        self._forecaster = forecast.forecaster(area) if forecast is not None else None
+        # with move_gains_on = "present" the rest is encoded on the forecast without the gains
+        gains_now = forecast is not None and forecast.move_gains_on == "present"
+        self._gainless_spec = spec.without_move_gains() if gains_now else None
+        # a budgeted filter: where the moves are not scored, the encoding without the gains
+        f = bundle.action_filter
+        self._budgeted = f if f is not None and f.max_scored_links is not None else None
+        self._unscored_spec = spec.without_move_gains() if self._budgeted else None
+
+    def reset(self) -> None:
+        self._history = UEHistory(self.spec.past_instants)
+        if self._forecaster is not None:
+            self._forecaster.reset()
+
+    def observe(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> NDArray[np.float32]:
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        present = np.asarray(ue_xy_m, dtype=np.float64)
+        seen = present if self._forecaster is None else self._forecaster.seen(instant, present)
+        if (
+            self._budgeted is not None
+            and self._unscored_spec is not None
+            and not self._budgeted.scores(len(uav), len(seen))
+        ):
+            # over the filter's budget: the network's own inputs, the gains left 0, so that
+            # every move is allowed and the greedy move is the network's (it does not read them)
+            rows = self._history.encode(self._unscored_spec, uav, seen, instant)
+            gains = np.zeros((len(rows), self.spec.obs_dim - rows.shape[1]), np.float32)
+            return np.concatenate([rows, gains], axis=1)
+        if self._gainless_spec is not None:
+            rows = self._history.encode(self._gainless_spec, uav, seen, instant)
+            now = self.spec.move_gains(uav, present).astype(np.float32)
+            return np.concatenate([rows, now], axis=1)
+        return self._history.encode(self.spec, uav, seen, instant)
