@@ -64,6 +64,10 @@ CV = "constant-velocity"
             {"kind": CV, "lead_instants": 5, "history_instants": 3, "move_gains_on": "past"},
             "move_gains_on = 'past'",
         ),
+        (
+            {"kind": CV, "lead_instants": 5, "history_instants": 3, "guard_on": 1},
+            "guard_on = 1",
+        ),
         ("5", "must be an object"),
     ],
 )
@@ -237,3 +241,40 @@ def test_gains_on_the_present_need_an_encoding_that_ends_with_them(tmp_path: Pat
     (bad / "policy.json").write_text(json.dumps(doc))
     with pytest.raises(BundleError, match=r"bad/policy.json: field ue_forecast.move_gains_on"):
         load_bundle(bad)
+
+
+def test_the_guard_on_the_present_apart_from_the_network_on_the_forecast(tmp_path: Path) -> None:
+    """`guard_on = "present"` with the gains inputs on the forecast: the network reads what the
+    all-forecast bundle reads, and the guard allows what the unforecast guard allows."""
+    split = forecast_bundle(GUARD, tmp_path / "split", 20, 30, guard_on="present")
+    bundle = load_bundle(split)
+    assert bundle.ue_forecast == UEForecast(20, 30, "forecast", "present")
+    assert json.loads((split / "policy.json").read_text())["ue_forecast"]["guard_on"] == "present"
+    forecast_bundle(GUARD, tmp_path / "both", 20, 30)
+    scenario = load_scenario(SCENARIO)
+    ctx = planning_context(scenario)
+    dirs = (split, tmp_path / "both", GUARD)
+    planners = [make_planner(f"dqn:{d}", ctx, scenario) for d in dirs]
+    walk = scenario.ue_trajectory(60, 2)
+    uav = np.array(scenario.launch_xy_m, dtype=np.float64)
+    for p in planners:
+        p.reset(uav)
+    apart = 0
+    for t in range(60):
+        obs_split, obs_both, obs_plain = (p.observation(uav, walk[t], t) for p in planners)
+        np.testing.assert_array_equal(obs_split, obs_both)
+        moves = planners[0].plan(walk[t], uav, t)
+        expect = bundle.action_filter.choose_by_gains(bundle.q_values(obs_split), obs_plain[:, -5:])
+        np.testing.assert_array_equal(planners[0].chosen_actions(), expect)
+        apart += int(not np.array_equal(expect, bundle.act(obs_split)))
+        uav = moves
+    assert apart > 0  # the two guards disagree somewhere once the forecast applies
+    # a guard apart needs a guard, and a round trip keeps it apart
+    with pytest.raises(BundleError, match="no action_filter"):
+        forecast_bundle("policies/dqn-gain-ens", tmp_path / "x", 5, 10, guard_on="present")
+    assert UEForecast.from_json(bundle.ue_forecast.to_json()) == bundle.ue_forecast
+    same = UEForecast(5, 10, "present", "present")
+    assert "guard_on" not in same.to_json() and UEForecast.from_json(same.to_json()) == UEForecast(
+        5, 10, "present"
+    )
+    assert same.guard_gains_on == "present"

@@ -97,6 +97,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="score the move gains (network inputs, guard margin) on the forecast UEs or where "
         "the UEs are now (default: forecast)",
     )
+    forecast.add_argument(
+        "--guard-on",
+        choices=["forecast", "present"],
+        default=None,
+        help="score the action filter's gains apart from the network's (default: as "
+        "--move-gains-on)",
+    )
     forecast.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     forecast.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
     repack = sub.add_parser(
@@ -203,11 +210,13 @@ def main(args: argparse.Namespace) -> int:
         command += ["--history-instants", str(args.history_instants)]
         if args.move_gains_on != "forecast":
             command += ["--move-gains-on", args.move_gains_on]
+        if args.guard_on is not None:
+            command += ["--guard-on", args.guard_on]
         command += ["--out", args.out, *(["--onnx"] if args.onnx else [])]
         try:
             out = forecast_bundle(
                 args.path, args.out, args.lead_instants, args.history_instants, command,
-                args.onnx, move_gains_on=args.move_gains_on,
+                args.onnx, move_gains_on=args.move_gains_on, guard_on=args.guard_on,
             )  # fmt: skip
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle forecast: {exc}", file=sys.stderr)
@@ -215,7 +224,8 @@ def main(args: argparse.Namespace) -> int:
         print(
             f"{out}: {args.path} seeing each UE {args.lead_instants} instants ahead at its mean "
             f"velocity over {args.history_instants}, its move gains scored on the "
-            f"{args.move_gains_on} UEs (measure: uavctl bundle measure)"
+            f"{args.move_gains_on} UEs, its guard's on the {args.guard_on or args.move_gains_on} "
+            "(measure: uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

@@ -67,7 +67,8 @@ class DQNPlanner(PolicyPlanner):
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
-        actions = self.bundle.act(self.observation(uav, ue_xy_m, instant))
+        obs = self.observation(uav, ue_xy_m, instant)
+        actions = self._observer.choose(self.bundle, self.bundle.q_values(obs), obs)
         return self.apply_actions(uav, actions)
 
     # --- what the controller and the in-loop learner use (PolicyPlanner) ---
@@ -184,9 +185,9 @@ class DQNEnsemblePlanner(Planner):
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         obs = lead.observation(uav, ue_xy_m, instant)
         q = np.mean([m.bundle.q_values(obs) for m in self.members], axis=0)
-        guard = lead.bundle.action_filter  # the members' shared filter, if any
-        actions = np.argmax(q, axis=-1) if guard is None else guard.choose(q, obs)
-        return lead.apply_actions(uav, actions.astype(np.int64))
+        # the members' shared filter (if any), on the gains the lead's observer scored
+        actions = lead._observer.choose(lead.bundle, q, obs)
+        return lead.apply_actions(uav, actions)
 
     def chosen_actions(self) -> ActionArray | None:
         return self.members[0].chosen_actions()

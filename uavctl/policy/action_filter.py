@@ -125,12 +125,24 @@ class GainMargin:
 
     def allowed(self, observations: NDArray[np.float32]) -> NDArray[np.bool_]:
         """(M, obs_dim) → (M, 5): True where a move is within the margin (the best always is)."""
-        gain = np.asarray(observations[:, self.gain_start : self.gain_start + 5], np.float32)
+        return self.allowed_by_gains(observations[:, self.gain_start : self.gain_start + 5])
+
+    def allowed_by_gains(self, gains: NDArray[np.float32]) -> NDArray[np.bool_]:
+        """(M, 5) move gains on the observation's scale → `allowed`'s mask."""
+        gain = np.asarray(gains, np.float32)
         return gain >= gain.max(axis=1, keepdims=True) - np.float32(self.margin)
 
     def choose(
         self, q_values: NDArray[np.float32], observations: NDArray[np.float32]
     ) -> NDArray[np.int64]:
         """The greedy action per UAV among the allowed moves."""
-        masked = np.where(self.allowed(observations), q_values, -np.inf)
+        return self.choose_by_gains(
+            q_values, observations[:, self.gain_start : self.gain_start + 5]
+        )
+
+    def choose_by_gains(
+        self, q_values: NDArray[np.float32], gains: NDArray[np.float32]
+    ) -> NDArray[np.int64]:
+        """`choose` on gains other than the observation's (a forecast bundle's `guard_on`)."""
+        masked = np.where(self.allowed_by_gains(gains), q_values, -np.inf)
         return np.argmax(masked, axis=1).astype(np.int64)

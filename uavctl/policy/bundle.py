@@ -479,9 +479,10 @@ def _ue_forecast_field(
         forecast = UEForecast.from_json(data)
     except UEForecastError as exc:
         raise BundleError(f"{where}: {exc}") from None
-    if forecast.move_gains_on == "present" and not observation.ends_with_move_gains:
+    if forecast.scores_present and not observation.ends_with_move_gains:
+        field = "move_gains_on" if forecast.move_gains_on == "present" else "guard_on"
         raise BundleError(
-            f"{where}: field ue_forecast.move_gains_on = 'present' needs an encoding that ends "
+            f"{where}: field ue_forecast.{field} = 'present' needs an encoding that ends "
             f"with the move gains (ego v3, ego-set v2), not {observation.encoding!r} "
             f"v{observation.version}"
         )

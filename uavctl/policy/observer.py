@@ -4,8 +4,9 @@ both observe through `BundleObserver`, so a transition is encoded as it was flow
 
 It applies, in this order: the bundle's UE forecast (`uavctl.policy.ue_forecast`), the UEs'
 history for motion-aware encodings (`UEHistory`), the move gains on the present UEs where the
-forecast says `move_gains_on = "present"`, and a budgeted action filter's rows without the gains
-where the moves are not scored (`uavctl.policy.action_filter`).
+forecast says `move_gains_on = "present"` (or, with `guard_on = "present"`, the action filter's
+gains apart: `choose`), and a budgeted action filter's rows without the gains where the moves
+are not scored (`uavctl.policy.action_filter`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ class BundleObserver:
         # with move_gains_on = "present" the rest is encoded on the forecast without the gains
         gains_now = forecast is not None and forecast.move_gains_on == "present"
         self._gainless_spec = spec.without_move_gains() if gains_now else None
+        # guard_on = "present" apart from the network's forecast gains: scored once more
+        self._guard_now = (
+            forecast is not None
+            and bundle.action_filter is not None
+            and forecast.move_gains_on == "forecast"
+            and forecast.guard_gains_on == "present"
+        )
+        # the filter's gains of the last `observe` where they are not the observation's
+        self.guard_gains: NDArray[np.float32] | None = None
         # a budgeted filter: where the moves are not scored, the encoding without the gains
         f = bundle.action_filter
         self._budgeted = f if f is not None and f.max_scored_links is not None else None
@@ -45,6 +55,7 @@ class BundleObserver:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         present = np.asarray(ue_xy_m, dtype=np.float64)
         seen = present if self._forecaster is None else self._forecaster.seen(instant, present)
+        self.guard_gains = None
         if (
             self._budgeted is not None
             and self._unscored_spec is not None
@@ -59,4 +70,18 @@ class BundleObserver:
             rows = self._history.encode(self._gainless_spec, uav, seen, instant)
             now = self.spec.move_gains(uav, present).astype(np.float32)
             return np.concatenate([rows, now], axis=1)
+        if self._guard_now:
+            self.guard_gains = self.spec.move_gains(uav, present).astype(np.float32)
         return self._history.encode(self.spec, uav, seen, instant)
+
+    def choose(
+        self, bundle: PolicyBundle, q_values: NDArray[np.float32], obs: NDArray[np.float32]
+    ) -> NDArray[np.int64]:
+        """The bundle's actions on these Q-values of the last `observe`: greedy, within its
+        action filter on the observation's gains or on `guard_gains` where they are apart."""
+        f = bundle.action_filter
+        if f is None:
+            return np.argmax(q_values, axis=1).astype(np.int64)
+        if self.guard_gains is not None:
+            return f.choose_by_gains(q_values, self.guard_gains)
+        return f.choose(q_values, obs)

@@ -9,7 +9,10 @@ the forecast: the UE counts, the motion inputs (their history is the forecasts')
 too. With `move_gains_on = "present"` the move gains (the network's inputs and the filter's
 margin) are scored on the UEs where they are: the UAVs head for where the crowd will be, but a
 move that loses sum rate now by more than the margin is not taken (the lead no longer takes a
-UAV out of a crowd before it leaves). Only the past of the walk is read.
+UAV out of a crowd before it leaves). `guard_on` sets the filter's gains apart from the
+network's: with `move_gains_on = "forecast"` and `guard_on = "present"` the network reads
+every input on the forecast and only the filter the present (the gains are then scored twice
+a decision). Only the past of the walk is read.
 
 Why: a policy trained with a γ = 0.9 value sees about ten instants ahead, but a UAV has to leave
 about fifty instants before a gathering crowd arrives to be there in time. The forecast lets the
@@ -43,16 +46,18 @@ class UEForecast:
 
     lead_instants: int
     history_instants: int
-    move_gains_on: str = "forecast"
+    move_gains_on: str = "forecast"  # the network's move-gain inputs
+    guard_on: str | None = None  # the action filter's gains; None: where move_gains_on says
 
     kind = "constant-velocity"
 
     def __post_init__(self) -> None:
-        if self.move_gains_on not in GAINS_ON:
-            raise UEForecastError(
-                f"field ue_forecast.move_gains_on = {self.move_gains_on!r}: must be one of "
-                f"{list(GAINS_ON)}"
-            )
+        for name in ("move_gains_on", "guard_on"):
+            value = getattr(self, name)
+            if not (value in GAINS_ON or (name == "guard_on" and value is None)):
+                raise UEForecastError(
+                    f"field ue_forecast.{name} = {value!r}: must be one of {list(GAINS_ON)}"
+                )
         for name in ("lead_instants", "history_instants"):
             value = getattr(self, name)
             if (
@@ -65,6 +70,16 @@ class UEForecast:
                     f"1..{MAX_INSTANTS} (instants)"
                 )
 
+    @property
+    def guard_gains_on(self) -> str:
+        """Where the action filter's gains are scored."""
+        return self.guard_on if self.guard_on is not None else self.move_gains_on
+
+    @property
+    def scores_present(self) -> bool:
+        """Whether any gains are scored on the present UEs (the encoding must end with them)."""
+        return "present" in (self.move_gains_on, self.guard_gains_on)
+
     @classmethod
     def from_json(cls, data: Any) -> UEForecast:
         if not isinstance(data, dict):
@@ -73,13 +88,15 @@ class UEForecast:
             raise UEForecastError(
                 f"field ue_forecast.kind = {data.get('kind')!r} is not known (known: {list(KINDS)})"
             )
-        unknown = set(data) - {"kind", "lead_instants", "history_instants", "move_gains_on"}
+        known = {"kind", "lead_instants", "history_instants", "move_gains_on", "guard_on"}
+        unknown = set(data) - known
         if unknown:
             raise UEForecastError(f"field ue_forecast has unknown key(s) {sorted(unknown)}")
         return cls(
             data.get("lead_instants"),  # type: ignore[arg-type]
             data.get("history_instants"),  # type: ignore[arg-type]
             data.get("move_gains_on", "forecast"),  # type: ignore[arg-type]
+            data.get("guard_on"),
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -90,6 +107,8 @@ class UEForecast:
         }
         if self.move_gains_on != "forecast":  # the bundles written before it stay as they are
             out["move_gains_on"] = self.move_gains_on
+        if self.guard_gains_on != self.move_gains_on:
+            out["guard_on"] = self.guard_gains_on
         return out
 
     def forecaster(self, area_m: tuple[float, float]) -> UEForecaster:

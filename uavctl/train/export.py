@@ -668,13 +668,14 @@ def forecast_bundle(
     command: list[str] | None = None,
     write_onnx: bool = False,
     move_gains_on: str = "forecast",
+    guard_on: str | None = None,
 ) -> Path:
     """Write bundle `out_dir`: `path`'s network, weights and action filter, seeing each UE at
     its constant-velocity forecast `lead_instants` ahead from its last `history_instants`, its
-    move gains scored on the forecast or the present UEs (`move_gains_on`;
-    `uavctl.policy.ue_forecast`). policy.json names the source (`derived_from`, with the
-    source's own `derived_from` nested); its `results` start empty (`uavctl bundle measure`),
-    since the forecast changes what the bundle does."""
+    move gains scored on the forecast or the present UEs (`move_gains_on`; the action filter's
+    apart with `guard_on`; `uavctl.policy.ue_forecast`). policy.json names the source
+    (`derived_from`, with the source's own `derived_from` nested); its `results` start empty
+    (`uavctl bundle measure`), since the forecast changes what the bundle does."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
     from uavctl.policy.ue_forecast import UEForecast, UEForecastError
 
@@ -689,14 +690,20 @@ def forecast_bundle(
             "forecast the bundle without one"
         )
     try:
-        forecast = UEForecast(lead_instants, history_instants, move_gains_on)
+        forecast = UEForecast(lead_instants, history_instants, move_gains_on, guard_on)
     except UEForecastError as exc:
         raise BundleError(f"forecast: {exc}") from None
-    if move_gains_on == "present" and not source.observation.ends_with_move_gains:
+    if forecast.scores_present and not source.observation.ends_with_move_gains:
         obs = source.observation
+        flag = "--move-gains-on" if move_gains_on == "present" else "--guard-on"
         raise BundleError(
             f"{where}: encoding {obs.encoding!r} v{obs.version} does not end with the move "
-            "gains, so they cannot be scored on the present UEs (--move-gains-on present)"
+            f"gains, so they cannot be scored on the present UEs ({flag} present)"
+        )
+    if forecast.guard_gains_on != forecast.move_gains_on and source.action_filter is None:
+        raise BundleError(
+            f"{where}: no action_filter, so --guard-on {forecast.guard_gains_on} has nothing "
+            "to apply to"
         )
     meta = _derived_metadata(source, path, command)
     meta["ue_forecast"] = forecast.to_json()
