@@ -31,16 +31,24 @@ def latency(bundle_dir: str, n: int = 2000) -> dict[str, float]:
     sc = load_scenario("scenarios/paper.toml")
     ctx = planning_context(sc)
     planner = make_planner(f"dqn:{bundle_dir}", ctx, sc)
-    traj = sc.ue_trajectory(50)
-    uav = planner.bundle.initial_uav_xy_m
-    if uav is None:  # a fleet-agnostic bundle records no start: the scenario's t = 0 optimum
+    # consecutive instants over the whole horizon, restarted each horizon: a bundle with a UE
+    # forecast applies it only after its history window, so a short cycle would time it without
+    horizon = sc.instants
+    traj = sc.ue_trajectory(horizon)
+    start = planner.bundle.initial_uav_xy_m
+    if start is None:  # a fleet-agnostic bundle records no start: the scenario's t = 0 optimum
         from uavctl.train.reference import initial_positions
 
-        uav = initial_positions(sc)
+        start = initial_positions(sc)
     times = []
+    uav = start
     for k in range(n):
+        t = k % horizon
+        if t == 0:
+            planner.reset(start)
+            uav = start
         t0 = time.perf_counter()
-        uav = planner.plan(traj[k % 50], uav, k % 50)
+        uav = planner.plan(traj[t], uav, t)
         times.append(time.perf_counter() - t0)
     out = {
         "decision_ms_median": 1e3 * float(np.median(times)),
