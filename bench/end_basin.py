@@ -4,10 +4,12 @@ gains and guard on the present UEs). Not product planners; each asks one questio
 
 - `phase-hold:T`: the network's instant phase held at T after instant T. Does the last window's
   loss (450–500) come from what the network learned about the end of the horizon?
-- `escape:P,G`: every P instants the grid exhaustive at the present UEs (about 1 s, so not a
-  1 ms decision); where it beats the UAVs' configuration by more than G (mean channel, a
-  share), each UAV flies one step an instant to its point of it (matched by least travel),
-  past the network and the guard. Is the loss a basin that a global look would leave?
+- `escape:P,G[,PLANNER[,forecast]]`: every P instants the grid exhaustive (about 1 s, so not
+  a 1 ms decision), or PLANNER (e.g. `local`, the grid local search, ~15 ms), at the present
+  UEs; where it beats the UAVs' configuration by more than G (mean channel, a share; with
+  `forecast`, on the forecast UEs too), each UAV flies one step an instant to its point of it
+  (matched by least travel), past the network and the guard. Is the loss a basin that a global
+  look would leave?
 
     python bench/end_basin.py --seeds 4 5 6 7 8 9 10 11 12 --rule phase-hold:450 escape:50,0.04
     python bench/end_basin.py --seeds 4 --positions-at 400 450 480 499   # where they stand
@@ -70,7 +72,7 @@ class PhaseHold(SplitForecast):
 
 
 class Escape(SplitForecast):
-    """The counts rule; every `period` instants a look at the grid exhaustive's optimum."""
+    """The counts rule; every `period` instants a look at a grid planner's configuration."""
 
     def __init__(
         self,
@@ -82,9 +84,19 @@ class Escape(SplitForecast):
         lead: int,
         history: int,
         exhaustive: object,
+        on_forecast_too: bool = False,
     ) -> None:
         super().__init__(inner, ctx, margin, lead, history, "inputs")
         self.period, self.min_gain, self.exhaustive = period, min_gain, exhaustive
+        self.on_forecast_too = on_forecast_too  # the look must also win on the forecast UEs
+        self.last_seen: np.ndarray | None = None
+        seen = self.forecaster.seen
+
+        def recorded(instant: int, ue: np.ndarray) -> np.ndarray:
+            self.last_seen = seen(instant, ue)
+            return self.last_seen
+
+        self.forecaster.seen = recorded  # type: ignore[method-assign]
         self.step_m = ctx.step_m
         self.clamp = ctx.clamp_to_area
         self.target: np.ndarray | None = None
@@ -97,6 +109,7 @@ class Escape(SplitForecast):
     def plan(self, ue_xy_m: np.ndarray, uav_xy_m: np.ndarray, instant: int) -> np.ndarray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         ue = np.asarray(ue_xy_m, dtype=np.float64)[:, :2]
+        planned = super().plan(ue_xy_m, uav_xy_m, instant)  # keeps the forecast's history
         if self.target is None and instant > 0 and instant % self.period == 0:
             best = np.asarray(self.exhaustive.plan(ue_xy_m, uav, instant))[:, :2]  # type: ignore[attr-defined]
             order = min(
@@ -104,11 +117,16 @@ class Escape(SplitForecast):
                 key=lambda p: float(np.abs(best[list(p)] - uav).sum()),
             )
             best = best[list(order)]
-            now = evaluate(self.network, ue, uav, None).sum_rate_bps
-            if evaluate(self.network, ue, best, None).sum_rate_bps > now * (1 + self.min_gain):
+            crowds = [ue]
+            if self.on_forecast_too and self.last_seen is not None:
+                crowds.append(np.asarray(self.last_seen, dtype=np.float64)[:, :2])
+            if all(
+                evaluate(self.network, c, best, None).sum_rate_bps
+                > evaluate(self.network, c, uav, None).sum_rate_bps * (1 + self.min_gain)
+                for c in crowds
+            ):
                 self.target = best
                 self.escapes += 1
-        planned = super().plan(ue_xy_m, uav_xy_m, instant)  # keeps the forecast's history
         if self.target is None:
             return planned
         to_go = self.target - uav
@@ -150,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-loss-pct", type=float, default=0.5)
     ap.add_argument("--lead-instants", type=int, default=20)
     ap.add_argument("--history-instants", type=int, default=30)
-    ap.add_argument("--rule", nargs="+", default=[], help="phase-hold:T or escape:P,G")
+    ap.add_argument(
+        "--rule", nargs="+", default=[], help="phase-hold:T or escape:P,G[,PLANNER[,forecast]]"
+    )
     ap.add_argument("--positions-at", type=int, nargs="+", default=[], metavar="INSTANT")
     a = ap.parse_args(argv)
     walks = Walks(ap, a)
@@ -174,10 +194,10 @@ def main(argv: list[str] | None = None) -> int:
                 "held",
             )
         elif kind == "escape":
-            period, gain = setting.split(",")
+            period, gain, *look = setting.split(",")
             walks.measure(
                 rule,
-                lambda p=int(period), g=float(gain): Escape(
+                lambda p=int(period), g=float(gain), look=look: Escape(
                     make_planner(f"dqn:{a.bundle}", ctx, sc),
                     ctx,
                     a.max_loss_pct,
@@ -185,12 +205,13 @@ def main(argv: list[str] | None = None) -> int:
                     g,
                     a.lead_instants,
                     a.history_instants,
-                    make_planner("exhaustive", ctx, sc),
+                    make_planner((look or ["exhaustive"])[0], ctx, sc),
+                    "forecast" in look[1:],
                 ),
                 "escapes",
             )
         else:
-            ap.error(f"--rule {rule!r}: expected phase-hold:T or escape:P,G")
+            ap.error(f"--rule {rule!r}: expected phase-hold:T or escape:P,G[,PLANNER]")
     return walks.write()
 
 
