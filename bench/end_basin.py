@@ -151,14 +151,18 @@ def positions(walks: Walks, bundle: str, instants: list[int], margin: float, lea
                          "inputs")  # fmt: skip
     tracks = run_trace(rule, sc, walk, walks.initial, seed)["uav_xy_m"]
     exhaustive = make_planner("exhaustive", ctx, sc)
+    lattice = make_planner("exhaustive-lattice", ctx, sc)
     for t in instants:
         best = np.asarray(exhaustive.plan(walk[t], tracks[t - 1], t))[:, :2]  # type: ignore[attr-defined]
+        refined = np.asarray(lattice.plan(walk[t], tracks[t - 1], t))[:, :2]  # type: ignore[attr-defined]
         ue = walk[t][:, :2]
-        ratio = (
-            evaluate(ctx.network, ue, tracks[t], None).sum_rate_bps
-            / evaluate(ctx.network, ue, best, None).sum_rate_bps
+        grid_bps = evaluate(ctx.network, ue, best, None).sum_rate_bps
+        ratio = evaluate(ctx.network, ue, tracks[t], None).sum_rate_bps / grid_bps
+        off_grid = evaluate(ctx.network, ue, refined, None).sum_rate_bps / grid_bps
+        print(
+            f"walk {seed}, instant {t}: rule / exhaustive {ratio:.3f}, lattice-refined / "
+            f"exhaustive {off_grid:.3f} (mean channel)"
         )
-        print(f"walk {seed}, instant {t}: rule / exhaustive {ratio:.3f} (mean channel)")
         print("  rule      ", np.round(tracks[t]).astype(int).tolist())
         print("  exhaustive", np.round(best).astype(int).tolist(), flush=True)
 
