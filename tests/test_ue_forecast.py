@@ -184,6 +184,20 @@ def test_guarding_a_forecast_bundle_keeps_its_forecast(tmp_path: Path) -> None:
     assert doc["derived_from"]["derived_from"]["path"] == "policies/dqn-gain-ens"
 
 
+def _side_by_side(
+    dirs: tuple[Path | str, ...], instants: int
+) -> tuple[list, np.ndarray, np.ndarray]:
+    """`dqn` planners of these bundles on the paper scenario, reset at its launch points, and
+    walk 2 over `instants`: (planners, walk, launch positions)."""
+    scenario = load_scenario(SCENARIO)
+    ctx = planning_context(scenario)
+    planners = [make_planner(f"dqn:{d}", ctx, scenario) for d in dirs]
+    uav = np.array(scenario.launch_xy_m, dtype=np.float64)
+    for p in planners:
+        p.reset(uav)
+    return planners, scenario.ue_trajectory(instants, 2), uav
+
+
 def test_gains_on_the_present_keep_the_rest_on_the_forecast(tmp_path: Path) -> None:
     """`move_gains_on = "present"`: every input but the move gains is the forecast bundle's, and
     the gains (the network's last five inputs, which the guard reads) are the unforecast
@@ -198,16 +212,7 @@ def test_gains_on_the_present_keep_the_rest_on_the_forecast(tmp_path: Path) -> N
         "move_gains_on"
         not in json.loads((tmp_path / "both" / "policy.json").read_text())["ue_forecast"]
     )  # the default is not written: bundles from before read the same
-    scenario = load_scenario(SCENARIO)
-    ctx = planning_context(scenario)
-    planners = [
-        make_planner(f"dqn:{d}", ctx, scenario)
-        for d in (tmp_path / "now", tmp_path / "both", GUARD)
-    ]
-    walk = scenario.ue_trajectory(60, 2)
-    uav = np.array(scenario.launch_xy_m, dtype=np.float64)
-    for p in planners:
-        p.reset(uav)
+    planners, walk, uav = _side_by_side((tmp_path / "now", tmp_path / "both", GUARD), 60)
     differ = 0
     for t in range(60):
         obs_now, obs_both, obs_plain = (p.observation(uav, walk[t], t) for p in planners)
@@ -251,14 +256,7 @@ def test_the_guard_on_the_present_apart_from_the_network_on_the_forecast(tmp_pat
     assert bundle.ue_forecast == UEForecast(20, 30, "forecast", "present")
     assert json.loads((split / "policy.json").read_text())["ue_forecast"]["guard_on"] == "present"
     forecast_bundle(GUARD, tmp_path / "both", 20, 30)
-    scenario = load_scenario(SCENARIO)
-    ctx = planning_context(scenario)
-    dirs = (split, tmp_path / "both", GUARD)
-    planners = [make_planner(f"dqn:{d}", ctx, scenario) for d in dirs]
-    walk = scenario.ue_trajectory(60, 2)
-    uav = np.array(scenario.launch_xy_m, dtype=np.float64)
-    for p in planners:
-        p.reset(uav)
+    planners, walk, uav = _side_by_side((split, tmp_path / "both", GUARD), 60)
     apart = 0
     for t in range(60):
         obs_split, obs_both, obs_plain = (p.observation(uav, walk[t], t) for p in planners)

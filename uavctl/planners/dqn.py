@@ -68,8 +68,11 @@ class DQNPlanner(PolicyPlanner):
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         obs = self.observation(uav, ue_xy_m, instant)
-        actions = self._observer.choose(self.bundle, self.bundle.q_values(obs), obs)
-        return self.apply_actions(uav, actions)
+        return self.apply_actions(uav, self.choose(self.bundle.q_values(obs), obs))
+
+    def choose(self, q_values: NDArray[np.float32], obs: NDArray[np.float32]) -> ActionArray:
+        """The actions on Q-values of the last `observation`, within the bundle's filter."""
+        return self._observer.choose(q_values, obs)
 
     # --- what the controller and the in-loop learner use (PolicyPlanner) ---
     def chosen_actions(self) -> ActionArray | None:
@@ -186,8 +189,7 @@ class DQNEnsemblePlanner(Planner):
         obs = lead.observation(uav, ue_xy_m, instant)
         q = np.mean([m.bundle.q_values(obs) for m in self.members], axis=0)
         # the members' shared filter (if any), on the gains the lead's observer scored
-        actions = lead._observer.choose(lead.bundle, q, obs)
-        return lead.apply_actions(uav, actions)
+        return lead.apply_actions(uav, lead.choose(q, obs))
 
     def chosen_actions(self) -> ActionArray | None:
         return self.members[0].chosen_actions()

@@ -479,8 +479,8 @@ def _ue_forecast_field(
         forecast = UEForecast.from_json(data)
     except UEForecastError as exc:
         raise BundleError(f"{where}: {exc}") from None
-    if forecast.scores_present and not observation.ends_with_move_gains:
-        field = "move_gains_on" if forecast.move_gains_on == "present" else "guard_on"
+    field = forecast.present_field_unfit(observation.ends_with_move_gains)
+    if field is not None:
         raise BundleError(
             f"{where}: field ue_forecast.{field} = 'present' needs an encoding that ends "
             f"with the move gains (ego v3, ego-set v2), not {observation.encoding!r} "

@@ -42,7 +42,7 @@ class BundleObserver:
         # the filter's gains of the last `observe` where they are not the observation's
         self.guard_gains: NDArray[np.float32] | None = None
         # a budgeted filter: where the moves are not scored, the encoding without the gains
-        f = bundle.action_filter
+        f = self._filter = bundle.action_filter
         self._budgeted = f if f is not None and f.max_scored_links is not None else None
         self._unscored_spec = spec.without_move_gains() if self._budgeted else None
 
@@ -74,12 +74,10 @@ class BundleObserver:
             self.guard_gains = self.spec.move_gains(uav, present).astype(np.float32)
         return self._history.encode(self.spec, uav, seen, instant)
 
-    def choose(
-        self, bundle: PolicyBundle, q_values: NDArray[np.float32], obs: NDArray[np.float32]
-    ) -> NDArray[np.int64]:
+    def choose(self, q_values: NDArray[np.float32], obs: NDArray[np.float32]) -> NDArray[np.int64]:
         """The bundle's actions on these Q-values of the last `observe`: greedy, within its
         action filter on the observation's gains or on `guard_gains` where they are apart."""
-        f = bundle.action_filter
+        f = self._filter
         if f is None:
             return np.argmax(q_values, axis=1).astype(np.int64)
         if self.guard_gains is not None:

@@ -80,6 +80,13 @@ class UEForecast:
         """Whether any gains are scored on the present UEs (the encoding must end with them)."""
         return "present" in (self.move_gains_on, self.guard_gains_on)
 
+    def present_field_unfit(self, ends_with_move_gains: bool) -> str | None:
+        """The field that scores gains on the present UEs for an encoding that does not end
+        with the move gains (`ObservationSpec.ends_with_move_gains`), or None if it fits."""
+        if ends_with_move_gains or not self.scores_present:
+            return None
+        return "move_gains_on" if self.move_gains_on == "present" else "guard_on"
+
     @classmethod
     def from_json(cls, data: Any) -> UEForecast:
         if not isinstance(data, dict):

@@ -693,9 +693,10 @@ def forecast_bundle(
         forecast = UEForecast(lead_instants, history_instants, move_gains_on, guard_on)
     except UEForecastError as exc:
         raise BundleError(f"forecast: {exc}") from None
-    if forecast.scores_present and not source.observation.ends_with_move_gains:
+    field = forecast.present_field_unfit(source.observation.ends_with_move_gains)
+    if field is not None:
         obs = source.observation
-        flag = "--move-gains-on" if move_gains_on == "present" else "--guard-on"
+        flag = "--" + field.replace("_", "-")
         raise BundleError(
             f"{where}: encoding {obs.encoding!r} v{obs.version} does not end with the move "
             f"gains, so they cannot be scored on the present UEs ({flag} present)"
