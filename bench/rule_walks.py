@@ -61,7 +61,8 @@ class Walks:
             ref = exhaustive_trace(sc, seed, seed, n_t, cache_dir(), stride=k).sum_rate_bps
             ratios.append(float(rates[::k].mean() / ref.mean()))
             windows.append(_windows_on_stride(rates[::k], ref, a.window, k, n_t))
-            counts.append(getattr(planner, count, 0))
+            extras = getattr(planner, "extra_metrics", None) or {}
+            counts.append(getattr(planner, count, extras.get(count, 0)))
         mean_w = mean_window_ratios(windows)
         self.result[label] = {
             "ratio_to_exhaustive_per_seed": ratios,

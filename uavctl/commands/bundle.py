@@ -1,5 +1,5 @@
-"""`uavctl bundle verify|measure PATH`, `merge A B … --out DIR`, `guard|forecast|repack PATH
---out DIR`.
+"""`uavctl bundle verify|measure PATH`, `merge A B … --out DIR`, `guard|forecast|route-prior|repack
+PATH --out DIR`.
 
 `verify` re-measures a bundle's recorded `results` (its sum rates on the walks, horizon and
 reference the entry names, the ratios, the baselines) and exits 1 naming every field that does
@@ -10,7 +10,9 @@ through the export code path (`uavctl.train.evaluate.record_results`), recording
 chosen only among the moves within a margin of the best immediate gain
 (`uavctl.train.export.guard_bundle`, `uavctl.policy.action_filter`). `forecast` writes a copy
 that sees each UE at its constant-velocity forecast a few instants ahead
-(`uavctl.train.export.forecast_bundle`, `uavctl.policy.ue_forecast`). `repack` writes a bundle
+(`uavctl.train.export.forecast_bundle`, `uavctl.policy.ue_forecast`). `route-prior` writes a
+copy that flies a route planned on training walks while the crowd keeps to their schedule
+(`uavctl.train.export.route_prior_bundle`, `uavctl.policy.route_prior`). `repack` writes a bundle
 again in the current storage format (`uavctl.train.export.repack_bundle`: a merged ensemble's
 hidden layers as blocks), the same weights and results.
 """
@@ -106,6 +108,34 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     forecast.add_argument("--out", required=True, help="new bundle directory (must not exist)")
     forecast.add_argument("--onnx", action="store_true", help="also write policy.onnx (Q only)")
+    route = sub.add_parser(
+        "route-prior",
+        help="a copy of a bundle that flies a route planned on training walks while the crowd "
+        "keeps to their schedule",
+    )
+    route.add_argument("path", metavar="PATH", help="the bundle to give the route")
+    route.add_argument(
+        "--walks",
+        default="101",
+        help="training walk seeds of the bundle's scenario to plan on (101, 101,102, 101-105; "
+        "default 101; never the scenario's own walk)",
+    )
+    route.add_argument(
+        "--max-loss-pct",
+        type=float,
+        required=True,
+        help="the route's move is flown where its gain now is within this many percentage "
+        "points of the UAV's best move's (e.g. 1)",
+    )
+    route.add_argument(
+        "--max-schedule-distance",
+        type=float,
+        required=True,
+        help="off for the rest of the run once the UEs' quarter shares are further than this "
+        "(total variation) from the schedule's (e.g. 0.12)",
+    )
+    route.add_argument("--out", required=True, help="new bundle directory (must not exist)")
+    route.add_argument("--cache-dir", default=None, help="where planned routes are cached")
     repack = sub.add_parser(
         "repack", help="a bundle again in the current storage format (same weights and results)"
     )
@@ -226,6 +256,31 @@ def main(args: argparse.Namespace) -> int:
             f"velocity over {args.history_instants}, its move gains scored on the "
             f"{args.move_gains_on} UEs, its guard's on the {args.guard_on or args.move_gains_on} "
             "(measure: uavctl bundle measure)"
+        )
+        return 0
+    if args.bundle_command == "route-prior":
+        from uavctl.planners.planned_route import parse_walks
+        from uavctl.policy.bundle import BundleError
+        from uavctl.train.export import route_prior_bundle
+
+        command = ["uavctl", "bundle", "route-prior", args.path, "--walks", args.walks]
+        command += ["--max-loss-pct", f"{args.max_loss_pct:g}"]
+        command += ["--max-schedule-distance", f"{args.max_schedule_distance:g}"]
+        command += ["--out", args.out]
+        try:
+            walks = parse_walks(args.walks)
+            out = route_prior_bundle(
+                args.path, args.out, walks, args.max_loss_pct, args.max_schedule_distance,
+                command, args.cache_dir,
+            )  # fmt: skip
+        except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
+            print(f"uavctl bundle route-prior: {exc}", file=sys.stderr)
+            return 2
+        print(
+            f"{out}: {args.path} flying the route planned on walks {list(walks)} within "
+            f"{args.max_loss_pct:g} points of the best move's gain, while the UEs' quarter "
+            f"shares stay within {args.max_schedule_distance:g} of the schedule (measure: "
+            "uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

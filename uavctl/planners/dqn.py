@@ -19,6 +19,7 @@ from uavctl.planners.base import ActionArray, FloatArray, Planner, PlanningConte
 from uavctl.planners.registry import register_planner
 from uavctl.policy import BundleError, PolicyBundle, load_bundle
 from uavctl.policy.observer import BundleObserver
+from uavctl.policy.route_prior import RouteFollower
 
 if TYPE_CHECKING:
     from uavctl.scenario import Scenario
@@ -64,6 +65,24 @@ class DQNPlanner(PolicyPlanner):
 
     def reset(self, initial_uav_xy_m: FloatArray) -> None:
         self._observer.reset()  # a new horizon: no motion or forecast history
+
+    @property
+    def route_follower(self) -> RouteFollower | None:
+        """The bundle's route prior in this run (`uavctl.policy.route_prior`), if it has one."""
+        return self._observer.route
+
+    @property
+    def extra_metrics(self) -> dict[str, float]:
+        """What a route prior did in the last horizon: UAV-instants flown on the route's move,
+        and the instant the crowd left the schedule (−1: never)."""
+        route = self._observer.route
+        if route is None:
+            return {}
+        off = route.off_schedule_at
+        return {
+            "route_moves": float(route.routed_moves),
+            "route_off_schedule_at_instant": float(-1 if off is None else off),
+        }
 
     def plan(self, ue_xy_m: FloatArray, uav_xy_m: FloatArray, instant: int) -> FloatArray:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]

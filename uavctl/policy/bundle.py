@@ -43,6 +43,7 @@ from uavctl.netmodel.mobility import MOVE_NAMES, MOVES
 from uavctl.policy.action_filter import ActionFilterError, GainMargin
 from uavctl.policy.deepset import DeepSetSpec
 from uavctl.policy.observation import ObservationError, ObservationSpec
+from uavctl.policy.route_prior import RoutePrior, RoutePriorError
 from uavctl.policy.ue_forecast import UEForecast, UEForecastError
 
 BUNDLE_FORMAT = "uavctl-policy"
@@ -179,6 +180,8 @@ class PolicyBundle:
     action_filter: GainMargin | None = None
     # where the policy sees the UEs (`uavctl.policy.ue_forecast`); None: where they are
     ue_forecast: UEForecast | None = None
+    # a planned route flown where the crowd keeps to its schedule (`uavctl.policy.route_prior`)
+    route_prior: RoutePrior | None = None
     # a merged ensemble's blocks (`BlockMLP`), valid while `weights` is the list they came from
     _blocks: tuple[Any, BlockMLP] | None = field(default=None, repr=False, compare=False)
 
@@ -489,6 +492,34 @@ def _ue_forecast_field(
     return forecast
 
 
+def _route_prior_field(
+    doc: dict[str, Any], root: Path, observation: ObservationSpec, where: str, n_uavs: int | None
+) -> RoutePrior | None:
+    """The bundle's `route_prior` (absent or null: none), or a BundleError naming it."""
+    data = doc.get("route_prior")
+    if data is None:
+        return None
+    if n_uavs is None:
+        raise BundleError(
+            f"{where}: field route_prior: a fleet-agnostic bundle has no fixed fleet for a route"
+        )
+    if not observation.ends_with_move_gains:
+        raise BundleError(
+            f"{where}: field route_prior needs an encoding that ends with the move gains (ego "
+            f"v3), not {observation.encoding!r} v{observation.version}"
+        )
+    try:
+        prior = RoutePrior.from_json(data, root, doc.get("files"))
+    except RoutePriorError as exc:
+        raise BundleError(f"{where}: {exc}") from None
+    if prior.n_uavs != n_uavs:
+        raise BundleError(
+            f"{where}: field route_prior: the route is for {prior.n_uavs} UAVs, the bundle "
+            f"for {n_uavs}"
+        )
+    return prior
+
+
 def gains_unread(network: Any, action_filter: GainMargin) -> bool:
     """Whether the network's input ends before the filter's move gains (so they may be left
     unscored)."""
@@ -597,7 +628,10 @@ def load_bundle(
         weights.append((w.astype(np.float32), b.astype(np.float32)))
     action_filter = _action_filter_field(doc, observation, where, network)
     forecast = _ue_forecast_field(doc, observation, where)
-    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast)
+    prior = _route_prior_field(doc, root, observation, where, network.n_agents)
+    bundle = PolicyBundle(
+        root, network, observation, weights, doc, action_filter, forecast, prior
+    )
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
@@ -663,6 +697,7 @@ def _load_deep_set(
         weights[name] = tensors[name].astype(np.float32)
     action_filter = _action_filter_field(doc, observation, where, network)
     forecast = _ue_forecast_field(doc, observation, where)
+    _route_prior_field(doc, root, observation, where, None)  # refused: no fixed fleet
     bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim, n_ues, area_m)

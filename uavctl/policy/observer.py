@@ -6,7 +6,9 @@ It applies, in this order: the bundle's UE forecast (`uavctl.policy.ue_forecast`
 history for motion-aware encodings (`UEHistory`), the move gains on the present UEs where the
 forecast says `move_gains_on = "present"` (or, with `guard_on = "present"`, the action filter's
 gains apart: `choose`), and a budgeted action filter's rows without the gains where the moves
-are not scored (`uavctl.policy.action_filter`).
+are not scored (`uavctl.policy.action_filter`). A bundle's route prior
+(`uavctl.policy.route_prior`) checks the present UEs against its schedule in `observe` and puts
+the route's moves in `choose`, judged on the move gains on the present UEs.
 """
 
 from __future__ import annotations
@@ -45,17 +47,27 @@ class BundleObserver:
         f = self._filter = bundle.action_filter
         self._budgeted = f if f is not None and f.max_scored_links is not None else None
         self._unscored_spec = spec.without_move_gains() if self._budgeted else None
+        prior = bundle.route_prior
+        self.route = None if prior is None else prior.follower(area, bundle.step_m)
+        # the route's moves are judged on the present gains: the observation's own unless it
+        # scores them on a forecast (then `observe` scores them once more)
+        self._gains_on_present = forecast is None or forecast.move_gains_on == "present"
+        self.route_gains: NDArray[np.float32] | None = None
 
     def reset(self) -> None:
         self._history = UEHistory(self.spec.past_instants)
         if self._forecaster is not None:
             self._forecaster.reset()
+        if self.route is not None:
+            self.route.reset()
 
     def observe(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         present = np.asarray(ue_xy_m, dtype=np.float64)
         seen = present if self._forecaster is None else self._forecaster.seen(instant, present)
-        self.guard_gains = None
+        self.guard_gains = self.route_gains = None
+        if self.route is not None:
+            self.route.observe(uav, present, instant)
         if (
             self._budgeted is not None
             and self._unscored_spec is not None
@@ -65,6 +77,8 @@ class BundleObserver:
             # every move is allowed and the greedy move is the network's (it does not read them)
             rows = self._history.encode(self._unscored_spec, uav, seen, instant)
             gains = np.zeros((len(rows), self.spec.obs_dim - rows.shape[1]), np.float32)
+            if self.route is not None and self.route.on:
+                self.route_gains = self.spec.move_gains(uav, present).astype(np.float32)
             return np.concatenate([rows, gains], axis=1)
         if self._gainless_spec is not None:
             rows = self._history.encode(self._gainless_spec, uav, seen, instant)
@@ -72,14 +86,26 @@ class BundleObserver:
             return np.concatenate([rows, now], axis=1)
         if self._guard_now:
             self.guard_gains = self.spec.move_gains(uav, present).astype(np.float32)
+        if self.route is not None and self.route.on and not self._gains_on_present:
+            self.route_gains = (
+                self.guard_gains
+                if self.guard_gains is not None
+                else self.spec.move_gains(uav, present).astype(np.float32)
+            )
         return self._history.encode(self.spec, uav, seen, instant)
 
     def choose(self, q_values: NDArray[np.float32], obs: NDArray[np.float32]) -> NDArray[np.int64]:
         """The bundle's actions on these Q-values of the last `observe`: greedy, within its
-        action filter on the observation's gains or on `guard_gains` where they are apart."""
+        action filter on the observation's gains or on `guard_gains` where they are apart; then
+        the route prior's moves where it is on and allows them."""
         f = self._filter
         if f is None:
-            return np.argmax(q_values, axis=1).astype(np.int64)
-        if self.guard_gains is not None:
-            return f.choose_by_gains(q_values, self.guard_gains)
-        return f.choose(q_values, obs)
+            actions = np.argmax(q_values, axis=1).astype(np.int64)
+        elif self.guard_gains is not None:
+            actions = f.choose_by_gains(q_values, self.guard_gains)
+        else:
+            actions = f.choose(q_values, obs)
+        if self.route is None or not self.route.on:
+            return actions
+        gains = self.route_gains if self.route_gains is not None else obs[:, -5:]
+        return self.route.choose(actions, gains)

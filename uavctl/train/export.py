@@ -639,9 +639,14 @@ def _derived_metadata(source: Any, path: str | Path, command: list[str] | None) 
     """policy.json fields of a bundle derived from `source` (at `path`) without training: what it
     keeps of the source, `derived_from` naming it (the source's own nested), empty `results`
     (the derived bundle acts differently: `uavctl bundle measure`), this command."""
-    from uavctl.policy.bundle import POLICY_JSON
+    from uavctl.policy.bundle import POLICY_JSON, BundleError
     from uavctl.recording import sha256_file
 
+    if source.route_prior is not None:
+        raise BundleError(
+            f"{Path(source.path or path) / POLICY_JSON}: field route_prior is set; derive from "
+            "the bundle it was added to (its route file is not carried)"
+        )
     meta: dict[str, Any] = {k: source.metadata[k] for k in _DERIVED_KEEPS if k in source.metadata}
     progress = source.metadata.get("training_progress") or {}
     meta["derived_from"] = {
@@ -711,6 +716,87 @@ def forecast_bundle(
     return save_bundle(
         out, source.network, source.observation, source.weights, meta, write_onnx=write_onnx
     )
+
+
+def route_prior_bundle(
+    path: str | Path,
+    out_dir: str | Path,
+    training_walks: tuple[int, ...],
+    max_loss_pct: float,
+    max_schedule_distance: float,
+    command: list[str] | None = None,
+    cache_dir: str | Path | None = None,
+) -> Path:
+    """Write bundle `out_dir`: `path` with a route prior (`uavctl.policy.route_prior`). The
+    route is the one `planned-route:WALKS` flies from the bundle's own start on its scenario
+    (the route oracle on `training_walks`, cached as the planner caches it), and the schedule
+    is those walks' mean quarter shares at every instant. Its `results` start empty
+    (`uavctl bundle measure`)."""
+    from uavctl.planners import planning_context
+    from uavctl.planners.planned_route import PlannedRoutePlanner
+    from uavctl.planners.route_oracle import DEFAULT_CACHE_DIR
+    from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
+    from uavctl.policy.route_prior import ROUTE_FILE, RoutePrior, RoutePriorError, crowd_schedule
+    from uavctl.scenario import load_scenario
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"route-prior: --out {out} exists and is not empty")
+    source = load_bundle(path)
+    where = Path(source.path or path) / POLICY_JSON
+    if source.route_prior is not None:
+        raise BundleError(f"{where}: field route_prior is set already")
+    if source.fleet_agnostic:
+        raise BundleError(f"{where}: a fleet-agnostic bundle has no fixed fleet for a route")
+    if not source.observation.ends_with_move_gains:
+        obs = source.observation
+        raise BundleError(
+            f"{where}: encoding {obs.encoding!r} v{obs.version} does not end with the move "
+            "gains, which judge the route's moves"
+        )
+    start = source.initial_uav_xy_m
+    if start is None:
+        raise BundleError(f"{where}: field initial_uav_xy_m: missing (the route's start)")
+    scenario_field = source.metadata.get("scenario") or {}
+    if not scenario_field.get("path"):
+        raise BundleError(f"{where}: field scenario.path: missing (the scenario to plan on)")
+    scenario = load_scenario(str(scenario_field["path"]))
+    if scenario_field.get("content_hash") not in (None, scenario.content_hash):
+        raise BundleError(
+            f"{where}: field scenario.content_hash = {scenario_field.get('content_hash')!r}, "
+            f"but {scenario_field.get('path')} now has {scenario.content_hash}"
+        )
+    walks = tuple(int(w) for w in training_walks)
+    if scenario.seeds.walk in walks:
+        raise BundleError(
+            f"route-prior: --walks {list(walks)} holds the scenario's own walk seed "
+            f"{scenario.seeds.walk}; plan on training walks only"
+        )
+    context = planning_context(scenario)
+    planner = PlannedRoutePlanner(
+        context, scenario, walks, cache_dir=cache_dir or DEFAULT_CACHE_DIR
+    )
+    solution = planner.plan_route(start)
+    area = (context.area_width_m, context.area_height_m)
+    shares = crowd_schedule([scenario.ue_trajectory(scenario.instants, w) for w in walks], area)
+    planned_on = {
+        "scenario": scenario_field.get("path"),
+        "scenario_hash": scenario.content_hash,
+        "walks": list(walks),
+        "planner": "planned-route:" + ",".join(str(w) for w in walks),
+        "objective_mean_channel_bps": solution.objective_bps,
+    }
+    try:
+        prior = RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance,
+                           planned_on)  # fmt: skip
+    except RoutePriorError as exc:
+        raise BundleError(f"route-prior: {exc}") from None
+    meta = _derived_metadata(source, path, command)
+    meta["route_prior"] = prior.to_json()
+    return save_bundle(
+        out, source.network, source.observation, source.weights, meta,
+        extra_files={ROUTE_FILE: prior.file_bytes()},
+    )  # fmt: skip
 
 
 # policy.json fields that `save_bundle` writes itself from the network, weights and files

@@ -1,0 +1,58 @@
+"""A planned route as a feed-forward prior under `dqn-gain-lead-counts`, swept over its two
+thresholds without writing bundles: the product's rule (`uavctl.policy.route_prior`, what
+`uavctl bundle route-prior` writes), the route from the bundle's start planned on training
+walk 101 of the paper scenario (cached), the schedule that walk's quarter shares. Each UAV flies
+the route's move where its gain on the present UEs is within `M` points of its best move's,
+while the crowd stays within `D` of the schedule (`D` 0: the schedule is never checked).
+
+    python bench/route_prior.py --seeds 4 5 6 7 8 9 10 11 12 --route-margin-pct 0.5 1 1.5 2 \
+        --max-schedule-distance 0.12
+    python bench/route_prior.py --scenario variant:10031 --seeds 1 --stride 25 \
+        --route-margin-pct 1 --max-schedule-distance 0 0.12
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from rule_walks import Walks, parser
+
+from uavctl.planners import planning_context
+from uavctl.planners.dqn import DQNPlanner
+from uavctl.planners.planned_route import PlannedRoutePlanner, parse_walks
+from uavctl.policy import load_bundle
+from uavctl.policy.route_prior import RoutePrior, crowd_schedule
+from uavctl.scenario import load_scenario
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser(__doc__, "policies/dqn-gain-lead-counts")
+    ap.add_argument("--walks", default="101", help="the route's training walks (paper)")
+    ap.add_argument("--route-margin-pct", type=float, nargs="+", default=[0.5, 1.0, 2.0])
+    ap.add_argument("--max-schedule-distance", type=float, nargs="+", default=[0.12])
+    a = ap.parse_args(argv)
+    walks = Walks(ap, a)
+    ctx = walks.ctx
+    source = load_bundle(a.bundle)
+    paper = load_scenario("scenarios/paper.toml")
+    train = parse_walks(a.walks)
+    assert source.initial_uav_xy_m is not None
+    route = PlannedRoutePlanner(planning_context(paper), paper, train).plan_route(
+        source.initial_uav_xy_m
+    )
+    area = (paper.width_m, paper.height_m)
+    schedule = crowd_schedule([paper.ue_trajectory(paper.instants, w) for w in train], area)
+    for m in a.route_margin_pct:
+        for d in a.max_schedule_distance:
+            prior = RoutePrior(route.route_xy_m, schedule, m, d if d > 0 else 1.0)
+            bundle = dataclasses.replace(source, route_prior=prior)
+            walks.measure(
+                f"route-prior:{m:g},{d:g}",
+                lambda b=bundle: DQNPlanner(ctx, b),
+                "route_moves",
+            )
+    return walks.write()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,212 @@
+"""A bundle's route prior (`uavctl.policy.route_prior`, `uavctl bundle route-prior`): a planned
+route flown where its move is within a margin of the best gain, while the crowd keeps to the
+schedule the route was planned for, and never again once it leaves it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavctl.netmodel.mobility import MOVES, STAY
+from uavctl.planners import make_planner, planning_context
+from uavctl.planners.dqn import DQNPlanner
+from uavctl.planners.planned_route import PlannedRoutePlanner
+from uavctl.planners.route_oracle import RouteSolution
+from uavctl.policy import load_bundle
+from uavctl.policy.bundle import BundleError
+from uavctl.policy.route_prior import (
+    ROUTE_FILE,
+    RoutePrior,
+    RoutePriorError,
+    crowd_schedule,
+    quarter_shares,
+)
+from uavctl.scenario import load_scenario
+from uavctl.train.evaluate import run_trace
+from uavctl.train.export import _derived_metadata, route_prior_bundle
+from uavctl.variants import load_variant
+
+ROOT = Path(__file__).resolve().parent.parent
+COUNTS = ROOT / "policies" / "dqn-gain-lead-counts"
+SHIPPED = ROOT / "policies" / "dqn-gain-lead-route"
+AREA = (100.0, 100.0)
+
+
+def _move(name: str) -> int:
+    step = {"west": [-1, 0], "east": [1, 0], "north": [0, 1], "south": [0, -1]}[name]
+    return int(np.flatnonzero((np.array(step) == MOVES).all(axis=1))[0])
+
+
+def test_quarter_shares_count_each_quarter_of_the_area() -> None:
+    ue = np.array([[10.0, 10.0], [10.0, 90.0], [90.0, 10.0], [90.0, 90.0], [20.0, 20.0]])
+    np.testing.assert_allclose(quarter_shares(ue, AREA), [0.4, 0.2, 0.2, 0.2])
+    # the far edges belong to the last quarter
+    np.testing.assert_allclose(quarter_shares(np.array([[100.0, 100.0]]), AREA), [0, 0, 0, 1])
+    walks = [np.array([ue[:1], ue[3:4]]), np.array([ue[1:2], ue[3:4]])]
+    np.testing.assert_allclose(crowd_schedule(walks, AREA), [[0.5, 0.5, 0, 0], [0, 0, 0, 1]])
+
+
+def _prior(max_loss_pct: float = 1.0, distance: float = 0.3) -> RoutePrior:
+    """Two UAVs on a 4-instant route; a schedule with every UE in the west-south quarter."""
+    route = np.array([[[10.0, 10.0], [50.0, 50.0]]] * 4)
+    route[1:, 0] = [30.0, 10.0]  # UAV 0 goes 20 m east; UAV 1 holds
+    shares = np.tile([1.0, 0.0, 0.0, 0.0], (4, 1))
+    return RoutePrior(route, shares, max_loss_pct, distance)
+
+
+def test_the_follower_flies_the_route_within_the_margin_and_stays_off_once_off() -> None:
+    follower = _prior(max_loss_pct=1.0).follower(AREA, step_m=10.0)
+    uav = np.array([[10.0, 10.0], [52.0, 40.0]])
+    crowd = np.array([[5.0, 5.0], [20.0, 30.0]])  # all west-south: on the schedule
+    follower.observe(uav, crowd, 1)
+    assert follower.on
+    own = np.array([STAY, STAY])
+    gains = np.zeros((2, 5), np.float32)
+    # UAV 0's route move (east) is within 1 point (0.1) of its best; UAV 1's (north, 10 m
+    # short) is 0.2 below its best, so UAV 1 keeps its own move
+    gains[0, _move("east")], gains[0, _move("west")] = 0.0, 0.05
+    gains[1, _move("south")] = 0.2
+    chosen = follower.choose(own, gains)
+    assert chosen.tolist() == [_move("east"), STAY] and follower.routed_moves == 1
+    # within half a step of the route: stay
+    follower.observe(np.array([[30.0, 14.0], [50.0, 50.0]]), crowd, 2)
+    assert follower.choose(np.array([0, 0]), np.zeros((2, 5), np.float32)).tolist() == [4, 4]
+    # the crowd leaves the schedule (half of it east): off, and off for good
+    follower.observe(uav, np.array([[90.0, 5.0], [20.0, 30.0]]), 3)
+    assert not follower.on and follower.off_schedule_at == 3
+    follower.observe(uav, crowd, 3)
+    assert not follower.on
+    assert follower.choose(own, gains).tolist() == own.tolist()
+    follower.reset()  # a new run: on the schedule again
+    follower.observe(uav, crowd, 0)
+    assert follower.on and follower.routed_moves == 0
+    # past the route's last instant: off
+    follower.observe(uav, crowd, 4)
+    assert not follower.on and follower.off_schedule_at == 4
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"max_loss_pct": 0.0}, "max_loss_pct = 0.0"),
+        ({"max_loss_pct": True}, "max_loss_pct = True"),
+        ({"max_schedule_distance": 1.5}, "max_schedule_distance = 1.5"),
+        ({"schedule_shares": np.zeros((3, 4))}, "schedule_shares has shape"),
+        ({"route_xy_m": np.zeros((4, 2))}, "route_xy_m has shape"),
+    ],
+)
+def test_a_malformed_prior_is_refused_naming_the_field(change: dict, message: str) -> None:
+    fields = dict(dataclasses.asdict(_prior()))
+    fields.update(change)
+    with pytest.raises(RoutePriorError, match=message):
+        RoutePrior(**fields)
+
+
+@pytest.fixture(scope="module")
+def route_bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`uavctl bundle route-prior`'s export on the counts bundle, its route a hand-made one (the
+    oracle's T = 500 plan takes minutes; the shipped bundle carries a real one)."""
+    out = tmp_path_factory.mktemp("route") / "bundle"
+    start = load_bundle(COUNTS).initial_uav_xy_m
+    assert start is not None
+    route = np.repeat(start[None], 500, axis=0)
+    route[100:, 0, 0] -= 500.0  # UAV 0 moves 500 m west from instant 100
+    solution = RouteSolution(route, 1.0, 1.0, "test", 1, 0.0)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(PlannedRoutePlanner, "plan_route", lambda self, initial: solution)
+    try:
+        route_prior_bundle(COUNTS, out, (101,), 1.0, 0.12, ["test"])
+    finally:
+        mp.undo()
+    return out
+
+
+def test_the_export_stores_the_route_and_the_schedule(route_bundle: Path) -> None:
+    bundle = load_bundle(route_bundle)
+    prior = bundle.route_prior
+    assert prior is not None and prior.instants == 500 and prior.n_uavs == 4
+    assert prior.route_xy_m[150, 0, 0] == bundle.initial_uav_xy_m[0, 0] - 500.0  # type: ignore[index]
+    sc = load_scenario("scenarios/paper.toml")
+    np.testing.assert_allclose(
+        prior.schedule_shares, crowd_schedule([sc.ue_trajectory(500, 101)], (5000.0, 5000.0))
+    )
+    doc = json.loads((route_bundle / "policy.json").read_text())
+    assert doc["route_prior"]["planned_on"]["walks"] == [101]
+    assert doc["results"] == {}  # measured afresh, never copied from the source
+    assert doc["derived_from"]["path"] == str(COUNTS)
+    assert ROUTE_FILE in doc["files"]
+
+
+def _rewrite(src: Path, dst: Path, edit) -> Path:  # type: ignore[no-untyped-def]
+    dst.mkdir()
+    for p in src.iterdir():
+        (dst / p.name).write_bytes(p.read_bytes())
+    doc = json.loads((dst / "policy.json").read_text())
+    edit(doc, dst)
+    (dst / "policy.json").write_text(json.dumps(doc))
+    return dst
+
+
+def test_a_bundle_with_a_bad_route_prior_is_refused_on_load(
+    route_bundle: Path, tmp_path: Path
+) -> None:
+    def corrupt(doc: dict, root: Path) -> None:
+        (root / ROUTE_FILE).write_bytes((root / ROUTE_FILE).read_bytes()[:-8] + b"\0" * 8)
+
+    cases = {
+        "corrupt": (corrupt, "corrupt"),
+        "unknown": (lambda d, r: d["route_prior"].update(speed=1), "unknown key"),
+        "loss": (lambda d, r: d["route_prior"].update(max_loss_pct=-1), "max_loss_pct = -1"),
+        "instants": (lambda d, r: d["route_prior"].update(instants=400), "instants = 400"),
+        "unlisted": (lambda d, r: d.pop("files"), "files.route_prior.safetensors"),
+        "kind": (lambda d, r: d["route_prior"].update(kind="kmeans"), "route_prior.kind"),
+    }
+    for name, (edit, message) in cases.items():
+        bad = _rewrite(route_bundle, tmp_path / name, edit)
+        with pytest.raises(BundleError, match=message) as err:
+            load_bundle(bad)
+        assert "policy.json" in str(err.value) or ROUTE_FILE in str(err.value), name
+
+
+def test_the_export_refuses_what_it_cannot_carry(route_bundle: Path, tmp_path: Path) -> None:
+    with pytest.raises(BundleError, match="own walk seed 2"):
+        route_prior_bundle(COUNTS, tmp_path / "own", (2,), 1.0, 0.12)
+    with pytest.raises(BundleError, match="route_prior is set already"):
+        route_prior_bundle(route_bundle, tmp_path / "twice", (101,), 1.0, 0.12)
+    # a bundle derived from it (guard, forecast) would lose the route file
+    with pytest.raises(BundleError, match="route file is not carried"):
+        _derived_metadata(load_bundle(route_bundle), route_bundle, None)
+    with pytest.raises(BundleError, match="does not end with the move gains"):
+        route_prior_bundle(ROOT / "policies" / "dqn-grid", tmp_path / "grid", (101,), 1.0, 0.12)
+
+
+def _fly(bundle: str | Path, scenario_path: str, walk_seed: int, instants: int):  # type: ignore[no-untyped-def]
+    sc = load_variant(scenario_path)
+    ctx = planning_context(sc)
+    planner = make_planner(f"dqn:{bundle}", ctx, sc)
+    start = load_bundle(COUNTS).initial_uav_xy_m
+    walk = sc.ue_trajectory(instants, walk_seed)
+    trace = run_trace(planner, sc, walk, start, walk_seed)
+    return planner, trace["uav_xy_m"]
+
+
+def test_the_shipped_route_bundle_flies_the_route_on_the_schedule_and_the_policy_off_it() -> None:
+    """The real bundle and its real route: on a paper walk it flies route moves and stays on
+    the schedule; on a crowd already off the schedule at t = 0 it flies exactly as its source."""
+    planner, tracks = _fly(SHIPPED, "scenarios/paper.toml", 4, 120)
+    assert isinstance(planner, DQNPlanner) and planner.route_follower is not None
+    metrics = planner.extra_metrics
+    assert metrics["route_off_schedule_at_instant"] == -1 and metrics["route_moves"] > 100
+    _, own = _fly(COUNTS, "scenarios/paper.toml", 4, 120)
+    assert not np.array_equal(tracks, own)
+    steps = np.abs(np.diff(tracks, axis=0)).sum(axis=-1)
+    assert steps.max() <= 50.0 + 1e-9  # one step or stay, as any dqn bundle
+    # variant 10030's crowd starts elsewhere: off at instant 0, the source's every move
+    planner, tracks = _fly(SHIPPED, "variant:10030", 1, 60)
+    assert planner.extra_metrics == {"route_moves": 0.0, "route_off_schedule_at_instant": 0.0}
+    _, own = _fly(COUNTS, "variant:10030", 1, 60)
+    np.testing.assert_array_equal(tracks, own)

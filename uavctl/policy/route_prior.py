@@ -1,0 +1,253 @@
+"""A planned route as a feed-forward prior under a bundle's own choice (`route_prior`).
+
+A bundle may carry a route that the route oracle planned on training walks of its scenario
+(`uavctl bundle route-prior`, `uavctl.planners.planned_route`). It also carries the schedule of
+the crowd that route was planned for: the share of UEs in each quarter of the area at every
+instant, the mean over the training walks. The route file is `route_prior.safetensors`,
+listed with its SHA-256 under `files`.
+
+- While the crowd keeps to that schedule, each UAV may fly the route's move (`RouteFollower`).
+  "Keeps to" means that at every instant so far the present UEs' quarter shares were within
+  `max_schedule_distance` (total variation) of the schedule's. The route's move is one step
+  toward where the route has the UAV at this instant. It is flown wherever its gain on the
+  present UEs is within `max_loss_pct` points of the UAV's best move's gain. Everywhere else
+  the bundle's own choice stands.
+- The first instant the crowd leaves the schedule, the prior is off for the rest of the run.
+  A crowd that goes elsewhere is then followed by the policy alone. Past the route's last
+  instant the prior is off too.
+
+Why a quarter-share schedule: the paper's crowd gathers in one quarter and walks back. On
+500 UEs the quarter shares of two walks of the same schedule differ by at most ~0.1 in total
+variation, even from other UE starts. A crowd that gathers elsewhere, or later, passes that
+within ~50 instants (docs/dqn.md, "A planned route under the policy").
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uavctl.netmodel.mobility import MOVES, STAY
+from uavctl.netmodel.reward import RATE_CHANGE_CLIP, RATE_CHANGE_SCALE
+
+ROUTE_FILE = "route_prior.safetensors"
+KINDS = ("planned-route",)
+SCHEDULE_KIND = "quarter-shares"
+_KEYS = {"kind", "file", "max_loss_pct", "max_schedule_distance", "schedule", "instants",
+         "planned_on"}  # fmt: skip
+
+
+class RoutePriorError(ValueError):
+    """A `route_prior` field or its file is malformed (the message names which)."""
+
+
+def quarter_shares(ue_xy_m: ArrayLike, area_m: tuple[float, float]) -> NDArray[np.float64]:
+    """(U, 2) UEs → (4,) the share of them in each quarter of the area, in the order
+    (west-south, west-north, east-south, east-north)."""
+    ue = np.asarray(ue_xy_m, dtype=np.float64)[:, :2]
+    cell = np.clip((ue / np.asarray(area_m, dtype=np.float64) * 2.0).astype(np.int64), 0, 1)
+    counts = np.bincount(cell[:, 0] * 2 + cell[:, 1], minlength=4)
+    return counts / max(len(ue), 1)
+
+
+def crowd_schedule(
+    walks: list[NDArray[np.float64]], area_m: tuple[float, float]
+) -> NDArray[np.float64]:
+    """(T, U, 2) walks → (T, 4): their mean quarter shares at every instant (`quarter_shares`)."""
+    shares = [[quarter_shares(ue, area_m) for ue in walk] for walk in walks]
+    return np.asarray(np.mean(shares, axis=0), dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class RoutePrior:
+    """A route (T, M, 2) and its crowd schedule (T, 4), with the two thresholds that gate it."""
+
+    route_xy_m: NDArray[np.float64]
+    schedule_shares: NDArray[np.float64]
+    max_loss_pct: float
+    max_schedule_distance: float
+    planned_on: dict[str, Any] = field(default_factory=dict)  # provenance: scenario, walks
+    kind = "planned-route"
+
+    def __post_init__(self) -> None:
+        route = np.asarray(self.route_xy_m, dtype=np.float64)
+        shares = np.asarray(self.schedule_shares, dtype=np.float64)
+        if route.ndim != 3 or route.shape[2] != 2 or route.shape[0] < 1 or route.shape[1] < 1:
+            raise RoutePriorError(
+                f"tensor route_xy_m has shape {route.shape}, expected (instants, UAVs, 2)"
+            )
+        if shares.shape != (route.shape[0], 4):
+            raise RoutePriorError(
+                f"tensor schedule_shares has shape {shares.shape}, expected "
+                f"({route.shape[0]}, 4): one row of quarter shares per route instant"
+            )
+        if not (np.isfinite(route).all() and np.isfinite(shares).all()):
+            raise RoutePriorError("tensors route_xy_m / schedule_shares hold non-finite values")
+        for name, value, high in (
+            ("max_loss_pct", self.max_loss_pct, math.inf),
+            ("max_schedule_distance", self.max_schedule_distance, 1.0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be a number")
+            if not (0.0 < float(value) <= high) or not math.isfinite(float(value)):
+                bound = "> 0" if high == math.inf else f"in (0, {high:g}]"
+                raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
+        object.__setattr__(self, "route_xy_m", route)
+        object.__setattr__(self, "schedule_shares", shares)
+
+    @property
+    def instants(self) -> int:
+        return int(self.route_xy_m.shape[0])
+
+    @property
+    def n_uavs(self) -> int:
+        return int(self.route_xy_m.shape[1])
+
+    @property
+    def margin(self) -> float:
+        """`max_loss_pct` on the move gains' scale (as `GainMargin.margin`): 1 point = 0.1."""
+        return float(self.max_loss_pct) / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "file": ROUTE_FILE,
+            "instants": self.instants,
+            "max_loss_pct": self.max_loss_pct,
+            "max_schedule_distance": self.max_schedule_distance,
+            "schedule": SCHEDULE_KIND,
+            "planned_on": self.planned_on,
+        }
+
+    def file_bytes(self) -> bytes:
+        from safetensors.numpy import save
+
+        return save(
+            {
+                "route_xy_m": np.ascontiguousarray(self.route_xy_m),
+                "schedule_shares": np.ascontiguousarray(self.schedule_shares),
+            }
+        )
+
+    @classmethod
+    def from_json(cls, data: Any, root: Path, files: Any) -> RoutePrior:
+        """The prior a policy.json `route_prior` names, its file checked against `files`."""
+        if not isinstance(data, dict):
+            raise RoutePriorError(f"field route_prior = {data!r} must be an object")
+        if data.get("kind") not in KINDS:
+            raise RoutePriorError(
+                f"field route_prior.kind = {data.get('kind')!r} is not known (known: {list(KINDS)})"
+            )
+        unknown = set(data) - _KEYS
+        if unknown:
+            raise RoutePriorError(f"field route_prior has unknown key(s) {sorted(unknown)}")
+        if data.get("schedule") != SCHEDULE_KIND:
+            raise RoutePriorError(
+                f"field route_prior.schedule = {data.get('schedule')!r}: expected {SCHEDULE_KIND!r}"
+            )
+        name = data.get("file")
+        if name != ROUTE_FILE:
+            raise RoutePriorError(f"field route_prior.file = {name!r}: expected {ROUTE_FILE!r}")
+        listed = (files or {}).get(name) if isinstance(files, dict) else None
+        digest = listed.get("sha256") if isinstance(listed, dict) else None
+        path = root / name
+        if not isinstance(digest, str):
+            raise RoutePriorError(f"field files.{name}.sha256: missing (the route file's hash)")
+        if not path.is_file():
+            raise RoutePriorError(f"{path}: missing (field route_prior.file names it)")
+        content = path.read_bytes()
+        if hashlib.sha256(content).hexdigest() != digest:
+            raise RoutePriorError(f"{path}: corrupt (SHA-256 differs from field files.{name})")
+        from safetensors.numpy import load
+
+        try:
+            tensors = load(content)
+            route, shares = tensors["route_xy_m"], tensors["schedule_shares"]
+        except KeyError as exc:
+            raise RoutePriorError(f"{path}: missing tensor {exc.args[0]}") from None
+        except Exception as exc:  # a malformed safetensors header
+            raise RoutePriorError(f"{path}: unreadable: {exc}") from None
+        prior = cls(
+            route,
+            shares,
+            data.get("max_loss_pct"),  # type: ignore[arg-type]
+            data.get("max_schedule_distance"),  # type: ignore[arg-type]
+            dict(data.get("planned_on") or {}),
+        )
+        if data.get("instants") != prior.instants:
+            raise RoutePriorError(
+                f"field route_prior.instants = {data.get('instants')!r}, but {path} holds "
+                f"{prior.instants}"
+            )
+        return prior
+
+    def follower(self, area_m: tuple[float, float], step_m: float) -> RouteFollower:
+        return RouteFollower(self, area_m, step_m)
+
+
+class RouteFollower:
+    """One run of a `RoutePrior`: `observe` each instant, then `choose` over the bundle's own
+    actions; `reset()` starts a new run (on schedule again)."""
+
+    def __init__(self, prior: RoutePrior, area_m: tuple[float, float], step_m: float) -> None:
+        self.prior = prior
+        self.area_m = (float(area_m[0]), float(area_m[1]))
+        self.step_m = float(step_m)
+        self.reset()
+
+    def reset(self) -> None:
+        self.off_schedule_at: int | None = None  # the instant the crowd left the schedule
+        self.routed_moves = 0  # UAV-instants flown on the route's move this run
+        self._actions: NDArray[np.int64] | None = None
+
+    @property
+    def on(self) -> bool:
+        """Whether the last `observe` left the route's moves to `choose`."""
+        return self._actions is not None
+
+    def observe(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> None:
+        """Check the present UEs against the schedule; where still on it, the route's moves."""
+        self._actions = None
+        if self.off_schedule_at is not None:
+            return
+        t = int(instant)
+        if not 0 <= t < self.prior.instants:
+            self.off_schedule_at = t
+            return
+        shares = quarter_shares(ue_xy_m, self.area_m)
+        distance = 0.5 * float(np.abs(shares - self.prior.schedule_shares[t]).sum())
+        if distance > self.prior.max_schedule_distance:
+            self.off_schedule_at = t
+            return
+        uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
+        if len(uav) != self.prior.n_uavs:
+            raise RoutePriorError(
+                f"field route_prior: the route is for {self.prior.n_uavs} UAVs, this fleet has "
+                f"{len(uav)}"
+            )
+        to_go = self.prior.route_xy_m[t] - uav
+        axis = (np.abs(to_go[:, 1]) > np.abs(to_go[:, 0])).astype(np.int64)
+        along = to_go[np.arange(len(uav)), axis]
+        actions = np.full(len(uav), STAY, dtype=np.int64)
+        for i in np.flatnonzero(np.abs(along) >= self.step_m / 2.0):
+            step = np.zeros(2)
+            step[axis[i]] = np.sign(along[i])
+            actions[i] = int(np.flatnonzero((step == MOVES).all(axis=1))[0])
+        self._actions = actions
+
+    def choose(self, actions: NDArray[np.int64], gains: NDArray[np.float32]) -> NDArray[np.int64]:
+        """`actions` with the route's move in place wherever it is within the margin of the
+        best of `gains` (M, 5), the move gains on the present UEs."""
+        if self._actions is None:
+            return actions
+        gain = np.asarray(gains, dtype=np.float32)
+        route_gain = gain[np.arange(len(gain)), self._actions]
+        ok = route_gain >= gain.max(axis=1) - np.float32(self.prior.margin)
+        self.routed_moves += int(ok.sum())
+        return np.where(ok, self._actions, actions).astype(np.int64)
