@@ -2,7 +2,7 @@
 
 Starts `python -m flight_sim` with the paper scenario's vehicles at their launch points (homes from
 the scenario origin + launch_xy_m, exact WGS-84), runs the controller with the shipped
-`dqn-gain-lead-counts` (kmeans when no bundle is shipped, saying so) for a short horizon, stops the
+`dqn-gain-lead-route` (kmeans when no bundle is shipped, saying so) for a short horizon, stops the
 simulator and prints where the run directory and its plots are.
 """
 
@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 DEFAULT_SCENARIO = "paper"  # shipped, found wherever uavctl is installed (uavctl.resources)
 # the best shipped policy on the paper walks and on held-out crowd motions (docs/dqn.md)
-DEFAULT_POLICY = "dqn-gain-lead-counts"
+DEFAULT_POLICY = "dqn-gain-lead-route"
 # for a fleet or area the default was not trained for: the fleet-agnostic policy
 FLEET_POLICY = "dqn-fleet-distil-guard"
 DEFAULT_INSTANTS = 30
