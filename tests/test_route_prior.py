@@ -210,3 +210,16 @@ def test_the_shipped_route_bundle_flies_the_route_on_the_schedule_and_the_policy
     assert planner.extra_metrics == {"route_moves": 0.0, "route_off_schedule_at_instant": 0.0}
     _, own = _fly(COUNTS, "variant:10030", 1, 60)
     np.testing.assert_array_equal(tracks, own)
+
+
+def test_an_evaluation_on_the_walk_the_route_was_planned_on_is_refused(tmp_path: Path) -> None:
+    from uavctl.train.evaluate import compare
+
+    sc = load_scenario("scenarios/paper.toml")
+    with pytest.raises(ValueError, match=r"planned on walk\(s\) \[101\]"):
+        compare(sc, [f"dqn:{SHIPPED}"], [3, 101], instants=5, cache_dir=tmp_path)
+    # on another scenario (a variant) walk 101 is another walk: allowed
+    variant = load_variant("variant:10030")
+    out = compare(variant, [f"dqn:{SHIPPED}"], [101], instants=3, reference=False,
+                  cache_dir=tmp_path)  # fmt: skip
+    assert "dqn:dqn-gain-lead-route" in out["planners"]

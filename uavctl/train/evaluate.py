@@ -151,12 +151,16 @@ def gridsearch_trace(
     return trace["sum_rate_bps"]
 
 
-def _check_causal(specs: list[str], seeds: list[int]) -> None:
-    """A planned route must not be planned on a walk it is evaluated on."""
+def _check_causal(specs: list[str], seeds: list[int], scenario_hash: str | None = None) -> None:
+    """A planned route must not be planned on a walk it is evaluated on: neither the
+    `planned-route` planner's nor a bundle's route prior (on the scenario it was planned on)."""
     from uavctl.planners.planned_route import DEFAULT_TRAINING_WALKS, parse_walks
 
     for spec in specs:
         name, _, arg = spec.partition(":")
+        if name == "dqn":
+            _check_route_prior_causal(spec, arg, seeds, scenario_hash)
+            continue
         if name != "planned-route":
             continue
         head, sep, tail = arg.rpartition(":")
@@ -170,6 +174,27 @@ def _check_causal(specs: list[str], seeds: list[int]) -> None:
                 f"{spec}: planned on walk(s) {overlap}, which are also evaluated (--seeds); "
                 "a causal baseline must be planned on other walks"
             )
+
+
+def _check_route_prior_causal(
+    spec: str, path: str, seeds: list[int], scenario_hash: str | None
+) -> None:
+    from uavctl.policy.bundle import POLICY_JSON
+    from uavctl.resources import ResourceError, resolve_policy
+
+    try:
+        doc = json.loads((resolve_policy(path) / POLICY_JSON).read_text(encoding="utf-8"))
+    except (ResourceError, OSError, ValueError):
+        return  # not readable here: loading the bundle names what is wrong
+    planned_on = (doc.get("route_prior") or {}).get("planned_on") or {}
+    if scenario_hash is not None and planned_on.get("scenario_hash") != scenario_hash:
+        return  # planned on another scenario's walks
+    overlap = sorted(set(planned_on.get("walks") or []) & set(seeds))
+    if overlap:
+        raise ValueError(
+            f"{spec}: its route prior was planned on walk(s) {overlap}, which are also "
+            "evaluated (--seeds); evaluate it on other walks"
+        )
 
 
 def per_instant_trace(
@@ -238,7 +263,7 @@ def compare(
     seed) and the worst window (`min_window_ratio_to_exhaustive`).
     """
     n_t = instants or scenario.instants
-    _check_causal(specs, seeds)
+    _check_causal(specs, seeds, scenario.content_hash)
     context = planning_context(scenario)
     initial = initial_positions(scenario)
     out: dict[str, Any] = {
