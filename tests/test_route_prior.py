@@ -223,3 +223,27 @@ def test_an_evaluation_on_the_walk_the_route_was_planned_on_is_refused(tmp_path:
     out = compare(variant, [f"dqn:{SHIPPED}"], [101], instants=3, reference=False,
                   cache_dir=tmp_path)  # fmt: skip
     assert "dqn:dqn-gain-lead-route" in out["planners"]
+
+
+def test_the_cli_refuses_bad_input_before_planning(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-m", "uavctl", "bundle", "route-prior"]
+    limits = ["--max-loss-pct", "1", "--max-schedule-distance", "0.12"]
+    cases = {
+        "own-walk": ([str(COUNTS), "--walks", "2", *limits], "own walk seed 2"),
+        "walks": ([str(COUNTS), "--walks", "10x", *limits], "planned-route:10x"),
+        "grid": ([str(ROOT / "policies" / "dqn-grid"), *limits], "move gains"),
+        "twice": ([str(SHIPPED), *limits], "route_prior is set already"),
+        "distance": (
+            [str(COUNTS), "--max-loss-pct", "1", "--max-schedule-distance", "2"],
+            "route_prior.max_schedule_distance = 2.0",
+        ),
+    }
+    for name, (args, message) in cases.items():
+        out = tmp_path / name
+        done = subprocess.run([*cli, *args, "--out", str(out)], capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert done.returncode == 2 and message in done.stderr, (name, done.stderr)
+        assert not out.exists()

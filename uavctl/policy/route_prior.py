@@ -64,6 +64,19 @@ def crowd_schedule(
     return np.asarray(np.mean(shares, axis=0), dtype=np.float64)
 
 
+def check_thresholds(max_loss_pct: Any, max_schedule_distance: Any) -> None:
+    """RoutePriorError naming the field unless the margin is > 0 and the distance in (0, 1]."""
+    for name, value, high in (
+        ("max_loss_pct", max_loss_pct, math.inf),
+        ("max_schedule_distance", max_schedule_distance, 1.0),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be a number")
+        if not (0.0 < float(value) <= high) or not math.isfinite(float(value)):
+            bound = "> 0" if high == math.inf else f"in (0, {high:g}]"
+            raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
+
+
 @dataclass(frozen=True, eq=False)
 class RoutePrior:
     """A route (T, M, 2) and its crowd schedule (T, 4), with the two thresholds that gate it."""
@@ -89,15 +102,7 @@ class RoutePrior:
             )
         if not (np.isfinite(route).all() and np.isfinite(shares).all()):
             raise RoutePriorError("tensors route_xy_m / schedule_shares hold non-finite values")
-        for name, value, high in (
-            ("max_loss_pct", self.max_loss_pct, math.inf),
-            ("max_schedule_distance", self.max_schedule_distance, 1.0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be a number")
-            if not (0.0 < float(value) <= high) or not math.isfinite(float(value)):
-                bound = "> 0" if high == math.inf else f"in (0, {high:g}]"
-                raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
+        check_thresholds(self.max_loss_pct, self.max_schedule_distance)
         object.__setattr__(self, "route_xy_m", route)
         object.__setattr__(self, "schedule_shares", shares)
 

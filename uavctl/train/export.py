@@ -736,12 +736,22 @@ def route_prior_bundle(
     from uavctl.planners.planned_route import PlannedRoutePlanner
     from uavctl.planners.route_oracle import DEFAULT_CACHE_DIR
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
-    from uavctl.policy.route_prior import ROUTE_FILE, RoutePrior, RoutePriorError, crowd_schedule
+    from uavctl.policy.route_prior import (
+        ROUTE_FILE,
+        RoutePrior,
+        RoutePriorError,
+        check_thresholds,
+        crowd_schedule,
+    )
     from uavctl.scenario import load_scenario
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"route-prior: --out {out} exists and is not empty")
+    try:  # before the planning, which takes minutes
+        check_thresholds(max_loss_pct, max_schedule_distance)
+    except RoutePriorError as exc:
+        raise BundleError(f"route-prior: {exc}") from None
     source = load_bundle(path)
     where = Path(source.path or path) / POLICY_JSON
     if source.route_prior is not None:
