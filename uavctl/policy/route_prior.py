@@ -47,13 +47,30 @@ class RoutePriorError(ValueError):
     """A `route_prior` field or its file is malformed (the message names which)."""
 
 
+def _toward_table() -> NDArray[np.int64]:
+    """[axis, positive] → the action that steps along that axis (x: 0, y: 1) that way."""
+    table = np.zeros((2, 2), dtype=np.int64)
+    for axis in (0, 1):
+        for positive in (0, 1):
+            step = np.zeros(2)
+            step[axis] = 1.0 if positive else -1.0
+            table[axis, positive] = int(np.flatnonzero((step == MOVES).all(axis=1))[0])
+    return table
+
+
+_TOWARD = _toward_table()
+
+
 def quarter_shares(ue_xy_m: ArrayLike, area_m: tuple[float, float]) -> NDArray[np.float64]:
     """(U, 2) UEs → (4,) the share of them in each quarter of the area, in the order
     (west-south, west-north, east-south, east-north)."""
-    ue = np.asarray(ue_xy_m, dtype=np.float64)[:, :2]
-    cell = np.clip((ue / np.asarray(area_m, dtype=np.float64) * 2.0).astype(np.int64), 0, 1)
-    counts = np.bincount(cell[:, 0] * 2 + cell[:, 1], minlength=4)
-    return counts / max(len(ue), 1)
+    ue = np.asarray(ue_xy_m, dtype=np.float64)
+    east = ue[:, 0] >= 0.5 * area_m[0]  # the middle line belongs to the east and north halves
+    north = ue[:, 1] >= 0.5 * area_m[1]
+    n, n_east, n_north = len(ue), np.count_nonzero(east), np.count_nonzero(north)
+    n_en = np.count_nonzero(east & north)
+    counts = np.array([n - n_east - n_north + n_en, n_north - n_en, n_east - n_en, n_en])
+    return counts / max(n, 1)
 
 
 def crowd_schedule(
@@ -239,12 +256,8 @@ class RouteFollower:
         to_go = self.prior.route_xy_m[t] - uav
         axis = (np.abs(to_go[:, 1]) > np.abs(to_go[:, 0])).astype(np.int64)
         along = to_go[np.arange(len(uav)), axis]
-        actions = np.full(len(uav), STAY, dtype=np.int64)
-        for i in np.flatnonzero(np.abs(along) >= self.step_m / 2.0):
-            step = np.zeros(2)
-            step[axis[i]] = np.sign(along[i])
-            actions[i] = int(np.flatnonzero((step == MOVES).all(axis=1))[0])
-        self._actions = actions
+        toward = _TOWARD[axis, (along > 0).astype(np.int64)]
+        self._actions = np.where(np.abs(along) >= self.step_m / 2.0, toward, STAY)
 
     def choose(self, actions: NDArray[np.int64], gains: NDArray[np.float32]) -> NDArray[np.int64]:
         """`actions` with the route's move in place wherever it is within the margin of the
