@@ -629,9 +629,7 @@ def load_bundle(
     action_filter = _action_filter_field(doc, observation, where, network)
     forecast = _ue_forecast_field(doc, observation, where)
     prior = _route_prior_field(doc, root, observation, where, network.n_agents)
-    bundle = PolicyBundle(
-        root, network, observation, weights, doc, action_filter, forecast, prior
-    )
+    bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast, prior)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)
     return bundle
