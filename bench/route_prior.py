@@ -17,12 +17,11 @@ import dataclasses
 
 from rule_walks import Walks, parser
 
-from uavctl.planners import planning_context
 from uavctl.planners.dqn import DQNPlanner
-from uavctl.planners.planned_route import PlannedRoutePlanner, parse_walks
+from uavctl.planners.planned_route import parse_walks
 from uavctl.policy import load_bundle
-from uavctl.policy.route_prior import RoutePrior, crowd_schedule
 from uavctl.scenario import load_scenario
+from uavctl.train.export import planned_route_prior
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,16 +34,12 @@ def main(argv: list[str] | None = None) -> int:
     ctx = walks.ctx
     source = load_bundle(a.bundle)
     paper = load_scenario("scenarios/paper.toml")
-    train = parse_walks(a.walks)
     assert source.initial_uav_xy_m is not None
-    route = PlannedRoutePlanner(planning_context(paper), paper, train).plan_route(
-        source.initial_uav_xy_m
-    )
-    area = (paper.width_m, paper.height_m)
-    schedule = crowd_schedule([paper.ue_trajectory(paper.instants, w) for w in train], area)
+    planned = planned_route_prior(paper, source.initial_uav_xy_m, parse_walks(a.walks), 1.0, 1.0)
     for m in a.route_margin_pct:
         for d in a.max_schedule_distance:
-            prior = RoutePrior(route.route_xy_m, schedule, m, d if d > 0 else 1.0)
+            # D 0: a distance of 1 is never passed
+            prior = dataclasses.replace(planned, max_loss_pct=m, max_schedule_distance=d or 1.0)
             bundle = dataclasses.replace(source, route_prior=prior)
             walks.measure(
                 f"route-prior:{m:g},{d:g}",

@@ -49,9 +49,7 @@ class BundleObserver:
         self._unscored_spec = spec.without_move_gains() if self._budgeted else None
         prior = bundle.route_prior
         self.route = None if prior is None else prior.follower(area, bundle.step_m)
-        # the route's moves are judged on the present gains: the observation's own unless it
-        # scores them on a forecast (then `observe` scores them once more)
-        self._gains_on_present = forecast is None or forecast.move_gains_on == "present"
+        # the move gains on the present UEs that judge the route's moves (last `observe`)
         self.route_gains: NDArray[np.float32] | None = None
 
     def reset(self) -> None:
@@ -64,10 +62,24 @@ class BundleObserver:
     def observe(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> NDArray[np.float32]:
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         present = np.asarray(ue_xy_m, dtype=np.float64)
-        seen = present if self._forecaster is None else self._forecaster.seen(instant, present)
         self.guard_gains = self.route_gains = None
+        rows, gains_now = self._encode(uav, present, instant)
         if self.route is not None:
             self.route.observe(uav, present, instant)
+            # the present gains: the rows' own, else the guard's, else scored once more here
+            if self.route.on and gains_now:
+                self.route_gains = rows[:, -5:]
+            elif self.route.on:
+                self.route_gains = self.guard_gains
+                if self.route_gains is None:
+                    self.route_gains = self.spec.move_gains(uav, present).astype(np.float32)
+        return rows
+
+    def _encode(
+        self, uav: NDArray[np.float64], present: NDArray[np.float64], instant: int
+    ) -> tuple[NDArray[np.float32], bool]:
+        """The rows, and whether their last five values are the move gains on the present UEs."""
+        seen = present if self._forecaster is None else self._forecaster.seen(instant, present)
         if (
             self._budgeted is not None
             and self._unscored_spec is not None
@@ -77,22 +89,14 @@ class BundleObserver:
             # every move is allowed and the greedy move is the network's (it does not read them)
             rows = self._history.encode(self._unscored_spec, uav, seen, instant)
             gains = np.zeros((len(rows), self.spec.obs_dim - rows.shape[1]), np.float32)
-            if self.route is not None and self.route.on:
-                self.route_gains = self.spec.move_gains(uav, present).astype(np.float32)
-            return np.concatenate([rows, gains], axis=1)
+            return np.concatenate([rows, gains], axis=1), False
         if self._gainless_spec is not None:
             rows = self._history.encode(self._gainless_spec, uav, seen, instant)
             now = self.spec.move_gains(uav, present).astype(np.float32)
-            return np.concatenate([rows, now], axis=1)
+            return np.concatenate([rows, now], axis=1), True
         if self._guard_now:
             self.guard_gains = self.spec.move_gains(uav, present).astype(np.float32)
-        if self.route is not None and self.route.on and not self._gains_on_present:
-            self.route_gains = (
-                self.guard_gains
-                if self.guard_gains is not None
-                else self.spec.move_gains(uav, present).astype(np.float32)
-            )
-        return self._history.encode(self.spec, uav, seen, instant)
+        return self._history.encode(self.spec, uav, seen, instant), self._forecaster is None
 
     def choose(self, q_values: NDArray[np.float32], obs: NDArray[np.float32]) -> NDArray[np.int64]:
         """The bundle's actions on these Q-values of the last `observe`: greedy, within its
@@ -105,7 +109,6 @@ class BundleObserver:
             actions = f.choose_by_gains(q_values, self.guard_gains)
         else:
             actions = f.choose(q_values, obs)
-        if self.route is None or not self.route.on:
+        if self.route is None or self.route_gains is None:
             return actions
-        gains = self.route_gains if self.route_gains is not None else obs[:, -5:]
-        return self.route.choose(actions, gains)
+        return self.route.choose(actions, self.route_gains)

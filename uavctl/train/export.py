@@ -718,6 +718,41 @@ def forecast_bundle(
     )
 
 
+def planned_route_prior(
+    scenario: Any,
+    initial_uav_xy_m: Any,
+    training_walks: tuple[int, ...],
+    max_loss_pct: float,
+    max_schedule_distance: float,
+    cache_dir: str | Path | None = None,
+    scenario_path: str | None = None,
+) -> Any:
+    """The `RoutePrior` of the route `planned-route:WALKS` flies from `initial_uav_xy_m` on
+    `scenario` (the route oracle on `training_walks`, cached as the planner caches it) and the
+    schedule of those walks' mean quarter shares (`uavctl.policy.route_prior`)."""
+    from uavctl.planners import planning_context
+    from uavctl.planners.planned_route import PlannedRoutePlanner
+    from uavctl.planners.route_oracle import DEFAULT_CACHE_DIR
+    from uavctl.policy.route_prior import RoutePrior, crowd_schedule
+
+    walks = tuple(int(w) for w in training_walks)
+    context = planning_context(scenario)
+    planner = PlannedRoutePlanner(
+        context, scenario, walks, cache_dir=cache_dir or DEFAULT_CACHE_DIR
+    )
+    solution = planner.plan_route(initial_uav_xy_m)
+    area = (context.area_width_m, context.area_height_m)
+    shares = crowd_schedule([scenario.ue_trajectory(scenario.instants, w) for w in walks], area)
+    planned_on = {
+        "scenario": scenario_path or scenario.name,
+        "scenario_hash": scenario.content_hash,
+        "walks": list(walks),
+        "planner": "planned-route:" + ",".join(str(w) for w in walks),
+        "objective_mean_channel_bps": solution.objective_bps,
+    }
+    return RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance, planned_on)
+
+
 def route_prior_bundle(
     path: str | Path,
     out_dir: str | Path,
@@ -732,17 +767,8 @@ def route_prior_bundle(
     (the route oracle on `training_walks`, cached as the planner caches it), and the schedule
     is those walks' mean quarter shares at every instant. Its `results` start empty
     (`uavctl bundle measure`)."""
-    from uavctl.planners import planning_context
-    from uavctl.planners.planned_route import PlannedRoutePlanner
-    from uavctl.planners.route_oracle import DEFAULT_CACHE_DIR
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
-    from uavctl.policy.route_prior import (
-        ROUTE_FILE,
-        RoutePrior,
-        RoutePriorError,
-        check_thresholds,
-        crowd_schedule,
-    )
+    from uavctl.policy.route_prior import ROUTE_FILE, RoutePriorError, check_thresholds
     from uavctl.scenario import load_scenario
 
     out = Path(out_dir)
@@ -782,23 +808,9 @@ def route_prior_bundle(
             f"route-prior: --walks {list(walks)} holds the scenario's own walk seed "
             f"{scenario.seeds.walk}; plan on training walks only"
         )
-    context = planning_context(scenario)
-    planner = PlannedRoutePlanner(
-        context, scenario, walks, cache_dir=cache_dir or DEFAULT_CACHE_DIR
-    )
-    solution = planner.plan_route(start)
-    area = (context.area_width_m, context.area_height_m)
-    shares = crowd_schedule([scenario.ue_trajectory(scenario.instants, w) for w in walks], area)
-    planned_on = {
-        "scenario": scenario_field.get("path"),
-        "scenario_hash": scenario.content_hash,
-        "walks": list(walks),
-        "planner": "planned-route:" + ",".join(str(w) for w in walks),
-        "objective_mean_channel_bps": solution.objective_bps,
-    }
     try:
-        prior = RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance,
-                           planned_on)  # fmt: skip
+        prior = planned_route_prior(scenario, start, walks, max_loss_pct, max_schedule_distance,
+                                    cache_dir, str(scenario_field["path"]))  # fmt: skip
     except RoutePriorError as exc:
         raise BundleError(f"route-prior: {exc}") from None
     meta = _derived_metadata(source, path, command)
