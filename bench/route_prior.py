@@ -3,12 +3,15 @@ thresholds without writing bundles: the product's rule (`uavctl.policy.route_pri
 `uavctl bundle route-prior` writes), the route from the bundle's start planned on training
 walk 101 of the paper scenario (cached), the schedule that walk's quarter shares. Each UAV flies
 the route's move where its gain on the present UEs is within `M` points of its best move's,
-while the crowd stays within `D` of the schedule (`D` 0: the schedule is never checked).
+while the crowd stays within `D` of the schedule (`D` 0: the schedule is never checked); with
+`--max-loss-pct-from 400:2`, within 2 points from instant 400 on (`none`: `M` throughout).
 
     python bench/route_prior.py --seeds 4 5 6 7 8 9 10 11 12 --route-margin-pct 0.5 1 1.5 2 \
         --max-schedule-distance 0.12
     python bench/route_prior.py --scenario variant:10031 --seeds 1 --stride 25 \
         --route-margin-pct 1 --max-schedule-distance 0 0.12
+    python bench/route_prior.py --walks 101-104 --seeds 4 5 6 7 8 9 10 11 12 \
+        --route-margin-pct 1 --max-loss-pct-from none 400:2 350:2
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from rule_walks import Walks, parser
 from uavctl.planners.dqn import DQNPlanner
 from uavctl.planners.planned_route import parse_walks
 from uavctl.policy import load_bundle
+from uavctl.policy.route_prior import parse_margin_phases
 from uavctl.scenario import load_scenario
 from uavctl.train.export import planned_route_prior
 
@@ -29,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--walks", default="101", help="the route's training walks (paper)")
     ap.add_argument("--route-margin-pct", type=float, nargs="+", default=[0.5, 1.0, 2.0])
     ap.add_argument("--max-schedule-distance", type=float, nargs="+", default=[0.12])
+    ap.add_argument(
+        "--max-loss-pct-from", nargs="+", default=["none"], help="none, or INSTANT:PCT[,…] each"
+    )
     a = ap.parse_args(argv)
     walks = Walks(ap, a)
     ctx = walks.ctx
@@ -38,14 +45,19 @@ def main(argv: list[str] | None = None) -> int:
     planned = planned_route_prior(paper, source.initial_uav_xy_m, parse_walks(a.walks), 1.0, 1.0)
     for m in a.route_margin_pct:
         for d in a.max_schedule_distance:
-            # D 0: a distance of 1 is never passed
-            prior = dataclasses.replace(planned, max_loss_pct=m, max_schedule_distance=d or 1.0)
-            bundle = dataclasses.replace(source, route_prior=prior)
-            walks.measure(
-                f"route-prior:{m:g},{d:g}",
-                lambda b=bundle: DQNPlanner(ctx, b),
-                "route_moves",
-            )
+            for later in a.max_loss_pct_from:
+                phases = () if later == "none" else parse_margin_phases(later.split(","))
+                # D 0: a distance of 1 is never passed
+                prior = dataclasses.replace(
+                    planned, max_loss_pct=m, max_schedule_distance=d or 1.0,
+                    max_loss_pct_from=phases,
+                )  # fmt: skip
+                bundle = dataclasses.replace(source, route_prior=prior)
+                walks.measure(
+                    f"route-prior:{m:g},{d:g}" + ("" if later == "none" else f",from:{later}"),
+                    lambda b=bundle: DQNPlanner(ctx, b),
+                    "route_moves",
+                )
     return walks.write()
 
 

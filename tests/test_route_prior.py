@@ -22,7 +22,9 @@ from uavctl.policy.route_prior import (
     ROUTE_FILE,
     RoutePrior,
     RoutePriorError,
+    check_margin_phases,
     crowd_schedule,
+    parse_margin_phases,
     quarter_shares,
 )
 from uavctl.scenario import load_scenario
@@ -87,6 +89,50 @@ def test_the_follower_flies_the_route_within_the_margin_and_stays_off_once_off()
     # past the route's last instant: off
     follower.observe(uav, crowd, 4)
     assert not follower.on and follower.off_schedule_at == 4
+
+
+def test_a_later_margin_holds_from_its_instant_on() -> None:
+    """`max_loss_pct_from`: 1 point at instants 0-1, 3 points from instant 2 on."""
+    prior = dataclasses.replace(_prior(max_loss_pct=1.0), max_loss_pct_from=((2, 3.0),))
+    np.testing.assert_allclose(prior.margins(), [0.1, 0.1, 0.3, 0.3], rtol=1e-6)
+    assert prior.to_json()["max_loss_pct_from"] == [[2, 3.0]]
+    assert "max_loss_pct_from" not in _prior().to_json()  # one margin throughout: absent
+    follower = prior.follower(AREA, step_m=10.0)
+    uav = np.array([[10.0, 10.0], [50.0, 50.0]])
+    crowd = np.array([[5.0, 5.0]])
+    gains = np.zeros((2, 5), np.float32)
+    gains[0, _move("west")] = 0.2  # UAV 0's route move (east) is 2 points below its best
+    own = np.array([_move("west"), STAY])
+    for instant, flown in ((1, _move("west")), (2, _move("east")), (3, _move("east"))):
+        follower.observe(uav, crowd, instant)
+        assert follower.choose(own, gains)[0] == flown, instant
+
+
+@pytest.mark.parametrize(
+    ("phases", "message"),
+    [
+        ([[2, 0.0]], r"max_loss_pct_from\[0\] = \[2, 0.0\]: the pct"),
+        ([[4, 2.0]], "past the route's 4 instants"),
+        ([[2, 2.0], [2, 3.0]], "must rise"),
+        ([[-1, 2.0]], "integer >= 0"),
+        ([[1.5, 2.0]], "integer >= 0"),
+        ([2, 2.0], r"max_loss_pct_from\[0\] = 2: must be \[instant, pct\]"),
+        ("400:2", "must be a list"),
+    ],
+)
+def test_a_malformed_later_margin_is_refused_naming_the_entry(phases: object, message: str) -> None:
+    with pytest.raises(RoutePriorError, match=message):
+        check_margin_phases(phases, 4)
+    if isinstance(phases, list) and all(isinstance(p, list) for p in phases):
+        with pytest.raises(RoutePriorError, match=message):
+            dataclasses.replace(_prior(), max_loss_pct_from=tuple(map(tuple, phases)))
+
+
+def test_the_margin_phases_parse_from_the_command_line() -> None:
+    assert parse_margin_phases(["400:2", "450:3.5"]) == ((400, 2.0), (450, 3.5))
+    for bad in ("400", "a:2", "400:x"):
+        with pytest.raises(ValueError, match=f"--max-loss-pct-from '{bad}'"):
+            parse_margin_phases([bad])
 
 
 @pytest.mark.parametrize(
@@ -164,6 +210,10 @@ def test_a_bundle_with_a_bad_route_prior_is_refused_on_load(
         "instants": (lambda d, r: d["route_prior"].update(instants=400), "instants = 400"),
         "unlisted": (lambda d, r: d.pop("files"), "files.route_prior.safetensors"),
         "kind": (lambda d, r: d["route_prior"].update(kind="kmeans"), "route_prior.kind"),
+        "later": (
+            lambda d, r: d["route_prior"].update(max_loss_pct_from=[[600, 2]]),
+            r"max_loss_pct_from\[0\] = \[600, 2.0\]: the instant is past",
+        ),
     }
     for name, (edit, message) in cases.items():
         bad = _rewrite(route_bundle, tmp_path / name, edit)
@@ -239,6 +289,11 @@ def test_the_cli_refuses_bad_input_before_planning(tmp_path: Path) -> None:
         "distance": (
             [str(COUNTS), "--max-loss-pct", "1", "--max-schedule-distance", "2"],
             "route_prior.max_schedule_distance = 2.0",
+        ),
+        "later": ([str(COUNTS), *limits, "--max-loss-pct-from", "400"], "'400': expected"),
+        "falling": (
+            [str(COUNTS), *limits, "--max-loss-pct-from", "400:2", "300:3"],
+            "max_loss_pct_from[1] = [300, 3.0]: the instants must rise",
         ),
     }
     for name, (args, message) in cases.items():

@@ -128,6 +128,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "points of the UAV's best move's (e.g. 1)",
     )
     route.add_argument(
+        "--max-loss-pct-from",
+        nargs="+",
+        default=[],
+        metavar="INSTANT:PCT",
+        help="from INSTANT on, PCT points in place of --max-loss-pct (e.g. 400:2; each INSTANT "
+        "after the one before)",
+    )
+    route.add_argument(
         "--max-schedule-distance",
         type=float,
         required=True,
@@ -261,24 +269,29 @@ def main(args: argparse.Namespace) -> int:
     if args.bundle_command == "route-prior":
         from uavctl.planners.planned_route import parse_walks
         from uavctl.policy.bundle import BundleError
+        from uavctl.policy.route_prior import parse_margin_phases
         from uavctl.train.export import route_prior_bundle
 
         command = ["uavctl", "bundle", "route-prior", args.path, "--walks", args.walks]
         command += ["--max-loss-pct", f"{args.max_loss_pct:g}"]
+        if args.max_loss_pct_from:
+            command += ["--max-loss-pct-from", *args.max_loss_pct_from]
         command += ["--max-schedule-distance", f"{args.max_schedule_distance:g}"]
         command += ["--out", args.out]
         try:
             walks = parse_walks(args.walks)
+            phases = parse_margin_phases(args.max_loss_pct_from)
             out = route_prior_bundle(
                 args.path, args.out, walks, args.max_loss_pct, args.max_schedule_distance,
-                command, args.cache_dir,
+                command, args.cache_dir, phases,
             )  # fmt: skip
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle route-prior: {exc}", file=sys.stderr)
             return 2
+        later = "".join(f", {pct:g} from instant {t}" for t, pct in phases)
         print(
             f"{out}: {args.path} flying the route planned on walks {list(walks)} within "
-            f"{args.max_loss_pct:g} points of the best move's gain, while the UEs' quarter "
+            f"{args.max_loss_pct:g} points of the best move's gain{later}, while the UEs' quarter "
             f"shares stay within {args.max_schedule_distance:g} of the schedule (measure: "
             "uavctl bundle measure)"
         )

@@ -10,8 +10,9 @@ listed with its SHA-256 under `files`.
   "Keeps to" means that at every instant so far the present UEs' quarter shares were within
   `max_schedule_distance` (total variation) of the schedule's. The route's move is one step
   toward where the route has the UAV at this instant. It is flown wherever its gain on the
-  present UEs is within `max_loss_pct` points of the UAV's best move's gain. Everywhere else
-  the bundle's own choice stands.
+  present UEs is within `max_loss_pct` points of the UAV's best move's gain (from the instants
+  that `max_loss_pct_from` names on, within their margins instead). Everywhere else the
+  bundle's own choice stands.
 - The first instant the crowd leaves the schedule, the prior is off for the rest of the run.
   A crowd that goes elsewhere is then followed by the policy alone. Past the route's last
   instant the prior is off too.
@@ -40,7 +41,7 @@ ROUTE_FILE = "route_prior.safetensors"
 KINDS = ("planned-route",)
 SCHEDULE_KIND = "quarter-shares"
 _KEYS = {"kind", "file", "max_loss_pct", "max_schedule_distance", "schedule", "instants",
-         "planned_on"}  # fmt: skip
+         "planned_on", "max_loss_pct_from"}  # fmt: skip
 
 
 class RoutePriorError(ValueError):
@@ -94,6 +95,50 @@ def check_thresholds(max_loss_pct: Any, max_schedule_distance: Any) -> None:
             raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
 
 
+def check_margin_phases(phases: Any, instants: int | None = None) -> tuple[tuple[int, float], ...]:
+    """`max_loss_pct_from` ([[instant, pct], …], instants rising, each pct > 0) as a tuple;
+    RoutePriorError naming the field and entry otherwise."""
+    if not isinstance(phases, list | tuple):
+        raise RoutePriorError(
+            f"field route_prior.max_loss_pct_from = {phases!r}: must be a list of [instant, pct]"
+        )
+    out: list[tuple[int, float]] = []
+    for i, entry in enumerate(phases):
+        shown = list(entry) if isinstance(entry, tuple) else entry  # as policy.json has it
+        where = f"field route_prior.max_loss_pct_from[{i}] = {shown!r}"
+        if not isinstance(entry, list | tuple) or len(entry) != 2:
+            raise RoutePriorError(f"{where}: must be [instant, pct]")
+        start, pct = entry
+        if isinstance(start, bool) or not isinstance(start, int) or start < 0:
+            raise RoutePriorError(f"{where}: the instant must be an integer >= 0")
+        if instants is not None and start >= instants:
+            raise RoutePriorError(f"{where}: the instant is past the route's {instants} instants")
+        if out and start <= out[-1][0]:
+            raise RoutePriorError(f"{where}: the instants must rise")
+        try:
+            check_thresholds(pct, 1.0)
+        except RoutePriorError:
+            raise RoutePriorError(f"{where}: the pct must be a number > 0") from None
+        out.append((int(start), float(pct)))
+    return tuple(out)
+
+
+def parse_margin_phases(texts: list[str]) -> tuple[tuple[int, float], ...]:
+    """[`400:2`, …] (`--max-loss-pct-from`) → ((400, 2.0), …); ValueError naming the text."""
+    phases = []
+    for text in texts:
+        start, sep, pct = text.partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            phases.append((int(start), float(pct)))
+        except ValueError:
+            raise ValueError(
+                f"--max-loss-pct-from {text!r}: expected INSTANT:PCT, e.g. 400:2"
+            ) from None
+    return tuple(phases)
+
+
 @dataclass(frozen=True, eq=False)
 class RoutePrior:
     """A route (T, M, 2) and its crowd schedule (T, 4), with the two thresholds that gate it."""
@@ -103,6 +148,8 @@ class RoutePrior:
     max_loss_pct: float
     max_schedule_distance: float
     planned_on: dict[str, Any] = field(default_factory=dict)  # provenance: scenario, walks
+    # ((instant, pct), …): from each instant on, this margin in place of `max_loss_pct`
+    max_loss_pct_from: tuple[tuple[int, float], ...] = ()
     kind = "planned-route"
 
     def __post_init__(self) -> None:
@@ -120,6 +167,8 @@ class RoutePrior:
         if not (np.isfinite(route).all() and np.isfinite(shares).all()):
             raise RoutePriorError("tensors route_xy_m / schedule_shares hold non-finite values")
         check_thresholds(self.max_loss_pct, self.max_schedule_distance)
+        phases = check_margin_phases(list(self.max_loss_pct_from), route.shape[0])
+        object.__setattr__(self, "max_loss_pct_from", phases)
         object.__setattr__(self, "route_xy_m", route)
         object.__setattr__(self, "schedule_shares", shares)
 
@@ -134,10 +183,18 @@ class RoutePrior:
     @property
     def margin(self) -> float:
         """`max_loss_pct` on the move gains' scale (as `GainMargin.margin`): 1 point = 0.1."""
-        return float(self.max_loss_pct) / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+        return _on_gain_scale(self.max_loss_pct)
+
+    def margins(self) -> NDArray[np.float32]:
+        """(T,) the margin at each route instant on the move gains' scale: `max_loss_pct`,
+        then each `max_loss_pct_from` entry's from its instant on."""
+        out = np.full(self.instants, self.margin, dtype=np.float32)
+        for start, pct in self.max_loss_pct_from:
+            out[start:] = np.float32(_on_gain_scale(pct))
+        return out
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "kind": self.kind,
             "file": ROUTE_FILE,
             "instants": self.instants,
@@ -146,6 +203,9 @@ class RoutePrior:
             "schedule": SCHEDULE_KIND,
             "planned_on": self.planned_on,
         }
+        if self.max_loss_pct_from:  # absent where one margin holds throughout
+            out["max_loss_pct_from"] = [[t, pct] for t, pct in self.max_loss_pct_from]
+        return out
 
     def file_bytes(self) -> bytes:
         from safetensors.numpy import save
@@ -201,6 +261,7 @@ class RoutePrior:
             data.get("max_loss_pct"),  # type: ignore[arg-type]
             data.get("max_schedule_distance"),  # type: ignore[arg-type]
             dict(data.get("planned_on") or {}),
+            check_margin_phases(data.get("max_loss_pct_from", [])),
         )
         if data.get("instants") != prior.instants:
             raise RoutePriorError(
@@ -213,6 +274,11 @@ class RoutePrior:
         return RouteFollower(self, area_m, step_m)
 
 
+def _on_gain_scale(pct: float) -> float:
+    """A margin in percentage points on the move gains' scale (as `GainMargin.margin`)."""
+    return float(pct) / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+
+
 class RouteFollower:
     """One run of a `RoutePrior`: `observe` each instant, then `choose` over the bundle's own
     actions; `reset()` starts a new run (on schedule again)."""
@@ -221,12 +287,14 @@ class RouteFollower:
         self.prior = prior
         self.area_m = (float(area_m[0]), float(area_m[1]))
         self.step_m = float(step_m)
+        self._margins = prior.margins()  # (T,) on the gains' scale
         self.reset()
 
     def reset(self) -> None:
         self.off_schedule_at: int | None = None  # the instant the crowd left the schedule
         self.routed_moves = 0  # UAV-instants flown on the route's move this run
         self._actions: NDArray[np.int64] | None = None
+        self._margin = np.float32(self.prior.margin)  # the margin at the last `observe`'s instant
 
     @property
     def on(self) -> bool:
@@ -247,6 +315,7 @@ class RouteFollower:
         if distance > self.prior.max_schedule_distance:
             self.off_schedule_at = t
             return
+        self._margin = self._margins[t]
         uav = np.asarray(uav_xy_m, dtype=np.float64)[:, :2]
         if len(uav) != self.prior.n_uavs:
             raise RoutePriorError(
@@ -261,11 +330,12 @@ class RouteFollower:
 
     def choose(self, actions: NDArray[np.int64], gains: NDArray[np.float32]) -> NDArray[np.int64]:
         """`actions` with the route's move in place wherever it is within the margin of the
-        best of `gains` (M, 5), the move gains on the present UEs."""
+        best of `gains` (M, 5), the move gains on the present UEs (the margin of the last
+        `observe`'s instant)."""
         if self._actions is None:
             return actions
         gain = np.asarray(gains, dtype=np.float32)
         route_gain = gain[np.arange(len(gain)), self._actions]
-        ok = route_gain >= gain.max(axis=1) - np.float32(self.prior.margin)
+        ok = route_gain >= gain.max(axis=1) - self._margin
         self.routed_moves += int(ok.sum())
         return np.where(ok, self._actions, actions).astype(np.int64)

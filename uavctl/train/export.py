@@ -726,6 +726,7 @@ def planned_route_prior(
     max_schedule_distance: float,
     cache_dir: str | Path | None = None,
     scenario_path: str | None = None,
+    max_loss_pct_from: tuple[tuple[int, float], ...] = (),
 ) -> Any:
     """The `RoutePrior` of the route `planned-route:WALKS` flies from `initial_uav_xy_m` on
     `scenario` (the route oracle on `training_walks`, cached as the planner caches it) and the
@@ -750,7 +751,8 @@ def planned_route_prior(
         "planner": "planned-route:" + ",".join(str(w) for w in walks),
         "objective_mean_channel_bps": solution.objective_bps,
     }
-    return RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance, planned_on)
+    return RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance, planned_on,
+                      tuple(max_loss_pct_from))  # fmt: skip
 
 
 def route_prior_bundle(
@@ -761,6 +763,7 @@ def route_prior_bundle(
     max_schedule_distance: float,
     command: list[str] | None = None,
     cache_dir: str | Path | None = None,
+    max_loss_pct_from: tuple[tuple[int, float], ...] = (),
 ) -> Path:
     """Write bundle `out_dir`: `path` with a route prior (`uavctl.policy.route_prior`). The
     route is the one `planned-route:WALKS` flies from the bundle's own start on its scenario
@@ -768,7 +771,12 @@ def route_prior_bundle(
     is those walks' mean quarter shares at every instant. Its `results` start empty
     (`uavctl bundle measure`)."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
-    from uavctl.policy.route_prior import ROUTE_FILE, RoutePriorError, check_thresholds
+    from uavctl.policy.route_prior import (
+        ROUTE_FILE,
+        RoutePriorError,
+        check_margin_phases,
+        check_thresholds,
+    )
     from uavctl.scenario import load_scenario
 
     out = Path(out_dir)
@@ -776,6 +784,7 @@ def route_prior_bundle(
         raise FileExistsError(f"route-prior: --out {out} exists and is not empty")
     try:  # before the planning, which takes minutes
         check_thresholds(max_loss_pct, max_schedule_distance)
+        check_margin_phases(list(max_loss_pct_from))
     except RoutePriorError as exc:
         raise BundleError(f"route-prior: {exc}") from None
     source = load_bundle(path)
@@ -810,7 +819,8 @@ def route_prior_bundle(
         )
     try:
         prior = planned_route_prior(scenario, start, walks, max_loss_pct, max_schedule_distance,
-                                    cache_dir, str(scenario_field["path"]))  # fmt: skip
+                                    cache_dir, str(scenario_field["path"]),
+                                    tuple(max_loss_pct_from))  # fmt: skip
     except RoutePriorError as exc:
         raise BundleError(f"route-prior: {exc}") from None
     meta = _derived_metadata(source, path, command)
