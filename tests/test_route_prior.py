@@ -262,6 +262,27 @@ def test_the_shipped_route_bundle_flies_the_route_on_the_schedule_and_the_policy
     np.testing.assert_array_equal(tracks, own)
 
 
+def test_the_shipped_later_margin_changes_nothing_before_its_instant() -> None:
+    """The real bundle against itself without `max_loss_pct_from`: the same moves up to
+    instant 400, then more of the route's moves (the wider margin) on a paper walk."""
+    sc = load_scenario("scenarios/paper.toml")
+    ctx = planning_context(sc)
+    shipped = load_bundle(SHIPPED)
+    assert shipped.route_prior is not None and shipped.route_prior.max_loss_pct_from == (
+        (400, 2.0),
+    )
+    narrow = dataclasses.replace(
+        shipped, route_prior=dataclasses.replace(shipped.route_prior, max_loss_pct_from=())
+    )
+    walk = sc.ue_trajectory(460, 4)
+    start = shipped.initial_uav_xy_m
+    wide_run, narrow_run = DQNPlanner(ctx, shipped), DQNPlanner(ctx, narrow)
+    wide = run_trace(wide_run, sc, walk, start, 4)["uav_xy_m"]
+    own = run_trace(narrow_run, sc, walk, start, 4)["uav_xy_m"]
+    np.testing.assert_array_equal(wide[:401], own[:401])  # positions after instant 400's move
+    assert wide_run.extra_metrics["route_moves"] > narrow_run.extra_metrics["route_moves"]
+
+
 def test_an_evaluation_on_the_walk_the_route_was_planned_on_is_refused(tmp_path: Path) -> None:
     from uavctl.train.evaluate import compare
 
