@@ -115,10 +115,8 @@ def check_margin_phases(phases: Any, instants: int | None = None) -> tuple[tuple
             raise RoutePriorError(f"{where}: the instant is past the route's {instants} instants")
         if out and start <= out[-1][0]:
             raise RoutePriorError(f"{where}: the instants must rise")
-        try:
-            check_thresholds(pct, 1.0)
-        except RoutePriorError:
-            raise RoutePriorError(f"{where}: the pct must be a number > 0") from None
+        if isinstance(pct, bool) or not isinstance(pct, int | float) or not 0 < pct < math.inf:
+            raise RoutePriorError(f"{where}: the pct must be a number > 0")
         out.append((int(start), float(pct)))
     return tuple(out)
 
