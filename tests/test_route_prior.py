@@ -17,12 +17,13 @@ from uavctl.planners.dqn import DQNPlanner
 from uavctl.planners.planned_route import PlannedRoutePlanner
 from uavctl.planners.route_oracle import RouteSolution
 from uavctl.policy import load_bundle
-from uavctl.policy.bundle import BundleError
+from uavctl.policy.bundle import BundleError, PolicyBundle
 from uavctl.policy.route_prior import (
     ROUTE_FILE,
     RoutePrior,
     RoutePriorError,
     check_margin_phases,
+    check_off_route_margin,
     crowd_schedule,
     parse_margin_phases,
     quarter_shares,
@@ -214,6 +215,17 @@ def test_a_bundle_with_a_bad_route_prior_is_refused_on_load(
             lambda d, r: d["route_prior"].update(max_loss_pct_from=[[600, 2]]),
             r"max_loss_pct_from\[0\] = \[600, 2.0\]: the instant is past",
         ),
+        "off": (
+            lambda d, r: d["route_prior"].update(off_route_max_loss_pct=0),
+            "off_route_max_loss_pct = 0: must be a number > 0",
+        ),
+        "off-unfiltered": (
+            lambda d, r: (
+                d["route_prior"].update(off_route_max_loss_pct=0.1),
+                d.pop("action_filter"),
+            ),
+            "off_route_max_loss_pct = 0.1 narrows the action filter, but the bundle has no",
+        ),
     }
     for name, (edit, message) in cases.items():
         bad = _rewrite(route_bundle, tmp_path / name, edit)
@@ -234,10 +246,13 @@ def test_the_export_refuses_what_it_cannot_carry(route_bundle: Path, tmp_path: P
         route_prior_bundle(ROOT / "policies" / "dqn-grid", tmp_path / "grid", (101,), 1.0, 0.12)
 
 
-def _fly(bundle: str | Path, scenario_path: str, walk_seed: int, instants: int):  # type: ignore[no-untyped-def]
+def _fly(bundle: str | Path | PolicyBundle, scenario_path: str, walk_seed: int, instants: int):  # type: ignore[no-untyped-def]
     sc = load_variant(scenario_path)
     ctx = planning_context(sc)
-    planner = make_planner(f"dqn:{bundle}", ctx, sc)
+    if isinstance(bundle, PolicyBundle):
+        planner = DQNPlanner(ctx, bundle)
+    else:
+        planner = make_planner(f"dqn:{bundle}", ctx, sc)
     start = load_bundle(COUNTS).initial_uav_xy_m
     walk = sc.ue_trajectory(instants, walk_seed)
     trace = run_trace(planner, sc, walk, start, walk_seed)
@@ -255,11 +270,68 @@ def test_the_shipped_route_bundle_flies_the_route_on_the_schedule_and_the_policy
     assert not np.array_equal(tracks, own)
     steps = np.abs(np.diff(tracks, axis=0)).sum(axis=-1)
     assert steps.max() <= 50.0 + 1e-9  # one step or stay, as any dqn bundle
-    # variant 10030's crowd starts elsewhere: off at instant 0, the source's every move
+    # variant 10030's crowd starts elsewhere: off at instant 0, and from then on the source's
+    # every move within the narrower off-route margin
     planner, tracks = _fly(SHIPPED, "variant:10030", 1, 60)
     assert planner.extra_metrics == {"route_moves": 0.0, "route_off_schedule_at_instant": 0.0}
-    _, own = _fly(COUNTS, "variant:10030", 1, 60)
+    prior = load_bundle(SHIPPED).route_prior
+    assert prior is not None and prior.off_route_max_loss_pct == 0.1
+    narrowed = _narrowed(load_bundle(COUNTS), 0.1)
+    _, own = _fly(narrowed, "variant:10030", 1, 60)
     np.testing.assert_array_equal(tracks, own)
+    _, wide = _fly(COUNTS, "variant:10030", 1, 60)
+    assert not np.array_equal(tracks, wide)  # the margin is in force: the moves differ
+
+
+def _narrowed(bundle: PolicyBundle, max_loss_pct: float) -> PolicyBundle:
+    """`bundle` with its action filter's margin set to `max_loss_pct` points."""
+    assert bundle.action_filter is not None
+    f = dataclasses.replace(bundle.action_filter, max_loss_pct=max_loss_pct)
+    return dataclasses.replace(bundle, action_filter=f)
+
+
+def test_the_off_route_margin_narrows_the_filter_from_the_instant_the_route_is_off() -> None:
+    """On a paper walk that leaves the schedule (its UEs moved east from instant 30), the
+    shipped bundle flies as itself without `off_route_max_loss_pct` until that instant, and
+    as its source narrowed to the off-route margin after it."""
+    sc = load_scenario("scenarios/paper.toml")
+    ctx = planning_context(sc)
+    shipped = load_bundle(SHIPPED)
+    assert shipped.route_prior is not None
+    walk = sc.ue_trajectory(90, 4).copy()
+    walk[30:, :, 0] = np.minimum(walk[30:, :, 0] + 2000.0, sc.width_m)  # the crowd goes east
+    start = shipped.initial_uav_xy_m
+    wide = dataclasses.replace(
+        shipped, route_prior=dataclasses.replace(shipped.route_prior, off_route_max_loss_pct=None)
+    )
+    runs = {}
+    for name, bundle in {"shipped": shipped, "wide": wide}.items():
+        planner = DQNPlanner(ctx, bundle)
+        runs[name] = run_trace(planner, sc, walk, start, 4)["uav_xy_m"]
+        assert planner.extra_metrics["route_off_schedule_at_instant"] == 30, name
+    # row t: the positions after instant t's move; the same up to instant 29's
+    np.testing.assert_array_equal(runs["shipped"][:30], runs["wide"][:30])
+    assert not np.array_equal(runs["shipped"], runs["wide"])
+    # from instant 30 on, each move is the narrowed source's from the same positions (fed the
+    # same UEs from instant 0, so that its forecast has the same history)
+    source = DQNPlanner(ctx, _narrowed(load_bundle(COUNTS), 0.1))
+    source.reset(start)
+    before = np.asarray(start, dtype=np.float64)
+    for t in range(len(walk)):
+        planned = source.plan(walk[t], before, t)
+        if t >= 30:
+            np.testing.assert_array_equal(planned, runs["shipped"][t], err_msg=str(t))
+        before = runs["shipped"][t]
+
+
+@pytest.mark.parametrize("value", [0, -0.1, True, "0.1", float("inf")])
+def test_a_malformed_off_route_margin_is_refused_naming_the_field(value: object) -> None:
+    with pytest.raises(RoutePriorError, match=r"off_route_max_loss_pct = .*must be a number > 0"):
+        check_off_route_margin(value)
+    with pytest.raises(RoutePriorError, match="off_route_max_loss_pct"):
+        dataclasses.replace(_prior(), off_route_max_loss_pct=value)  # type: ignore[arg-type]
+    assert check_off_route_margin(None) is None
+    assert "off_route_max_loss_pct" not in _prior().to_json()  # absent: the filter's own
 
 
 def test_the_shipped_later_margin_changes_nothing_before_its_instant() -> None:
@@ -316,6 +388,14 @@ def test_the_cli_refuses_bad_input_before_planning(tmp_path: Path) -> None:
             [str(COUNTS), *limits, "--max-loss-pct-from", "400:2", "300:3"],
             "max_loss_pct_from[1] = [300, 3.0]: the instants must rise",
         ),
+        "off": (
+            [str(COUNTS), *limits, "--off-route-max-loss-pct", "0"],
+            "route_prior.off_route_max_loss_pct = 0.0: must be a number > 0",
+        ),
+        "unfiltered": (
+            [str(ROOT / "policies" / "dqn-gain-ens"), *limits, "--off-route-max-loss-pct", "0.1"],
+            "no field action_filter for --off-route-max-loss-pct 0.1",
+        ),
     }
     for name, (args, message) in cases.items():
         out = tmp_path / name
@@ -323,3 +403,27 @@ def test_the_cli_refuses_bad_input_before_planning(tmp_path: Path) -> None:
                               timeout=120)  # fmt: skip
         assert done.returncode == 2 and message in done.stderr, (name, done.stderr)
         assert not out.exists()
+
+
+def test_the_observer_acts_as_the_planner_flies_the_shipped_default() -> None:
+    """`BundleObserver.act`, the documented path for a controller of its own, gives the `dqn`
+    planner's moves on the real default (forecast, history, route prior) over a paper walk;
+    the stateless encoding refuses it, naming the history it lacks."""
+    from uavctl.policy import BundleObserver, ObservationError, encode_observation
+
+    sc = load_scenario("scenarios/paper.toml")
+    shipped = load_bundle(SHIPPED)
+    walk = sc.ue_trajectory(120, 4)
+    start = shipped.initial_uav_xy_m
+    tracks = run_trace(DQNPlanner(planning_context(sc), shipped), sc, walk, start, 4)["uav_xy_m"]
+    observer = BundleObserver.for_scenario(shipped, sc)
+    high = np.array([sc.width_m, sc.height_m])
+    before = np.asarray(start, dtype=np.float64)
+    for t in range(len(walk)):
+        actions = observer.act(before, walk[t], t)
+        after = np.clip(before + shipped.moves[actions] * shipped.step_m, 0.0, high)
+        np.testing.assert_array_equal(after, tracks[t], err_msg=str(t))
+        before = tracks[t]
+    assert observer.route is not None and observer.route.routed_moves > 100
+    with pytest.raises(ObservationError, match="pass ue_past_xy_m"):
+        encode_observation(observer.spec, before, walk[-1], len(walk) - 1)

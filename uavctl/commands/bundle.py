@@ -136,6 +136,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "after the one before)",
     )
     route.add_argument(
+        "--off-route-max-loss-pct",
+        type=float,
+        default=None,
+        metavar="PCT",
+        help="once the route is off (the crowd left the schedule), the bundle's own action "
+        "filter allows moves within PCT points of the best move's gain in place of its "
+        "max_loss_pct (e.g. 0.2; default: the filter's own throughout)",
+    )
+    route.add_argument(
         "--max-schedule-distance",
         type=float,
         required=True,
@@ -277,23 +286,27 @@ def main(args: argparse.Namespace) -> int:
         if args.max_loss_pct_from:
             command += ["--max-loss-pct-from", *args.max_loss_pct_from]
         command += ["--max-schedule-distance", f"{args.max_schedule_distance:g}"]
+        if args.off_route_max_loss_pct is not None:
+            command += ["--off-route-max-loss-pct", f"{args.off_route_max_loss_pct:g}"]
         command += ["--out", args.out]
         try:
             walks = parse_walks(args.walks)
             phases = parse_margin_phases(args.max_loss_pct_from)
             out = route_prior_bundle(
                 args.path, args.out, walks, args.max_loss_pct, args.max_schedule_distance,
-                command, args.cache_dir, phases,
+                command, args.cache_dir, phases, args.off_route_max_loss_pct,
             )  # fmt: skip
         except (BundleError, ValueError, FileExistsError, FileNotFoundError) as exc:
             print(f"uavctl bundle route-prior: {exc}", file=sys.stderr)
             return 2
         later = "".join(f", {pct:g} from instant {t}" for t, pct in phases)
+        off = args.off_route_max_loss_pct
+        off_text = "" if off is None else f"; once off, its own moves within {off:g} points"
         print(
             f"{out}: {args.path} flying the route planned on walks {list(walks)} within "
             f"{args.max_loss_pct:g} points of the best move's gain{later}, while the UEs' quarter "
-            f"shares stay within {args.max_schedule_distance:g} of the schedule (measure: "
-            "uavctl bundle measure)"
+            f"shares stay within {args.max_schedule_distance:g} of the schedule{off_text} "
+            "(measure: uavctl bundle measure)"
         )
         return 0
     if args.bundle_command == "repack":

@@ -10,6 +10,13 @@ safetensors and, for the ONNX form, onnxruntime.
     # history.push(instant, ue_xy_m); past, lag = history.past(instant)
     # obs = encode_observation(bundle.observation, uav_xy_m, ue_xy_m, instant, past, lag)
     targets_xy_m = uav_xy_m + bundle.moves[actions] * bundle.step_m
+
+`act()` is stateless. A bundle with a UE forecast, a motion history or a route prior (the
+shipped default has all three) keeps state over a run; it acts as it was measured through
+`BundleObserver`, the `dqn` planner's own path:
+
+    observer = BundleObserver.for_scenario(bundle, scenario)
+    actions = observer.act(uav_xy_m, ue_xy_m, instant)                          # each instant
 """
 
 from uavctl.policy.bundle import (
@@ -28,10 +35,12 @@ from uavctl.policy.observation import (
     encode_batch,
     encode_observation,
 )
+from uavctl.policy.observer import BundleObserver
 
 __all__ = [
     "KNOWN_ENCODINGS",
     "BundleError",
+    "BundleObserver",
     "NetworkSpec",
     "ObservationError",
     "ObservationSpec",

@@ -268,7 +268,9 @@ class PolicyBundle:
 
     def act(self, observations: ArrayLike) -> NDArray[np.int64]:
         """Greedy action index per UAV → (M,); `moves[a] * step_m` is the displacement. With
-        an `action_filter`, greedy among the moves it allows."""
+        an `action_filter`, greedy among the moves it allows. Stateless: a bundle with a UE
+        forecast, a motion history or a route prior acts as it was measured only through
+        `uavctl.policy.observer.BundleObserver.act`, which keeps them over a run."""
         q = self.q_values(observations)
         if self.action_filter is not None:
             return self.action_filter.choose(q, np.asarray(observations, dtype=np.float32))
@@ -493,7 +495,12 @@ def _ue_forecast_field(
 
 
 def _route_prior_field(
-    doc: dict[str, Any], root: Path, observation: ObservationSpec, where: str, n_uavs: int | None
+    doc: dict[str, Any],
+    root: Path,
+    observation: ObservationSpec,
+    where: str,
+    n_uavs: int | None,
+    action_filter: GainMargin | None = None,
 ) -> RoutePrior | None:
     """The bundle's `route_prior` (absent or null: none), or a BundleError naming it."""
     data = doc.get("route_prior")
@@ -516,6 +523,12 @@ def _route_prior_field(
         raise BundleError(
             f"{where}: field route_prior: the route is for {prior.n_uavs} UAVs, the bundle "
             f"for {n_uavs}"
+        )
+    if prior.off_route_max_loss_pct is not None and action_filter is None:
+        raise BundleError(
+            f"{where}: field route_prior.off_route_max_loss_pct = "
+            f"{prior.off_route_max_loss_pct:g} narrows the action filter, but the bundle has "
+            "no field action_filter"
         )
     return prior
 
@@ -628,7 +641,7 @@ def load_bundle(
         weights.append((w.astype(np.float32), b.astype(np.float32)))
     action_filter = _action_filter_field(doc, observation, where, network)
     forecast = _ue_forecast_field(doc, observation, where)
-    prior = _route_prior_field(doc, root, observation, where, network.n_agents)
+    prior = _route_prior_field(doc, root, observation, where, network.n_agents, action_filter)
     bundle = PolicyBundle(root, network, observation, weights, doc, action_filter, forecast, prior)
     if n_uavs is not None:
         bundle.check_compatible(n_uavs, obs_dim)

@@ -8,10 +8,13 @@ forecast says `move_gains_on = "present"` (or, with `guard_on = "present"`, the 
 gains apart: `choose`), and a budgeted action filter's rows without the gains where the moves
 are not scored (`uavctl.policy.action_filter`). A bundle's route prior
 (`uavctl.policy.route_prior`) checks the present UEs against its schedule in `observe` and puts
-the route's moves in `choose`, judged on the move gains on the present UEs.
+the route's moves in `choose`, judged on the move gains on the present UEs; once it is off,
+its `off_route_max_loss_pct` (where set) narrows the action filter.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,9 +26,15 @@ from uavctl.policy.observation import ObservationSpec, UEHistory
 class BundleObserver:
     """`observe(uav, ue, instant)` → the (M, obs_dim) float32 rows the bundle acts on. `spec`
     is the bundle's encoding bound to the scenario flown (`PolicyBundle.observation_for`);
-    `reset()` starts a new run (no motion or forecast history)."""
+    `reset()` starts a new run (no motion or forecast history). `act` is one whole decision,
+    as the `dqn` planner takes it:
+
+        observer = BundleObserver.for_scenario(bundle, scenario)
+        actions = observer.act(uav_xy_m, ue_xy_m, instant)   # (M,), instant by instant
+    """
 
     def __init__(self, bundle: PolicyBundle, spec: ObservationSpec) -> None:
+        self.bundle = bundle
         self.spec = spec
         self._history = UEHistory(spec.past_instants)
         forecast = bundle.ue_forecast
@@ -49,8 +58,25 @@ class BundleObserver:
         self._unscored_spec = spec.without_move_gains() if self._budgeted else None
         prior = bundle.route_prior
         self.route = None if prior is None else prior.follower(area, bundle.step_m)
+        # the filter once the route is off, narrowed to the prior's `off_route_max_loss_pct`
+        off_pct = None if prior is None else prior.off_route_max_loss_pct
+        self._off_route_filter = (
+            None if f is None or off_pct is None else dataclasses.replace(f, max_loss_pct=off_pct)
+        )
         # the move gains on the present UEs that judge the route's moves (last `observe`)
         self.route_gains: NDArray[np.float32] | None = None
+
+    @classmethod
+    def for_scenario(cls, bundle: PolicyBundle, scenario: object) -> BundleObserver:
+        """The observer of `bundle` on `scenario` (a `uavctl.scenario.Scenario`)."""
+        return cls(bundle, bundle.observation_for(scenario))
+
+    def act(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> NDArray[np.int64]:
+        """One decision of a run: `observe`, the bundle's Q-values, `choose`. Call it at every
+        instant in order (the forecast, the motion history and the route prior keep state);
+        `moves[a] * step_m` is each UAV's displacement."""
+        obs = self.observe(uav_xy_m, ue_xy_m, instant)
+        return self.choose(self.bundle.q_values(obs), obs)
 
     def reset(self) -> None:
         self._history = UEHistory(self.spec.past_instants)
@@ -100,9 +126,12 @@ class BundleObserver:
 
     def choose(self, q_values: NDArray[np.float32], obs: NDArray[np.float32]) -> NDArray[np.int64]:
         """The bundle's actions on these Q-values of the last `observe`: greedy, within its
-        action filter on the observation's gains or on `guard_gains` where they are apart; then
-        the route prior's moves where it is on and allows them."""
+        action filter on the observation's gains or on `guard_gains` where they are apart (the
+        narrower off-route filter once the route prior is off, where it has one); then the route
+        prior's moves where it is on and allows them."""
         f = self._filter
+        if self._off_route_filter is not None and self.route is not None and self.route.off:
+            f = self._off_route_filter
         if f is None:
             actions = np.argmax(q_values, axis=1).astype(np.int64)
         elif self.guard_gains is not None:

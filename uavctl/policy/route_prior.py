@@ -16,6 +16,12 @@ listed with its SHA-256 under `files`.
 - The first instant the crowd leaves the schedule, the prior is off for the rest of the run.
   A crowd that goes elsewhere is then followed by the policy alone. Past the route's last
   instant the prior is off too.
+- `off_route_max_loss_pct`, where set, narrows the bundle's own action filter from the instant
+  the prior is off: its moves must then be within that many points of the best move's gain in
+  place of the filter's `max_loss_pct` (`BundleObserver.choose`). The filter's margin was set
+  for the schedule the route knows (the paper's crowd must cross a valley of small losses to
+  reach its gathering); off that schedule a narrower one follows unseen crowds better
+  (docs/dqn.md, "Off the route, a narrower margin").
 
 Why a quarter-share schedule: the paper's crowd gathers in one quarter and walks back. On
 500 UEs the quarter shares of two walks of the same schedule differ by at most ~0.1 in total
@@ -41,7 +47,7 @@ ROUTE_FILE = "route_prior.safetensors"
 KINDS = ("planned-route",)
 SCHEDULE_KIND = "quarter-shares"
 _KEYS = {"kind", "file", "max_loss_pct", "max_schedule_distance", "schedule", "instants",
-         "planned_on", "max_loss_pct_from"}  # fmt: skip
+         "planned_on", "max_loss_pct_from", "off_route_max_loss_pct"}  # fmt: skip
 
 
 class RoutePriorError(ValueError):
@@ -93,6 +99,18 @@ def check_thresholds(max_loss_pct: Any, max_schedule_distance: Any) -> None:
         if not (0.0 < float(value) <= high) or not math.isfinite(float(value)):
             bound = "> 0" if high == math.inf else f"in (0, {high:g}]"
             raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
+
+
+def check_off_route_margin(value: Any) -> float | None:
+    """`off_route_max_loss_pct` (None: absent) as a float; RoutePriorError naming the field
+    unless it is a number > 0."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
+        raise RoutePriorError(
+            f"field route_prior.off_route_max_loss_pct = {value!r}: must be a number > 0"
+        )
+    return float(value)
 
 
 def check_margin_phases(phases: Any, instants: int | None = None) -> tuple[tuple[int, float], ...]:
@@ -148,6 +166,8 @@ class RoutePrior:
     planned_on: dict[str, Any] = field(default_factory=dict)  # provenance: scenario, walks
     # ((instant, pct), …): from each instant on, this margin in place of `max_loss_pct`
     max_loss_pct_from: tuple[tuple[int, float], ...] = ()
+    # the bundle's action filter margin (points) once the prior is off; None: the filter's own
+    off_route_max_loss_pct: float | None = None
     kind = "planned-route"
 
     def __post_init__(self) -> None:
@@ -167,6 +187,8 @@ class RoutePrior:
         check_thresholds(self.max_loss_pct, self.max_schedule_distance)
         phases = check_margin_phases(list(self.max_loss_pct_from), route.shape[0])
         object.__setattr__(self, "max_loss_pct_from", phases)
+        off = check_off_route_margin(self.off_route_max_loss_pct)
+        object.__setattr__(self, "off_route_max_loss_pct", off)
         object.__setattr__(self, "route_xy_m", route)
         object.__setattr__(self, "schedule_shares", shares)
 
@@ -203,6 +225,8 @@ class RoutePrior:
         }
         if self.max_loss_pct_from:  # absent where one margin holds throughout
             out["max_loss_pct_from"] = [[t, pct] for t, pct in self.max_loss_pct_from]
+        if self.off_route_max_loss_pct is not None:  # absent: the filter's own margin throughout
+            out["off_route_max_loss_pct"] = self.off_route_max_loss_pct
         return out
 
     def file_bytes(self) -> bytes:
@@ -260,6 +284,7 @@ class RoutePrior:
             data.get("max_schedule_distance"),  # type: ignore[arg-type]
             dict(data.get("planned_on") or {}),
             check_margin_phases(data.get("max_loss_pct_from", [])),
+            check_off_route_margin(data.get("off_route_max_loss_pct")),
         )
         if data.get("instants") != prior.instants:
             raise RoutePriorError(
@@ -298,6 +323,12 @@ class RouteFollower:
     def on(self) -> bool:
         """Whether the last `observe` left the route's moves to `choose`."""
         return self._actions is not None
+
+    @property
+    def off(self) -> bool:
+        """Whether the prior is off for the rest of this run (the crowd left the schedule, or
+        the run went past the route's last instant)."""
+        return self.off_schedule_at is not None
 
     def observe(self, uav_xy_m: ArrayLike, ue_xy_m: ArrayLike, instant: int) -> None:
         """Check the present UEs against the schedule; where still on it, the route's moves."""

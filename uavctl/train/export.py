@@ -727,6 +727,7 @@ def planned_route_prior(
     cache_dir: str | Path | None = None,
     scenario_path: str | None = None,
     max_loss_pct_from: tuple[tuple[int, float], ...] = (),
+    off_route_max_loss_pct: float | None = None,
 ) -> Any:
     """The `RoutePrior` of the route `planned-route:WALKS` flies from `initial_uav_xy_m` on
     `scenario` (the route oracle on `training_walks`, cached as the planner caches it) and the
@@ -752,7 +753,7 @@ def planned_route_prior(
         "objective_mean_channel_bps": solution.objective_bps,
     }
     return RoutePrior(solution.route_xy_m, shares, max_loss_pct, max_schedule_distance, planned_on,
-                      tuple(max_loss_pct_from))  # fmt: skip
+                      tuple(max_loss_pct_from), off_route_max_loss_pct)  # fmt: skip
 
 
 def route_prior_bundle(
@@ -764,17 +765,20 @@ def route_prior_bundle(
     command: list[str] | None = None,
     cache_dir: str | Path | None = None,
     max_loss_pct_from: tuple[tuple[int, float], ...] = (),
+    off_route_max_loss_pct: float | None = None,
 ) -> Path:
     """Write bundle `out_dir`: `path` with a route prior (`uavctl.policy.route_prior`). The
     route is the one `planned-route:WALKS` flies from the bundle's own start on its scenario
     (the route oracle on `training_walks`, cached as the planner caches it), and the schedule
-    is those walks' mean quarter shares at every instant. Its `results` start empty
-    (`uavctl bundle measure`)."""
+    is those walks' mean quarter shares at every instant. `off_route_max_loss_pct` narrows the
+    bundle's action filter once the route is off. Its `results` start empty (`uavctl bundle
+    measure`)."""
     from uavctl.policy.bundle import POLICY_JSON, BundleError, load_bundle
     from uavctl.policy.route_prior import (
         ROUTE_FILE,
         RoutePriorError,
         check_margin_phases,
+        check_off_route_margin,
         check_thresholds,
     )
     from uavctl.scenario import load_scenario
@@ -785,12 +789,18 @@ def route_prior_bundle(
     try:  # before the planning, which takes minutes
         check_thresholds(max_loss_pct, max_schedule_distance)
         check_margin_phases(list(max_loss_pct_from))
+        check_off_route_margin(off_route_max_loss_pct)
     except RoutePriorError as exc:
         raise BundleError(f"route-prior: {exc}") from None
     source = load_bundle(path)
     where = Path(source.path or path) / POLICY_JSON
     if source.route_prior is not None:
         raise BundleError(f"{where}: field route_prior is set already")
+    if off_route_max_loss_pct is not None and source.action_filter is None:
+        raise BundleError(
+            f"{where}: no field action_filter for --off-route-max-loss-pct "
+            f"{off_route_max_loss_pct:g} to narrow (uavctl bundle guard adds one)"
+        )
     if source.fleet_agnostic:
         raise BundleError(f"{where}: a fleet-agnostic bundle has no fixed fleet for a route")
     if not source.observation.ends_with_move_gains:
@@ -820,7 +830,7 @@ def route_prior_bundle(
     try:
         prior = planned_route_prior(scenario, start, walks, max_loss_pct, max_schedule_distance,
                                     cache_dir, str(scenario_field["path"]),
-                                    tuple(max_loss_pct_from))  # fmt: skip
+                                    tuple(max_loss_pct_from), off_route_max_loss_pct)  # fmt: skip
     except RoutePriorError as exc:
         raise BundleError(f"route-prior: {exc}") from None
     meta = _derived_metadata(source, path, command)
