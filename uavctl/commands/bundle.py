@@ -142,7 +142,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="PCT",
         help="once the route is off (the crowd left the schedule), the bundle's own action "
         "filter allows moves within PCT points of the best move's gain in place of its "
-        "max_loss_pct (e.g. 0.2; default: the filter's own throughout)",
+        "max_loss_pct (e.g. 0.1; default: the filter's own throughout)",
     )
     route.add_argument(
         "--max-schedule-distance",
