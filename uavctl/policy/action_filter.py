@@ -38,6 +38,12 @@ GAIN_COMPONENT = "move_gain"
 KINDS = ("gain-margin",)
 
 
+def pct_on_gain_scale(pct: float) -> float:
+    """A margin in percentage points on the move gains' scale (RATE_CHANGE_SCALE × relative
+    change / RATE_CHANGE_CLIP): 0.5 points = 0.05."""
+    return float(pct) / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+
+
 class ActionFilterError(ValueError):
     """An action filter that is malformed or does not fit the bundle's observation."""
 
@@ -121,7 +127,7 @@ class GainMargin:
     def margin(self) -> float:
         """The margin on the observation's gain scale (RATE_CHANGE_SCALE × relative change /
         RATE_CHANGE_CLIP): 0.5 points = 0.05."""
-        return self.max_loss_pct / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
+        return pct_on_gain_scale(self.max_loss_pct)
 
     def allowed(self, observations: NDArray[np.float32]) -> NDArray[np.bool_]:
         """(M, obs_dim) → (M, 5): True where a move is within the margin (the best always is)."""

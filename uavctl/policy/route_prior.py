@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uavctl.netmodel.mobility import MOVES, STAY
-from uavctl.netmodel.reward import RATE_CHANGE_CLIP, RATE_CHANGE_SCALE
+from uavctl.policy.action_filter import pct_on_gain_scale
 
 ROUTE_FILE = "route_prior.safetensors"
 KINDS = ("planned-route",)
@@ -101,12 +101,17 @@ def check_thresholds(max_loss_pct: Any, max_schedule_distance: Any) -> None:
             raise RoutePriorError(f"field route_prior.{name} = {value!r}: must be {bound}")
 
 
+def _positive_number(value: Any) -> bool:
+    """A finite int or float > 0 (never a bool)."""
+    return not isinstance(value, bool) and isinstance(value, int | float) and 0 < value < math.inf
+
+
 def check_off_route_margin(value: Any) -> float | None:
     """`off_route_max_loss_pct` (None: absent) as a float; RoutePriorError naming the field
     unless it is a number > 0."""
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
+    if not _positive_number(value):
         raise RoutePriorError(
             f"field route_prior.off_route_max_loss_pct = {value!r}: must be a number > 0"
         )
@@ -133,7 +138,7 @@ def check_margin_phases(phases: Any, instants: int | None = None) -> tuple[tuple
             raise RoutePriorError(f"{where}: the instant is past the route's {instants} instants")
         if out and start <= out[-1][0]:
             raise RoutePriorError(f"{where}: the instants must rise")
-        if isinstance(pct, bool) or not isinstance(pct, int | float) or not 0 < pct < math.inf:
+        if not _positive_number(pct):
             raise RoutePriorError(f"{where}: the pct must be a number > 0")
         out.append((int(start), float(pct)))
     return tuple(out)
@@ -203,14 +208,14 @@ class RoutePrior:
     @property
     def margin(self) -> float:
         """`max_loss_pct` on the move gains' scale (as `GainMargin.margin`): 1 point = 0.1."""
-        return _on_gain_scale(self.max_loss_pct)
+        return pct_on_gain_scale(self.max_loss_pct)
 
     def margins(self) -> NDArray[np.float32]:
         """(T,) the margin at each route instant on the move gains' scale: `max_loss_pct`,
         then each `max_loss_pct_from` entry's from its instant on."""
         out = np.full(self.instants, self.margin, dtype=np.float32)
         for start, pct in self.max_loss_pct_from:
-            out[start:] = np.float32(_on_gain_scale(pct))
+            out[start:] = np.float32(pct_on_gain_scale(pct))
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -284,7 +289,7 @@ class RoutePrior:
             data.get("max_schedule_distance"),  # type: ignore[arg-type]
             dict(data.get("planned_on") or {}),
             check_margin_phases(data.get("max_loss_pct_from", [])),
-            check_off_route_margin(data.get("off_route_max_loss_pct")),
+            data.get("off_route_max_loss_pct"),  # checked by __post_init__
         )
         if data.get("instants") != prior.instants:
             raise RoutePriorError(
@@ -295,11 +300,6 @@ class RoutePrior:
 
     def follower(self, area_m: tuple[float, float], step_m: float) -> RouteFollower:
         return RouteFollower(self, area_m, step_m)
-
-
-def _on_gain_scale(pct: float) -> float:
-    """A margin in percentage points on the move gains' scale (as `GainMargin.margin`)."""
-    return float(pct) / 100.0 * RATE_CHANGE_SCALE / RATE_CHANGE_CLIP
 
 
 class RouteFollower:
